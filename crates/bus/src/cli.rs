@@ -1,0 +1,85 @@
+//! What every blindswitch binary shares on its command line: which rig, how to reach its bus,
+//! and logging. Each flag also reads an environment variable, so a compose file or a remote
+//! host sets them once.
+
+use std::path::PathBuf;
+
+use crate::profile::{BusOverrides, ProfileError, RigProfile, ZenohMode};
+
+/// Rig and bus flags.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BusArgs {
+    /// Rig profile: a built-in name (sim, real) or a path to a .toml file.
+    #[arg(long, env = "BS_RIG", default_value = "sim", global = true)]
+    pub rig: String,
+    /// Replace the rig id of the profile (the second chunk of every key).
+    #[arg(long, env = "BS_RIG_ID", global = true)]
+    pub rig_id: Option<String>,
+    /// Zenoh endpoints to connect to, comma-separated (e.g. tcp/10.0.0.5:7447 for a remote hub).
+    #[arg(long, env = "BS_ZENOH_CONNECT", value_delimiter = ',', global = true)]
+    pub connect: Vec<String>,
+    /// Zenoh endpoints to listen on, comma-separated (peers only).
+    #[arg(long, env = "BS_ZENOH_LISTEN", value_delimiter = ',', global = true)]
+    pub listen: Vec<String>,
+    /// Zenoh mode: peer (same machine as the hub) or client (another machine).
+    #[arg(long, env = "BS_ZENOH_MODE", global = true)]
+    pub mode: Option<ZenohMode>,
+    /// A full Zenoh config file (JSON5); the flags above override it.
+    #[arg(long, env = "BS_ZENOH_CONFIG", global = true)]
+    pub zenoh_config: Option<PathBuf>,
+    /// Endpoints the hub listens on, comma-separated.
+    #[arg(long, env = "BS_HUB_LISTEN", value_delimiter = ',', global = true)]
+    pub hub_listen: Vec<String>,
+}
+
+impl BusArgs {
+    /// The rig profile with these flags applied.
+    pub fn profile(&self) -> Result<RigProfile, ProfileError> {
+        let mut profile = RigProfile::load(&self.rig)?;
+        profile.apply(&BusOverrides {
+            rig_id: self.rig_id.clone(),
+            mode: self.mode,
+            connect: self.connect.clone(),
+            listen: self.listen.clone(),
+            hub_listen: self.hub_listen.clone(),
+            zenoh_config: self.zenoh_config.clone(),
+        })?;
+        Ok(profile)
+    }
+
+    /// The same settings as environment variables, for child processes.
+    pub fn to_env(&self) -> Vec<(&'static str, String)> {
+        let mut env = vec![("BS_RIG", self.rig.clone())];
+        if let Some(id) = &self.rig_id {
+            env.push(("BS_RIG_ID", id.clone()));
+        }
+        if !self.connect.is_empty() {
+            env.push(("BS_ZENOH_CONNECT", self.connect.join(",")));
+        }
+        if !self.listen.is_empty() {
+            env.push(("BS_ZENOH_LISTEN", self.listen.join(",")));
+        }
+        if let Some(mode) = self.mode {
+            env.push(("BS_ZENOH_MODE", mode.as_str().to_owned()));
+        }
+        if let Some(path) = &self.zenoh_config {
+            env.push(("BS_ZENOH_CONFIG", path.display().to_string()));
+        }
+        if !self.hub_listen.is_empty() {
+            env.push(("BS_HUB_LISTEN", self.hub_listen.join(",")));
+        }
+        env
+    }
+}
+
+/// Logs to stderr, filtered by `BS_LOG` (or `RUST_LOG`); Zenoh's own logs only from warnings.
+pub fn init_logging() {
+    let filter = std::env::var("BS_LOG")
+        .or_else(|_| std::env::var("RUST_LOG"))
+        .unwrap_or_else(|_| "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn".to_owned());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+        .with_writer(std::io::stderr)
+        .try_init();
+}

@@ -1,0 +1,29 @@
+//! The blindswitch service runtime: Zenoh sessions from rig profiles, typed publishers and
+//! subscribers, liveliness, clocks, counters and shutdown.
+//!
+//! A service calls [`Node::start`] with a [`RigProfile`], then declares typed publishers and
+//! subscribers by [`Topic`](blindswitch_schemas::keys::Topic). It never spells a key, never
+//! encodes a message itself and never reads the wall clock in its logic.
+//!
+//! This crate knows nothing of MuJoCo, models or files.
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod clock;
+pub mod config;
+pub mod counters;
+pub mod error;
+pub mod hub;
+pub mod node;
+pub mod profile;
+pub mod services;
+pub mod shutdown;
+
+pub use clock::{wall_ns, Clock};
+pub use counters::{CounterSnapshot, Counters};
+pub use error::BusError;
+pub use hub::Hub;
+pub use node::{
+    declared_type, decode_sample, open_session, Node, Publisher, RawQueue, RawSample, Subscriber,
+};
+pub use profile::{BusOverrides, ClockMode, RigProfile, ZenohMode};

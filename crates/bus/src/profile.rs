@@ -1,0 +1,369 @@
+//! Rig profiles: which rig, which clock, which services, and how to reach the bus.
+//!
+//! A profile is a TOML file under `deploy/rigs/`. The `sim` and `real` profiles are compiled
+//! in, so the CLI works from any directory; any other profile is given by path. Flags and
+//! environment variables override a profile through [`BusOverrides`].
+
+use std::path::{Path, PathBuf};
+
+use blindswitch_schemas::keys::RigId;
+use serde::de::DeserializeOwned;
+use serde::Deserialize;
+
+/// Profiles compiled into the binary, by name.
+pub const EMBEDDED: &[(&str, &str)] = &[
+    ("sim", include_str!("../../../deploy/rigs/sim.toml")),
+    ("real", include_str!("../../../deploy/rigs/real.toml")),
+];
+
+/// Where a rig's time comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ClockMode {
+    /// Lockstep sim time, read from message stamps.
+    Sim,
+    /// The wall clock (Unix time).
+    Wall,
+}
+
+/// Zenoh mode of a service's session.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ZenohMode {
+    /// Talks to other peers directly; finds them through the hub.
+    Peer,
+    /// Talks only through a router (for services on another machine).
+    Client,
+}
+
+impl ZenohMode {
+    /// The mode's name in Zenoh configs.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ZenohMode::Peer => "peer",
+            ZenohMode::Client => "client",
+        }
+    }
+}
+
+impl std::str::FromStr for ZenohMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "peer" => Ok(ZenohMode::Peer),
+            "client" => Ok(ZenohMode::Client),
+            other => Err(format!("`{other}` is not a Zenoh mode for a service (peer or client)")),
+        }
+    }
+}
+
+/// How a service's Zenoh session is configured.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohSettings {
+    /// A full Zenoh config file (JSON5), applied first; the fields below override it.
+    #[serde(default)]
+    pub config: Option<PathBuf>,
+    /// Session mode.
+    #[serde(default)]
+    pub mode: Option<ZenohMode>,
+    /// Endpoints to connect to (the hub, or a remote router).
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on (peers only; port 0 picks a free port).
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Multicast scouting; off by default because it does not work in containers.
+    #[serde(default)]
+    pub multicast: bool,
+}
+
+/// The rig's hub: a Zenoh router that services connect to.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HubSettings {
+    /// Endpoints the hub listens on.
+    pub listen: Vec<String>,
+    /// Other routers to connect to (for rigs spread over several routers).
+    #[serde(default)]
+    pub connect: Vec<String>,
+}
+
+#[derive(Debug, Deserialize)]
+struct ProfileFile {
+    rig: String,
+    clock: ClockMode,
+    #[serde(default)]
+    services: Vec<String>,
+    zenoh: ZenohSettings,
+    hub: HubSettings,
+    #[serde(flatten)]
+    sections: toml::Table,
+}
+
+/// A loaded rig profile, with overrides applied.
+#[derive(Debug, Clone)]
+pub struct RigProfile {
+    /// Where the profile came from: a path, or `embedded:<name>`.
+    pub origin: String,
+    /// The rig's id, the second chunk of every key.
+    pub rig: RigId,
+    /// Where time comes from.
+    pub clock: ClockMode,
+    /// Services `blindswitch up` starts, in order.
+    pub services: Vec<String>,
+    /// Zenoh settings of every service session.
+    pub zenoh: ZenohSettings,
+    /// The hub's settings.
+    pub hub: HubSettings,
+    sections: toml::Table,
+}
+
+/// A profile could not be loaded. Names the file and, where known, the field and value.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ProfileError {
+    /// The file could not be read.
+    #[error("cannot read rig profile {path}: {cause}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        cause: std::io::Error,
+    },
+    /// The file is not a valid profile.
+    #[error("rig profile {origin}: {message}")]
+    Parse {
+        /// The file (or `embedded:<name>`).
+        origin: String,
+        /// What the parser said, with line and column.
+        message: String,
+    },
+    /// A field holds a value that is not allowed.
+    #[error("rig profile {origin}: field `{field}` = {value:?}: {reason}")]
+    Invalid {
+        /// The file (or `embedded:<name>`).
+        origin: String,
+        /// The field.
+        field: String,
+        /// The value found.
+        value: String,
+        /// Why it is refused.
+        reason: String,
+    },
+    /// Neither an embedded profile nor an existing file.
+    #[error("`{spec}` is neither a built-in rig profile ({known}) nor an existing .toml file")]
+    Unknown {
+        /// What was asked for.
+        spec: String,
+        /// The embedded profile names.
+        known: String,
+    },
+}
+
+impl RigProfile {
+    /// Loads a profile by embedded name (`sim`, `real`) or by path.
+    pub fn load(spec: &str) -> Result<Self, ProfileError> {
+        if let Some((name, text)) = EMBEDDED.iter().find(|(name, _)| *name == spec) {
+            return Self::parse(&format!("embedded:{name}"), text);
+        }
+        let path = Path::new(spec);
+        if path.is_file() {
+            let text = std::fs::read_to_string(path)
+                .map_err(|cause| ProfileError::Read { path: path.to_owned(), cause })?;
+            return Self::parse(&path.display().to_string(), &text);
+        }
+        Err(ProfileError::Unknown {
+            spec: spec.to_owned(),
+            known: EMBEDDED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", "),
+        })
+    }
+
+    /// Parses profile text; `origin` names it in errors.
+    pub fn parse(origin: &str, text: &str) -> Result<Self, ProfileError> {
+        let file: ProfileFile = toml::from_str(text)
+            .map_err(|e| ProfileError::Parse { origin: origin.to_owned(), message: e.to_string() })?;
+        let rig = RigId::new(&file.rig).map_err(|e| ProfileError::Invalid {
+            origin: origin.to_owned(),
+            field: "rig".into(),
+            value: file.rig.clone(),
+            reason: e.to_string(),
+        })?;
+        // Service sections are tables; anything else at the top level is a typo.
+        if let Some((key, value)) = file.sections.iter().find(|(_, v)| !v.is_table()) {
+            return Err(ProfileError::Invalid {
+                origin: origin.to_owned(),
+                field: key.clone(),
+                value: value.to_string(),
+                reason: "not a field of a rig profile (rig, clock, services, [zenoh], [hub], or a [service] section)".into(),
+            });
+        }
+        let profile = RigProfile {
+            origin: origin.to_owned(),
+            rig,
+            clock: file.clock,
+            services: file.services,
+            zenoh: file.zenoh,
+            hub: file.hub,
+            sections: file.sections,
+        };
+        profile.check_endpoints()?;
+        Ok(profile)
+    }
+
+    fn check_endpoints(&self) -> Result<(), ProfileError> {
+        let lists = [
+            ("zenoh.connect", &self.zenoh.connect),
+            ("zenoh.listen", &self.zenoh.listen),
+            ("hub.listen", &self.hub.listen),
+            ("hub.connect", &self.hub.connect),
+        ];
+        for (field, list) in lists {
+            for (i, endpoint) in list.iter().enumerate() {
+                if let Err(reason) = check_endpoint(endpoint) {
+                    return Err(ProfileError::Invalid {
+                        origin: self.origin.clone(),
+                        field: format!("{field}[{i}]"),
+                        value: endpoint.clone(),
+                        reason,
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Applies flag and environment overrides.
+    pub fn apply(&mut self, overrides: &BusOverrides) -> Result<(), ProfileError> {
+        if let Some(id) = &overrides.rig_id {
+            self.rig = RigId::new(id).map_err(|e| ProfileError::Invalid {
+                origin: "--rig-id".into(),
+                field: "rig".into(),
+                value: id.clone(),
+                reason: e.to_string(),
+            })?;
+        }
+        if let Some(mode) = overrides.mode {
+            self.zenoh.mode = Some(mode);
+        }
+        if !overrides.connect.is_empty() {
+            self.zenoh.connect = overrides.connect.clone();
+        }
+        if !overrides.listen.is_empty() {
+            self.zenoh.listen = overrides.listen.clone();
+        }
+        if !overrides.hub_listen.is_empty() {
+            self.hub.listen = overrides.hub_listen.clone();
+        }
+        if let Some(path) = &overrides.zenoh_config {
+            self.zenoh.config = Some(path.clone());
+        }
+        self.origin = format!("{} (with overrides)", self.origin);
+        self.check_endpoints()
+    }
+
+    /// A service's own section of the profile (e.g. `[recorder]`), or its defaults if absent.
+    pub fn section<T: DeserializeOwned + Default>(&self, name: &str) -> Result<T, ProfileError> {
+        match self.sections.get(name) {
+            None => Ok(T::default()),
+            Some(value) => value.clone().try_into().map_err(|e: toml::de::Error| ProfileError::Parse {
+                origin: self.origin.clone(),
+                message: format!("section [{name}]: {}", e.message()),
+            }),
+        }
+    }
+}
+
+/// Checks the shape `<proto>/<host>:<port>` of a Zenoh endpoint.
+fn check_endpoint(endpoint: &str) -> Result<(), String> {
+    let Some((proto, address)) = endpoint.split_once('/') else {
+        return Err("expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447".into());
+    };
+    if proto != "tcp" {
+        return Err(format!("protocol `{proto}` is not built in (this build speaks tcp only)"));
+    }
+    let address = address.split('#').next().unwrap_or(address);
+    let Some((host, port)) = address.rsplit_once(':') else {
+        return Err("missing `:<port>`".into());
+    };
+    if host.is_empty() {
+        return Err("missing host".into());
+    }
+    port.parse::<u16>().map_err(|_| format!("port `{port}` is not a number from 0 to 65535"))?;
+    Ok(())
+}
+
+/// Overrides of a profile from flags and environment variables.
+#[derive(Debug, Clone, Default)]
+pub struct BusOverrides {
+    /// Replaces the rig id (`BS_RIG_ID`).
+    pub rig_id: Option<String>,
+    /// Replaces the Zenoh mode (`BS_ZENOH_MODE`).
+    pub mode: Option<ZenohMode>,
+    /// Replaces the connect endpoints (`BS_ZENOH_CONNECT`).
+    pub connect: Vec<String>,
+    /// Replaces the listen endpoints (`BS_ZENOH_LISTEN`).
+    pub listen: Vec<String>,
+    /// Replaces the hub's listen endpoints (`BS_HUB_LISTEN`).
+    pub hub_listen: Vec<String>,
+    /// A full Zenoh config file (`BS_ZENOH_CONFIG`).
+    pub zenoh_config: Option<PathBuf>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn embedded_profiles_load() {
+        for (name, _) in EMBEDDED {
+            let p = RigProfile::load(name).unwrap();
+            assert!(!p.hub.listen.is_empty(), "{name} has no hub");
+        }
+        let sim = RigProfile::load("sim").unwrap();
+        assert_eq!(sim.rig.as_str(), "sim0");
+        assert_eq!(sim.clock, ClockMode::Sim);
+        assert_eq!(sim.zenoh.mode, Some(ZenohMode::Peer));
+    }
+
+    #[test]
+    fn bad_endpoint_names_file_field_and_value() {
+        let text = EMBEDDED[0].1.replace("tcp/127.0.0.1:7447\"]\nlisten", "tcp/127.0.0.1:99999\"]\nlisten");
+        let e = RigProfile::parse("x.toml", &text).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("zenoh.connect[0]") && e.contains("99999"), "{e}");
+    }
+
+    #[test]
+    fn unknown_fields_and_bad_rig_ids_are_refused() {
+        let text = EMBEDDED[0].1.replace("clock = \"sim\"", "clock = \"sim\"\nclok = 1");
+        assert!(RigProfile::parse("x.toml", &text).is_err());
+        let text = EMBEDDED[0].1.replace("rig = \"sim0\"", "rig = \"Sim 0\"");
+        let e = RigProfile::parse("x.toml", &text).unwrap_err().to_string();
+        assert!(e.contains("`rig`"), "{e}");
+    }
+
+    #[test]
+    fn overrides_replace_profile_values() {
+        let mut p = RigProfile::load("sim").unwrap();
+        p.apply(&BusOverrides {
+            rig_id: Some("t1".into()),
+            connect: vec!["tcp/127.0.0.1:9000".into()],
+            hub_listen: vec!["tcp/127.0.0.1:9000".into()],
+            ..Default::default()
+        })
+        .unwrap();
+        assert_eq!(p.rig.as_str(), "t1");
+        assert_eq!(p.zenoh.connect, vec!["tcp/127.0.0.1:9000".to_string()]);
+        assert_eq!(p.hub.listen, vec!["tcp/127.0.0.1:9000".to_string()]);
+    }
+
+    #[test]
+    fn missing_sections_give_defaults() {
+        #[derive(Deserialize, Default, PartialEq, Debug)]
+        struct Absent {
+            x: u32,
+        }
+        let p = RigProfile::load("sim").unwrap();
+        assert_eq!(p.section::<Absent>("nothing").unwrap(), Absent::default());
+    }
+}

@@ -1,0 +1,171 @@
+//! The runtime's behaviour with real Zenoh sessions in one process: a hub and two nodes.
+
+use std::time::Duration;
+
+use blindswitch_bus::{services, BusOverrides, Hub, Node, RigProfile};
+use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::{encode, zenoh_encoding, CommandMode, HandCommand, HandState};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn profile(rig: &str, port: u16) -> RigProfile {
+    let mut p = RigProfile::load("sim").unwrap();
+    let hub = format!("tcp/127.0.0.1:{port}");
+    p.apply(&BusOverrides {
+        rig_id: Some(rig.into()),
+        connect: vec![hub.clone()],
+        hub_listen: vec![hub],
+        ..Default::default()
+    })
+    .unwrap();
+    p
+}
+
+/// Publishes until the subscriber has one, so the test does not race discovery.
+async fn until_received<T>(mut publish: impl AsyncFnMut(), mut poll: impl FnMut() -> Option<T>) -> T {
+    for _ in 0..200 {
+        publish().await;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+        if let Some(v) = poll() {
+            return v;
+        }
+    }
+    panic!("nothing received in 2 s");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn typed_messages_travel_with_their_header_and_values() {
+    let port = free_port();
+    let p = profile("t-typed", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let b = Node::start(&p, "beta").await.unwrap();
+    let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
+    let mut sub = b.subscribe_queue::<HandState>(Topic::HandState, 64).await.unwrap();
+    let mut state = HandState { position_rad: [0.25; 16], ..Default::default() };
+    let got =
+        until_received(async || publisher.publish(1_000_000, &mut state).await.unwrap(), || sub.try_recv())
+            .await;
+    assert_eq!(got.source, "t-typed/alpha");
+    assert_eq!(got.stamp_ns, 1_000_000);
+    assert_eq!(got.position_rad, [0.25; 16]);
+    // Sim clock: the subscriber's node now reads the newest stamp.
+    assert_eq!(b.clock().now_ns(), 1_000_000);
+    assert!(a.counters().snapshot().published >= 1);
+    assert!(b.counters().snapshot().received >= 1);
+    a.close().await;
+    b.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
+    let port = free_port();
+    let p = profile("t-bad", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let b = Node::start(&p, "beta").await.unwrap();
+    let key = p.rig.topic_key(Topic::HandState);
+    let mut sub = b.subscribe_queue::<HandState>(Topic::HandState, 64).await.unwrap();
+    let raw = a.session().declare_publisher(key.clone()).await.unwrap();
+    let typed = a.publisher::<HandState>(Topic::HandState).await.unwrap();
+    // Wait for discovery with good messages first.
+    let mut good = HandState::default();
+    until_received(async || typed.publish(1, &mut good).await.unwrap(), || sub.try_recv()).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while sub.try_recv().is_some() {}
+    let before = b.counters().snapshot();
+
+    raw.put(vec![0u8, 1, 0, 0, 0xff]).await.unwrap(); // truncated
+    let command = encode(&HandCommand { mode: CommandMode::Hold, ..Default::default() }).unwrap();
+    a.session()
+        .put(key.clone(), command)
+        .encoding(zenoh::bytes::Encoding::from(zenoh_encoding("blindswitch_msgs/msg/HandCommand")))
+        .await
+        .unwrap(); // declared as another type
+    let mut marker = HandState { position_rad: [0.5; 16], ..Default::default() };
+    typed.publish(2, &mut marker).await.unwrap();
+
+    let next = tokio::time::timeout(Duration::from_secs(2), sub.recv()).await.unwrap().unwrap();
+    assert_eq!(next.position_rad, [0.5; 16], "the good message after the bad ones arrives");
+    let after = b.counters().snapshot();
+    assert_eq!(after.malformed - before.malformed, 2);
+    a.close().await;
+    b.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_latest_value_subscriber_skips_stale_messages() {
+    let port = free_port();
+    let p = profile("t-latest", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let b = Node::start(&p, "beta").await.unwrap();
+    let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
+    let mut latest = b.subscribe_latest::<HandState>(Topic::HandState).await.unwrap();
+    let mut state = HandState::default();
+    until_received(async || publisher.publish(0, &mut state).await.unwrap(), || latest.try_recv()).await;
+    for stamp in 1..=100 {
+        publisher.publish(stamp, &mut state).await.unwrap();
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let newest = latest.try_recv().expect("the newest value is kept");
+    assert_eq!(newest.stamp_ns, 100);
+    assert!(latest.try_recv().is_none(), "older values were not queued");
+    a.close().await;
+    b.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_publisher_of_the_wrong_type_for_a_topic_is_refused() {
+    let port = free_port();
+    let p = profile("t-type", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let err = a.publisher::<HandCommand>(Topic::HandState).await.err().unwrap();
+    assert!(err.to_string().contains("hand/state carries blindswitch_msgs/msg/HandState"), "{err}");
+    a.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn services_are_listed_while_alive_with_their_counters() {
+    let port = free_port();
+    let p = profile("t-alive", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let tool = blindswitch_bus::open_session(&p, "test").await.unwrap();
+    let mut names = vec![];
+    for _ in 0..50 {
+        names = services::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap();
+        if !names.is_empty() {
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert_eq!(names.iter().map(|n| n.as_str()).collect::<Vec<_>>(), ["alpha"]);
+    let stats = services::stats(&tool, &p.rig, &names[0], Duration::from_secs(1)).await.unwrap();
+    assert_eq!(stats.unwrap().malformed, 0);
+    a.close().await;
+    let mut gone = false;
+    for _ in 0..100 {
+        if services::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap().is_empty() {
+            gone = true;
+            break;
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(gone, "a closed node's token was withdrawn");
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_tool_with_no_hub_fails_with_a_hint() {
+    let p = profile("t-nohub", free_port());
+    let err = blindswitch_bus::open_session(&p, "test").await.unwrap_err().to_string();
+    assert!(err.contains("no hub answered"), "{err}");
+}

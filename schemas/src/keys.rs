@@ -1,0 +1,259 @@
+//! The one place that builds key expressions: `bs/<rig>/<service>/<topic>`.
+//!
+//! Call sites never spell a key; they name a [`Topic`] and a [`RigId`]. The tests at the end
+//! pin the shapes, because other tools (Foxglove layouts, zenoh-bridge-ros2dds configs, remote
+//! hosts) depend on them.
+
+use std::fmt;
+
+use crate::any::MessageType;
+use crate::messages::*;
+
+/// Root of every key of the project.
+pub const ROOT: &str = "bs";
+
+/// A rig's id, e.g. `sim0`: one chunk of lowercase letters, digits, `_` and `-`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct RigId(String);
+
+/// A name that is not a valid key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what} `{value}` is not valid: use 1-64 characters of a-z, 0-9, `_` and `-`")]
+pub struct NameError {
+    /// What the name is for (`rig id`, `service name`).
+    pub what: &'static str,
+    /// The rejected value.
+    pub value: String,
+}
+
+fn check_chunk(what: &'static str, value: &str) -> Result<(), NameError> {
+    let ok = !value.is_empty()
+        && value.len() <= 64
+        && value.bytes().all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'_' || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(NameError { what, value: value.to_owned() })
+    }
+}
+
+impl RigId {
+    /// Validates a rig id.
+    pub fn new(id: &str) -> Result<Self, NameError> {
+        check_chunk("rig id", id)?;
+        Ok(Self(id.to_owned()))
+    }
+
+    /// The id as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// Key of a data topic on this rig.
+    pub fn topic_key(&self, topic: Topic) -> String {
+        format!("{ROOT}/{}/{}/{}", self.0, topic.service(), topic.name())
+    }
+
+    /// Selector matching every key of this rig: `bs/<rig>/**`.
+    pub fn all(&self) -> String {
+        format!("{ROOT}/{}/**", self.0)
+    }
+
+    /// Liveliness token of a running service: `bs/<rig>/<service>/alive`.
+    pub fn alive_key(&self, service: &ServiceName) -> String {
+        format!("{ROOT}/{}/{}/alive", self.0, service.as_str())
+    }
+
+    /// Selector matching the liveliness tokens of every service of this rig.
+    pub fn alive_selector(&self) -> String {
+        format!("{ROOT}/{}/*/alive", self.0)
+    }
+
+    /// Key of a service's counters query (JSON reply): `bs/<rig>/<service>/stats`.
+    pub fn stats_key(&self, service: &ServiceName) -> String {
+        format!("{ROOT}/{}/{}/stats", self.0, service.as_str())
+    }
+
+    /// The service name in a liveliness key of this rig, if it is one.
+    pub fn service_of_alive_key(&self, key: &str) -> Option<ServiceName> {
+        let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.0.as_str())?;
+        let service = rest.strip_prefix('/')?.strip_suffix("/alive")?;
+        ServiceName::new(service).ok()
+    }
+}
+
+impl fmt::Display for RigId {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// A service's name, e.g. `recorder`: one key chunk.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct ServiceName(String);
+
+impl ServiceName {
+    /// Validates a service name.
+    pub fn new(name: &str) -> Result<Self, NameError> {
+        check_chunk("service name", name)?;
+        Ok(Self(name.to_owned()))
+    }
+
+    /// The name as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl fmt::Display for ServiceName {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Every data topic of a rig, with its key chunks and message type.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// `hand/state`: [`HandState`] at 100 Hz from the hand driver.
+    HandState,
+    /// `hand/command`: [`HandCommand`] at 10 Hz to the hand driver.
+    HandCommand,
+    /// `tactile/raw`: [`TactileFrame`] at 100 Hz from the tactile driver.
+    TactileRaw,
+    /// `tactile/features`: [`TactileFeatures`] from the encoder.
+    TactileFeatures,
+    /// `policy/output`: [`PolicyOutput`] at 10 Hz from the policy.
+    PolicyOutput,
+    /// `world/state`: [`WorldState`] ground truth from world-sim.
+    WorldState,
+    /// `supervisor/events`: [`TrialEvent`]s from the supervisor.
+    TrialEvents,
+    /// `bench/ping`: [`Ping`] probes of `blindswitch bench bus`.
+    BenchPing,
+    /// `bench/pong`: [`Ping`] echoes of `blindswitch bench bus`.
+    BenchPong,
+}
+
+impl Topic {
+    /// Every topic.
+    pub const ALL: [Topic; 9] = [
+        Topic::HandState,
+        Topic::HandCommand,
+        Topic::TactileRaw,
+        Topic::TactileFeatures,
+        Topic::PolicyOutput,
+        Topic::WorldState,
+        Topic::TrialEvents,
+        Topic::BenchPing,
+        Topic::BenchPong,
+    ];
+
+    /// The service chunk of the key (the namespace the topic lives under).
+    pub const fn service(self) -> &'static str {
+        match self {
+            Topic::HandState | Topic::HandCommand => "hand",
+            Topic::TactileRaw | Topic::TactileFeatures => "tactile",
+            Topic::PolicyOutput => "policy",
+            Topic::WorldState => "world",
+            Topic::TrialEvents => "supervisor",
+            Topic::BenchPing | Topic::BenchPong => "bench",
+        }
+    }
+
+    /// The topic chunk of the key.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Topic::HandState | Topic::WorldState => "state",
+            Topic::HandCommand => "command",
+            Topic::TactileRaw => "raw",
+            Topic::TactileFeatures => "features",
+            Topic::PolicyOutput => "output",
+            Topic::TrialEvents => "events",
+            Topic::BenchPing => "ping",
+            Topic::BenchPong => "pong",
+        }
+    }
+
+    /// `<service>/<topic>`, e.g. `hand/state`.
+    pub fn path(self) -> String {
+        format!("{}/{}", self.service(), self.name())
+    }
+
+    /// The message type carried on the topic.
+    pub const fn message_type(self) -> MessageType {
+        match self {
+            Topic::HandState => MessageType::of::<HandState>(),
+            Topic::HandCommand => MessageType::of::<HandCommand>(),
+            Topic::TactileRaw => MessageType::of::<TactileFrame>(),
+            Topic::TactileFeatures => MessageType::of::<TactileFeatures>(),
+            Topic::PolicyOutput => MessageType::of::<PolicyOutput>(),
+            Topic::WorldState => MessageType::of::<WorldState>(),
+            Topic::TrialEvents => MessageType::of::<TrialEvent>(),
+            Topic::BenchPing | Topic::BenchPong => MessageType::of::<Ping>(),
+        }
+    }
+
+    /// Finds a topic by its `<service>/<topic>` path.
+    pub fn from_path(path: &str) -> Option<Topic> {
+        let path = path.trim_matches('/');
+        Topic::ALL.into_iter().find(|t| t.path() == path)
+    }
+
+    /// Splits a full key `bs/<rig>/<service>/<topic>` into rig and topic.
+    pub fn from_key(key: &str) -> Option<(RigId, Topic)> {
+        let mut chunks = key.split('/');
+        if chunks.next()? != ROOT {
+            return None;
+        }
+        let rig = RigId::new(chunks.next()?).ok()?;
+        let service = chunks.next()?;
+        let name = chunks.next()?;
+        if chunks.next().is_some() {
+            return None;
+        }
+        Topic::ALL.into_iter().find(|t| t.service() == service && t.name() == name).map(|t| (rig, t))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn key_shapes_are_pinned() {
+        let rig = RigId::new("sim0").unwrap();
+        assert_eq!(rig.topic_key(Topic::HandState), "bs/sim0/hand/state");
+        assert_eq!(rig.topic_key(Topic::HandCommand), "bs/sim0/hand/command");
+        assert_eq!(rig.topic_key(Topic::TactileRaw), "bs/sim0/tactile/raw");
+        assert_eq!(rig.topic_key(Topic::TactileFeatures), "bs/sim0/tactile/features");
+        assert_eq!(rig.topic_key(Topic::PolicyOutput), "bs/sim0/policy/output");
+        assert_eq!(rig.topic_key(Topic::WorldState), "bs/sim0/world/state");
+        assert_eq!(rig.topic_key(Topic::TrialEvents), "bs/sim0/supervisor/events");
+        assert_eq!(rig.all(), "bs/sim0/**");
+        let recorder = ServiceName::new("recorder").unwrap();
+        assert_eq!(rig.alive_key(&recorder), "bs/sim0/recorder/alive");
+        assert_eq!(rig.stats_key(&recorder), "bs/sim0/recorder/stats");
+        assert_eq!(rig.alive_selector(), "bs/sim0/*/alive");
+    }
+
+    #[test]
+    fn keys_parse_back_to_their_topic() {
+        let rig = RigId::new("lab-2").unwrap();
+        for topic in Topic::ALL {
+            assert_eq!(Topic::from_key(&rig.topic_key(topic)), Some((rig.clone(), topic)));
+            assert_eq!(Topic::from_path(&topic.path()), Some(topic));
+        }
+        assert_eq!(Topic::from_key("bs/sim0/hand/state/extra"), None);
+        assert_eq!(Topic::from_key("ros/sim0/hand/state"), None);
+        let recorder = ServiceName::new("recorder").unwrap();
+        assert_eq!(rig.service_of_alive_key(&rig.alive_key(&recorder)), Some(recorder));
+    }
+
+    #[test]
+    fn names_that_are_not_one_key_chunk_are_refused() {
+        for bad in ["", "Sim0", "a/b", "a*", "x".repeat(65).as_str(), "a b"] {
+            assert!(RigId::new(bad).is_err(), "{bad:?} accepted");
+        }
+        assert!(ServiceName::new("world-sim").is_ok());
+    }
+}

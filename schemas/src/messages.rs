@@ -1,0 +1,259 @@
+//! The typed messages of the data plane. Each mirrors one file under `schemas/msg/`.
+//!
+//! Field order is wire order: CDR has no field names, so reordering a field here or in the
+//! `.msg` file changes the wire format. The contract test (`tests/contract.rs`) keeps the two
+//! in step.
+
+use serde::{Deserialize, Serialize};
+use serde_big_array::BigArray;
+use serde_repr::{Deserialize_repr, Serialize_repr};
+
+use crate::layout::{JOINTS, MODALITIES, PATCHES, TACTILE_FEATURES, TACTILE_VALUES};
+
+/// Behaviour every data-plane message shares: its ROS 2 type name, its `.msg` text and the
+/// common header fields.
+pub trait Message: Serialize + for<'de> Deserialize<'de> + Send + Sync + 'static {
+    /// ROS 2 type name, e.g. `blindswitch_msgs/msg/HandState`. Also the MCAP schema name and the
+    /// schema of the Zenoh encoding `application/cdr;<TYPE_NAME>`.
+    const TYPE_NAME: &'static str;
+    /// The `.msg` definition text, as stored in MCAP files (schema encoding `ros2msg`).
+    const DEFINITION: &'static str;
+    /// Time the message refers to, in nanoseconds.
+    fn stamp_ns(&self) -> u64;
+    /// Per-publisher sequence number.
+    fn seq(&self) -> u32;
+    /// Id of the publishing device or service.
+    fn source(&self) -> &str;
+    /// Sets the header fields; publishers call it so that call sites never forget one.
+    fn set_header(&mut self, stamp_ns: u64, seq: u32, source: &str);
+}
+
+macro_rules! message {
+    ($ty:ident, $file:literal) => {
+        impl Message for $ty {
+            const TYPE_NAME: &'static str = concat!("blindswitch_msgs/msg/", stringify!($ty));
+            const DEFINITION: &'static str = include_str!(concat!("../msg/", $file));
+            fn stamp_ns(&self) -> u64 {
+                self.stamp_ns
+            }
+            fn seq(&self) -> u32 {
+                self.seq
+            }
+            fn source(&self) -> &str {
+                &self.source
+            }
+            fn set_header(&mut self, stamp_ns: u64, seq: u32, source: &str) {
+                self.stamp_ns = stamp_ns;
+                self.seq = seq;
+                if self.source != source {
+                    self.source = source.to_owned();
+                }
+            }
+        }
+    };
+}
+
+/// State of the 16-joint Allegro Hand, published by the hand driver at 100 Hz.
+/// Joint `i` of finger `f` is index `4 * f + i` (see [`crate::layout::joint_index`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct HandState {
+    /// Time the reading refers to, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing device, e.g. `sim0/hand`.
+    pub source: String,
+    /// Joint positions in radians.
+    pub position_rad: [f64; JOINTS],
+    /// Joint velocities in radians per second.
+    pub velocity_rad_s: [f64; JOINTS],
+    /// Applied joint torques in normalised firmware units (PWM = torque * 1200).
+    pub torque: [f64; JOINTS],
+}
+message!(HandState, "HandState.msg");
+
+/// How the hand driver treats a [`HandCommand`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
+#[repr(u8)]
+pub enum CommandMode {
+    /// Follow `target_rad` with interpolation.
+    #[default]
+    Position = 0,
+    /// Hold the current position; `target_rad` is ignored.
+    Hold = 1,
+    /// Remove all torque; `target_rad` is ignored.
+    Relax = 2,
+}
+
+/// Joint targets for the hand, published by the policy or the teacher at 10 Hz.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct HandCommand {
+    /// Time the command refers to (the tick it was computed for), in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/policy`.
+    pub source: String,
+    /// How to treat the targets.
+    pub mode: CommandMode,
+    /// Joint position targets in radians; the driver clamps them to the joint limits.
+    pub target_rad: [f64; JOINTS],
+}
+message!(HandCommand, "HandCommand.msg");
+
+/// One frame of the uSkin skin: 368 taxels x 3 axes of raw 16-bit counts, at 100 Hz.
+/// Values are in the patch order of [`crate::layout::SKIN`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TactileFrame {
+    /// Time the frame refers to, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing device, e.g. `sim0/tactile`.
+    pub source: String,
+    /// True where the patch was refreshed in this frame; false where its values are held over.
+    pub fresh: [bool; PATCHES],
+    /// Raw counts, taxel-major, axes x, y, z.
+    #[serde(with = "BigArray")]
+    pub raw: [u16; TACTILE_VALUES],
+}
+message!(TactileFrame, "TactileFrame.msg");
+
+impl Default for TactileFrame {
+    fn default() -> Self {
+        Self { stamp_ns: 0, seq: 0, source: String::new(), fresh: [false; PATCHES], raw: [0; TACTILE_VALUES] }
+    }
+}
+
+/// Tactile features from the two autoencoders, one per [`TactileFrame`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TactileFeatures {
+    /// Time of the source frame, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/encoder`.
+    pub source: String,
+    /// `seq` of the [`TactileFrame`] the features came from.
+    pub frame_seq: u32,
+    /// Whole-hand features (1104 -> 10).
+    pub whole: [f32; TACTILE_FEATURES],
+    /// Thumb-only features (186 -> 10).
+    pub thumb: [f32; TACTILE_FEATURES],
+    /// Id of the encoder model that produced them.
+    pub encoder_model: String,
+}
+message!(TactileFeatures, "TactileFeatures.msg");
+
+/// What the policy computed at one tick.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct PolicyOutput {
+    /// Time of the tick, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/policy`.
+    pub source: String,
+    /// Id of the running model file.
+    pub model_id: String,
+    /// Predicted normalised model input 0.2 s ahead (52 values with attention, 42 without).
+    pub predicted: Vec<f32>,
+    /// Attention weights: whole tactile, thumb tactile, joints, torques.
+    pub attention: [f32; MODALITIES],
+    /// LSTM hidden state after this tick.
+    pub hidden: Vec<f32>,
+}
+message!(PolicyOutput, "PolicyOutput.msg");
+
+/// Simulation ground truth, for the supervisor and the teacher only.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct WorldState {
+    /// Sim time, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/world`.
+    pub source: String,
+    /// Catalog name of the bottle in the hand.
+    pub object: String,
+    /// Bottle position along its axis relative to the openable window's centre, in metres.
+    pub slide_offset_m: f64,
+    /// Bottle roll about its axis, in radians.
+    pub roll_rad: f64,
+    /// Lid hinge angle, in radians (0 = closed).
+    pub lid_angle_rad: f64,
+    /// True once the lid passed its detent; stays true until the next reset.
+    pub opened: bool,
+}
+message!(WorldState, "WorldState.msg");
+
+/// Kind of a [`TrialEvent`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
+#[repr(u8)]
+pub enum TrialEventKind {
+    /// The world was reset for the trial.
+    #[default]
+    Reset = 0,
+    /// The trial clock started.
+    Started = 1,
+    /// The cap was seen open.
+    Opened = 2,
+    /// The hand came to rest.
+    AtRest = 3,
+    /// The trial ended with an outcome.
+    Finished = 4,
+    /// The trial could not run; `detail` holds the reason.
+    Aborted = 5,
+}
+
+/// Outcome of a trial, as the supervisor classifies it (DESIGN.md section 7).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
+#[repr(u8)]
+pub enum TrialOutcome {
+    /// No outcome yet.
+    #[default]
+    None = 0,
+    /// Cap opened and the hand came to rest.
+    Complete = 1,
+    /// Cap opened but the motion went on.
+    Partial = 2,
+    /// Cap not opened within the trial limit.
+    Failure = 3,
+    /// The trial could not run.
+    Aborted = 4,
+}
+
+/// A step in a trial's life, published by the supervisor.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrialEvent {
+    /// Time of the event, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/supervisor`.
+    pub source: String,
+    /// Id of the trial.
+    pub trial_id: String,
+    /// What happened.
+    pub kind: TrialEventKind,
+    /// Outcome, once known.
+    pub outcome: TrialOutcome,
+    /// Free text: the reason of an abort, or other detail.
+    pub detail: String,
+}
+message!(TrialEvent, "TrialEvent.msg");
+
+/// A round-trip probe for bus diagnostics and benchmarks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Ping {
+    /// Time the probe was sent, in nanoseconds (sender's clock).
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing process.
+    pub source: String,
+    /// Opaque padding that sets the message size.
+    #[serde(with = "serde_bytes")]
+    pub payload: Vec<u8>,
+}
+message!(Ping, "Ping.msg");

@@ -1,0 +1,227 @@
+//! The Rust types and the `.msg` files are two spellings of one contract. These tests fail when
+//! they drift apart, and pin the codec's behaviour on bad input.
+
+use blindswitch_schemas::msgdef::{self, ArrayShape};
+use blindswitch_schemas::*;
+use serde_reflection::{ContainerFormat, Format, Samples, Tracer, TracerConfig};
+
+/// One value of every message type, with non-empty sequences so the tracer sees their items.
+fn samples() -> Vec<(MessageType, Box<dyn Fn(&mut Tracer, &mut Samples) -> Format>)> {
+    fn entry<M: Message + Clone>(
+        value: M,
+    ) -> (MessageType, Box<dyn Fn(&mut Tracer, &mut Samples) -> Format>) {
+        (
+            MessageType::of::<M>(),
+            Box::new(move |tracer, samples| tracer.trace_value(samples, &value).unwrap().0),
+        )
+    }
+    vec![
+        entry(HandState::default()),
+        entry(HandCommand::default()),
+        entry(TactileFrame::default()),
+        entry(TactileFeatures::default()),
+        entry(PolicyOutput { predicted: vec![0.5], hidden: vec![0.1], ..Default::default() }),
+        entry(WorldState::default()),
+        entry(TrialEvent::default()),
+        entry(Ping { payload: vec![1], ..Default::default() }),
+    ]
+}
+
+fn msg_format(primitive: &str) -> Format {
+    match primitive {
+        "bool" => Format::Bool,
+        "uint8" => Format::U8,
+        "int8" => Format::I8,
+        "uint16" => Format::U16,
+        "int16" => Format::I16,
+        "uint32" => Format::U32,
+        "int32" => Format::I32,
+        "uint64" => Format::U64,
+        "int64" => Format::I64,
+        "float32" => Format::F32,
+        "float64" => Format::F64,
+        "string" => Format::Str,
+        other => panic!("unmapped primitive {other}"),
+    }
+}
+
+#[test]
+fn every_rust_type_matches_its_msg_file_field_by_field() {
+    let all = samples();
+    assert_eq!(all.len(), ALL_TYPES.len(), "a message type has no sample here");
+    for (ty, trace) in all {
+        let mut tracer = Tracer::new(TracerConfig::default());
+        let mut samples = Samples::new();
+        trace(&mut tracer, &mut samples);
+        let registry = tracer.registry().unwrap();
+        let Some(ContainerFormat::Struct(fields)) = registry.get(ty.short_name()) else {
+            panic!("{} did not trace as a struct", ty.name);
+        };
+        let def = msgdef::parse(ty.definition).unwrap_or_else(|e| panic!("{}: {e}", ty.name));
+        let rust: Vec<(String, Format)> = fields
+            .iter()
+            .map(|f| {
+                // Enums (serde_repr) travel as their u8 value.
+                let format = match &f.value {
+                    Format::TypeName(name) => match registry.get(name) {
+                        Some(ContainerFormat::Enum(_)) | None => Format::U8,
+                        _ => f.value.clone(),
+                    },
+                    // Byte buffers (serde_bytes) are `uint8[]` on the wire.
+                    Format::Bytes => Format::Seq(Box::new(Format::U8)),
+                    other => other.clone(),
+                };
+                (f.name.clone(), format)
+            })
+            .collect();
+        let msg: Vec<(String, Format)> = def
+            .fields
+            .iter()
+            .map(|f| {
+                let item = msg_format(&f.primitive);
+                let format = match f.array {
+                    ArrayShape::Scalar => item,
+                    ArrayShape::Fixed(size) => Format::TupleArray { content: Box::new(item), size },
+                    ArrayShape::Unbounded => Format::Seq(Box::new(item)),
+                };
+                (f.name.clone(), format)
+            })
+            .collect();
+        assert_eq!(rust, msg, "{} and its .msg file disagree", ty.name);
+    }
+}
+
+#[test]
+fn enum_constants_in_msg_files_match_the_rust_enums() {
+    let def = msgdef::parse(HandCommand::DEFINITION).unwrap();
+    let value = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
+    assert_eq!(value("MODE_POSITION"), (CommandMode::Position as u8).to_string());
+    assert_eq!(value("MODE_HOLD"), (CommandMode::Hold as u8).to_string());
+    assert_eq!(value("MODE_RELAX"), (CommandMode::Relax as u8).to_string());
+    let def = msgdef::parse(TrialEvent::DEFINITION).unwrap();
+    let value = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
+    for (name, kind) in [
+        ("KIND_RESET", TrialEventKind::Reset),
+        ("KIND_STARTED", TrialEventKind::Started),
+        ("KIND_OPENED", TrialEventKind::Opened),
+        ("KIND_AT_REST", TrialEventKind::AtRest),
+        ("KIND_FINISHED", TrialEventKind::Finished),
+        ("KIND_ABORTED", TrialEventKind::Aborted),
+    ] {
+        assert_eq!(value(name), (kind as u8).to_string(), "{name}");
+    }
+    for (name, outcome) in [
+        ("OUTCOME_NONE", TrialOutcome::None),
+        ("OUTCOME_COMPLETE", TrialOutcome::Complete),
+        ("OUTCOME_PARTIAL", TrialOutcome::Partial),
+        ("OUTCOME_FAILURE", TrialOutcome::Failure),
+        ("OUTCOME_ABORTED", TrialOutcome::Aborted),
+    ] {
+        assert_eq!(value(name), (outcome as u8).to_string(), "{name}");
+    }
+}
+
+fn tactile_frame() -> TactileFrame {
+    let mut frame =
+        TactileFrame { stamp_ns: 10_000_000, seq: 3, source: "sim0/tactile".into(), ..Default::default() };
+    for (i, v) in frame.raw.iter_mut().enumerate() {
+        *v = 32_000 + i as u16;
+    }
+    frame.fresh[4] = true;
+    frame
+}
+
+#[test]
+fn a_tactile_frame_round_trips_with_the_ros2_header_and_layout() {
+    let frame = tactile_frame();
+    let bytes = encode(&frame).unwrap();
+    assert_eq!(&bytes[..4], &CDR_LE_HEADER);
+    // header + u64 + u32 + string(4 + 13 incl. NUL) + 18 bools + pad to 2 + 1104 * u16
+    let source_end = 4 + 8 + 4 + 4 + 13;
+    let raw_start = source_end + 18 + (source_end + 18 - 4) % 2;
+    assert_eq!(bytes.len(), raw_start + 2 * 1104);
+    assert_eq!(u16::from_le_bytes([bytes[raw_start], bytes[raw_start + 1]]), 32_000);
+    assert_eq!(decode::<TactileFrame>(&bytes).unwrap(), frame);
+}
+
+#[test]
+fn a_1103_value_tactile_frame_is_a_typed_error_naming_the_field() {
+    let mut bytes = encode(&tactile_frame()).unwrap();
+    bytes.truncate(bytes.len() - 2);
+    let err = decode::<TactileFrame>(&bytes).unwrap_err();
+    match &err {
+        DecodeError::Truncated { type_name, field, .. } => {
+            assert_eq!(*type_name, TactileFrame::TYPE_NAME);
+            assert_eq!(field, "raw[1103]");
+        }
+        other => panic!("expected Truncated, got {other:?}"),
+    }
+    assert!(err.to_string().contains("raw[1103]"));
+}
+
+#[test]
+fn truncated_buffers_are_errors_at_every_length() {
+    let bytes = encode(&HandState { source: "sim0/hand".into(), ..Default::default() }).unwrap();
+    for len in 0..bytes.len() {
+        assert!(decode::<HandState>(&bytes[..len]).is_err(), "accepted {len} of {} bytes", bytes.len());
+    }
+}
+
+#[test]
+fn a_message_of_another_type_is_refused() {
+    let command = encode(&HandCommand { source: "sim0/policy".into(), ..Default::default() }).unwrap();
+    assert!(decode::<HandState>(&command).is_err());
+    let state = encode(&HandState::default()).unwrap();
+    let err = decode::<HandCommand>(&state).unwrap_err();
+    assert!(matches!(err, DecodeError::TrailingBytes { .. }), "{err:?}");
+}
+
+#[test]
+fn trailing_alignment_padding_is_accepted_but_extra_bytes_are_not() {
+    let mut bytes = encode(&WorldState { opened: true, ..Default::default() }).unwrap();
+    bytes.extend_from_slice(&[0, 0, 0]);
+    assert!(decode::<WorldState>(&bytes).unwrap().opened);
+    bytes.push(0);
+    assert!(matches!(decode::<WorldState>(&bytes), Err(DecodeError::TrailingBytes { extra: 4, .. })));
+}
+
+#[test]
+fn bad_header_bad_enum_and_bad_bool_are_invalid() {
+    let mut bytes = encode(&HandCommand::default()).unwrap();
+    bytes[1] = 0x00; // big-endian CDR
+    assert!(matches!(decode::<HandCommand>(&bytes), Err(DecodeError::BadHeader { .. })));
+
+    let mut bytes = encode(&HandCommand::default()).unwrap();
+    let mode_at = 4 + 8 + 4 + 4 + 1; // header, stamp, seq, empty string (len + NUL)
+    bytes[mode_at] = 7;
+    match decode::<HandCommand>(&bytes) {
+        Err(DecodeError::Invalid { field, .. }) => assert_eq!(field, "mode"),
+        other => panic!("expected Invalid mode, got {other:?}"),
+    }
+
+    let mut bytes = encode(&WorldState::default()).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] = 2;
+    match decode::<WorldState>(&bytes) {
+        Err(DecodeError::Invalid { field, .. }) => assert_eq!(field, "opened"),
+        other => panic!("expected Invalid opened, got {other:?}"),
+    }
+}
+
+#[test]
+fn any_message_decodes_by_name_and_builds_from_json() {
+    let bytes = encode(&HandState { seq: 9, ..Default::default() }).unwrap();
+    let any = AnyMessage::decode("HandState", &bytes).unwrap();
+    assert_eq!(any.seq(), 9);
+    assert_eq!(any.message_type().name, HandState::TYPE_NAME);
+    assert!(matches!(AnyMessage::decode("Nope", &bytes), Err(DecodeError::UnknownType(_))));
+
+    let json = serde_json::to_string(&any).unwrap();
+    let back = AnyMessage::from_json("blindswitch_msgs/msg/HandState", &json).unwrap();
+    assert_eq!(back, any);
+    let err = AnyMessage::from_json("HandState", r#"{"stamp_ns": 1}"#).unwrap_err().to_string();
+    assert!(err.contains("HandState"), "{err}");
+    let short = r#"{"stamp_ns":0,"seq":0,"source":"","mode":0,"target_rad":[0.0]}"#;
+    let err = AnyMessage::from_json("HandCommand", short).unwrap_err().to_string();
+    assert!(err.contains("target_rad"), "{err}");
+}

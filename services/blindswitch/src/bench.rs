@@ -1,0 +1,249 @@
+//! `bench bus`: round-trip latency between two processes over TCP loopback, through the
+//! typed runtime and through raw Zenoh, so the runtime's overhead is visible.
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use blindswitch_bus::cli::BusArgs;
+use blindswitch_bus::{shutdown, Node, RigProfile};
+use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::{encode, Ping};
+use tokio::io::{AsyncBufReadExt, BufReader};
+use tokio::process::Command;
+
+/// How long one round trip may take before it counts as lost.
+const LOST_AFTER: Duration = Duration::from_secs(1);
+
+/// Benchmarks.
+///
+/// Examples:
+///   blindswitch bench bus
+///   blindswitch bench bus --count 10000 --sizes 64,4500,65536 --json
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    which: Which,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Which {
+    /// Round-trip latency of typed messages between two processes, next to raw Zenoh.
+    Bus {
+        /// Round trips measured per path and size.
+        #[arg(long, default_value_t = 2000)]
+        count: usize,
+        /// Round trips before measuring.
+        #[arg(long, default_value_t = 200)]
+        warmup: usize,
+        /// Message sizes on the wire, in bytes (4500 is about one tactile frame).
+        #[arg(long, value_delimiter = ',', default_values_t = [64usize, 4500])]
+        sizes: Vec<usize>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// The echo side of `bench bus` (started by it, in another process).
+    #[command(hide = true)]
+    BusEcho,
+}
+
+pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
+    match args.which {
+        Which::Bus { count, warmup, sizes, json } => bus_bench(bus, count, warmup, &sizes, json).await,
+        Which::BusEcho => bus_echo(bus).await,
+    }
+}
+
+fn raw_key(profile: &RigProfile, dir: &str) -> String {
+    format!("{}/raw", profile.rig.topic_key(if dir == "ping" { Topic::BenchPing } else { Topic::BenchPong }))
+}
+
+/// The echo process: returns every typed ping as a typed pong and every raw ping as raw bytes.
+async fn bus_echo(bus: &BusArgs) -> anyhow::Result<()> {
+    let profile = bus.profile()?;
+    let node = Node::start(&profile, "bench-echo").await?;
+    let mut pings = node.subscribe_queue::<Ping>(Topic::BenchPing, 1024).await?;
+    let pongs = node.publisher::<Ping>(Topic::BenchPong).await?;
+
+    let session = node.session().clone();
+    let raw_pong = session
+        .declare_publisher(raw_key(&profile, "pong"))
+        .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (tx, mut rx) = tokio::sync::mpsc::channel::<Vec<u8>>(1024);
+    // Forward through a channel: publishing inside a Zenoh callback can stall its receive path.
+    let _raw_ping = session
+        .declare_subscriber(raw_key(&profile, "ping"))
+        .callback(move |s| {
+            let _ = tx.try_send(s.payload().to_bytes().into_owned());
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    println!("ready");
+    let cancel = shutdown::on_signals();
+    loop {
+        tokio::select! {
+            ping = pings.recv() => pongs.put(&ping?).await?,
+            bytes = rx.recv() => match bytes {
+                Some(b) => raw_pong.put(b).await.map_err(|e| anyhow::anyhow!("{e}"))?,
+                None => break,
+            },
+            _ = cancel.cancelled() => break,
+        }
+    }
+    drop(raw_pong);
+    node.close().await;
+    Ok(())
+}
+
+struct Stats {
+    path: &'static str,
+    size: usize,
+    median_us: f64,
+    p99_us: f64,
+    mean_us: f64,
+    lost: usize,
+}
+
+fn stats(path: &'static str, size: usize, mut samples: Vec<Duration>, lost: usize) -> Stats {
+    samples.sort();
+    let us = |d: Duration| d.as_secs_f64() * 1e6;
+    let at = |q: f64| {
+        samples.get(((samples.len() as f64 - 1.0) * q).round() as usize).copied().unwrap_or_default()
+    };
+    let mean = samples.iter().map(|d| us(*d)).sum::<f64>() / samples.len().max(1) as f64;
+    Stats { path, size, median_us: us(at(0.5)), p99_us: us(at(0.99)), mean_us: mean, lost }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").context("cannot find a free port")?;
+    Ok(listener.local_addr()?.port())
+}
+
+async fn bus_bench(
+    bus: &BusArgs,
+    count: usize,
+    warmup: usize,
+    sizes: &[usize],
+    json: bool,
+) -> anyhow::Result<()> {
+    let mut profile = bus.profile()?;
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    // Two peers talking directly, as services do once the hub has introduced them.
+    profile.zenoh.connect = vec![];
+    profile.zenoh.listen = vec![endpoint.clone()];
+    let node = Node::start(&profile, "bench").await?;
+
+    let exe = std::env::current_exe().context("cannot find this program to start the echo process")?;
+    let mut child = Command::new(exe)
+        .args(["bench", "bus-echo", "--rig", &bus.rig, "--connect", &endpoint, "--listen", "tcp/127.0.0.1:0"])
+        .args(bus.rig_id.as_ref().map(|id| vec!["--rig-id".to_owned(), id.clone()]).unwrap_or_default())
+        .stdout(Stdio::piped())
+        .stdin(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .context("cannot start the echo process")?;
+    let stdout = child.stdout.take().context("echo process has no stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    match tokio::time::timeout(Duration::from_secs(20), lines.next_line()).await {
+        Ok(Ok(Some(line))) if line == "ready" => {}
+        other => bail!("the echo process did not get ready: {other:?}"),
+    }
+
+    let pings = node.publisher::<Ping>(Topic::BenchPing).await?;
+    let mut pongs = node.subscribe_queue::<Ping>(Topic::BenchPong, 1024).await?;
+    let session = node.session().clone();
+    let raw_ping = session
+        .declare_publisher(raw_key(&profile, "ping"))
+        .express(true)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (tx, mut raw_pongs) = tokio::sync::mpsc::channel::<usize>(1024);
+    let _raw_pong = session
+        .declare_subscriber(raw_key(&profile, "pong"))
+        .callback(move |s| {
+            let _ = tx.try_send(s.payload().len());
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+
+    let mut results = Vec::new();
+    for &size in sizes {
+        // Raw Zenoh: the same number of bytes, no encoding or decoding.
+        let bytes = vec![0x5au8; size];
+        let mut samples = Vec::with_capacity(count);
+        let mut lost = 0;
+        for i in 0..warmup + count {
+            let t0 = Instant::now();
+            raw_ping.put(bytes.clone()).await.map_err(|e| anyhow::anyhow!("{e}"))?;
+            match tokio::time::timeout(LOST_AFTER, raw_pongs.recv()).await {
+                Ok(Some(_)) if i >= warmup => samples.push(t0.elapsed()),
+                Ok(Some(_)) => {}
+                Ok(None) => bail!("raw pong subscription ended"),
+                Err(_) if i >= warmup => lost += 1,
+                Err(_) => {}
+            }
+        }
+        results.push(stats("raw zenoh", size, samples, lost));
+
+        // Typed: encode, publish, decode and validate on both sides.
+        // The source is part of the wire size; the publisher writes this same one.
+        let mut ping = Ping { source: node.source().to_owned(), ..Default::default() };
+        let base = encode(&ping)?.len();
+        ping.payload = vec![0x5a; size.saturating_sub(base)];
+        let mut samples = Vec::with_capacity(count);
+        let mut lost = 0;
+        for i in 0..warmup + count {
+            let t0 = Instant::now();
+            pings.publish(0, &mut ping).await?;
+            let want = ping.seq;
+            let got = tokio::time::timeout(LOST_AFTER, async {
+                loop {
+                    let pong = pongs.recv().await?;
+                    if pong.seq == want {
+                        return Ok::<_, blindswitch_bus::BusError>(());
+                    }
+                }
+            })
+            .await;
+            match got {
+                Ok(Ok(())) if i >= warmup => samples.push(t0.elapsed()),
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => return Err(e.into()),
+                Err(_) if i >= warmup => lost += 1,
+                Err(_) => {}
+            }
+        }
+        results.push(stats("typed", size.max(base), samples, lost));
+    }
+    let _ = child.start_kill();
+    node.close().await;
+
+    if json {
+        let rows: Vec<_> = results
+            .iter()
+            .map(|s| {
+                serde_json::json!({"path": s.path, "bytes": s.size, "median_us": s.median_us,
+                    "p99_us": s.p99_us, "mean_us": s.mean_us, "lost": s.lost, "count": count})
+            })
+            .collect();
+        println!("{}", serde_json::Value::Array(rows));
+    } else {
+        println!("bus round trip: 2 processes, TCP loopback, {count} round trips per row");
+        println!(
+            "{:<10} {:>7} {:>10} {:>10} {:>10} {:>6}",
+            "path", "bytes", "median_us", "p99_us", "mean_us", "lost"
+        );
+        for s in &results {
+            println!(
+                "{:<10} {:>7} {:>10.1} {:>10.1} {:>10.1} {:>6}",
+                s.path, s.size, s.median_us, s.p99_us, s.mean_us, s.lost
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,76 @@
+//! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
+
+mod bench;
+mod registry;
+mod tools;
+mod up;
+
+use std::process::ExitCode;
+
+use blindswitch_bus::cli::{init_logging, BusArgs};
+use clap::{Parser, Subcommand};
+
+/// Blind, touch-driven switching manipulation with an Allegro Hand: the blindswitch rig.
+///
+/// Every command works on a rig profile (--rig, default `sim`) and reaches the rig's bus through
+/// its hub, by default on tcp/127.0.0.1:7447.
+///
+/// Examples:
+///   blindswitch up                       # hub + every service of the sim rig, one process
+///   blindswitch services                 # which services are alive, with their counters
+///   blindswitch topic echo hand/state    # print HandState messages as JSON
+///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
+///   blindswitch bench bus                # round-trip latency over the bus
+#[derive(Debug, Parser)]
+#[command(name = "blindswitch", version, verbatim_doc_comment)]
+struct Cli {
+    #[command(flatten)]
+    bus: BusArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    Up(up::UpArgs),
+    Service(up::ServiceArgs),
+    Router(up::RouterArgs),
+    Services(tools::ServicesArgs),
+    Topic(tools::TopicArgs),
+    Record(tools::RecordArgs),
+    Inspect(tools::InspectArgs),
+    Bench(bench::BenchArgs),
+}
+
+fn main() -> ExitCode {
+    init_logging();
+    let cli = Cli::parse();
+    let runtime = match tokio::runtime::Builder::new_multi_thread().enable_all().build() {
+        Ok(runtime) => runtime,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let result = runtime.block_on(async move {
+        match cli.command {
+            Command::Up(args) => up::up(&cli.bus, args).await,
+            Command::Service(args) => up::service(&cli.bus, args).await,
+            Command::Router(args) => up::router(&cli.bus, args).await,
+            Command::Services(args) => tools::services(&cli.bus, args).await,
+            Command::Topic(args) => tools::topic(&cli.bus, args).await,
+            Command::Record(args) => tools::record(&cli.bus, args).await,
+            Command::Inspect(args) => tools::inspect(args),
+            Command::Bench(args) => bench::bench(&cli.bus, args).await,
+        }
+    });
+    // Zenoh's background tasks can outlive main; do not wait for them.
+    runtime.shutdown_timeout(std::time::Duration::from_millis(200));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

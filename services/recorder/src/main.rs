@@ -1,0 +1,33 @@
+//! `bs-recorder`: the recorder service as its own process, for another machine or a compose file.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use blindswitch_bus::cli::{init_logging, BusArgs};
+use blindswitch_bus::{shutdown, Node};
+use clap::Parser;
+
+/// Records every message of a rig to an MCAP file that Foxglove opens.
+///
+/// Example: bs-recorder --rig sim --out run1.mcap
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Args {
+    #[command(flatten)]
+    bus: BusArgs,
+    /// The file to write (default: a new file in the profile's recorder folder).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    init_logging();
+    let args = Args::parse();
+    let profile = args.bus.profile()?;
+    let cancel = shutdown::on_signals();
+    let node = Node::start(&profile, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
+    let report = blindswitch_recorder::run(node, &profile, args.out, cancel).await?;
+    println!("{}", report.path.display());
+    Ok(())
+}

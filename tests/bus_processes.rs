@@ -1,0 +1,195 @@
+//! Services and tools as separate OS processes on one rig, talking over Zenoh TCP loopback.
+
+use std::time::{Duration, Instant};
+
+use blindswitch_integration::{hand_state_json, only_recording, signal, wait_for, TestRig};
+use blindswitch_schemas::{decode, encode, HandCommand, HandState, Message};
+
+const SECOND: Duration = Duration::from_secs(1);
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+#[test]
+fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
+    let rig = TestRig::new("it-xproc", 200);
+    let mut up = rig.spawn(&["up"]);
+    up.line_where(10 * SECOND, |l| l.starts_with("up:")).expect("up did not start");
+    rig.wait_live("recorder");
+
+    let echo = rig.spawn(&["topic", "echo", "hand/state", "--count", "10"]);
+    rig.run(&[
+        "topic",
+        "pub",
+        "hand/state",
+        "--json",
+        &hand_state_json(0.125),
+        "--count",
+        "40",
+        "--rate",
+        "50",
+    ]);
+    let command =
+        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 1, "target_rad": vec![0.5; 16]});
+    rig.run(&[
+        "topic",
+        "pub",
+        "hand/command",
+        "--json",
+        &command.to_string(),
+        "--count",
+        "5",
+        "--rate",
+        "50",
+    ]);
+
+    // Process 1 (pub) -> process 2 (echo): typed values arrive intact.
+    let mut seqs = Vec::new();
+    for _ in 0..10 {
+        let line = echo.line_where(5 * SECOND, |_| true).expect("echo printed too few messages");
+        let msg: serde_json::Value = serde_json::from_str(&line).expect("echo prints JSON");
+        assert_eq!(msg["source"], "it-xproc/cli");
+        assert_eq!(msg["position_rad"].as_array().map(Vec::len), Some(16));
+        assert!(msg["position_rad"].as_array().unwrap().iter().all(|v| v.as_f64() == Some(0.125)));
+        seqs.push(msg["seq"].as_u64().unwrap());
+    }
+    assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "echo skipped or reordered: {seqs:?}");
+
+    // Process 3 (recorder, inside `up`): every message, on the right channel, with its schema.
+    assert!(up.terminate(), "up did not stop cleanly");
+    let path = only_recording(&rig.dir.path().join("recordings"));
+    let recording = blindswitch_recording::read(&path).unwrap();
+    assert!(recording.complete);
+    let state_topic = "bs/it-xproc/hand/state";
+    let command_topic = "bs/it-xproc/hand/command";
+    let topics = recording.topics();
+    assert_eq!(topics.keys().collect::<Vec<_>>(), [command_topic, state_topic]);
+    assert_eq!(topics[state_topic].messages, 40);
+    assert_eq!(topics[command_topic].messages, 5);
+    for m in &recording.messages {
+        assert_eq!(m.schema_encoding, "ros2msg");
+        assert_eq!(m.message_encoding, "cdr");
+        if m.topic == state_topic {
+            assert_eq!(m.schema_name, HandState::TYPE_NAME);
+            assert_eq!(m.schema_data, HandState::DEFINITION.as_bytes());
+            let state = decode::<HandState>(&m.data).unwrap();
+            assert_eq!(state.position_rad, [0.125; 16]);
+            assert_eq!(m.log_time_ns, state.stamp_ns, "log time is the message's own stamp");
+        } else {
+            assert_eq!(m.schema_name, HandCommand::TYPE_NAME);
+            assert_eq!(decode::<HandCommand>(&m.data).unwrap().target_rad, [0.5; 16]);
+        }
+    }
+    let state_seqs: Vec<u32> = recording
+        .messages
+        .iter()
+        .filter(|m| m.topic == state_topic)
+        .map(|m| decode::<HandState>(&m.data).unwrap().seq)
+        .collect();
+    assert_eq!(state_seqs, (0..40).collect::<Vec<_>>());
+}
+
+#[test]
+fn a_malformed_payload_is_dropped_and_counted_and_the_recorder_keeps_running() {
+    let rig = TestRig::new("it-bad", 200);
+    let mut up = rig.spawn(&["up"]);
+    rig.wait_live("recorder");
+
+    rig.run(&["topic", "pub", "hand/state", "--raw-hex", "00010000ff"]);
+    let command = encode(&HandCommand::default()).unwrap();
+    rig.run(&["topic", "pub", "hand/state", "--raw-hex", &hex(&command)]);
+    rig.run(&["topic", "pub", "hand/state", "--json", &hand_state_json(0.75)]);
+
+    let stats = wait_for(5 * SECOND, || {
+        let stats = rig.wait_live("recorder");
+        (stats["malformed"] == 2 && stats["received"] == 1).then_some(stats)
+    })
+    .expect("recorder did not count 2 malformed and 1 good message");
+    assert_eq!(stats["overflow"], 0);
+
+    assert!(up.terminate());
+    let recording = blindswitch_recording::read(&only_recording(&rig.dir.path().join("recordings"))).unwrap();
+    assert_eq!(recording.messages.len(), 1, "only the good message is recorded");
+    assert_eq!(decode::<HandState>(&recording.messages[0].data).unwrap().position_rad, [0.75; 16]);
+}
+
+#[test]
+fn a_killed_service_disappears_from_services_within_2_s() {
+    let rig = TestRig::new("it-kill", 200);
+    let mut up = rig.spawn(&["up", "--process-per-service"]);
+    let line =
+        up.line_where(10 * SECOND, |l| l.starts_with("service recorder pid")).expect("no recorder pid");
+    let pid: u32 = line.rsplit(' ').next().unwrap().parse().unwrap();
+    let watch = rig.spawn(&["services", "--watch", "--json"]);
+    watch
+        .line_where(10 * SECOND, |l| l.contains("\"alive\"") && l.contains("\"recorder\""))
+        .expect("watch never saw the recorder");
+    assert!(rig.live_services().iter().any(|(n, _)| n == "recorder"));
+
+    let killed_at = Instant::now();
+    signal(pid, "KILL");
+    watch
+        .line_where(3 * SECOND, |l| l.contains("\"gone\"") && l.contains("\"recorder\""))
+        .expect("the killed recorder was still listed after 3 s");
+    let after = killed_at.elapsed();
+    eprintln!("killed recorder gone from `services --watch` after {after:?}");
+    assert!(after < 2 * SECOND, "took {after:?}");
+    assert!(!rig.live_services().iter().any(|(n, _)| n == "recorder"));
+    assert!(up.terminate(), "up should outlive a dead service and stop cleanly");
+}
+
+#[test]
+fn a_sigkilled_recorder_leaves_every_flushed_message_readable() {
+    let rig = TestRig::new("it-sigkill", 200);
+    let _router = {
+        let r = rig.spawn(&["router"]);
+        r.line_where(10 * SECOND, |l| l.starts_with("router:")).expect("router did not start");
+        r
+    };
+    let path = rig.dir.path().join("killed.mcap");
+    let recorder = rig.spawn(&["record", "--out", path.to_str().unwrap()]);
+    rig.wait_live("recorder");
+
+    rig.run(&[
+        "topic",
+        "pub",
+        "hand/state",
+        "--json",
+        &hand_state_json(0.125),
+        "--count",
+        "30",
+        "--rate",
+        "100",
+    ]);
+    wait_for(5 * SECOND, || (rig.wait_live("recorder")["received"] == 30).then_some(()))
+        .expect("recorder did not receive the first 30 messages");
+    // Three flush intervals: the chunk holding the 30 messages is closed and on disk.
+    std::thread::sleep(Duration::from_millis(600));
+    rig.run(&[
+        "topic",
+        "pub",
+        "hand/state",
+        "--json",
+        &hand_state_json(0.9),
+        "--count",
+        "10",
+        "--rate",
+        "200",
+        "--settle",
+        "0s",
+    ]);
+    signal(recorder.child.id(), "KILL");
+    drop(recorder);
+
+    let recording = blindswitch_recording::read(&path).unwrap();
+    assert!(!recording.complete, "a killed recorder cannot have written the summary");
+    assert!(recording.messages.len() >= 30, "only {} messages recovered", recording.messages.len());
+    for (i, m) in recording.messages.iter().enumerate() {
+        let state = decode::<HandState>(&m.data).unwrap();
+        if i < 30 {
+            assert_eq!(state.seq, i as u32);
+            assert_eq!(state.position_rad, [0.125; 16]);
+        }
+    }
+}

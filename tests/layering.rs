@@ -1,0 +1,56 @@
+//! The layout shows the architecture, and this test keeps it so: dependencies point down
+//! (schemas <- crates <- services), and only world-sim may link MuJoCo, so a policy host
+//! builds without it.
+
+use std::collections::BTreeMap;
+use std::process::Command;
+
+/// Packages that may link MuJoCo unconditionally. Others may only behind a cargo feature
+/// (an optional dependency), so that a policy host builds without it.
+const MAY_LINK_MUJOCO: &[&str] = &["blindswitch-sim", "blindswitch-world-sim"];
+
+/// Layer of a workspace package, from the folder it lives in.
+fn layer(manifest_path: &str) -> u8 {
+    if manifest_path.contains("/schemas/") {
+        0
+    } else if manifest_path.contains("/crates/") {
+        1
+    } else if manifest_path.contains("/services/") {
+        2
+    } else {
+        3 // tests/
+    }
+}
+
+#[test]
+fn dependencies_point_down_and_only_world_sim_links_mujoco() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let out = Command::new(cargo)
+        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("cargo metadata");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let packages = meta["packages"].as_array().unwrap();
+    let layers: BTreeMap<String, u8> = packages
+        .iter()
+        .map(|p| (p["name"].as_str().unwrap().to_owned(), layer(p["manifest_path"].as_str().unwrap())))
+        .collect();
+    assert!(layers.len() >= 5, "found {layers:?}");
+    for p in packages {
+        let name = p["name"].as_str().unwrap();
+        for dep in p["dependencies"].as_array().unwrap() {
+            let dep_name = dep["name"].as_str().unwrap();
+            if dep_name.starts_with("mujoco") && dep["optional"] != true {
+                assert!(MAY_LINK_MUJOCO.contains(&name), "{name} links {dep_name} unconditionally");
+            }
+            let Some(&dep_layer) = layers.get(dep_name) else { continue };
+            let own = layers[name];
+            assert!(
+                dep_layer < own || (dep_layer == own && own == 2 && name == "blindswitch") || (dep_layer == own && own == 1),
+                "{name} (layer {own}) depends on {dep_name} (layer {dep_layer}): dependencies must point down"
+            );
+        }
+    }
+}

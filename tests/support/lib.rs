@@ -1,0 +1,198 @@
+//! Helpers for the cross-service tests: start `blindswitch` processes on an isolated rig (its
+//! own rig id and hub port), read their output, stop them.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// The `blindswitch` binary of this build (tests live in target/<profile>/deps/).
+pub fn blindswitch_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test binary path");
+    let dir = exe.parent().and_then(Path::parent).expect("target dir");
+    let bin = dir.join("blindswitch");
+    assert!(bin.exists(), "{} is missing: run `cargo build --workspace` before the tests", bin.display());
+    bin
+}
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
+}
+
+/// An isolated rig: unique id, own hub port, own folder and profile file.
+pub struct TestRig {
+    /// The rig id.
+    pub id: String,
+    /// The hub endpoint.
+    pub hub: String,
+    /// A temporary folder the rig's files go to.
+    pub dir: tempfile::TempDir,
+    /// A profile file: the sim profile with the recorder writing into `dir`.
+    pub profile: PathBuf,
+}
+
+impl TestRig {
+    /// A new rig; `flush_interval_ms` is the recorder's.
+    pub fn new(name: &str, flush_interval_ms: u64) -> Self {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let port = free_port();
+        let hub = format!("tcp/127.0.0.1:{port}");
+        let profile = dir.path().join("rig.toml");
+        let text = format!(
+            "rig = \"{name}\"\nclock = \"sim\"\nservices = [\"recorder\"]\n\
+             [zenoh]\nmode = \"peer\"\nconnect = [\"{hub}\"]\nlisten = [\"tcp/127.0.0.1:0\"]\n\
+             [hub]\nlisten = [\"{hub}\"]\n\
+             [recorder]\ndir = \"{}\"\nflush_interval_ms = {flush_interval_ms}\nchunk_bytes = 4194304\ncompression = \"zstd\"\n",
+            dir.path().join("recordings").display()
+        );
+        std::fs::write(&profile, text).expect("write profile");
+        Self { id: name.to_owned(), hub, dir, profile }
+    }
+
+    /// A `blindswitch` command on this rig.
+    pub fn command(&self, args: &[&str]) -> Command {
+        let mut cmd = Command::new(blindswitch_bin());
+        cmd.args(args)
+            .env("BS_RIG", &self.profile)
+            .env_remove("BS_RIG_ID")
+            .env_remove("BS_ZENOH_CONNECT")
+            .env_remove("BS_HUB_LISTEN")
+            .env("BS_LOG", "info,zenoh=error")
+            .stdin(Stdio::null());
+        cmd
+    }
+
+    /// Starts a long-running command with its stdout readable line by line.
+    pub fn spawn(&self, args: &[&str]) -> Proc {
+        let mut child = self
+            .command(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start blindswitch");
+        let stdout = child.stdout.take().expect("stdout");
+        Proc { child, lines: lines_of(stdout) }
+    }
+
+    /// Runs a command to completion and returns its stdout; panics on failure.
+    pub fn run(&self, args: &[&str]) -> String {
+        let out = self.command(args).stderr(Stdio::inherit()).output().expect("run blindswitch");
+        assert!(out.status.success(), "blindswitch {args:?} failed: {}", out.status);
+        String::from_utf8(out.stdout).expect("utf-8 output")
+    }
+
+    /// Live services of the rig, from `blindswitch services --json`.
+    pub fn live_services(&self) -> Vec<(String, serde_json::Value)> {
+        let out = self.run(&["services", "--json"]);
+        let list: Vec<serde_json::Value> = serde_json::from_str(out.trim()).expect("services JSON");
+        list.into_iter()
+            .map(|v| (v["service"].as_str().unwrap_or_default().to_owned(), v["stats"].clone()))
+            .collect()
+    }
+
+    /// Waits until `service` is live, returning its stats.
+    pub fn wait_live(&self, service: &str) -> serde_json::Value {
+        wait_for(Duration::from_secs(10), || {
+            self.live_services().into_iter().find(|(n, _)| n == service).map(|(_, s)| s)
+        })
+        .unwrap_or_else(|| panic!("{service} did not come up"))
+    }
+}
+
+fn lines_of(stdout: ChildStdout) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// A running process; killed when dropped.
+pub struct Proc {
+    /// The process.
+    pub child: Child,
+    /// Its stdout lines.
+    pub lines: mpsc::Receiver<String>,
+}
+
+impl Proc {
+    /// The next stdout line that satisfies `pred`, within `timeout`.
+    pub fn line_where(&self, timeout: Duration, pred: impl Fn(&str) -> bool) -> Option<String> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.checked_duration_since(Instant::now())?;
+            match self.lines.recv_timeout(left) {
+                Ok(line) if pred(&line) => return Some(line),
+                Ok(_) => {}
+                Err(_) => return None,
+            }
+        }
+    }
+
+    /// Sends SIGTERM and waits for the process to exit; true if it exited successfully.
+    pub fn terminate(&mut self) -> bool {
+        signal(self.child.id(), "TERM");
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status.success();
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        panic!("process {} did not stop on SIGTERM", self.child.id());
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// Sends a signal (`TERM`, `KILL`) to a process.
+pub fn signal(pid: u32, name: &str) {
+    let status = Command::new("kill").arg(format!("-{name}")).arg(pid.to_string()).status().expect("kill");
+    assert!(status.success(), "kill -{name} {pid} failed");
+}
+
+/// Polls `f` every 20 ms until it returns `Some`, or `timeout` passes.
+pub fn wait_for<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if Instant::now() >= deadline {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The one `.mcap` file in a folder.
+pub fn only_recording(dir: &Path) -> PathBuf {
+    let files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(files.len(), 1, "expected one recording in {}: {files:?}", dir.display());
+    files[0].clone()
+}
+
+/// A HandState as JSON, with every position set to `position`.
+pub fn hand_state_json(position: f64) -> String {
+    serde_json::json!({
+        "stamp_ns": 0, "seq": 0, "source": "",
+        "position_rad": vec![position; 16], "velocity_rad_s": vec![0.0; 16], "torque": vec![0.0; 16],
+    })
+    .to_string()
+}
