@@ -1,6 +1,7 @@
 //! The layout shows the architecture, and this test keeps it so: dependencies point down
 //! (schemas <- crates <- services), and only world-sim may link MuJoCo, so a policy host
 //! builds without it.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
 use std::collections::BTreeMap;
 use std::process::Command;

@@ -62,7 +62,11 @@ pub const ALL_TYPES: &[MessageType] = &[
 /// Any message of the contract.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
-#[allow(missing_docs)] // one variant per message type, named after it
+#[allow(missing_docs)]
+// one variant per message type, named after it
+// Values are short-lived (decode, inspect, drop); boxing the tactile frame would cost an
+// allocation per recorded frame for no gain.
+#[allow(clippy::large_enum_variant)]
 pub enum AnyMessage {
     HandState(HandState),
     HandCommand(HandCommand),

@@ -1,15 +1,17 @@
 //! The Rust types and the `.msg` files are two spellings of one contract. These tests fail when
 //! they drift apart, and pin the codec's behaviour on bad input.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
 use blindswitch_schemas::msgdef::{self, ArrayShape};
 use blindswitch_schemas::*;
 use serde_reflection::{ContainerFormat, Format, Samples, Tracer, TracerConfig};
 
+/// Traces one sample value of a message type and returns its format.
+type TraceFn = Box<dyn Fn(&mut Tracer, &mut Samples) -> Format>;
+
 /// One value of every message type, with non-empty sequences so the tracer sees their items.
-fn samples() -> Vec<(MessageType, Box<dyn Fn(&mut Tracer, &mut Samples) -> Format>)> {
-    fn entry<M: Message + Clone>(
-        value: M,
-    ) -> (MessageType, Box<dyn Fn(&mut Tracer, &mut Samples) -> Format>) {
+fn samples() -> Vec<(MessageType, TraceFn)> {
+    fn entry<M: Message + Clone>(value: M) -> (MessageType, TraceFn) {
         (
             MessageType::of::<M>(),
             Box::new(move |tracer, samples| tracer.trace_value(samples, &value).unwrap().0),

@@ -1,4 +1,5 @@
 //! The runtime's behaviour with real Zenoh sessions in one process: a hub and two nodes.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
 use std::time::Duration;
 
