@@ -1,27 +1,31 @@
 # The two commands of the README, and the heavier ones that do not belong in CI.
-.PHONY: demo test bench lint fmt
+.PHONY: demo test bench lint fmt mujoco
 
 CARGO ?= cargo
 
 # The main job on the embedded default rig (sim).
-demo:
+demo: mujoco
 	$(CARGO) build --release -p blindswitch
 	scripts/demo.sh target/release/blindswitch
 
 # Every test: unit, contract, and the cross-process integration tests (which need the
 # `blindswitch` binary built first).
-test:
+test: mujoco
 	$(CARGO) build --workspace --locked
 	$(CARGO) test --workspace --locked
 
 # Benchmarks with their reference figures (DESIGN.md section 9). Release build.
-bench:
+bench: mujoco
 	$(CARGO) build --release -p blindswitch
 	target/release/blindswitch bench bus
 
-lint:
+lint: mujoco
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets --locked -- -D warnings
 
 fmt:
 	$(CARGO) fmt --all
+
+# The MuJoCo library the simulator links, from the PyPI wheel (into third_party/, git-ignored).
+mujoco:
+	scripts/install-mujoco.sh

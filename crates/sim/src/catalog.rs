@@ -1,0 +1,117 @@
+//! The object catalog: the bottles the rig can hold (`deploy/objects/catalog.toml`).
+
+use serde::Deserialize;
+
+/// The catalog compiled into the binary.
+pub const EMBEDDED: &str = include_str!("../../../deploy/objects/catalog.toml");
+
+/// One bottle.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Bottle {
+    /// Catalog name.
+    pub name: String,
+    /// True for the bottles the demonstrations use.
+    pub trained: bool,
+    /// Radius of the body and the lid, in metres.
+    pub radius_m: f64,
+    /// Length of the body, in metres.
+    pub length_m: f64,
+    /// How far the lid's lip hangs below the body, in metres.
+    pub lid_tab_m: f64,
+    /// Mass of the body, in kilograms.
+    pub mass_kg: f64,
+    /// Sliding friction coefficient of its surface.
+    pub friction: f64,
+    /// Push on the lid lip, along its opening direction, that breaks the detent, in newtons.
+    pub lid_force_n: f64,
+    /// Force it takes to slide the bottle along its axis, in newtons.
+    pub slide_friction_n: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct CatalogFile {
+    bottle: Vec<Bottle>,
+}
+
+/// The catalog could not be read.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("object catalog {origin}: {reason}")]
+pub struct CatalogError {
+    /// The file, or `embedded`.
+    pub origin: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+/// The bottles of a catalog.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Catalog {
+    /// Every bottle, in file order.
+    pub bottles: Vec<Bottle>,
+}
+
+impl Catalog {
+    /// The catalog compiled into the binary.
+    pub fn embedded() -> Self {
+        // The embedded text is checked by a unit test, so this cannot fail in a release.
+        Self::parse("embedded", EMBEDDED).unwrap_or_else(|e| unreachable!("{e}"))
+    }
+
+    /// Parses catalog text; `origin` names it in errors.
+    pub fn parse(origin: &str, text: &str) -> Result<Self, CatalogError> {
+        let err = |reason: String| CatalogError { origin: origin.to_owned(), reason };
+        let file: CatalogFile = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        for (i, b) in file.bottle.iter().enumerate() {
+            let checks = [
+                ("radius_m", b.radius_m, 0.01, 0.04),
+                ("length_m", b.length_m, 0.08, 0.30),
+                ("lid_tab_m", b.lid_tab_m, 0.004, 0.02),
+                ("mass_kg", b.mass_kg, 0.01, 1.0),
+                ("friction", b.friction, 0.1, 2.0),
+                ("lid_force_n", b.lid_force_n, 0.1, 5.0),
+                ("slide_friction_n", b.slide_friction_n, 0.0, 3.0),
+            ];
+            for (field, value, lo, hi) in checks {
+                if !(lo..=hi).contains(&value) {
+                    return Err(err(format!(
+                        "bottle[{i}] ({}): {field} = {value} is outside {lo}..{hi}",
+                        b.name
+                    )));
+                }
+            }
+        }
+        Ok(Self { bottles: file.bottle })
+    }
+
+    /// A bottle by name.
+    pub fn get(&self, name: &str) -> Option<&Bottle> {
+        self.bottles.iter().find(|b| b.name == name)
+    }
+
+    /// The bottles of one set (trained or untrained).
+    pub fn set(&self, trained: bool) -> impl Iterator<Item = &Bottle> {
+        self.bottles.iter().filter(move |b| b.trained == trained)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_embedded_catalog_has_4_trained_and_6_untrained_bottles() {
+        let c = Catalog::parse("embedded", EMBEDDED).unwrap();
+        assert_eq!(c.set(true).count(), 4);
+        assert_eq!(c.set(false).count(), 6);
+        assert!(c.get("trained-a").is_some());
+    }
+
+    #[test]
+    fn an_out_of_range_value_names_the_bottle_and_field() {
+        let text = EMBEDDED.replacen("radius_m = 0.025", "radius_m = 0.5", 1);
+        let e = Catalog::parse("x.toml", &text).unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("trained-a") && e.contains("radius_m"), "{e}");
+    }
+}

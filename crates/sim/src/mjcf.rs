@@ -1,0 +1,160 @@
+//! Writes the MuJoCo model (MJCF) of the hand from the Allegro facts.
+//!
+//! Simple geoms only: a box palm, capsule links and sphere fingertips. Joints carry the real
+//! axes and limits; each has a motor whose torque the firmware PD law sets (see `World`).
+//! Orientations are URDF-style roll-pitch-yaw about fixed axes (`eulerseq="XYZ"`).
+
+use std::fmt::Write;
+
+use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
+
+use crate::catalog::Bottle;
+use crate::scene::Placement;
+
+/// Physics time step, in seconds. The PD loop runs every third step (333 Hz).
+pub const TIMESTEP_S: f64 = 0.001;
+/// Reflected rotor inertia of each joint, in kg m^2. The Allegro's geared motors make this
+/// dominate the tiny link inertias; it is what keeps the stiff firmware gains stable.
+pub const ARMATURE_KG_M2: f64 = 0.002;
+/// Radius of the link capsules, in metres.
+pub const LINK_RADIUS_M: f64 = 0.0098;
+/// Height of the palm above the world origin, in metres.
+pub const PALM_HEIGHT_M: f64 = 0.3;
+
+const FINGER_NAMES: [&str; 4] = ["index", "middle", "ring", "thumb"];
+
+fn v3(v: [f64; 3]) -> String {
+    format!("{} {} {}", v[0], v[1], v[2])
+}
+
+/// Half thickness of the lid disc, in metres.
+pub const LID_HALF_THICKNESS_M: f64 = 0.003;
+/// Slide range of the bottle along its axis either side of the window centre, in metres.
+pub const SLIDE_RANGE_M: f64 = 0.05;
+
+/// The hand model alone, as MJCF text.
+pub fn hand_model() -> String {
+    model(None)
+}
+
+/// The hand holding a bottle, as MJCF text.
+pub fn scene_model(bottle: &Bottle, placement: &Placement) -> String {
+    model(Some((bottle, placement)))
+}
+
+fn bottle_body(b: &Bottle, p: &Placement) -> String {
+    let r = b.radius_m;
+    let half_len = 0.5 * b.length_m;
+    let t = LID_HALF_THICKNESS_M;
+    let tab = b.lid_tab_m;
+    format!(
+        r#"      <body name="bottle" pos="{x} 0 {z}">
+        <joint name="bottle_slide" type="slide" axis="0 1 0" range="{lo} {hi}" damping="2" frictionloss="{sf}" armature="0.01"/>
+        <joint name="bottle_roll" axis="0 1 0" range="-0.2 0.2" stiffness="0.5" damping="0.05" armature="0.0001"/>
+        <geom name="bottle" class="object" type="cylinder" size="{r} {half_len}" pos="0 {body_y} 0" euler="1.5707963 0 0" mass="{m}" friction="{mu} 0.005 0.0001" rgba="0.35 0.55 0.8 1"/>
+        <body name="lid" pos="0 {cap} {r}">
+          <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001" armature="0.00002"/>
+          <geom name="lid" class="object" type="cylinder" size="{r} {t}" pos="0 {t} {neg_r}" euler="1.5707963 0 0" mass="0.004" rgba="0.9 0.5 0.2 1"/>
+          <geom name="lid_lip" class="object" type="box" size="{tab_hx} {t} {tab_hz}" pos="{tab_x} {t} {tab_z}" mass="0.001" rgba="0.9 0.4 0.1 1"/>
+        </body>
+      </body>
+"#,
+        x = p.axis_xz_m[0],
+        z = p.axis_xz_m[1],
+        lo = -SLIDE_RANGE_M,
+        hi = SLIDE_RANGE_M,
+        sf = b.slide_friction_n,
+        body_y = p.cap_y_m - half_len,
+        m = b.mass_kg,
+        mu = b.friction,
+        cap = p.cap_y_m,
+        neg_r = -r,
+        tab_hx = 0.45 * r,
+        tab_hz = 0.5 * tab,
+        tab_x = 0.3 * r,
+        tab_z = -2.0 * r - 0.5 * tab + 0.002,
+    )
+}
+
+fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
+    let mut bodies = String::new();
+    for (f, geometry) in FINGER_GEOMETRY.iter().enumerate() {
+        let name = FINGER_NAMES[f];
+        let _ = writeln!(
+            bodies,
+            r#"      <body name="{name}_mount" pos="{}" euler="{}">"#,
+            v3(geometry.mount_m),
+            v3(geometry.mount_rpy_deg.map(f64::to_radians))
+        );
+        let mut depth = 0;
+        for (i, link) in geometry.links_m.iter().enumerate().take(4) {
+            let j = 4 * f + i;
+            let spec = &JOINT_SPECS[j];
+            let offset = if i == 0 { [0.0; 3] } else { geometry.links_m[i - 1] };
+            let indent = "  ".repeat(4 + depth);
+            let _ = writeln!(bodies, r#"{indent}<body name="{name}_link{i}" pos="{}">"#, v3(offset));
+            let _ = writeln!(
+                bodies,
+                r#"{indent}  <joint name="{}" axis="{}" range="{} {}"/>"#,
+                spec.name,
+                v3(geometry.axes[i]),
+                spec.lower_rad,
+                spec.upper_rad
+            );
+            if link.iter().any(|c| *c != 0.0) {
+                let _ = writeln!(
+                    bodies,
+                    r#"{indent}  <geom name="{name}_link{i}" type="capsule" fromto="0 0 0 {}" size="{LINK_RADIUS_M}" mass="0.02"/>"#,
+                    v3(*link)
+                );
+            }
+            if i == 3 {
+                let _ = writeln!(
+                    bodies,
+                    r#"{indent}  <geom name="{name}_tip" type="sphere" pos="{}" size="{}" mass="0.01" rgba="0.9 0.9 0.9 1"/>"#,
+                    v3(*link),
+                    geometry.tip_radius_m
+                );
+            }
+            depth += 1;
+        }
+        for d in (0..depth).rev() {
+            let _ = writeln!(bodies, "{}</body>", "  ".repeat(4 + d));
+        }
+        let _ = writeln!(bodies, "      </body>");
+    }
+    let mut actuators = String::new();
+    for spec in &JOINT_SPECS {
+        let limit = spec.torque_limit();
+        let _ = writeln!(
+            actuators,
+            r#"    <motor name="{0}" joint="{0}" gear="1" ctrlrange="{1} {2}"/>"#,
+            spec.name, -limit, limit
+        );
+    }
+    let bottle = bottle.map(|(b, p)| bottle_body(b, p)).unwrap_or_default();
+    format!(
+        r#"<mujoco model="blindswitch-allegro">
+  <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>
+  <option timestep="{TIMESTEP_S}" integrator="implicitfast"/>
+  <default>
+    <joint armature="{ARMATURE_KG_M2}" damping="0.005" limited="true"/>
+    <default class="object">
+      <geom contype="2" conaffinity="1" condim="4"/>
+    </default>
+    <!-- Hand geoms collide with objects (contype 2) but not with each other: the real
+         hand's links cannot reach each other through the ranges that matter here. -->
+    <geom friction="0.8 0.005 0.0001" condim="4" contype="1" conaffinity="2" rgba="0.2 0.2 0.22 1"/>
+  </default>
+  <worldbody>
+    <light pos="0 0 1" dir="0 0 -1"/>
+    <body name="palm" pos="0 0 {PALM_HEIGHT_M}">
+      <geom name="palm" type="box" size="0.0204 0.0565 0.0475" pos="-0.0093 0 -0.0475" mass="0.4"/>
+{bodies}{bottle}    </body>
+  </worldbody>
+  <actuator>
+{actuators}  </actuator>
+</mujoco>
+"#
+    )
+}

@@ -1,0 +1,197 @@
+//! Where the bottle sits in the hand, and the postures that hold, slide and open it.
+//!
+//! Everything is derived from the hand's kinematics (forward kinematics of the hand model), so
+//! a bottle of another radius gets a posture that fits it: the thumb's flick sweeps its tip
+//! along the bottle axis just under the body, and the lid's lip is placed in the middle of
+//! that sweep at slide offset 0. The openable window is therefore where the lip lies inside
+//! the sweep; outside it the thumb passes under the body or beyond the end.
+
+use std::sync::Arc;
+
+use blindswitch_schemas::layout::JOINTS;
+use mujoco_rs::prelude::*;
+
+use crate::catalog::Bottle;
+use crate::mjcf::hand_model;
+use crate::world::SimError;
+
+/// Thumb abduction (joint 12) where the flick starts and ends: decreasing it sweeps the tip
+/// outward along +y, the bottle axis.
+pub const FLICK_FROM_RAD: f64 = 1.0;
+/// See [`FLICK_FROM_RAD`].
+pub const FLICK_TO_RAD: f64 = 0.5;
+/// How much the thumb's distal joints straighten to drop the tip below the lip, in radians.
+pub const THUMB_DROP_RAD: f64 = 0.4;
+/// How far the lip must be pushed past first contact to break the detent (2 r x detent angle
+/// for r = 25 mm), plus the fingertip radius: the margins of the openable window, in metres.
+const PUSH_M: f64 = 0.024;
+/// Thumb abduction while it waits clear of the lid.
+pub const THUMB_PARKED_RAD: f64 = 1.35;
+/// How far the fingertips press into the bottle surface in the grasp posture, in metres.
+pub const GRASP_PRESS_M: f64 = 0.004;
+
+/// Where a bottle sits and how the hand holds it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Placement {
+    /// Bottle axis position (x, z) in the palm frame, in metres.
+    pub axis_xz_m: [f64; 2],
+    /// y of the lid face (the cap end of the body) at slide offset 0, in metres.
+    pub cap_y_m: f64,
+    /// Grasp posture: fingers pressing on the bottle top, thumb parked.
+    pub grasp_rad: [f64; JOINTS],
+    /// Thumb joints 1-3 for the flick (joint 0 runs from FLICK_FROM_RAD to FLICK_TO_RAD).
+    pub thumb_flex_rad: [f64; 3],
+    /// y range of the thumb tip over the flick, in metres.
+    pub sweep_y_m: [f64; 2],
+    /// Nominal slide offsets between which a flick opens the lid, in metres.
+    pub window_m: [f64; 2],
+}
+
+/// Forward kinematics of the hand model.
+pub struct Kinematics {
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    tips: [usize; 4],
+}
+
+impl Kinematics {
+    /// The hand's kinematics.
+    pub fn new() -> Result<Self, SimError> {
+        let model =
+            Arc::new(MjModel::from_xml_string(&hand_model()).map_err(|e| SimError::Model(e.to_string()))?);
+        let mut tips = [0; 4];
+        for (i, name) in ["index_tip", "middle_tip", "ring_tip", "thumb_tip"].into_iter().enumerate() {
+            tips[i] = model.name_to_id(MjtObjBase::mjOBJ_GEOM, name).ok_or(SimError::MissingGeom(name))?;
+        }
+        let data = MjData::new(model.clone());
+        Ok(Self { model, data, tips })
+    }
+
+    /// Fingertip centres (index, middle, ring, thumb) in the palm frame for a posture.
+    pub fn tips(&mut self, posture: &[f64; JOINTS]) -> [[f64; 3]; 4] {
+        self.data.qpos_mut()[..JOINTS].copy_from_slice(posture);
+        self.data.kinematics();
+        let xpos = self.data.geom_xpos();
+        self.tips.map(|g| [xpos[g][0], xpos[g][1], xpos[g][2] - crate::mjcf::PALM_HEIGHT_M])
+    }
+
+    /// The model, for callers that need its sizes.
+    pub fn model(&self) -> &MjModel {
+        &self.model
+    }
+}
+
+fn thumb(posture: &mut [f64; JOINTS], j0: f64, flex: [f64; 3]) {
+    posture[12] = j0;
+    posture[13..16].copy_from_slice(&flex);
+}
+
+/// Finds the placement of a bottle.
+pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
+    let r_tip = blindswitch_allegro::FINGER_GEOMETRY[3].tip_radius_m;
+    let r = bottle.radius_m;
+
+    // 1. The thumb: the highest tip path in front of the palm, at mid-flick.
+    let mid = 0.5 * (FLICK_FROM_RAD + FLICK_TO_RAD);
+    let mut best: Option<(f64, [f64; 3], [f64; 3])> = None;
+    for a in 0..=16 {
+        for b in 0..=16 {
+            let flex = [0.05 * f64::from(a), 0.3 + 0.05 * f64::from(b), 0.3 + 0.05 * f64::from(b)];
+            let mut posture = [0.0; JOINTS];
+            thumb(&mut posture, mid, flex);
+            let tip = kin.tips(&posture)[3];
+            if tip[0] >= 0.085 && best.is_none_or(|(z, _, _)| tip[2] > z) {
+                best = Some((tip[2], flex, tip));
+            }
+        }
+    }
+    let (_, thumb_flex, thumb_tip) = best.unwrap_or((0.0, [0.4, 0.6, 0.6], [0.09, 0.06, -0.01]));
+
+    // 2. The bottle: its bottom just above the thumb path, the path a little in front of the axis.
+    let dx = 0.3 * r;
+    let axis_x = thumb_tip[0] - dx;
+    let axis_z = thumb_tip[2] + r_tip + (r * r - dx * dx).sqrt() + 0.001;
+
+    // 3. The fingers: the posture whose middle tip presses on the bottle top.
+    let want = [axis_x, axis_z + r + r_tip - GRASP_PRESS_M];
+    let mut grasp = [0.0; JOINTS];
+    let mut best_err = f64::INFINITY;
+    for a in 0..=32 {
+        for b in 0..=34 {
+            let (j1, j2) = (0.05 * f64::from(a), 0.05 * f64::from(b));
+            let mut posture = [0.0; JOINTS];
+            for f in 0..3 {
+                posture[4 * f + 1] = j1;
+                posture[4 * f + 2] = j2;
+                posture[4 * f + 3] = 0.6 * j2;
+            }
+            let tip = kin.tips(&posture)[1];
+            let err = (tip[0] - want[0]).hypot(tip[2] - want[1]);
+            if err < best_err {
+                best_err = err;
+                grasp = posture;
+            }
+        }
+    }
+    thumb(&mut grasp, THUMB_PARKED_RAD, thumb_flex);
+
+    // 4. The flick's sweep, and the lip in its middle.
+    let mut posture = grasp;
+    thumb(&mut posture, FLICK_FROM_RAD, thumb_flex);
+    let from_y = kin.tips(&posture)[3][1];
+    thumb(&mut posture, FLICK_TO_RAD, thumb_flex);
+    let to_y = kin.tips(&posture)[3][1];
+    // The lip opens if the tip meets it from the inside (lip beyond from_y + r_tip) and can
+    // still push it PUSH_M further before the sweep ends.
+    let lo = from_y + r_tip;
+    let hi = to_y + r_tip - PUSH_M;
+    let cap_y = 0.5 * (lo + hi);
+    Placement {
+        axis_xz_m: [axis_x, axis_z],
+        cap_y_m: cap_y,
+        grasp_rad: grasp,
+        thumb_flex_rad: thumb_flex,
+        sweep_y_m: [from_y, to_y],
+        window_m: [lo - cap_y, hi - cap_y],
+    }
+}
+
+impl Placement {
+    /// The grasp posture with the thumb at abduction `thumb_j0`, tip at lip height.
+    pub fn with_thumb(&self, thumb_j0: f64) -> [f64; JOINTS] {
+        let mut posture = self.grasp_rad;
+        thumb(&mut posture, thumb_j0, self.thumb_flex_rad);
+        posture
+    }
+
+    /// The grasp posture with the thumb at abduction `thumb_j0`, tip dropped below the lip.
+    pub fn with_thumb_low(&self, thumb_j0: f64) -> [f64; JOINTS] {
+        let f = self.thumb_flex_rad;
+        let mut posture = self.grasp_rad;
+        thumb(&mut posture, thumb_j0, [f[0], f[1] - THUMB_DROP_RAD, f[2] - THUMB_DROP_RAD]);
+        posture
+    }
+
+    /// Key postures of one opening attempt, from the grasp and back to it: drop the thumb, move
+    /// it under the lip, raise it, sweep it outward (the flick), drop it, and bring it back.
+    pub fn flick(&self) -> [[f64; JOINTS]; 7] {
+        [
+            self.with_thumb_low(THUMB_PARKED_RAD),
+            self.with_thumb_low(FLICK_FROM_RAD),
+            self.with_thumb(FLICK_FROM_RAD),
+            self.with_thumb(FLICK_TO_RAD),
+            self.with_thumb_low(FLICK_TO_RAD),
+            self.with_thumb_low(THUMB_PARKED_RAD),
+            self.grasp_rad,
+        ]
+    }
+
+    /// The grasp posture with the finger base joints (index, middle, ring j0) at `j0`.
+    pub fn with_base(&self, j0: f64) -> [f64; JOINTS] {
+        let mut posture = self.grasp_rad;
+        for f in 0..3 {
+            posture[4 * f] = j0;
+        }
+        posture
+    }
+}

@@ -1,0 +1,315 @@
+use std::sync::Arc;
+
+use blindswitch_allegro::{clamp_targets, pd_torque, VelocityFilter, CONTROL_HZ, JOINT_SPECS};
+use blindswitch_schemas::layout::JOINTS;
+use mujoco_rs::prelude::*;
+
+use crate::catalog::Bottle;
+use crate::mjcf::{hand_model, scene_model, TIMESTEP_S};
+use crate::scene::{place, Kinematics, Placement};
+
+/// Lid angle past which the detent has given way, in radians.
+pub const DETENT_RAD: f64 = 0.3;
+/// Torque that swings a released lid fully open and keeps it there, in N m.
+pub const OPEN_SPRING_NM: f64 = 0.01;
+
+/// The world could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SimError {
+    /// MuJoCo refused the generated model.
+    #[error("MuJoCo refused the model: {0}")]
+    Model(String),
+    /// The model lacks a joint the world needs.
+    #[error("the model has no joint `{0}`")]
+    MissingJoint(&'static str),
+    /// The model lacks a geom the world needs.
+    #[error("the model has no geom `{0}`")]
+    MissingGeom(&'static str),
+    /// A reset asked for a slide offset outside the slide's range.
+    #[error("slide offset {0} m is outside the slide range of +-{max} m", max = crate::mjcf::SLIDE_RANGE_M)]
+    SlideOffset(f64),
+}
+
+/// How the world runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WorldConfig {
+    /// Physics steps per run of the PD loop (3 steps of 1 ms = the firmware's 333 Hz).
+    pub steps_per_control: u32,
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        let steps = (1.0 / (CONTROL_HZ * TIMESTEP_S)).round().max(1.0) as u32;
+        Self { steps_per_control: steps }
+    }
+}
+
+/// What the hand's encoders and motors report, as its driver publishes it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HandReading {
+    /// Joint positions, in radians.
+    pub position_rad: [f64; JOINTS],
+    /// Filtered joint velocities, in radians per second (as the firmware estimates them).
+    pub velocity_rad_s: [f64; JOINTS],
+    /// Applied torques, in normalised units.
+    pub torque: [f64; JOINTS],
+}
+
+/// Ground truth about the bottle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BottleState {
+    /// Position along the axis relative to the window centre, in metres.
+    pub slide_offset_m: f64,
+    /// Roll about the axis, in radians.
+    pub roll_rad: f64,
+    /// Lid hinge angle, in radians (0 closed).
+    pub lid_angle_rad: f64,
+    /// True once the detent gave way; stays true until the next reset.
+    pub opened: bool,
+}
+
+struct BottleJoints {
+    slide_qpos: usize,
+    roll_qpos: usize,
+    lid_qpos: usize,
+    lid_dof: usize,
+    /// Detent stiffness: the lip push `lid_force_n` at lever 2r reaches DETENT_RAD.
+    detent_nm_per_rad: f64,
+}
+
+/// The held bottle of a world.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scene {
+    /// The bottle.
+    pub bottle: Bottle,
+    /// Where it sits and how the hand holds it.
+    pub placement: Placement,
+}
+
+impl Scene {
+    /// Places a bottle in the hand.
+    pub fn new(bottle: &Bottle) -> Result<Self, SimError> {
+        let mut kin = Kinematics::new()?;
+        Ok(Self { bottle: bottle.clone(), placement: place(bottle, &mut kin) })
+    }
+}
+
+/// The simulated hand (and its bottle), stepped in sim time.
+pub struct World {
+    model: Arc<MjModel>,
+    data: MjData<Arc<MjModel>>,
+    qpos_of: [usize; JOINTS],
+    bottle: Option<BottleJoints>,
+    scene: Option<Scene>,
+    config: WorldConfig,
+    targets_rad: [f64; JOINTS],
+    filters: [VelocityFilter; JOINTS],
+    torque: [f64; JOINTS],
+    opened: bool,
+    steps: u64,
+}
+
+impl std::fmt::Debug for World {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("World").field("time_ns", &self.time_ns()).finish_non_exhaustive()
+    }
+}
+
+fn joint_qpos(model: &MjModel, name: &'static str) -> Result<(usize, usize), SimError> {
+    let id = model.name_to_id(MjtObjBase::mjOBJ_JOINT, name).ok_or(SimError::MissingJoint(name))?;
+    Ok((model.jnt_qposadr()[id] as usize, model.jnt_dofadr()[id] as usize))
+}
+
+impl World {
+    /// The hand alone, every joint at the in-range angle nearest zero.
+    pub fn new(config: WorldConfig) -> Result<Self, SimError> {
+        Self::build(config, None, &hand_model())
+    }
+
+    /// The hand holding a bottle at `slide_offset_m` from the window centre, fingers just
+    /// off it (the pre-grasp posture).
+    pub fn with_scene(config: WorldConfig, scene: Scene, slide_offset_m: f64) -> Result<Self, SimError> {
+        let xml = scene_model(&scene.bottle, &scene.placement);
+        let mut world = Self::build(config, Some(scene), &xml)?;
+        world.reset(slide_offset_m)?;
+        Ok(world)
+    }
+
+    fn build(config: WorldConfig, scene: Option<Scene>, xml: &str) -> Result<Self, SimError> {
+        let model = Arc::new(MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?);
+        let mut qpos_of = [0; JOINTS];
+        for (j, spec) in JOINT_SPECS.iter().enumerate() {
+            qpos_of[j] = joint_qpos(&model, spec.name)?.0;
+        }
+        let bottle = match &scene {
+            None => None,
+            Some(scene) => Some(BottleJoints {
+                slide_qpos: joint_qpos(&model, "bottle_slide")?.0,
+                roll_qpos: joint_qpos(&model, "bottle_roll")?.0,
+                lid_qpos: joint_qpos(&model, "lid_hinge")?.0,
+                lid_dof: joint_qpos(&model, "lid_hinge")?.1,
+                detent_nm_per_rad: scene.bottle.lid_force_n * 2.0 * scene.bottle.radius_m / DETENT_RAD,
+            }),
+        };
+        let data = MjData::new(model.clone());
+        let mut world = World {
+            model,
+            data,
+            qpos_of,
+            bottle,
+            scene,
+            config,
+            targets_rad: [0.0; JOINTS],
+            filters: [VelocityFilter::default(); JOINTS],
+            torque: [0.0; JOINTS],
+            opened: false,
+            steps: 0,
+        };
+        world.set_posture(&clamp_targets(&[0.0; JOINTS]));
+        Ok(world)
+    }
+
+    /// Puts the world back to its start, the bottle at `slide_offset_m`, lid closed, hand in
+    /// the pre-grasp posture. Sim time restarts at 0.
+    pub fn reset(&mut self, slide_offset_m: f64) -> Result<(), SimError> {
+        if !(-crate::mjcf::SLIDE_RANGE_M..=crate::mjcf::SLIDE_RANGE_M).contains(&slide_offset_m) {
+            return Err(SimError::SlideOffset(slide_offset_m));
+        }
+        self.data.reset();
+        self.steps = 0;
+        self.opened = false;
+        self.filters = [VelocityFilter::default(); JOINTS];
+        self.torque = [0.0; JOINTS];
+        let posture = match &self.scene {
+            Some(scene) => pre_grasp(&scene.placement),
+            None => clamp_targets(&[0.0; JOINTS]),
+        };
+        if let Some(b) = &self.bottle {
+            self.data.qpos_mut()[b.slide_qpos] = slide_offset_m;
+        }
+        self.set_posture(&posture);
+        Ok(())
+    }
+
+    fn set_posture(&mut self, posture: &[f64; JOINTS]) {
+        let posture = clamp_targets(posture);
+        for (j, &q) in posture.iter().enumerate() {
+            self.data.qpos_mut()[self.qpos_of[j]] = q;
+        }
+        self.data.forward();
+        self.targets_rad = posture;
+    }
+
+    /// The held bottle and its placement, if any.
+    pub fn scene(&self) -> Option<&Scene> {
+        self.scene.as_ref()
+    }
+
+    /// The MuJoCo model (for rendering and the skin).
+    pub fn model(&self) -> &MjModel {
+        &self.model
+    }
+
+    /// The MuJoCo data (for rendering and the skin).
+    pub fn data(&self) -> &MjData<Arc<MjModel>> {
+        &self.data
+    }
+
+    /// Sim time since the last reset, in nanoseconds.
+    pub fn time_ns(&self) -> u64 {
+        (self.steps as f64 * TIMESTEP_S * 1e9).round() as u64
+    }
+
+    /// Sets joint targets; each is clamped to its joint's range. Returns the clamped targets.
+    pub fn set_targets(&mut self, targets_rad: &[f64; JOINTS]) -> [f64; JOINTS] {
+        self.targets_rad = clamp_targets(targets_rad);
+        self.targets_rad
+    }
+
+    /// Holds every joint where it is now.
+    pub fn hold(&mut self) {
+        self.targets_rad = clamp_targets(&self.positions());
+    }
+
+    /// The current targets.
+    pub fn targets(&self) -> [f64; JOINTS] {
+        self.targets_rad
+    }
+
+    fn positions(&self) -> [f64; JOINTS] {
+        let qpos = self.data.qpos();
+        std::array::from_fn(|j| qpos[self.qpos_of[j]])
+    }
+
+    /// One physics step; the PD loop runs on every `steps_per_control`-th.
+    pub fn step(&mut self) {
+        if self.steps % u64::from(self.config.steps_per_control) == 0 {
+            self.run_pd();
+        }
+        self.apply_detent();
+        self.data.step();
+        self.steps += 1;
+    }
+
+    /// Steps for `duration_ns` of sim time.
+    pub fn advance(&mut self, duration_ns: u64) {
+        let end = self.time_ns() + duration_ns;
+        while self.time_ns() < end {
+            self.step();
+        }
+    }
+
+    fn run_pd(&mut self) {
+        let dt = f64::from(self.config.steps_per_control) * TIMESTEP_S;
+        let positions = self.positions();
+        for j in 0..JOINTS {
+            let velocity = self.filters[j].update(positions[j], dt);
+            self.torque[j] = pd_torque(j, self.targets_rad[j], positions[j], velocity);
+        }
+        // Actuators are declared in joint order, one motor per joint with gear 1.
+        self.data.ctrl_mut()[..JOINTS].copy_from_slice(&self.torque);
+    }
+
+    /// The lid's detent: a stiff spring holds it shut until a push on the lip bends it past
+    /// DETENT_RAD; then it gives way and a light spring swings the lid open and keeps it open.
+    fn apply_detent(&mut self) {
+        let Some(b) = &self.bottle else { return };
+        let angle = self.data.qpos()[b.lid_qpos];
+        if angle >= DETENT_RAD {
+            self.opened = true;
+        }
+        let torque = if self.opened { OPEN_SPRING_NM } else { -b.detent_nm_per_rad * angle };
+        self.data.qfrc_applied_mut()[b.lid_dof] = torque;
+    }
+
+    /// What the hand reports now.
+    pub fn hand(&self) -> HandReading {
+        HandReading {
+            position_rad: self.positions(),
+            velocity_rad_s: std::array::from_fn(|j| self.filters[j].velocity_rad_s()),
+            torque: self.torque,
+        }
+    }
+
+    /// Ground truth about the bottle, if the world holds one.
+    pub fn bottle(&self) -> Option<BottleState> {
+        let b = self.bottle.as_ref()?;
+        let qpos = self.data.qpos();
+        Some(BottleState {
+            slide_offset_m: qpos[b.slide_qpos],
+            roll_rad: qpos[b.roll_qpos],
+            lid_angle_rad: qpos[b.lid_qpos],
+            opened: self.opened,
+        })
+    }
+}
+
+/// The grasp posture with the fingers lifted off the bottle.
+pub fn pre_grasp(placement: &Placement) -> [f64; JOINTS] {
+    let mut posture = placement.grasp_rad;
+    for f in 0..3 {
+        posture[4 * f + 1] -= 0.35;
+    }
+    clamp_targets(&posture)
+}
