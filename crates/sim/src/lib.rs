@@ -12,8 +12,10 @@
 pub mod catalog;
 pub mod mjcf;
 pub mod scene;
+pub mod skin;
 mod world;
 
 pub use catalog::{Bottle, Catalog};
 pub use scene::Placement;
+pub use skin::Skin;
 pub use world::{pre_grasp, BottleState, HandReading, Scene, SimError, World, WorldConfig, DETENT_RAD};

@@ -7,6 +7,7 @@ use mujoco_rs::prelude::*;
 use crate::catalog::Bottle;
 use crate::mjcf::{hand_model, scene_model, TIMESTEP_S};
 use crate::scene::{place, Kinematics, Placement};
+use crate::skin::Skin;
 
 /// Lid angle past which the detent has given way, in radians.
 pub const DETENT_RAD: f64 = 0.3;
@@ -26,6 +27,9 @@ pub enum SimError {
     /// The model lacks a geom the world needs.
     #[error("the model has no geom `{0}`")]
     MissingGeom(&'static str),
+    /// The model lacks a body the skin needs.
+    #[error("the model has no body for skin patch `{0}`")]
+    MissingBody(&'static str),
     /// A reset asked for a slide offset outside the slide's range.
     #[error("slide offset {0} m is outside the slide range of +-{max} m", max = crate::mjcf::SLIDE_RANGE_M)]
     SlideOffset(f64),
@@ -108,6 +112,7 @@ pub struct World {
     torque: [f64; JOINTS],
     opened: bool,
     steps: u64,
+    skin: Skin,
 }
 
 impl std::fmt::Debug for World {
@@ -122,21 +127,27 @@ fn joint_qpos(model: &MjModel, name: &'static str) -> Result<(usize, usize), Sim
 }
 
 impl World {
-    /// The hand alone, every joint at the in-range angle nearest zero.
-    pub fn new(config: WorldConfig) -> Result<Self, SimError> {
-        Self::build(config, None, &hand_model())
+    /// The hand alone, every joint at the in-range angle nearest zero; `seed` fixes the
+    /// skin's baselines and noise.
+    pub fn new(config: WorldConfig, seed: u64) -> Result<Self, SimError> {
+        Self::build(config, None, &hand_model(), seed)
     }
 
     /// The hand holding a bottle at `slide_offset_m` from the window centre, fingers just
     /// off it (the pre-grasp posture).
-    pub fn with_scene(config: WorldConfig, scene: Scene, slide_offset_m: f64) -> Result<Self, SimError> {
+    pub fn with_scene(
+        config: WorldConfig,
+        scene: Scene,
+        slide_offset_m: f64,
+        seed: u64,
+    ) -> Result<Self, SimError> {
         let xml = scene_model(&scene.bottle, &scene.placement);
-        let mut world = Self::build(config, Some(scene), &xml)?;
-        world.reset(slide_offset_m)?;
+        let mut world = Self::build(config, Some(scene), &xml, seed)?;
+        world.reset(slide_offset_m, seed)?;
         Ok(world)
     }
 
-    fn build(config: WorldConfig, scene: Option<Scene>, xml: &str) -> Result<Self, SimError> {
+    fn build(config: WorldConfig, scene: Option<Scene>, xml: &str, seed: u64) -> Result<Self, SimError> {
         let model = Arc::new(MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?);
         let mut qpos_of = [0; JOINTS];
         for (j, spec) in JOINT_SPECS.iter().enumerate() {
@@ -153,6 +164,7 @@ impl World {
             }),
         };
         let data = MjData::new(model.clone());
+        let skin = Skin::new(&model, seed)?;
         let mut world = World {
             model,
             data,
@@ -165,17 +177,19 @@ impl World {
             torque: [0.0; JOINTS],
             opened: false,
             steps: 0,
+            skin,
         };
         world.set_posture(&clamp_targets(&[0.0; JOINTS]));
         Ok(world)
     }
 
     /// Puts the world back to its start, the bottle at `slide_offset_m`, lid closed, hand in
-    /// the pre-grasp posture. Sim time restarts at 0.
-    pub fn reset(&mut self, slide_offset_m: f64) -> Result<(), SimError> {
+    /// the pre-grasp posture, the skin seeded with `seed`. Sim time restarts at 0.
+    pub fn reset(&mut self, slide_offset_m: f64, seed: u64) -> Result<(), SimError> {
         if !(-crate::mjcf::SLIDE_RANGE_M..=crate::mjcf::SLIDE_RANGE_M).contains(&slide_offset_m) {
             return Err(SimError::SlideOffset(slide_offset_m));
         }
+        self.skin = Skin::new(&self.model, seed)?;
         self.data.reset();
         self.steps = 0;
         self.opened = false;
@@ -281,6 +295,19 @@ impl World {
         }
         let torque = if self.opened { OPEN_SPRING_NM } else { -b.detent_nm_per_rad * angle };
         self.data.qfrc_applied_mut()[b.lid_dof] = torque;
+    }
+
+    /// The next tactile frame (call at 100 Hz): raw counts and which patches are fresh.
+    pub fn tactile(
+        &mut self,
+    ) -> ([u16; blindswitch_schemas::layout::TACTILE_VALUES], [bool; blindswitch_schemas::layout::PATCHES])
+    {
+        self.skin.read(&self.model, &self.data)
+    }
+
+    /// The skin (its layout and baselines).
+    pub fn skin(&self) -> &Skin {
+        &self.skin
     }
 
     /// What the hand reports now.

@@ -10,7 +10,7 @@ const MS: u64 = 1_000_000;
 fn world(bottle: &str, offset_m: f64) -> World {
     let catalog = Catalog::embedded();
     let scene = Scene::new(catalog.get(bottle).unwrap()).unwrap();
-    World::with_scene(WorldConfig::default(), scene, offset_m).unwrap()
+    World::with_scene(WorldConfig::default(), scene, offset_m, 7).unwrap()
 }
 
 /// Moves the targets linearly to `to` over `ms` milliseconds of sim time.
@@ -91,13 +91,13 @@ fn reset_puts_the_bottle_where_asked_with_the_lid_closed() {
     flick(&mut w);
     w.advance(500 * MS);
     assert!(w.bottle().unwrap().opened);
-    w.reset(-0.02).unwrap();
+    w.reset(-0.02, 7).unwrap();
     let state = w.bottle().unwrap();
     assert_eq!(w.time_ns(), 0);
     assert_eq!(state.slide_offset_m, -0.02);
     assert_eq!(state.lid_angle_rad, 0.0);
     assert!(!state.opened);
-    assert!(w.reset(0.2).is_err(), "an offset beyond the slide is refused");
+    assert!(w.reset(0.2, 7).is_err(), "an offset beyond the slide is refused");
 }
 
 #[test]

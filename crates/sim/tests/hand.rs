@@ -25,7 +25,7 @@ fn scripted_target(t_ns: u64) -> [f64; JOINTS] {
 #[test]
 fn same_commands_give_bit_identical_runs() {
     let run = || {
-        let mut world = World::new(WorldConfig::default()).unwrap();
+        let mut world = World::new(WorldConfig::default(), 7).unwrap();
         let mut trace = Vec::new();
         while world.time_ns() < 10_000 * MS {
             world.set_targets(&scripted_target(world.time_ns()));
@@ -48,7 +48,7 @@ fn same_commands_give_bit_identical_runs() {
 
 #[test]
 fn the_pd_loop_brings_every_joint_to_its_target() {
-    let mut world = World::new(WorldConfig::default()).unwrap();
+    let mut world = World::new(WorldConfig::default(), 7).unwrap();
     let target = mid_range();
     world.set_targets(&target);
     world.advance(2_000 * MS);
@@ -63,7 +63,7 @@ fn the_pd_loop_brings_every_joint_to_its_target() {
 
 #[test]
 fn targets_beyond_the_limits_are_clamped() {
-    let mut world = World::new(WorldConfig::default()).unwrap();
+    let mut world = World::new(WorldConfig::default(), 7).unwrap();
     let clamped = world.set_targets(&[5.0; JOINTS]);
     assert!(clamped.iter().zip(&JOINT_SPECS).all(|(t, s)| *t == s.upper_rad));
     world.advance(2_000 * MS);
@@ -81,7 +81,7 @@ fn targets_beyond_the_limits_are_clamped() {
 
 #[test]
 fn a_held_hand_stays_where_it_is() {
-    let mut world = World::new(WorldConfig::default()).unwrap();
+    let mut world = World::new(WorldConfig::default(), 7).unwrap();
     world.set_targets(&scripted_target(0));
     world.advance(300 * MS); // mid-motion
     world.hold();

@@ -1,0 +1,269 @@
+//! The simulated uSkin: 368 taxels on the hand's links, each reading the 3-axis force of the
+//! contacts near it, as raw 16-bit counts with baseline, noise and per-patch refresh.
+//!
+//! A contact's force (normal and friction, from MuJoCo) is shared among the taxels of the
+//! touching link by a Gaussian kernel of their distance to the contact point. Each taxel
+//! reports it in its own frame: z along the outward normal (pressing in is positive), x and y
+//! tangential. Patches refresh in turn, two or so per 100 Hz frame, so the whole skin is new
+//! every 10 frames, as the real skin over the XELA server is.
+
+use blindswitch_allegro::FINGER_GEOMETRY;
+use blindswitch_schemas::layout::{PatchSite, AXES, PATCHES, SKIN, TACTILE_VALUES, TAXELS};
+use mujoco_rs::prelude::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::mjcf::LINK_RADIUS_M;
+use crate::world::SimError;
+
+/// Taxel pitch on the flat patches, in metres.
+pub const PITCH_M: f64 = 0.004667;
+/// Width of the kernel that shares a contact's force among nearby taxels, in metres.
+pub const KERNEL_SIGMA_M: f64 = 0.004;
+/// Counts per newton along the normal (z).
+pub const COUNTS_PER_N_NORMAL: f64 = 1200.0;
+/// Counts per newton along the tangential axes (x, y).
+pub const COUNTS_PER_N_SHEAR: f64 = 600.0;
+/// Standard deviation of the sensor noise, in counts.
+pub const NOISE_COUNTS: f64 = 10.0;
+/// Frames it takes to refresh every patch once (100 Hz frames, a 10 Hz whole-skin refresh).
+pub const REFRESH_FRAMES: usize = 10;
+/// Nominal no-contact baselines (x, y, z), in counts; each taxel deviates from them a little.
+pub const BASELINE_COUNTS: [f64; 3] = [32_500.0, 32_500.0, 37_000.0];
+
+/// One taxel: where it sits on its link, and its frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Taxel {
+    /// Body (link) id it sits on.
+    pub body: usize,
+    /// Position in the body frame.
+    pub pos_m: [f64; 3],
+    /// Outward normal (the taxel's z axis) in the body frame.
+    pub normal: [f64; 3],
+    /// First tangent (the taxel's x axis) in the body frame.
+    pub tangent: [f64; 3],
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+
+fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// `mat` (row-major 3x3) times `v`.
+fn rotate(mat: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [
+        mat[0] * v[0] + mat[1] * v[1] + mat[2] * v[2],
+        mat[3] * v[0] + mat[4] * v[1] + mat[5] * v[2],
+        mat[6] * v[0] + mat[7] * v[1] + mat[8] * v[2],
+    ]
+}
+
+const FINGER_NAMES: [&str; 4] = ["index", "middle", "ring", "thumb"];
+
+/// Taxel positions of a patch in its link's frame (before the body id is known).
+fn patch_taxels(site: PatchSite) -> (String, Vec<([f64; 3], [f64; 3], [f64; 3])>) {
+    match site {
+        PatchSite::Fingertip { finger } => {
+            let g = &FINGER_GEOMETRY[finger];
+            let centre = g.links_m[3];
+            let r = g.tip_radius_m;
+            let mut taxels = Vec::new();
+            // 5 rows of elevation x 6 columns of azimuth on the pad (+x) side of the sphere.
+            for row in 0..5 {
+                let el = (-30.0 + 20.0 * f64::from(row)).to_radians();
+                for col in 0..6 {
+                    let az = (-62.5 + 25.0 * f64::from(col)).to_radians();
+                    let n = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
+                    let pos = [centre[0] + r * n[0], centre[1] + r * n[1], centre[2] + r * n[2]];
+                    let t = cross([0.0, 0.0, 1.0], n);
+                    taxels.push((pos, n, t));
+                }
+            }
+            (format!("{}_link3", FINGER_NAMES[finger]), taxels)
+        }
+        PatchSite::Phalanx { finger, segment } => {
+            // Fingers carry patches on links 1-3, the thumb on links 2-3; all on the pad side.
+            let link = if finger == 3 { segment + 2 } else { segment + 1 };
+            let length = FINGER_GEOMETRY[finger].links_m[link][2];
+            let mid = if link == 3 { 0.5 * length.min(0.02) } else { 0.5 * length };
+            let mut taxels = Vec::new();
+            for row in 0..4 {
+                for col in 0..4 {
+                    let z = mid + (f64::from(row) - 1.5) * PITCH_M;
+                    let y = (f64::from(col) - 1.5) * PITCH_M;
+                    taxels.push(([LINK_RADIUS_M, y, z], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+                }
+            }
+            (format!("{}_link{link}", FINGER_NAMES[finger]), taxels)
+        }
+        PatchSite::Palm { patch } => {
+            let y0 = (f64::from(patch as u8) - 1.0) * 0.035;
+            let mut taxels = Vec::new();
+            for row in 0..6 {
+                for col in 0..4 {
+                    let z = -0.04 + (f64::from(row) - 2.5) * PITCH_M;
+                    let y = y0 + (f64::from(col) - 1.5) * PITCH_M;
+                    taxels.push(([0.0111, y, z], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+                }
+            }
+            ("palm".to_owned(), taxels)
+        }
+    }
+}
+
+/// The simulated skin of one world.
+#[derive(Debug, Clone)]
+pub struct Skin {
+    taxels: Vec<Taxel>,
+    baseline: Vec<[f64; 3]>,
+    values: [u16; TACTILE_VALUES],
+    rng: ChaCha8Rng,
+    frame: usize,
+}
+
+impl Skin {
+    /// Lays the taxels on the model's links; `seed` fixes baselines and noise.
+    pub fn new(model: &MjModel, seed: u64) -> Result<Self, SimError> {
+        let mut taxels = Vec::with_capacity(TAXELS);
+        for patch in SKIN {
+            let (body_name, list) = patch_taxels(patch.site);
+            let body = model
+                .name_to_id(MjtObjBase::mjOBJ_BODY, &body_name)
+                .ok_or(SimError::MissingBody(patch.name))?;
+            debug_assert_eq!(list.len(), patch.taxels, "{}", patch.name);
+            taxels.extend(list.into_iter().map(|(pos_m, normal, tangent)| Taxel {
+                body,
+                pos_m,
+                normal,
+                tangent,
+            }));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let baseline = (0..TAXELS)
+            .map(|_| {
+                let mut b = BASELINE_COUNTS;
+                b[0] += rng.random_range(-500.0..500.0);
+                b[1] += rng.random_range(-500.0..500.0);
+                b[2] += rng.random_range(-300.0..300.0);
+                b
+            })
+            .collect::<Vec<_>>();
+        let mut skin = Self { taxels, baseline, values: [0; TACTILE_VALUES], rng, frame: 0 };
+        let forces = vec![[0.0; 3]; TAXELS];
+        for p in 0..PATCHES {
+            skin.write_patch(p, &forces);
+        }
+        Ok(skin)
+    }
+
+    /// The taxels, in frame order.
+    pub fn taxels(&self) -> &[Taxel] {
+        &self.taxels
+    }
+
+    /// The no-contact baseline of a value of the frame (taxel-major, x y z).
+    pub fn baseline(&self, value: usize) -> f64 {
+        self.baseline[value / AXES][value % AXES]
+    }
+
+    /// Reads the next frame: refreshes this frame's patches from the contacts now, holds the
+    /// others. Returns the raw counts and which patches are fresh.
+    pub fn read(
+        &mut self,
+        model: &MjModel,
+        data: &MjData<std::sync::Arc<MjModel>>,
+    ) -> ([u16; TACTILE_VALUES], [bool; PATCHES]) {
+        let fresh: [bool; PATCHES] =
+            std::array::from_fn(|p| p % REFRESH_FRAMES == self.frame % REFRESH_FRAMES);
+        self.frame += 1;
+        let forces = self.taxel_forces(model, data, &fresh);
+        for (p, is_fresh) in fresh.iter().enumerate() {
+            if *is_fresh {
+                self.write_patch(p, &forces);
+            }
+        }
+        (self.values, fresh)
+    }
+
+    fn write_patch(&mut self, patch: usize, forces: &[[f64; 3]]) {
+        let p = &SKIN[patch];
+        for t in p.first_taxel..p.first_taxel + p.taxels {
+            let f = forces[t];
+            let scale = [COUNTS_PER_N_SHEAR, COUNTS_PER_N_SHEAR, COUNTS_PER_N_NORMAL];
+            for axis in 0..AXES {
+                let noise = gaussian(&mut self.rng) * NOISE_COUNTS;
+                let counts = self.baseline[t][axis] + scale[axis] * f[axis] + noise;
+                self.values[t * AXES + axis] = counts.round().clamp(0.0, 65_535.0) as u16;
+            }
+        }
+    }
+
+    /// Force on every taxel of the fresh patches, in its own frame (x, y shear; z pressing in).
+    fn taxel_forces(
+        &self,
+        model: &MjModel,
+        data: &MjData<std::sync::Arc<MjModel>>,
+        fresh: &[bool; PATCHES],
+    ) -> Vec<[f64; 3]> {
+        let mut forces = vec![[0.0; 3]; TAXELS];
+        let geom_body = model.geom_bodyid();
+        let xpos = data.xpos();
+        let xmat = data.xmat();
+        let patch_of =
+            |t: usize| SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&t));
+        for (c, contact) in data.contact().iter().enumerate() {
+            let f = data.contact_force(c);
+            let n = [contact.frame[0], contact.frame[1], contact.frame[2]];
+            let t1 = [contact.frame[3], contact.frame[4], contact.frame[5]];
+            let t2 = [contact.frame[6], contact.frame[7], contact.frame[8]];
+            // Force of geom1 on geom2, in the world frame.
+            let world: [f64; 3] = std::array::from_fn(|i| f[0] * n[i] + f[1] * t1[i] + f[2] * t2[i]);
+            for (geom, sign) in [(contact.geom1, -1.0), (contact.geom2, 1.0)] {
+                let Ok(geom) = usize::try_from(geom) else { continue };
+                let body = geom_body[geom] as usize;
+                let on_body = world.map(|v| sign * v);
+                let near: Vec<(usize, f64, [f64; 3], [f64; 3], [f64; 3])> = self
+                    .taxels
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, tx)| tx.body == body)
+                    .filter_map(|(i, tx)| {
+                        let pos = rotate(&xmat[body], tx.pos_m);
+                        let pos = [pos[0] + xpos[body][0], pos[1] + xpos[body][1], pos[2] + xpos[body][2]];
+                        let d2 = (0..3).map(|k| (pos[k] - contact.pos[k]).powi(2)).sum::<f64>();
+                        let w = (-d2 / (2.0 * KERNEL_SIGMA_M * KERNEL_SIGMA_M)).exp();
+                        (d2 < (3.0 * KERNEL_SIGMA_M).powi(2)).then(|| {
+                            let normal = rotate(&xmat[body], tx.normal);
+                            let tangent = rotate(&xmat[body], tx.tangent);
+                            (i, w, normal, tangent, cross(normal, tangent))
+                        })
+                    })
+                    .collect();
+                let total: f64 = near.iter().map(|n| n.1).sum();
+                if total <= 0.0 {
+                    continue;
+                }
+                for (i, w, normal, tx, ty) in near {
+                    if !patch_of(i).is_some_and(|p| fresh[p]) {
+                        continue;
+                    }
+                    let share = on_body.map(|v| v * w / total);
+                    forces[i][0] += dot(share, tx);
+                    forces[i][1] += dot(share, ty);
+                    forces[i][2] += -dot(share, normal);
+                }
+            }
+        }
+        forces
+    }
+}
+
+/// A standard normal sample (Box-Muller).
+fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
