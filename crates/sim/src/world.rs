@@ -1,6 +1,7 @@
 use std::sync::Arc;
 
-use blindswitch_allegro::{clamp_targets, pd_torque, VelocityFilter, CONTROL_HZ, JOINT_SPECS};
+use blindswitch_allegro::{clamp_targets, CONTROL_HZ, JOINT_SPECS};
+use blindswitch_drivers::{DeviceError, HandDevice, JointReading, RawTactile, TactileDevice};
 use blindswitch_schemas::layout::JOINTS;
 use mujoco_rs::prelude::*;
 
@@ -27,6 +28,9 @@ pub enum SimError {
     /// The model lacks a geom the world needs.
     #[error("the model has no geom `{0}`")]
     MissingGeom(&'static str),
+    /// A simulated device failed (it cannot, but the driver's interface allows it).
+    #[error("simulated device: {0}")]
+    Device(String),
     /// The model lacks a body the skin needs.
     #[error("the model has no body for skin patch `{0}`")]
     MissingBody(&'static str),
@@ -38,7 +42,7 @@ pub enum SimError {
 /// How the world runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorldConfig {
-    /// Physics steps per run of the PD loop (3 steps of 1 ms = the firmware's 333 Hz).
+    /// Physics steps per tick of the hand driver (3 steps of 1 ms = the firmware's 333 Hz).
     pub steps_per_control: u32,
 }
 
@@ -47,17 +51,6 @@ impl Default for WorldConfig {
         let steps = (1.0 / (CONTROL_HZ * TIMESTEP_S)).round().max(1.0) as u32;
         Self { steps_per_control: steps }
     }
-}
-
-/// What the hand's encoders and motors report, as its driver publishes it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HandReading {
-    /// Joint positions, in radians.
-    pub position_rad: [f64; JOINTS],
-    /// Filtered joint velocities, in radians per second (as the firmware estimates them).
-    pub velocity_rad_s: [f64; JOINTS],
-    /// Applied torques, in normalised units.
-    pub torque: [f64; JOINTS],
 }
 
 /// Ground truth about the bottle.
@@ -106,9 +99,6 @@ pub struct World {
     qpos_of: [usize; JOINTS],
     bottle: Option<BottleJoints>,
     scene: Option<Scene>,
-    config: WorldConfig,
-    targets_rad: [f64; JOINTS],
-    filters: [VelocityFilter; JOINTS],
     torque: [f64; JOINTS],
     opened: bool,
     steps: u64,
@@ -129,25 +119,20 @@ fn joint_qpos(model: &MjModel, name: &'static str) -> Result<(usize, usize), Sim
 impl World {
     /// The hand alone, every joint at the in-range angle nearest zero; `seed` fixes the
     /// skin's baselines and noise.
-    pub fn new(config: WorldConfig, seed: u64) -> Result<Self, SimError> {
-        Self::build(config, None, &hand_model(), seed)
+    pub fn new(seed: u64) -> Result<Self, SimError> {
+        Self::build(None, &hand_model(), seed)
     }
 
     /// The hand holding a bottle at `slide_offset_m` from the window centre, fingers just
     /// off it (the pre-grasp posture).
-    pub fn with_scene(
-        config: WorldConfig,
-        scene: Scene,
-        slide_offset_m: f64,
-        seed: u64,
-    ) -> Result<Self, SimError> {
+    pub fn with_scene(scene: Scene, slide_offset_m: f64, seed: u64) -> Result<Self, SimError> {
         let xml = scene_model(&scene.bottle, &scene.placement);
-        let mut world = Self::build(config, Some(scene), &xml, seed)?;
+        let mut world = Self::build(Some(scene), &xml, seed)?;
         world.reset(slide_offset_m, seed)?;
         Ok(world)
     }
 
-    fn build(config: WorldConfig, scene: Option<Scene>, xml: &str, seed: u64) -> Result<Self, SimError> {
+    fn build(scene: Option<Scene>, xml: &str, seed: u64) -> Result<Self, SimError> {
         let model = Arc::new(MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?);
         let mut qpos_of = [0; JOINTS];
         for (j, spec) in JOINT_SPECS.iter().enumerate() {
@@ -171,9 +156,6 @@ impl World {
             qpos_of,
             bottle,
             scene,
-            config,
-            targets_rad: [0.0; JOINTS],
-            filters: [VelocityFilter::default(); JOINTS],
             torque: [0.0; JOINTS],
             opened: false,
             steps: 0,
@@ -193,7 +175,6 @@ impl World {
         self.data.reset();
         self.steps = 0;
         self.opened = false;
-        self.filters = [VelocityFilter::default(); JOINTS];
         self.torque = [0.0; JOINTS];
         let posture = match &self.scene {
             Some(scene) => pre_grasp(&scene.placement),
@@ -212,7 +193,6 @@ impl World {
             self.data.qpos_mut()[self.qpos_of[j]] = q;
         }
         self.data.forward();
-        self.targets_rad = posture;
     }
 
     /// The held bottle and its placement, if any.
@@ -235,54 +215,30 @@ impl World {
         (self.steps as f64 * TIMESTEP_S * 1e9).round() as u64
     }
 
-    /// Sets joint targets; each is clamped to its joint's range. Returns the clamped targets.
-    pub fn set_targets(&mut self, targets_rad: &[f64; JOINTS]) -> [f64; JOINTS] {
-        self.targets_rad = clamp_targets(targets_rad);
-        self.targets_rad
-    }
-
-    /// Holds every joint where it is now.
-    pub fn hold(&mut self) {
-        self.targets_rad = clamp_targets(&self.positions());
-    }
-
-    /// The current targets.
-    pub fn targets(&self) -> [f64; JOINTS] {
-        self.targets_rad
-    }
-
-    fn positions(&self) -> [f64; JOINTS] {
+    /// Joint positions now, in radians.
+    pub fn positions(&self) -> [f64; JOINTS] {
         let qpos = self.data.qpos();
         std::array::from_fn(|j| qpos[self.qpos_of[j]])
     }
 
-    /// One physics step; the PD loop runs on every `steps_per_control`-th.
+    /// Sets the motor torques (normalised units = N m), held until the next call.
+    pub fn set_torques(&mut self, torque: &[f64; JOINTS]) {
+        self.torque = *torque;
+        // Actuators are declared in joint order, one motor per joint with gear 1; MuJoCo
+        // clamps to each motor's range, which is its PWM limit.
+        self.data.ctrl_mut()[..JOINTS].copy_from_slice(torque);
+    }
+
+    /// The torques applied now.
+    pub fn torques(&self) -> [f64; JOINTS] {
+        self.torque
+    }
+
+    /// One physics step.
     pub fn step(&mut self) {
-        if self.steps % u64::from(self.config.steps_per_control) == 0 {
-            self.run_pd();
-        }
         self.apply_detent();
         self.data.step();
         self.steps += 1;
-    }
-
-    /// Steps for `duration_ns` of sim time.
-    pub fn advance(&mut self, duration_ns: u64) {
-        let end = self.time_ns() + duration_ns;
-        while self.time_ns() < end {
-            self.step();
-        }
-    }
-
-    fn run_pd(&mut self) {
-        let dt = f64::from(self.config.steps_per_control) * TIMESTEP_S;
-        let positions = self.positions();
-        for j in 0..JOINTS {
-            let velocity = self.filters[j].update(positions[j], dt);
-            self.torque[j] = pd_torque(j, self.targets_rad[j], positions[j], velocity);
-        }
-        // Actuators are declared in joint order, one motor per joint with gear 1.
-        self.data.ctrl_mut()[..JOINTS].copy_from_slice(&self.torque);
     }
 
     /// The lid's detent: a stiff spring holds it shut until a push on the lip bends it past
@@ -310,15 +266,6 @@ impl World {
         &self.skin
     }
 
-    /// What the hand reports now.
-    pub fn hand(&self) -> HandReading {
-        HandReading {
-            position_rad: self.positions(),
-            velocity_rad_s: std::array::from_fn(|j| self.filters[j].velocity_rad_s()),
-            torque: self.torque,
-        }
-    }
-
     /// Ground truth about the bottle, if the world holds one.
     pub fn bottle(&self) -> Option<BottleState> {
         let b = self.bottle.as_ref()?;
@@ -339,4 +286,22 @@ pub fn pre_grasp(placement: &Placement) -> [f64; JOINTS] {
         posture[4 * f + 1] -= 0.35;
     }
     clamp_targets(&posture)
+}
+
+impl HandDevice for World {
+    fn read_joints(&mut self) -> Result<JointReading, DeviceError> {
+        Ok(JointReading { stamp_ns: self.time_ns(), position_rad: self.positions() })
+    }
+
+    fn write_torques(&mut self, torque: &[f64; JOINTS]) -> Result<(), DeviceError> {
+        self.set_torques(torque);
+        Ok(())
+    }
+}
+
+impl TactileDevice for World {
+    fn read_frame(&mut self) -> Result<RawTactile, DeviceError> {
+        let (raw, fresh) = self.tactile();
+        Ok(RawTactile { stamp_ns: self.time_ns(), raw, fresh })
+    }
 }

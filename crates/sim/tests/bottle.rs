@@ -2,36 +2,44 @@
 //! window, stays open, and the finger base joints slide the bottle both ways.
 #![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
+use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::layout::JOINTS;
-use blindswitch_sim::{Catalog, Scene, World, WorldConfig};
+use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
 const MS: u64 = 1_000_000;
 
-fn world(bottle: &str, offset_m: f64) -> World {
+fn world(bottle: &str, offset_m: f64) -> Rig {
     let catalog = Catalog::embedded();
     let scene = Scene::new(catalog.get(bottle).unwrap()).unwrap();
-    World::with_scene(WorldConfig::default(), scene, offset_m, 7).unwrap()
+    let world = World::with_scene(scene, offset_m, 7).unwrap();
+    Rig::new(world, WorldConfig::default(), HandDriverConfig::default())
 }
 
-/// Moves the targets linearly to `to` over `ms` milliseconds of sim time.
-fn ramp(w: &mut World, to: [f64; JOINTS], ms: u64) {
+/// Moves the targets linearly to `to` over `ms` milliseconds of sim time, in 10 Hz commands.
+fn ramp(w: &mut Rig, to: [f64; JOINTS], ms: u64) {
     let from = w.targets();
-    let n = ms / 10;
+    let n = (ms / 100).max(1);
     for i in 1..=n {
         let a = i as f64 / n as f64;
         w.set_targets(&std::array::from_fn(|j| from[j] + a * (to[j] - from[j])));
-        w.advance(10 * MS);
+        w.advance(100 * MS).unwrap();
     }
 }
 
-fn grasp(w: &mut World) {
-    let grasp = w.scene().unwrap().placement.grasp_rad;
-    ramp(w, grasp, 500);
-    w.advance(300 * MS);
+/// Keeps commanding the current targets for `ms` milliseconds.
+fn dwell(w: &mut Rig, ms: u64) {
+    let t = w.targets();
+    ramp(w, t, ms);
 }
 
-fn flick(w: &mut World) {
-    for key in w.scene().unwrap().placement.flick() {
+fn grasp(w: &mut Rig) {
+    let grasp = w.world().scene().unwrap().placement.grasp_rad;
+    ramp(w, grasp, 500);
+    dwell(w, 300);
+}
+
+fn flick(w: &mut Rig) {
+    for key in w.world().scene().unwrap().placement.flick() {
         ramp(w, key, 300);
     }
 }
@@ -41,16 +49,16 @@ fn a_flick_opens_the_lid_at_an_aligned_offset_and_it_stays_open() {
     for bottle in ["trained-a", "untrained-e"] {
         let mut w = world(bottle, 0.0);
         grasp(&mut w);
-        assert!(!w.bottle().unwrap().opened, "{bottle}: open before the flick");
+        assert!(!w.world().bottle().unwrap().opened, "{bottle}: open before the flick");
         flick(&mut w);
-        w.advance(2_000 * MS);
-        let state = w.bottle().unwrap();
+        dwell(&mut w, 2_000);
+        let state = w.world().bottle().unwrap();
         assert!(state.opened, "{bottle}: the aligned flick did not open the lid");
         assert!(state.lid_angle_rad > 1.5, "{bottle}: lid only at {} rad", state.lid_angle_rad);
         // Another flick and a grasp later it is still open.
         flick(&mut w);
         grasp(&mut w);
-        assert!(w.bottle().unwrap().opened && w.bottle().unwrap().lid_angle_rad > 1.5);
+        assert!(w.world().bottle().unwrap().opened && w.world().bottle().unwrap().lid_angle_rad > 1.5);
     }
 }
 
@@ -60,8 +68,8 @@ fn a_flick_does_not_open_the_lid_at_a_misaligned_offset() {
         let mut w = world("trained-a", offset);
         grasp(&mut w);
         flick(&mut w);
-        w.advance(1_000 * MS);
-        let state = w.bottle().unwrap();
+        dwell(&mut w, 1_000);
+        let state = w.world().bottle().unwrap();
         assert!(!state.opened, "opened at offset {offset}");
         assert!(state.lid_angle_rad < 0.05, "lid moved to {} at offset {offset}", state.lid_angle_rad);
     }
@@ -71,16 +79,16 @@ fn a_flick_does_not_open_the_lid_at_a_misaligned_offset() {
 fn the_finger_base_joints_slide_the_bottle_both_ways() {
     let mut w = world("trained-a", 0.0);
     grasp(&mut w);
-    let placement = w.scene().unwrap().placement.clone();
-    let start = w.bottle().unwrap().slide_offset_m;
+    let placement = w.world().scene().unwrap().placement.clone();
+    let start = w.world().bottle().unwrap().slide_offset_m;
     ramp(&mut w, placement.with_base(0.25), 1_000);
-    let out = w.bottle().unwrap().slide_offset_m;
+    let out = w.world().bottle().unwrap().slide_offset_m;
     assert!(out - start > 0.01, "+0.25 rad on the base joints moved the bottle {} m", out - start);
     ramp(&mut w, placement.with_base(0.0), 1_000);
-    let back = w.bottle().unwrap().slide_offset_m;
+    let back = w.world().bottle().unwrap().slide_offset_m;
     assert!((back - start).abs() < 0.003, "reversing left it {} m away", back - start);
     ramp(&mut w, placement.with_base(-0.25), 1_000);
-    let other = w.bottle().unwrap().slide_offset_m;
+    let other = w.world().bottle().unwrap().slide_offset_m;
     assert!(start - other > 0.01, "-0.25 rad moved it {} m", other - start);
 }
 
@@ -89,10 +97,10 @@ fn reset_puts_the_bottle_where_asked_with_the_lid_closed() {
     let mut w = world("trained-b", 0.0);
     grasp(&mut w);
     flick(&mut w);
-    w.advance(500 * MS);
-    assert!(w.bottle().unwrap().opened);
+    dwell(&mut w, 500);
+    assert!(w.world().bottle().unwrap().opened);
     w.reset(-0.02, 7).unwrap();
-    let state = w.bottle().unwrap();
+    let state = w.world().bottle().unwrap();
     assert_eq!(w.time_ns(), 0);
     assert_eq!(state.slide_offset_m, -0.02);
     assert_eq!(state.lid_angle_rad, 0.0);
@@ -106,12 +114,12 @@ fn the_same_script_gives_the_same_bottle_motion_bit_for_bit() {
         let mut w = world("trained-c", 0.004);
         grasp(&mut w);
         flick(&mut w);
-        let s = w.bottle().unwrap();
+        let s = w.world().bottle().unwrap();
         (
             s.slide_offset_m.to_bits(),
             s.roll_rad.to_bits(),
             s.lid_angle_rad.to_bits(),
-            w.hand().torque.map(f64::to_bits),
+            w.hand().unwrap().torque.map(f64::to_bits),
         )
     };
     assert_eq!(run(), run());

@@ -1,19 +1,20 @@
 //! The simulated skin reads touch where there is touch, and only there.
 #![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
+use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::layout::{PATCHES, SKIN, TACTILE_VALUES};
 use blindswitch_sim::skin::{NOISE_COUNTS, REFRESH_FRAMES};
-use blindswitch_sim::{Catalog, Scene, World, WorldConfig};
+use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
 const MS: u64 = 1_000_000;
 
 /// A full refresh of the skin: the newest value of every taxel.
-fn full_frame(w: &mut World) -> [u16; TACTILE_VALUES] {
+fn full_frame(w: &mut Rig) -> [u16; TACTILE_VALUES] {
     let mut raw = [0; TACTILE_VALUES];
     let mut seen = [false; PATCHES];
     for _ in 0..REFRESH_FRAMES {
-        w.advance(10 * MS);
-        let (values, fresh) = w.tactile();
+        w.advance(10 * MS).unwrap();
+        let (values, fresh) = w.world_mut().tactile();
         raw = values;
         for p in 0..PATCHES {
             seen[p] |= fresh[p];
@@ -23,17 +24,19 @@ fn full_frame(w: &mut World) -> [u16; TACTILE_VALUES] {
     raw
 }
 
-fn active_patches(w: &World, raw: &[u16; TACTILE_VALUES], threshold: f64) -> Vec<&'static str> {
+fn active_patches(w: &Rig, raw: &[u16; TACTILE_VALUES], threshold: f64) -> Vec<&'static str> {
     SKIN.iter()
-        .filter(|p| p.value_range().any(|v| (f64::from(raw[v]) - w.skin().baseline(v)).abs() > threshold))
+        .filter(|p| {
+            p.value_range().any(|v| (f64::from(raw[v]) - w.world().skin().baseline(v)).abs() > threshold)
+        })
         .map(|p| p.name)
         .collect()
 }
 
 #[test]
 fn without_contact_every_taxel_reads_its_baseline_within_noise() {
-    let mut w = World::new(WorldConfig::default(), 3).unwrap();
-    w.advance(200 * MS);
+    let mut w = Rig::new(World::new(3).unwrap(), WorldConfig::default(), HandDriverConfig::default());
+    w.advance(200 * MS).unwrap();
     let raw = full_frame(&mut w);
     assert!(active_patches(&w, &raw, 5.0 * NOISE_COUNTS).is_empty());
     assert!(raw.iter().all(|&v| v > 30_000), "baselines are about 32-37k counts");
@@ -44,8 +47,9 @@ fn while_grasping_only_the_touching_patches_change() {
     let catalog = Catalog::embedded();
     let scene = Scene::new(catalog.get("trained-a").unwrap()).unwrap();
     let grasp = scene.placement.grasp_rad;
-    let mut w = World::with_scene(WorldConfig::default(), scene, 0.0, 3).unwrap();
-    w.advance(100 * MS);
+    let world = World::with_scene(scene, 0.0, 3).unwrap();
+    let mut w = Rig::new(world, WorldConfig::default(), HandDriverConfig::default());
+    w.advance(100 * MS).unwrap();
     let before = full_frame(&mut w);
     assert!(
         active_patches(&w, &before, 5.0 * NOISE_COUNTS)
@@ -54,8 +58,11 @@ fn while_grasping_only_the_touching_patches_change() {
         "fingers off the bottle read touch: {:?}",
         active_patches(&w, &before, 5.0 * NOISE_COUNTS)
     );
+    for _ in 0..8 {
+        w.set_targets(&grasp);
+        w.advance(100 * MS).unwrap();
+    }
     w.set_targets(&grasp);
-    w.advance(800 * MS);
     let during = full_frame(&mut w);
     let active = active_patches(&w, &during, 8.0 * NOISE_COUNTS);
     for finger in ["index", "middle", "ring"] {
@@ -70,7 +77,7 @@ fn while_grasping_only_the_touching_patches_change() {
         .iter()
         .filter(|p| p.name.starts_with("middle"))
         .flat_map(|p| p.value_range().skip(2).step_by(3))
-        .map(|v| f64::from(during[v]) - w.skin().baseline(v))
+        .map(|v| f64::from(during[v]) - w.world().skin().baseline(v))
         .fold(f64::MIN, f64::max);
     assert!(z_rise > 200.0, "largest z rise on the middle finger: {z_rise} counts");
 }
@@ -81,12 +88,15 @@ fn counts_stay_in_range_and_the_same_seed_gives_the_same_frames() {
         let catalog = Catalog::embedded();
         let scene = Scene::new(catalog.get("trained-b").unwrap()).unwrap();
         let grasp = scene.placement.grasp_rad;
-        let mut w = World::with_scene(WorldConfig::default(), scene, 0.0, seed).unwrap();
-        w.set_targets(&grasp);
+        let world = World::with_scene(scene, 0.0, seed).unwrap();
+        let mut w = Rig::new(world, WorldConfig::default(), HandDriverConfig::default());
         let mut frames = Vec::new();
-        for _ in 0..100 {
-            w.advance(10 * MS);
-            frames.push(w.tactile());
+        for i in 0..100 {
+            if i % 10 == 0 {
+                w.set_targets(&grasp);
+            }
+            w.advance(10 * MS).unwrap();
+            frames.push(w.world_mut().tactile());
         }
         frames
     };

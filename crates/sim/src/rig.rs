@@ -1,0 +1,99 @@
+//! The simulated rig in one place: the world with the hand driver running on it at the
+//! firmware's rate, as world-sim hosts it. Tests and world-sim drive the hand through here,
+//! with the same driver code the real hand uses.
+
+use blindswitch_drivers::{HandDriver, HandDriverConfig, HandOutput};
+use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::{CommandMode, HandCommand};
+
+use crate::world::{SimError, World, WorldConfig};
+
+/// The world and the hand driver, stepped together in sim time.
+#[derive(Debug)]
+pub struct Rig {
+    world: World,
+    driver: HandDriver,
+    config: WorldConfig,
+    steps: u64,
+    last: Option<HandOutput>,
+}
+
+impl Rig {
+    /// A rig on `world`.
+    pub fn new(world: World, config: WorldConfig, driver: HandDriverConfig) -> Self {
+        Self { world, driver: HandDriver::new(driver), config, steps: 0, last: None }
+    }
+
+    /// The world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The world, to read the skin or reset it.
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// Sim time since the last reset, in nanoseconds.
+    pub fn time_ns(&self) -> u64 {
+        self.world.time_ns()
+    }
+
+    /// Puts the world back to its start (see [`World::reset`]) and forgets every command.
+    pub fn reset(&mut self, slide_offset_m: f64, seed: u64) -> Result<(), SimError> {
+        self.world.reset(slide_offset_m, seed)?;
+        self.driver.reset();
+        self.steps = 0;
+        self.last = None;
+        Ok(())
+    }
+
+    /// Hands a command to the driver, now.
+    pub fn command(&mut self, command: &HandCommand) {
+        self.driver.command(command, self.world.time_ns());
+    }
+
+    /// Commands position targets (the driver clamps them and interpolates).
+    pub fn set_targets(&mut self, targets_rad: &[f64; JOINTS]) {
+        self.command(&HandCommand {
+            mode: CommandMode::Position,
+            target_rad: *targets_rad,
+            ..Default::default()
+        });
+    }
+
+    /// Commands the hand to hold where it is.
+    pub fn hold(&mut self) {
+        self.command(&HandCommand { mode: CommandMode::Hold, ..Default::default() });
+    }
+
+    /// The targets the driver's PD loop follows now.
+    pub fn targets(&self) -> [f64; JOINTS] {
+        self.driver.targets()
+    }
+
+    /// One physics step; the driver ticks on every `steps_per_control`-th.
+    pub fn step(&mut self) -> Result<(), SimError> {
+        if self.steps % u64::from(self.config.steps_per_control) == 0 {
+            let out = self.driver.tick(&mut self.world).map_err(|e| SimError::Device(e.to_string()))?;
+            self.last = Some(out);
+        }
+        self.world.step();
+        self.steps += 1;
+        Ok(())
+    }
+
+    /// Steps for `duration_ns` of sim time.
+    pub fn advance(&mut self, duration_ns: u64) -> Result<(), SimError> {
+        let end = self.time_ns() + duration_ns;
+        while self.time_ns() < end {
+            self.step()?;
+        }
+        Ok(())
+    }
+
+    /// The driver's newest tick (positions, filtered velocities, torques), if it ticked yet.
+    pub fn hand(&self) -> Option<&HandOutput> {
+        self.last.as_ref()
+    }
+}
