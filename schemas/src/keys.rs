@@ -74,6 +74,11 @@ impl RigId {
         format!("{ROOT}/{}/{}/stats", self.0, service.as_str())
     }
 
+    /// Key of a control-plane query of this rig.
+    pub fn query_key(&self, query: Query) -> String {
+        format!("{ROOT}/{}/{}", self.0, query.path())
+    }
+
     /// The service name in a liveliness key of this rig, if it is one.
     pub fn service_of_alive_key(&self, key: &str) -> Option<ServiceName> {
         let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.0.as_str())?;
@@ -215,6 +220,22 @@ impl Topic {
     }
 }
 
+/// Control-plane queries (JSON bodies, see [`crate::control`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Query {
+    /// `world/reset`: [`crate::control::ResetRequest`] -> [`crate::control::ResetReply`].
+    WorldReset,
+}
+
+impl Query {
+    /// `<service>/<name>`, e.g. `world/reset`.
+    pub const fn path(self) -> &'static str {
+        match self {
+            Query::WorldReset => "world/reset",
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,6 +255,7 @@ mod tests {
         assert_eq!(rig.alive_key(&recorder), "bs/sim0/recorder/alive");
         assert_eq!(rig.stats_key(&recorder), "bs/sim0/recorder/stats");
         assert_eq!(rig.alive_selector(), "bs/sim0/*/alive");
+        assert_eq!(rig.query_key(Query::WorldReset), "bs/sim0/world/reset");
     }
 
     #[test]

@@ -19,6 +19,7 @@
 
 pub mod any;
 pub mod codec;
+pub mod control;
 pub mod keys;
 pub mod layout;
 pub mod messages;

@@ -32,6 +32,14 @@ pub enum BusError {
         /// The type asked for.
         requested: &'static str,
     },
+    /// A control query failed or was refused.
+    #[error("{key}: {message}")]
+    Control {
+        /// The query key.
+        key: String,
+        /// What went wrong, or the service's error reply.
+        message: String,
+    },
     /// The session or subscription is closed.
     #[error("{0} is closed")]
     Closed(String),

@@ -15,6 +15,7 @@ pub mod mjcf;
 mod rig;
 pub mod scene;
 pub mod skin;
+pub mod snapshot;
 mod world;
 
 pub use catalog::{Bottle, Catalog};

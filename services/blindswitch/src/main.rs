@@ -2,6 +2,7 @@
 
 mod bench;
 mod registry;
+mod sim;
 mod tools;
 mod up;
 
@@ -20,6 +21,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch services                 # which services are alive, with their counters
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
+///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
 ///   blindswitch bench bus                # round-trip latency over the bus
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
@@ -39,6 +41,7 @@ enum Command {
     Topic(tools::TopicArgs),
     Record(tools::RecordArgs),
     Inspect(tools::InspectArgs),
+    Sim(sim::SimArgs),
     Bench(bench::BenchArgs),
 }
 
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
             Command::Topic(args) => tools::topic(&cli.bus, args).await,
             Command::Record(args) => tools::record(&cli.bus, args).await,
             Command::Inspect(args) => tools::inspect(args),
+            Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
         }
     });

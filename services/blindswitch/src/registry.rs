@@ -6,7 +6,7 @@ use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
 /// Every service this build knows, in the order `up` starts them.
-pub const KNOWN: &[&str] = &[blindswitch_recorder::SERVICE];
+pub const KNOWN: &[&str] = &[blindswitch_world_sim::SERVICE, blindswitch_recorder::SERVICE];
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
 pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
@@ -30,6 +30,9 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
         match name {
             blindswitch_recorder::SERVICE => {
                 blindswitch_recorder::run(node, profile, None, cancel).await?;
+            }
+            blindswitch_world_sim::SERVICE => {
+                blindswitch_world_sim::run(node, profile, cancel).await?;
             }
             other => bail!("{other} is not a service of this build (known: {})", KNOWN.join(", ")),
         }

@@ -1,0 +1,174 @@
+//! A picture of the world: the geoms projected onto two planes (front: looking at the palm
+//! from +x; side: looking along +y), drawn far to near. Enough to see the grasp, the bottle's
+//! slide and whether the lid is open (the lid turns green once its detent has given way).
+
+use std::path::Path;
+
+use mujoco_rs::prelude::*;
+use plotters::prelude::*;
+
+use crate::mjcf::PALM_HEIGHT_M;
+use crate::world::World;
+
+/// Pixels per view (each view is square).
+const VIEW_PX: u32 = 600;
+/// Metres shown across a view.
+const VIEW_M: f64 = 0.30;
+/// Centre of each view in the palm frame: (horizontal, z) of the front and the side view.
+const CENTRES_M: [[f64; 2]; 2] = [[0.03, 0.0], [0.06, 0.0]];
+
+/// The picture could not be written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write the snapshot {path}: {reason}")]
+pub struct SnapshotError {
+    /// The file.
+    pub path: String,
+    /// What went wrong.
+    pub reason: String,
+}
+
+struct Shape {
+    points: Vec<[f64; 3]>,
+    /// Round shapes (spheres, capsule ends) are drawn as circles of this radius at each point.
+    radius: Option<f64>,
+    color: RGBColor,
+}
+
+fn rotate(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
+    [
+        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
+        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
+        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
+    ]
+}
+
+fn shapes(world: &World) -> Vec<Shape> {
+    let model = world.model();
+    let data = world.data();
+    let opened = world.bottle().is_some_and(|b| b.opened);
+    let lid_ids: Vec<usize> =
+        ["lid", "lid_lip"].into_iter().filter_map(|n| model.name_to_id(MjtObjBase::mjOBJ_GEOM, n)).collect();
+    let mut out = Vec::new();
+    for g in 0..model.geom_type().len() {
+        let pos = data.geom_xpos()[g];
+        let pos = [pos[0], pos[1], pos[2] - PALM_HEIGHT_M];
+        let mat = data.geom_xmat()[g];
+        let size = model.geom_size()[g];
+        let rgba = model.geom_rgba()[g];
+        let mut color = RGBColor((rgba[0] * 255.0) as u8, (rgba[1] * 255.0) as u8, (rgba[2] * 255.0) as u8);
+        if opened && lid_ids.contains(&g) {
+            color = RGBColor(40, 200, 80);
+        }
+        let at = |v: [f64; 3]| {
+            let r = rotate(&mat, v);
+            [pos[0] + r[0], pos[1] + r[1], pos[2] + r[2]]
+        };
+        let (points, radius) = match model.geom_type()[g] {
+            MjtGeomBase::mjGEOM_SPHERE => (vec![pos], Some(size[0])),
+            MjtGeomBase::mjGEOM_CAPSULE => {
+                let n = 8;
+                let pts = (0..=n)
+                    .map(|i| at([0.0, 0.0, size[1] * (2.0 * f64::from(i) / f64::from(n) - 1.0)]))
+                    .collect();
+                (pts, Some(size[0]))
+            }
+            MjtGeomBase::mjGEOM_BOX => {
+                let mut pts = Vec::new();
+                for sx in [-1.0, 1.0] {
+                    for sy in [-1.0, 1.0] {
+                        for sz in [-1.0, 1.0] {
+                            pts.push(at([sx * size[0], sy * size[1], sz * size[2]]));
+                        }
+                    }
+                }
+                (pts, None)
+            }
+            MjtGeomBase::mjGEOM_CYLINDER => {
+                let mut pts = Vec::new();
+                for k in 0..24 {
+                    let a = std::f64::consts::TAU * f64::from(k) / 24.0;
+                    for sz in [-1.0, 1.0] {
+                        pts.push(at([size[0] * a.cos(), size[0] * a.sin(), sz * size[1]]));
+                    }
+                }
+                (pts, None)
+            }
+            _ => continue,
+        };
+        out.push(Shape { points, radius, color });
+    }
+    out
+}
+
+fn hull(mut pts: Vec<(i32, i32)>) -> Vec<(i32, i32)> {
+    pts.sort_unstable();
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (i32, i32), a: (i32, i32), b: (i32, i32)| {
+        i64::from(a.0 - o.0) * i64::from(b.1 - o.1) - i64::from(a.1 - o.1) * i64::from(b.0 - o.0)
+    };
+    let mut lower: Vec<(i32, i32)> = Vec::new();
+    for &p in &pts {
+        while lower.len() >= 2 && cross(lower[lower.len() - 2], lower[lower.len() - 1], p) <= 0 {
+            lower.pop();
+        }
+        lower.push(p);
+    }
+    let mut upper: Vec<(i32, i32)> = Vec::new();
+    for &p in pts.iter().rev() {
+        while upper.len() >= 2 && cross(upper[upper.len() - 2], upper[upper.len() - 1], p) <= 0 {
+            upper.pop();
+        }
+        upper.push(p);
+    }
+    lower.pop();
+    upper.pop();
+    lower.extend(upper);
+    lower
+}
+
+/// Writes a PNG of the world: front view on the left, side view on the right.
+pub fn write_png(world: &World, path: &Path) -> Result<(), SnapshotError> {
+    let err = |reason: String| SnapshotError { path: path.display().to_string(), reason };
+    let root = BitMapBackend::new(path, (2 * VIEW_PX, VIEW_PX)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let scale = f64::from(VIEW_PX) / VIEW_M;
+    let all = shapes(world);
+    // Front: horizontal y, the viewer at +x (far = small x). Side: horizontal x, the viewer
+    // at -y (far = large y).
+    for (view, (h_axis, depth_axis, far_first_sign)) in
+        [(1usize, 0usize, 1.0), (0, 1, -1.0)].into_iter().enumerate()
+    {
+        let x0 = view as i32 * VIEW_PX as i32;
+        let centre = CENTRES_M[view];
+        let project = |p: [f64; 3]| {
+            let u = (p[h_axis] - centre[0] + VIEW_M / 2.0) * scale;
+            let v = (VIEW_M / 2.0 - (p[2] - centre[1])) * scale;
+            (x0 + u as i32, v as i32)
+        };
+        let mut order: Vec<&Shape> = all.iter().collect();
+        let depth = |s: &Shape| s.points.iter().map(|p| p[depth_axis]).sum::<f64>() / s.points.len() as f64;
+        order.sort_by(|a, b| (far_first_sign * depth(a)).total_cmp(&(far_first_sign * depth(b))));
+        for shape in order {
+            let style = ShapeStyle::from(&shape.color).filled();
+            match shape.radius {
+                Some(r) => {
+                    let px = ((r * scale) as i32).max(1);
+                    for p in &shape.points {
+                        root.draw(&Circle::new(project(*p), px, style)).map_err(|e| err(e.to_string()))?;
+                    }
+                }
+                None => {
+                    let pts = hull(shape.points.iter().map(|p| project(*p)).collect());
+                    root.draw(&Polygon::new(pts, style)).map_err(|e| err(e.to_string()))?;
+                }
+            }
+        }
+    }
+    root.draw(&PathElement::new(vec![(VIEW_PX as i32, 0), (VIEW_PX as i32, VIEW_PX as i32)], BLACK))
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}

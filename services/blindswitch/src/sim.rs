@@ -1,0 +1,140 @@
+//! `sim`: the simulated rig from the command line: reset it, take a picture of it.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Context;
+use blindswitch_bus::cli::BusArgs;
+use blindswitch_bus::{control, open_session};
+use blindswitch_drivers::HandDriverConfig;
+use blindswitch_schemas::control::{ResetReply, ResetRequest};
+use blindswitch_schemas::keys::Query;
+use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
+
+/// The simulated rig.
+///
+/// Examples:
+///   blindswitch sim reset --object untrained-e --offset 0.01 --seed 3
+///   blindswitch sim snapshot --object trained-a --pose flick --out scene.png
+///   blindswitch sim objects
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct SimArgs {
+    #[command(subcommand)]
+    command: SimCommand,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Pose {
+    /// Fingers just off the bottle (where a reset leaves the hand).
+    PreGrasp,
+    /// Fingers pressing on the bottle, thumb parked.
+    Grasp,
+    /// The end of a flick: the thumb swept outward along the bottle.
+    Flick,
+    /// Grasping with the finger base joints turned (sliding the bottle).
+    Slide,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum SimCommand {
+    /// Reset the running world-sim to a bottle, slide offset and seed.
+    Reset {
+        /// Catalog name of the bottle.
+        #[arg(long, default_value = "trained-a")]
+        object: String,
+        /// Slide offset from the openable window's centre, in metres.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        offset: f64,
+        /// Seed of the sensor noise.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
+    /// Write a PNG of a simulated scene (front and side view), offline: no bus needed.
+    Snapshot {
+        /// Catalog name of the bottle.
+        #[arg(long, default_value = "trained-a")]
+        object: String,
+        /// Slide offset from the openable window's centre, in metres.
+        #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+        offset: f64,
+        /// Posture the hand is driven to before the picture.
+        #[arg(long, value_enum, default_value_t = Pose::Grasp)]
+        pose: Pose,
+        /// The PNG to write.
+        #[arg(long, default_value = "scene.png")]
+        out: PathBuf,
+    },
+    /// List the object catalog.
+    Objects,
+}
+
+pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
+    match args.command {
+        SimCommand::Reset { object, offset, seed } => {
+            let profile = bus.profile()?;
+            let session = open_session(&profile, "sim reset").await?;
+            let request = ResetRequest { object, slide_offset_m: offset, seed };
+            let key = profile.rig.query_key(Query::WorldReset);
+            let reply: ResetReply = control::call(&session, &key, &request, Duration::from_secs(10)).await?;
+            println!("{}", serde_json::to_string(&reply)?);
+            let _ = session.close().await;
+            Ok(())
+        }
+        SimCommand::Snapshot { object, offset, pose, out } => snapshot(&object, offset, pose, &out),
+        SimCommand::Objects => {
+            println!(
+                "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
+                "NAME", "SET", "RADIUS_M", "LENGTH_M", "MASS_KG", "FRICTION", "LID_N"
+            );
+            for b in Catalog::embedded().bottles {
+                let set = if b.trained { "trained" } else { "untrained" };
+                println!(
+                    "{:<14} {set:<9} {:>8.3} {:>8.3} {:>7.2} {:>8.2} {:>8.2}",
+                    b.name, b.radius_m, b.length_m, b.mass_kg, b.friction, b.lid_force_n
+                );
+            }
+            Ok(())
+        }
+    }
+}
+
+fn snapshot(object: &str, offset: f64, pose: Pose, out: &std::path::Path) -> anyhow::Result<()> {
+    let catalog = Catalog::embedded();
+    let bottle = catalog.get(object).with_context(|| format!("--object {object:?} is not in the catalog"))?;
+    let scene = Scene::new(bottle)?;
+    let placement = scene.placement.clone();
+    let world = World::with_scene(scene, offset, 0)?;
+    let mut rig = Rig::new(world, WorldConfig::default(), HandDriverConfig::default());
+    let drive = |rig: &mut Rig, target: [f64; 16]| -> anyhow::Result<()> {
+        for _ in 0..6 {
+            rig.set_targets(&target);
+            rig.advance(100_000_000)?;
+        }
+        Ok(())
+    };
+    match pose {
+        Pose::PreGrasp => rig.advance(300_000_000)?,
+        Pose::Grasp => drive(&mut rig, placement.grasp_rad)?,
+        Pose::Slide => {
+            drive(&mut rig, placement.grasp_rad)?;
+            drive(&mut rig, placement.with_base(0.25))?;
+        }
+        Pose::Flick => {
+            drive(&mut rig, placement.grasp_rad)?;
+            for key in &placement.flick()[..4] {
+                drive(&mut rig, *key)?;
+            }
+        }
+    }
+    blindswitch_sim::snapshot::write_png(rig.world(), out)?;
+    let state = rig.world().bottle().context("the scene has no bottle")?;
+    println!(
+        "{}: {object} at slide {:+.4} m, lid {:.2} rad ({})",
+        out.display(),
+        state.slide_offset_m,
+        state.lid_angle_rad,
+        if state.opened { "open" } else { "closed" }
+    );
+    Ok(())
+}

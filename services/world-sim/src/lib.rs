@@ -1,0 +1,294 @@
+//! The world-sim service: hosts the MuJoCo world and its simulated hand and skin, publishes
+//! their streams in lockstep sim time, answers resets.
+//!
+//! World-sim is the rig's clock master. It steps the world 1 ms at a time, ticks the hand
+//! driver every 3 ms, and every 10 ms publishes `HandState`, `TactileFrame` and `WorldState`
+//! stamped with sim time. In lockstep it does not step past a policy tick (every 100 ms)
+//! until a `HandCommand` stamped for that tick has arrived, or a wall-clock deadline has
+//! passed (counted as a missed deadline; the driver's watchdog then holds the hand). Before
+//! the first command, or after several missed deadlines in a row, nobody is driving and it
+//! runs free. With `pace = "wall"` it runs at real time instead, as the real rig does.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use blindswitch_bus::control::{ControlCall, ControlServer};
+use blindswitch_bus::{Node, RigProfile};
+use blindswitch_drivers::{HandDriverConfig, TactileDriver};
+use blindswitch_schemas::control::{ResetReply, ResetRequest};
+use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
+use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
+use serde::Deserialize;
+use tokio::sync::{mpsc, oneshot};
+use tokio_util::sync::CancellationToken;
+
+/// The service's name on the bus.
+pub const SERVICE: &str = "world";
+
+/// Sim time between published frames (100 Hz).
+pub const FRAME_NS: u64 = 10_000_000;
+/// Sim time between policy ticks (10 Hz).
+pub const TICK_NS: u64 = 100_000_000;
+/// Missed deadlines in a row after which world-sim stops waiting for a command source.
+const DETACH_AFTER_MISSES: u32 = 3;
+
+/// How world-sim keeps time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Pace {
+    /// Wait at each policy tick for its command (up to the deadline); else as fast as it can.
+    #[default]
+    Lockstep,
+    /// Real time: sim time follows the wall clock.
+    Wall,
+}
+
+/// The `[world]` section of a rig profile.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorldSettings {
+    /// Bottle at start.
+    pub object: String,
+    /// Slide offset at start, in metres.
+    pub slide_offset_m: f64,
+    /// Seed at start.
+    pub seed: u64,
+    /// Lockstep or wall pacing.
+    pub pace: Pace,
+    /// Wall time to wait for a tick's command in lockstep, in milliseconds.
+    pub deadline_ms: u64,
+    /// Sim time without commands after which the hand holds, in milliseconds.
+    pub command_timeout_ms: u64,
+}
+
+impl Default for WorldSettings {
+    fn default() -> Self {
+        Self {
+            object: "trained-a".into(),
+            slide_offset_m: 0.0,
+            seed: 0,
+            pace: Pace::Lockstep,
+            deadline_ms: 1000,
+            command_timeout_ms: 300,
+        }
+    }
+}
+
+/// What a world-sim run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WorldReport {
+    /// Sim time at the end, in nanoseconds.
+    pub sim_ns: u64,
+    /// Policy ticks whose command did not arrive before the deadline.
+    pub deadline_misses: u64,
+    /// Resets applied.
+    pub resets: u64,
+}
+
+type ResetJob = (ResetRequest, oneshot::Sender<Result<ResetReply, String>>);
+
+/// The world and everything about it that a reset replaces.
+struct Sim {
+    catalog: Catalog,
+    rig: Rig,
+    tactile: TactileDriver,
+    request: ResetRequest,
+    /// Bus stamp of the world's sim time 0: sim time on the bus never runs backwards.
+    epoch_ns: u64,
+    driver: HandDriverConfig,
+}
+
+impl Sim {
+    fn new(settings: &WorldSettings) -> anyhow::Result<Self> {
+        let catalog = Catalog::embedded();
+        let request = ResetRequest {
+            object: settings.object.clone(),
+            slide_offset_m: settings.slide_offset_m,
+            seed: settings.seed,
+        };
+        let driver = HandDriverConfig {
+            command_timeout_ns: settings.command_timeout_ms * 1_000_000,
+            ..HandDriverConfig::default()
+        };
+        let rig = build_rig(&catalog, &request, driver).map_err(|e| anyhow::anyhow!("world: {e}"))?;
+        Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver })
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.epoch_ns + self.rig.time_ns()
+    }
+
+    fn reset(&mut self, request: ResetRequest) -> Result<ResetReply, String> {
+        // The new world starts on the next tick boundary after now.
+        let start_ns = (self.now_ns() / TICK_NS + 1) * TICK_NS;
+        if request.object == self.request.object {
+            self.rig.reset(request.slide_offset_m, request.seed).map_err(|e| e.to_string())?;
+        } else {
+            self.rig = build_rig(&self.catalog, &request, self.driver)?;
+        }
+        self.epoch_ns = start_ns;
+        self.request = request.clone();
+        Ok(ResetReply { request, start_ns })
+    }
+}
+
+fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig) -> Result<Rig, String> {
+    let bottle = catalog.get(&request.object).ok_or_else(|| {
+        let known: Vec<_> = catalog.bottles.iter().map(|b| b.name.as_str()).collect();
+        format!("object {:?} is not in the catalog (known: {})", request.object, known.join(", "))
+    })?;
+    let scene = Scene::new(bottle).map_err(|e| e.to_string())?;
+    let world = World::with_scene(scene, request.slide_offset_m, request.seed)
+        .map_err(|e| format!("slide_offset_m: {e}"))?;
+    Ok(Rig::new(world, WorldConfig::default(), driver))
+}
+
+/// Runs world-sim until `cancel` fires.
+pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<WorldReport> {
+    let settings: WorldSettings = profile.section(SERVICE)?;
+    let mut sim = Sim::new(&settings).context("cannot build the world")?;
+    let hand_pub = node.publisher::<HandState>(Topic::HandState).await?;
+    let tactile_pub = node.publisher::<TactileFrame>(Topic::TactileRaw).await?;
+    let world_pub = node.publisher::<WorldState>(Topic::WorldState).await?;
+    let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
+    let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
+    let server = ControlServer::declare(&node, Query::WorldReset).await?;
+    let serve_cancel = cancel.clone();
+    let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
+
+    let deadline = Duration::from_millis(settings.deadline_ms);
+    let mut report = WorldReport::default();
+    let mut attached = false;
+    let mut misses_in_a_row = 0;
+    let mut newest_command_ns: Option<u64> = None;
+    let wall_start = Instant::now();
+    let sim_start = sim.now_ns();
+    tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
+    'run: while !cancel.is_cancelled() {
+        while let Ok((request, reply)) = resets.try_recv() {
+            let result = sim.reset(request);
+            if result.is_ok() {
+                report.resets += 1;
+                newest_command_ns = None;
+            }
+            let _ = reply.send(result);
+        }
+        let now = sim.now_ns();
+        // Commands that arrived, in order.
+        while let Some(command) = commands.try_recv() {
+            take_command(&mut sim, &command, &mut newest_command_ns);
+            attached = true;
+        }
+        if settings.pace == Pace::Lockstep
+            && attached
+            && now % TICK_NS == 0
+            && newest_command_ns.is_none_or(|t| t < now)
+        {
+            let waited = tokio::select! {
+                got = tokio::time::timeout(deadline, async {
+                    loop {
+                        let command = commands.recv().await?;
+                        let stamp = command.stamp_ns;
+                        take_command(&mut sim, &command, &mut newest_command_ns);
+                        if stamp >= now {
+                            return Ok::<_, blindswitch_bus::BusError>(());
+                        }
+                    }
+                }) => got,
+                _ = cancel.cancelled() => break 'run,
+            };
+            match waited {
+                Ok(Ok(())) => misses_in_a_row = 0,
+                Ok(Err(e)) => return Err(e.into()),
+                Err(_) => {
+                    report.deadline_misses += 1;
+                    misses_in_a_row += 1;
+                    tracing::warn!(
+                        tick_ns = now,
+                        misses_in_a_row,
+                        "no command for the tick before the deadline"
+                    );
+                    if misses_in_a_row >= DETACH_AFTER_MISSES {
+                        tracing::warn!("nobody is commanding the hand; running free until the next command");
+                        attached = false;
+                        misses_in_a_row = 0;
+                    }
+                }
+            }
+        }
+        sim.rig.advance(FRAME_NS).map_err(|e| anyhow::anyhow!("{e}"))?;
+        publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
+        match settings.pace {
+            Pace::Wall => {
+                let due = wall_start + Duration::from_nanos(sim.now_ns() - sim_start);
+                tokio::time::sleep_until(due.into()).await;
+            }
+            // Let the bus tasks run between frames.
+            Pace::Lockstep => tokio::task::yield_now().await,
+        }
+    }
+    serve.abort();
+    report.sim_ns = sim.now_ns();
+    tracing::info!(?report, "world stopped");
+    node.close().await;
+    Ok(report)
+}
+
+fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64>) {
+    sim.rig.command(command);
+    *newest_ns = Some(newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
+}
+
+async fn publish_frame(
+    sim: &mut Sim,
+    hand_pub: &blindswitch_bus::Publisher<HandState>,
+    tactile_pub: &blindswitch_bus::Publisher<TactileFrame>,
+    world_pub: &blindswitch_bus::Publisher<WorldState>,
+) -> anyhow::Result<()> {
+    let stamp = sim.now_ns();
+    if let Some(out) = sim.rig.hand() {
+        let mut state = out.to_message();
+        hand_pub.publish(stamp, &mut state).await?;
+    }
+    let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
+    tactile_pub.publish(stamp, &mut frame).await?;
+    if let Some(b) = sim.rig.world().bottle() {
+        let mut state = WorldState {
+            object: sim.request.object.clone(),
+            slide_offset_m: b.slide_offset_m,
+            roll_rad: b.roll_rad,
+            lid_angle_rad: b.lid_angle_rad,
+            opened: b.opened,
+            ..Default::default()
+        };
+        world_pub.publish(stamp, &mut state).await?;
+    }
+    Ok(())
+}
+
+async fn serve_resets(server: ControlServer, jobs: mpsc::Sender<ResetJob>, cancel: CancellationToken) {
+    loop {
+        let call: ControlCall = tokio::select! {
+            c = server.next() => match c { Ok(c) => c, Err(_) => return },
+            _ = cancel.cancelled() => return,
+        };
+        let request = match call.parse::<ResetRequest>() {
+            Ok(r) => r,
+            Err(e) => {
+                call.fail(e).await;
+                continue;
+            }
+        };
+        let (tx, rx) = oneshot::channel();
+        if jobs.send((request, tx)).await.is_err() {
+            call.fail("world-sim is stopping".into()).await;
+            return;
+        }
+        match rx.await {
+            Ok(Ok(reply)) => call.reply(&reply).await,
+            Ok(Err(e)) => call.fail(e).await,
+            Err(_) => call.fail("world-sim stopped".into()).await,
+        }
+    }
+}
