@@ -15,7 +15,7 @@ fn hex(bytes: &[u8]) -> String {
 #[test]
 fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
     let rig = TestRig::new("it-xproc", 200);
-    let mut up = rig.spawn(&["up"]);
+    let mut up = rig.spawn(&["up", "--only", "recorder"]);
     up.line_where(10 * SECOND, |l| l.starts_with("up:")).expect("up did not start");
     rig.wait_live("recorder");
 
@@ -94,7 +94,7 @@ fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
 #[test]
 fn a_malformed_payload_is_dropped_and_counted_and_the_recorder_keeps_running() {
     let rig = TestRig::new("it-bad", 200);
-    let mut up = rig.spawn(&["up"]);
+    let mut up = rig.spawn(&["up", "--only", "recorder"]);
     rig.wait_live("recorder");
 
     rig.run(&["topic", "pub", "hand/state", "--raw-hex", "00010000ff"]);
@@ -118,7 +118,7 @@ fn a_malformed_payload_is_dropped_and_counted_and_the_recorder_keeps_running() {
 #[test]
 fn a_killed_service_disappears_from_services_within_2_s() {
     let rig = TestRig::new("it-kill", 200);
-    let mut up = rig.spawn(&["up", "--process-per-service"]);
+    let mut up = rig.spawn(&["up", "--process-per-service", "--only", "recorder"]);
     let line =
         up.line_where(10 * SECOND, |l| l.starts_with("service recorder pid")).expect("no recorder pid");
     let pid: u32 = line.rsplit(' ').next().unwrap().parse().unwrap();

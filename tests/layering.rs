@@ -6,9 +6,11 @@
 use std::collections::BTreeMap;
 use std::process::Command;
 
-/// Packages that may link MuJoCo unconditionally. Others may only behind a cargo feature
-/// (an optional dependency), so that a policy host builds without it.
-const MAY_LINK_MUJOCO: &[&str] = &["blindswitch-sim", "blindswitch-world-sim"];
+/// Packages that may link MuJoCo, directly or through another workspace crate: the simulator,
+/// the service that hosts it, the CLI (which runs every service in one process) and the tests.
+/// Any other service (the policy, the encoder) must build on a host without MuJoCo.
+const MAY_LINK_MUJOCO: &[&str] =
+    &["blindswitch-sim", "blindswitch-world-sim", "blindswitch", "blindswitch-integration"];
 
 /// Layer of a workspace package, from the folder it lives in.
 fn layer(manifest_path: &str) -> u8 {
@@ -39,19 +41,36 @@ fn dependencies_point_down_and_only_world_sim_links_mujoco() {
         .map(|p| (p["name"].as_str().unwrap().to_owned(), layer(p["manifest_path"].as_str().unwrap())))
         .collect();
     assert!(layers.len() >= 5, "found {layers:?}");
-    for p in packages {
-        let name = p["name"].as_str().unwrap();
-        for dep in p["dependencies"].as_array().unwrap() {
-            let dep_name = dep["name"].as_str().unwrap();
-            if dep_name.starts_with("mujoco") && dep["optional"] != true {
-                assert!(MAY_LINK_MUJOCO.contains(&name), "{name} links {dep_name} unconditionally");
-            }
+    let deps: BTreeMap<String, Vec<String>> = packages
+        .iter()
+        .map(|p| {
+            let names =
+                p["dependencies"].as_array().unwrap().iter().map(|d| d["name"].as_str().unwrap().to_owned());
+            (p["name"].as_str().unwrap().to_owned(), names.collect())
+        })
+        .collect();
+    for (name, own_deps) in &deps {
+        for dep_name in own_deps {
             let Some(&dep_layer) = layers.get(dep_name) else { continue };
             let own = layers[name];
             assert!(
-                dep_layer < own || (dep_layer == own && own == 2 && name == "blindswitch") || (dep_layer == own && own == 1),
+                dep_layer < own || (dep_layer == own && (own == 1 || name == "blindswitch")),
                 "{name} (layer {own}) depends on {dep_name} (layer {dep_layer}): dependencies must point down"
             );
+        }
+        // Everything `name` reaches through workspace crates.
+        let mut seen = vec![name.clone()];
+        let mut i = 0;
+        while i < seen.len() {
+            for d in deps.get(&seen[i]).into_iter().flatten() {
+                if !seen.contains(d) {
+                    seen.push(d.clone());
+                }
+            }
+            i += 1;
+        }
+        if seen.iter().any(|d| d.starts_with("mujoco")) {
+            assert!(MAY_LINK_MUJOCO.contains(&name.as_str()), "{name} links MuJoCo (through {seen:?})");
         }
     }
 }

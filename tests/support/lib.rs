@@ -40,9 +40,10 @@ impl TestRig {
         let hub = format!("tcp/127.0.0.1:{port}");
         let profile = dir.path().join("rig.toml");
         let text = format!(
-            "rig = \"{name}\"\nclock = \"sim\"\nservices = [\"recorder\"]\n\
+            "rig = \"{name}\"\nclock = \"sim\"\nservices = [\"world\", \"recorder\"]\n\
              [zenoh]\nmode = \"peer\"\nconnect = [\"{hub}\"]\nlisten = [\"tcp/127.0.0.1:0\"]\n\
              [hub]\nlisten = [\"{hub}\"]\n\
+             [world]\nobject = \"trained-a\"\ndeadline_ms = 1000\n\
              [recorder]\ndir = \"{}\"\nflush_interval_ms = {flush_interval_ms}\nchunk_bytes = 4194304\ncompression = \"zstd\"\n",
             dir.path().join("recordings").display()
         );

@@ -47,13 +47,194 @@ enum Which {
     /// The echo side of `bench bus` (started by it, in another process).
     #[command(hide = true)]
     BusEcho,
+    /// Sim seconds per wall second of a 90 s trial: the world alone, and world-sim in lockstep
+    /// with a command source in another process.
+    Sim {
+        /// Sim seconds per run.
+        #[arg(long, default_value_t = 90.0)]
+        seconds: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A command source for world-sim in lockstep: answers every policy tick's HandState
+    /// with a HandCommand stamped for that tick (started by `bench sim`, or by hand).
+    #[command(hide = true)]
+    SimCommander {
+        /// Stop after this many ticks (default: run until stopped).
+        #[arg(long)]
+        ticks: Option<u64>,
+        /// Wall time to spend on each tick before answering, in milliseconds (a slow policy).
+        #[arg(long, default_value_t = 0)]
+        think_ms: u64,
+    },
 }
 
 pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
         Which::Bus { count, warmup, sizes, json } => bus_bench(bus, count, warmup, &sizes, json).await,
         Which::BusEcho => bus_echo(bus).await,
+        Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
+        Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,
     }
+}
+
+/// A scripted motion for benchmarks: the grasp posture with a slow sine on every joint.
+fn scripted(base: &[f64; 16], t_ns: u64) -> [f64; 16] {
+    let t = t_ns as f64 * 1e-9;
+    std::array::from_fn(|j| base[j] + 0.1 * (0.5 * t + j as f64).sin())
+}
+
+fn grasp_posture() -> anyhow::Result<[f64; 16]> {
+    let catalog = blindswitch_sim::Catalog::embedded();
+    let bottle = catalog.get("trained-a").context("trained-a is not in the catalog")?;
+    Ok(blindswitch_sim::Scene::new(bottle)?.placement.grasp_rad)
+}
+
+async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyhow::Result<()> {
+    use blindswitch_schemas::{CommandMode, HandCommand, HandState};
+    let profile = bus.profile()?;
+    let node = Node::start(&profile, "commander").await?;
+    let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
+    let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
+    let base = grasp_posture()?;
+    let cancel = shutdown::on_signals();
+    println!("ready");
+    let mut answered = 0;
+    let mut first_tick = None;
+    let mut last_tick = None;
+    let mut gaps: Vec<u64> = Vec::new();
+    while ticks.is_none_or(|n| answered < n) {
+        let state = tokio::select! {
+            s = states.recv() => s?,
+            _ = cancel.cancelled() => break,
+        };
+        let tick = state.stamp_ns / blindswitch_world_sim::TICK_NS * blindswitch_world_sim::TICK_NS;
+        if last_tick == Some(tick) {
+            continue;
+        }
+        if let Some(last) = last_tick {
+            gaps.push(tick.saturating_sub(last) / blindswitch_world_sim::TICK_NS);
+        }
+        first_tick.get_or_insert(tick);
+        last_tick = Some(tick);
+        if think_ms > 0 {
+            tokio::time::sleep(Duration::from_millis(think_ms)).await;
+        }
+        let mut command = HandCommand {
+            mode: CommandMode::Position,
+            target_rad: scripted(&base, tick),
+            ..Default::default()
+        };
+        commands.publish(tick, &mut command).await?;
+        answered += 1;
+    }
+    // In lockstep every tick is answered in turn (gaps of 1). Until world-sim has seen the first
+    // command it runs free, so the first gaps can be larger.
+    println!(
+        "{}",
+        serde_json::json!({"ticks": answered, "first_tick_ns": first_tick, "last_tick_ns": last_tick, "tick_gaps": gaps})
+    );
+    node.close().await;
+    Ok(())
+}
+
+async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()> {
+    use blindswitch_schemas::HandState;
+    let sim_ns = (seconds * 1e9) as u64;
+
+    // (a) The world alone: physics, the hand driver at 333 Hz, the skin at 100 Hz, scripted
+    // 10 Hz commands; no bus.
+    let catalog = blindswitch_sim::Catalog::embedded();
+    let bottle = catalog.get("trained-a").context("trained-a is not in the catalog")?;
+    let scene = blindswitch_sim::Scene::new(bottle)?;
+    let base = scene.placement.grasp_rad;
+    let world = blindswitch_sim::World::with_scene(scene, 0.0, 0)?;
+    let mut rig = blindswitch_sim::Rig::new(world, Default::default(), Default::default());
+    let t0 = Instant::now();
+    while rig.time_ns() < sim_ns {
+        if rig.time_ns() % blindswitch_world_sim::TICK_NS == 0 {
+            rig.set_targets(&scripted(&base, rig.time_ns()));
+        }
+        rig.advance(blindswitch_world_sim::FRAME_NS)?;
+        let _ = rig.world_mut().tactile();
+    }
+    let alone_s = t0.elapsed().as_secs_f64();
+
+    // (b) world-sim in lockstep on the bus, with the commander in another process.
+    let mut profile = bus.profile()?;
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    profile.apply(&blindswitch_bus::BusOverrides {
+        rig_id: Some("bench-sim".into()),
+        connect: vec![endpoint.clone()],
+        hub_listen: vec![endpoint.clone()],
+        ..Default::default()
+    })?;
+    let hub = blindswitch_bus::Hub::start(&profile.hub).await?;
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let world_node = Node::start(&profile, blindswitch_world_sim::SERVICE).await?;
+    let world_profile = profile.clone();
+    let world_cancel = cancel.clone();
+    let world =
+        tokio::spawn(
+            async move { blindswitch_world_sim::run(world_node, &world_profile, world_cancel).await },
+        );
+    let watcher = Node::start(&profile, "bench").await?;
+    let mut states = watcher.subscribe_latest::<HandState>(Topic::HandState).await?;
+
+    let exe = std::env::current_exe().context("cannot find this program to start the commander")?;
+    let mut child = Command::new(exe)
+        .args(["bench", "sim-commander", "--rig", &bus.rig, "--rig-id", "bench-sim", "--connect", &endpoint])
+        .stdout(Stdio::piped())
+        .stdin(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .context("cannot start the commander process")?;
+    let stdout = child.stdout.take().context("commander has no stdout")?;
+    let mut lines = BufReader::new(stdout).lines();
+    match tokio::time::timeout(Duration::from_secs(30), lines.next_line()).await {
+        Ok(Ok(Some(line))) if line == "ready" => {}
+        other => bail!("the commander did not get ready: {other:?}"),
+    }
+    // Wait until world-sim is in lockstep (it waits once it has seen a command), then time
+    // `seconds` of sim time.
+    let first = loop {
+        let s = states.recv().await?;
+        if s.stamp_ns > 2 * blindswitch_world_sim::TICK_NS {
+            break s.stamp_ns;
+        }
+    };
+    let t0 = Instant::now();
+    loop {
+        let s = states.recv().await?;
+        if s.stamp_ns >= first + sim_ns {
+            break;
+        }
+    }
+    let lockstep_s = t0.elapsed().as_secs_f64();
+    let _ = child.start_kill();
+    cancel.cancel();
+    let report = world.await.context("world-sim task")??;
+    watcher.close().await;
+    hub.close().await;
+
+    let rtf_alone = seconds / alone_s;
+    let rtf_lockstep = seconds / lockstep_s;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"sim_s": seconds, "alone_wall_s": alone_s, "alone_rtf": rtf_alone,
+                "lockstep_wall_s": lockstep_s, "lockstep_rtf": rtf_lockstep, "deadline_misses": report.deadline_misses})
+        );
+    } else {
+        println!("sim real-time factor: {seconds} s of sim time (trained-a, scripted 10 Hz commands)");
+        println!("{:<34} {:>10} {:>8}", "mode", "wall_s", "rtf");
+        println!("{:<34} {:>10.3} {:>7.1}x", "(a) world alone", alone_s, rtf_alone);
+        println!("{:<34} {:>10.3} {:>7.1}x", "(b) lockstep, commander process", lockstep_s, rtf_lockstep);
+        println!("deadline misses in (b): {}", report.deadline_misses);
+    }
+    Ok(())
 }
 
 fn raw_key(profile: &RigProfile, dir: &str) -> String {

@@ -1,0 +1,69 @@
+//! world-sim as a service: resets over the control plane, and lockstep sim time with a command
+//! source in another process.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+
+use std::time::{Duration, Instant};
+
+use blindswitch_integration::TestRig;
+
+const SECOND: Duration = Duration::from_secs(1);
+const TICK_NS: u64 = 100_000_000;
+
+#[test]
+fn the_reset_query_puts_the_world_in_the_requested_state() {
+    let rig = TestRig::new("it-reset", 200);
+    let mut up = rig.spawn(&["up", "--only", "world"]);
+    rig.wait_live("world");
+
+    let reply = rig.run(&["sim", "reset", "--object", "untrained-f", "--offset", "0.012", "--seed", "5"]);
+    let reply: serde_json::Value = serde_json::from_str(reply.trim()).unwrap();
+    assert_eq!(reply["request"]["object"], "untrained-f");
+    let start_ns = reply["start_ns"].as_u64().unwrap();
+    assert_eq!(start_ns % TICK_NS, 0, "a reset world starts on a tick");
+
+    let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "200"]);
+    let line = echo
+        .line_where(10 * SECOND, |l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["stamp_ns"].as_u64().unwrap() >= start_ns
+        })
+        .expect("no WorldState after the reset");
+    let state: serde_json::Value = serde_json::from_str(&line).unwrap();
+    assert_eq!(state["object"], "untrained-f");
+    assert!((state["slide_offset_m"].as_f64().unwrap() - 0.012).abs() < 0.002, "{state}");
+    assert_eq!(state["opened"], false);
+
+    // A bad request is refused with a reason, and the world keeps running.
+    let out = rig.command(&["sim", "reset", "--object", "no-such-bottle"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no-such-bottle") && err.contains("catalog"), "{err}");
+    let out = rig.command(&["sim", "reset", "--offset", "0.5"]).output().unwrap();
+    assert!(!out.status.success(), "an offset beyond the slide is refused");
+    assert!(rig.live_services().iter().any(|(n, _)| n == "world"));
+    assert!(up.terminate());
+}
+
+#[test]
+fn in_lockstep_the_world_waits_for_every_tick_of_a_slow_command_source() {
+    let rig = TestRig::new("it-lockstep", 200);
+    let mut up = rig.spawn(&["up", "--only", "world"]);
+    rig.wait_live("world");
+
+    // A command source that takes 40 ms of wall time per tick: at 100 ms of sim time per
+    // tick the world may run at most 2.5x real time, and must not skip a tick.
+    let started = Instant::now();
+    let out = rig.run(&["bench", "sim-commander", "--ticks", "25", "--think-ms", "40"]);
+    let wall = started.elapsed();
+    let summary: serde_json::Value =
+        serde_json::from_str(out.lines().find(|l| l.starts_with('{')).unwrap()).unwrap();
+    assert_eq!(summary["ticks"], 25);
+    // World-sim runs free until it has seen the first command; from then on it waits for
+    // every tick, so the commander sees each one in turn.
+    let gaps: Vec<u64> =
+        summary["tick_gaps"].as_array().unwrap().iter().map(|g| g.as_u64().unwrap()).collect();
+    assert_eq!(gaps.len(), 24);
+    assert!(gaps[3..].iter().all(|g| *g == 1), "a tick was skipped in lockstep: {gaps:?}");
+    assert!(wall >= Duration::from_millis(25 * 40), "took only {wall:?}");
+    assert!(up.terminate());
+}
