@@ -18,6 +18,7 @@ test: mujoco
 bench: mujoco
 	$(CARGO) build --release -p blindswitch
 	target/release/blindswitch bench bus
+	target/release/blindswitch bench sim
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

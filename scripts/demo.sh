@@ -1,26 +1,36 @@
 #!/usr/bin/env bash
-# The main job on the simulated rig, as far as the project has come: bring up the sim rig's
-# hub and services, watch them on the bus, send traffic, and read back the recording.
+# The main job on the simulated rig, as far as the project has come: bring up the sim rig
+# (world-sim and the recorder, one process), reset the world, drive the hand over the bus in
+# lockstep, draw the scene, and read the recording back.
 set -euo pipefail
 bin=${1:-target/release/blindswitch}
 up_pid=
 trap '[ -n "$up_pid" ] && kill "$up_pid" 2>/dev/null || true' EXIT
 
-echo "== blindswitch up (sim rig: hub + services, one process), for 8 s"
-BS_LOG=warn "$bin" up --for 8s &
+echo "== blindswitch up (sim rig: hub, world-sim, recorder), for 10 s"
+BS_LOG=warn "$bin" up --for 10s &
 up_pid=$!
 sleep 1
 
 echo "== blindswitch services"
 "$bin" services
 
-echo "== blindswitch topic pub hand/command (20 hold commands at 10 Hz)"
-cmd='{"stamp_ns":0,"seq":0,"source":"","mode":1,"target_rad":[0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0]}'
-"$bin" topic pub hand/command --json "$cmd" --count 20 --rate 10
+echo "== blindswitch sim reset --object trained-b --offset 0.008 --seed 1"
+"$bin" sim reset --object trained-b --offset 0.008 --seed 1
 
-echo "== blindswitch services (counters after the traffic)"
+echo "== a command source drives the hand for 50 policy ticks (5 s of sim time) in lockstep"
+BS_LOG=warn "$bin" bench sim-commander --ticks 50
+
+echo "== blindswitch topic echo world/state --count 1"
+"$bin" topic echo world/state --count 1
+
+echo "== blindswitch services (counters after the run)"
 "$bin" services
 wait "$up_pid"
+up_pid=
+
+echo "== blindswitch sim snapshot --pose flick --out scene.png"
+"$bin" sim snapshot --pose flick --out scene.png
 
 latest=$(ls -t recordings/*.mcap | head -n 1)
 echo "== blindswitch inspect $latest  (open it in Foxglove: File > Open local file)"

@@ -11,8 +11,11 @@ use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
 use crate::catalog::Bottle;
 use crate::scene::Placement;
 
-/// Physics time step, in seconds. The PD loop runs every third step (333 Hz).
-pub const TIMESTEP_S: f64 = 0.001;
+/// Physics time step, in seconds. 2 ms keeps a 90 s trial above 100x real time on two
+/// cores (1 ms steps gave 46x); the hand driver then ticks every other step (250 Hz, the
+/// nearest step multiple at or above the firmware's 3 ms period), and frames (10 ms) and
+/// policy ticks (100 ms) stay whole numbers of steps.
+pub const TIMESTEP_S: f64 = 0.002;
 /// Reflected rotor inertia of each joint, in kg m^2. The Allegro's geared motors make this
 /// dominate the tiny link inertias; it is what keeps the stiff firmware gains stable.
 pub const ARMATURE_KG_M2: f64 = 0.002;
@@ -140,11 +143,11 @@ fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
   <default>
     <joint armature="{ARMATURE_KG_M2}" damping="0.005" limited="true"/>
     <default class="object">
-      <geom contype="2" conaffinity="1" condim="4"/>
+      <geom contype="2" conaffinity="1" condim="3"/>
     </default>
     <!-- Hand geoms collide with objects (contype 2) but not with each other: the real
          hand's links cannot reach each other through the ranges that matter here. -->
-    <geom friction="0.8 0.005 0.0001" condim="4" contype="1" conaffinity="2" rgba="0.2 0.2 0.22 1"/>
+    <geom friction="0.8 0.005 0.0001" condim="3" contype="1" conaffinity="2" rgba="0.2 0.2 0.22 1"/>
   </default>
   <worldbody>
     <light pos="0 0 1" dir="0 0 -1"/>

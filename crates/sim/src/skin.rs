@@ -63,8 +63,20 @@ fn rotate(mat: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
 
 const FINGER_NAMES: [&str; 4] = ["index", "middle", "ring", "thumb"];
 
-/// Taxel positions of a patch in its link's frame (before the body id is known).
-fn patch_taxels(site: PatchSite) -> (String, Vec<([f64; 3], [f64; 3], [f64; 3])>) {
+/// A taxel's position, normal and first tangent in its link's frame.
+type TaxelFrame = ([f64; 3], [f64; 3], [f64; 3]);
+
+/// A taxel near a contact: its index, kernel weight, and its axes in the world frame.
+struct Near {
+    index: usize,
+    weight: f64,
+    normal: [f64; 3],
+    x_axis: [f64; 3],
+    y_axis: [f64; 3],
+}
+
+/// The link body name and taxel frames of a patch.
+fn patch_taxels(site: PatchSite) -> (String, Vec<TaxelFrame>) {
     match site {
         PatchSite::Fingertip { finger } => {
             let g = &FINGER_GEOMETRY[finger];
@@ -190,6 +202,7 @@ impl Skin {
 
     fn write_patch(&mut self, patch: usize, forces: &[[f64; 3]]) {
         let p = &SKIN[patch];
+        #[allow(clippy::needless_range_loop)] // t indexes forces, baselines and values alike
         for t in p.first_taxel..p.first_taxel + p.taxels {
             let f = forces[t];
             let scale = [COUNTS_PER_N_SHEAR, COUNTS_PER_N_SHEAR, COUNTS_PER_N_NORMAL];
@@ -225,7 +238,7 @@ impl Skin {
                 let Ok(geom) = usize::try_from(geom) else { continue };
                 let body = geom_body[geom] as usize;
                 let on_body = world.map(|v| sign * v);
-                let near: Vec<(usize, f64, [f64; 3], [f64; 3], [f64; 3])> = self
+                let near: Vec<Near> = self
                     .taxels
                     .iter()
                     .enumerate()
@@ -238,22 +251,28 @@ impl Skin {
                         (d2 < (3.0 * KERNEL_SIGMA_M).powi(2)).then(|| {
                             let normal = rotate(&xmat[body], tx.normal);
                             let tangent = rotate(&xmat[body], tx.tangent);
-                            (i, w, normal, tangent, cross(normal, tangent))
+                            Near {
+                                index: i,
+                                weight: w,
+                                normal,
+                                x_axis: tangent,
+                                y_axis: cross(normal, tangent),
+                            }
                         })
                     })
                     .collect();
-                let total: f64 = near.iter().map(|n| n.1).sum();
+                let total: f64 = near.iter().map(|n| n.weight).sum();
                 if total <= 0.0 {
                     continue;
                 }
-                for (i, w, normal, tx, ty) in near {
-                    if !patch_of(i).is_some_and(|p| fresh[p]) {
+                for n in near {
+                    if !patch_of(n.index).is_some_and(|p| fresh[p]) {
                         continue;
                     }
-                    let share = on_body.map(|v| v * w / total);
-                    forces[i][0] += dot(share, tx);
-                    forces[i][1] += dot(share, ty);
-                    forces[i][2] += -dot(share, normal);
+                    let share = on_body.map(|v| v * n.weight / total);
+                    forces[n.index][0] += dot(share, n.x_axis);
+                    forces[n.index][1] += dot(share, n.y_axis);
+                    forces[n.index][2] += -dot(share, n.normal);
                 }
             }
         }

@@ -42,7 +42,8 @@ pub enum SimError {
 /// How the world runs.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WorldConfig {
-    /// Physics steps per tick of the hand driver (3 steps of 1 ms = the firmware's 333 Hz).
+    /// Physics steps per tick of the hand driver (the step multiple nearest the firmware's
+    /// 3 ms period: 2 steps of 2 ms).
     pub steps_per_control: u32,
 }
 

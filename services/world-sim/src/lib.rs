@@ -1,8 +1,8 @@
 //! The world-sim service: hosts the MuJoCo world and its simulated hand and skin, publishes
 //! their streams in lockstep sim time, answers resets.
 //!
-//! World-sim is the rig's clock master. It steps the world 1 ms at a time, ticks the hand
-//! driver every 3 ms, and every 10 ms publishes `HandState`, `TactileFrame` and `WorldState`
+//! World-sim is the rig's clock master. It steps the world 2 ms at a time, ticks the hand
+//! driver every 4 ms, and every 10 ms publishes `HandState`, `TactileFrame` and `WorldState`
 //! stamped with sim time. In lockstep it does not step past a policy tick (every 100 ms)
 //! until a `HandCommand` stamped for that tick has arrived, or a wall-clock deadline has
 //! passed (counted as a missed deadline; the driver's watchdog then holds the hand). Before
