@@ -30,6 +30,16 @@ pub struct BusArgs {
     /// Endpoints the hub listens on, comma-separated.
     #[arg(long, env = "BS_HUB_LISTEN", value_delimiter = ',', global = true)]
     pub hub_listen: Vec<String>,
+    /// Override a service setting of the profile, e.g. `--set world.pace=wall` (repeatable;
+    /// the value is TOML, or else taken as a string).
+    #[arg(
+        long = "set",
+        env = "BS_SET",
+        value_delimiter = ';',
+        global = true,
+        value_name = "SECTION.KEY=VALUE"
+    )]
+    pub sets: Vec<String>,
 }
 
 impl BusArgs {
@@ -44,6 +54,9 @@ impl BusArgs {
             hub_listen: self.hub_listen.clone(),
             zenoh_config: self.zenoh_config.clone(),
         })?;
+        for set in &self.sets {
+            profile.set(set)?;
+        }
         Ok(profile)
     }
 
@@ -67,6 +80,9 @@ impl BusArgs {
         }
         if !self.hub_listen.is_empty() {
             env.push(("BS_HUB_LISTEN", self.hub_listen.join(",")));
+        }
+        if !self.sets.is_empty() {
+            env.push(("BS_SET", self.sets.join(";")));
         }
         env
     }

@@ -262,6 +262,34 @@ impl RigProfile {
         self.check_endpoints()
     }
 
+    /// Overrides one setting of a service section: `section.key=value`, where the value is
+    /// TOML (`0.01`, `true`, `"wall"`) or else a bare string (`wall`).
+    pub fn set(&mut self, assignment: &str) -> Result<(), ProfileError> {
+        let invalid = |reason: &str| ProfileError::Invalid {
+            origin: "--set".into(),
+            field: assignment.split('=').next().unwrap_or_default().to_owned(),
+            value: assignment.to_owned(),
+            reason: reason.to_owned(),
+        };
+        let (path, value) =
+            assignment.split_once('=').ok_or_else(|| invalid("expected SECTION.KEY=VALUE"))?;
+        let (section, key) =
+            path.trim().split_once('.').ok_or_else(|| invalid("expected SECTION.KEY=VALUE"))?;
+        let value = value.trim();
+        let parsed = toml::from_str::<toml::Table>(&format!("v = {value}"))
+            .ok()
+            .and_then(|mut t| t.remove("v"))
+            .unwrap_or_else(|| toml::Value::String(value.to_owned()));
+        let table = self
+            .sections
+            .entry(section.to_owned())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| invalid("not a section"))?;
+        table.insert(key.to_owned(), parsed);
+        Ok(())
+    }
+
     /// A service's own section of the profile (e.g. `[recorder]`), or its defaults if absent.
     pub fn section<T: DeserializeOwned + Default>(&self, name: &str) -> Result<T, ProfileError> {
         match self.sections.get(name) {
@@ -355,6 +383,22 @@ mod tests {
         assert_eq!(p.rig.as_str(), "t1");
         assert_eq!(p.zenoh.connect, vec!["tcp/127.0.0.1:9000".to_string()]);
         assert_eq!(p.hub.listen, vec!["tcp/127.0.0.1:9000".to_string()]);
+    }
+
+    #[test]
+    fn set_overrides_a_service_setting_with_typed_values() {
+        #[derive(Deserialize, Default, PartialEq, Debug)]
+        #[serde(default)]
+        struct World {
+            pace: String,
+            slide_offset_m: f64,
+        }
+        let mut p = RigProfile::load("sim").unwrap();
+        p.set("world.pace=wall").unwrap();
+        p.set("world.slide_offset_m = 0.01").unwrap();
+        let w: World = p.section("world").unwrap();
+        assert_eq!(w, World { pace: "wall".into(), slide_offset_m: 0.01 });
+        assert!(p.set("nodot=1").is_err());
     }
 
     #[test]
