@@ -15,6 +15,15 @@ pub fn on_signals() -> CancellationToken {
     token
 }
 
+/// Cancels `token` after `limit` of wall time (for commands run `--for` a while).
+pub fn cancel_after(token: &CancellationToken, limit: std::time::Duration) {
+    let token = token.clone();
+    tokio::spawn(async move {
+        tokio::time::sleep(limit).await;
+        token.cancel();
+    });
+}
+
 async fn wait_for_signal() {
     use tokio::signal::unix::{signal, SignalKind};
     let (Ok(mut term), Ok(mut int)) = (signal(SignalKind::terminate()), signal(SignalKind::interrupt()))

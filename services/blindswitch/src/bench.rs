@@ -183,20 +183,11 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let watcher = Node::start(&profile, "bench").await?;
     let mut states = watcher.subscribe_latest::<HandState>(Topic::HandState).await?;
 
-    let exe = std::env::current_exe().context("cannot find this program to start the commander")?;
-    let mut child = Command::new(exe)
-        .args(["bench", "sim-commander", "--rig", &bus.rig, "--rig-id", "bench-sim", "--connect", &endpoint])
-        .stdout(Stdio::piped())
-        .stdin(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .context("cannot start the commander process")?;
-    let stdout = child.stdout.take().context("commander has no stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
-    match tokio::time::timeout(Duration::from_secs(30), lines.next_line()).await {
-        Ok(Ok(Some(line))) if line == "ready" => {}
-        other => bail!("the commander did not get ready: {other:?}"),
-    }
+    let mut child = spawn_helper(
+        "commander",
+        &["bench", "sim-commander", "--rig", &bus.rig, "--rig-id", "bench-sim", "--connect", &endpoint],
+    )
+    .await?;
     // Wait until world-sim is in lockstep (it waits once it has seen a command), then time
     // `seconds` of sim time.
     let first = loop {
@@ -299,6 +290,25 @@ fn stats(path: &'static str, size: usize, mut samples: Vec<Duration>, lost: usiz
     Stats { path, size, median_us: us(at(0.5)), p99_us: us(at(0.99)), mean_us: mean, lost }
 }
 
+/// Starts this program with `args` in another process and waits for it to print `ready`.
+async fn spawn_helper(what: &str, args: &[&str]) -> anyhow::Result<tokio::process::Child> {
+    let exe =
+        std::env::current_exe().with_context(|| format!("cannot find this program to start the {what}"))?;
+    let mut child = Command::new(exe)
+        .args(args)
+        .stdout(Stdio::piped())
+        .stdin(Stdio::null())
+        .kill_on_drop(true)
+        .spawn()
+        .with_context(|| format!("cannot start the {what}"))?;
+    let stdout = child.stdout.take().with_context(|| format!("the {what} has no stdout"))?;
+    let mut lines = BufReader::new(stdout).lines();
+    match tokio::time::timeout(Duration::from_secs(30), lines.next_line()).await {
+        Ok(Ok(Some(line))) if line == "ready" => Ok(child),
+        other => bail!("the {what} did not get ready: {other:?}"),
+    }
+}
+
 fn free_port() -> anyhow::Result<u16> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0").context("cannot find a free port")?;
     Ok(listener.local_addr()?.port())
@@ -319,21 +329,12 @@ async fn bus_bench(
     profile.zenoh.listen = vec![endpoint.clone()];
     let node = Node::start(&profile, "bench").await?;
 
-    let exe = std::env::current_exe().context("cannot find this program to start the echo process")?;
-    let mut child = Command::new(exe)
-        .args(["bench", "bus-echo", "--rig", &bus.rig, "--connect", &endpoint, "--listen", "tcp/127.0.0.1:0"])
-        .args(bus.rig_id.as_ref().map(|id| vec!["--rig-id".to_owned(), id.clone()]).unwrap_or_default())
-        .stdout(Stdio::piped())
-        .stdin(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .context("cannot start the echo process")?;
-    let stdout = child.stdout.take().context("echo process has no stdout")?;
-    let mut lines = BufReader::new(stdout).lines();
-    match tokio::time::timeout(Duration::from_secs(20), lines.next_line()).await {
-        Ok(Ok(Some(line))) if line == "ready" => {}
-        other => bail!("the echo process did not get ready: {other:?}"),
+    let mut args =
+        vec!["bench", "bus-echo", "--rig", &bus.rig, "--connect", &endpoint, "--listen", "tcp/127.0.0.1:0"];
+    if let Some(id) = &bus.rig_id {
+        args.extend(["--rig-id", id]);
     }
+    let mut child = spawn_helper("echo process", &args).await?;
 
     let pings = node.publisher::<Ping>(Topic::BenchPing).await?;
     let mut pongs = node.subscribe_queue::<Ping>(Topic::BenchPong, 1024).await?;

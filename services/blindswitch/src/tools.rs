@@ -287,11 +287,7 @@ pub async fn record(bus: &BusArgs, args: RecordArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let cancel = shutdown::on_signals();
     if let Some(limit) = args.run_for {
-        let cancel = cancel.clone();
-        tokio::spawn(async move {
-            tokio::time::sleep(limit).await;
-            cancel.cancel();
-        });
+        shutdown::cancel_after(&cancel, limit);
     }
     let node = Node::start(&profile, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
     let report = blindswitch_recorder::run(node, &profile, args.out, cancel).await?;

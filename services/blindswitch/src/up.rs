@@ -49,11 +49,7 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     registry::check(&profile, &names)?;
     let cancel = shutdown::on_signals();
     if let Some(limit) = args.run_for {
-        let cancel = cancel.clone();
-        tokio::spawn(async move {
-            tokio::time::sleep(limit).await;
-            cancel.cancel();
-        });
+        shutdown::cancel_after(&cancel, limit);
     }
     let hub = if args.no_hub { None } else { Some(Hub::start(&profile.hub).await?) };
     let hub_text = if args.no_hub { "joined".to_owned() } else { profile.hub.listen.join(",") };
