@@ -39,12 +39,21 @@ impl Rig {
         self.world.time_ns()
     }
 
-    /// Puts the world back to its start (see [`World::reset`]) and forgets every command.
+    /// Puts the world back to its start (see [`World::reset`]) and forgets every command. The
+    /// driver reads the hand once, so the state at time 0 can be published at once.
     pub fn reset(&mut self, slide_offset_m: f64, seed: u64) -> Result<(), SimError> {
         self.world.reset(slide_offset_m, seed)?;
         self.driver.reset();
         self.steps = 0;
-        self.last = None;
+        self.last = Some(self.driver.tick(&mut self.world).map_err(|e| SimError::Device(e.to_string()))?);
+        Ok(())
+    }
+
+    /// Reads the hand once without stepping (a rig that has not stepped yet has no state).
+    pub fn prime(&mut self) -> Result<(), SimError> {
+        if self.last.is_none() {
+            self.last = Some(self.driver.tick(&mut self.world).map_err(|e| SimError::Device(e.to_string()))?);
+        }
         Ok(())
     }
 

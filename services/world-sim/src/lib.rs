@@ -126,6 +126,7 @@ impl Sim {
             self.rig.reset(request.slide_offset_m, request.seed).map_err(|e| e.to_string())?;
         } else {
             self.rig = build_rig(&self.catalog, &request, self.driver)?;
+            self.rig.prime().map_err(|e| e.to_string())?;
         }
         self.epoch_ns = start_ns;
         self.request = request.clone();
@@ -162,6 +163,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut attached = false;
     let mut misses_in_a_row = 0;
     let mut newest_command_ns: Option<u64> = None;
+    // The protocol at every tick t: the state at t goes out, then the command for t comes in.
+    // So the state at the very start goes out before anything else.
+    sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
+    publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
     let wall_start = Instant::now();
     let sim_start = sim.now_ns();
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
@@ -171,6 +176,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             if result.is_ok() {
                 report.resets += 1;
                 newest_command_ns = None;
+                // The reset world's first state, for whoever commands its first tick.
+                publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
             }
             let _ = reply.send(result);
         }
