@@ -11,6 +11,7 @@ demo: mujoco
 # Every test: unit, contract, and the cross-process integration tests (which need the
 # `blindswitch` binary built first).
 test: mujoco
+	scripts/install-test-tools.sh
 	$(CARGO) build --workspace --locked
 	$(CARGO) test --workspace --locked
 

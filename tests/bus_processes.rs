@@ -8,6 +8,19 @@ use blindswitch_schemas::{decode, encode, HandCommand, HandState, Message};
 
 const SECOND: Duration = Duration::from_secs(1);
 
+/// Decodes a recording with `scripts/check_mcap_ros2.py` (mcap + mcap-ros2-support, installed
+/// by `make test`): per topic, the schema name, the message count and the first message.
+fn reference_decode(path: &std::path::Path) -> serde_json::Value {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/../scripts/check_mcap_ros2.py");
+    let out = std::process::Command::new("python3").arg(script).arg(path).output().expect("python3");
+    assert!(
+        out.status.success(),
+        "the reference decoder failed (run scripts/install-test-tools.sh): {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
 fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
@@ -82,6 +95,15 @@ fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
             assert_eq!(decode::<HandCommand>(&m.data).unwrap().target_rad, [0.5; 16]);
         }
     }
+    // The reference ROS 2 decoder (what Foxglove's tooling uses) reads the same file.
+    let reference = reference_decode(&path);
+    assert_eq!(reference[state_topic]["schema"], HandState::TYPE_NAME);
+    assert_eq!(reference[state_topic]["count"], 40);
+    assert_eq!(reference[state_topic]["first"]["position_rad"], serde_json::json!(vec![0.125; 16]));
+    assert_eq!(reference[state_topic]["first"]["source"], "it-xproc/cli");
+    assert_eq!(reference[command_topic]["first"]["mode"], 1);
+    assert_eq!(reference[command_topic]["first"]["target_rad"], serde_json::json!(vec![0.5; 16]));
+
     let state_seqs: Vec<u32> = recording
         .messages
         .iter()
