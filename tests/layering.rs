@@ -7,10 +7,16 @@ use std::collections::BTreeMap;
 use std::process::Command;
 
 /// Packages that may link MuJoCo, directly or through another workspace crate: the simulator,
-/// the service that hosts it, the CLI (which runs every service in one process) and the tests.
+/// the service that hosts it, the teacher (a sim-only service: its postures come from the
+/// sim's kinematics), the CLI (which runs every service in one process) and the tests.
 /// Any other service (the policy, the encoder) must build on a host without MuJoCo.
-const MAY_LINK_MUJOCO: &[&str] =
-    &["blindswitch-sim", "blindswitch-world-sim", "blindswitch", "blindswitch-integration"];
+const MAY_LINK_MUJOCO: &[&str] = &[
+    "blindswitch-sim",
+    "blindswitch-world-sim",
+    "blindswitch-teacher",
+    "blindswitch",
+    "blindswitch-integration",
+];
 
 /// Layer of a workspace package, from the folder it lives in.
 fn layer(manifest_path: &str) -> u8 {

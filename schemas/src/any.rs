@@ -17,6 +17,7 @@ macro_rules! for_each_message {
         $mac!(PolicyOutput);
         $mac!(WorldState);
         $mac!(TrialEvent);
+        $mac!(TeacherState);
         $mac!(Ping);
     };
 }
@@ -56,6 +57,7 @@ pub const ALL_TYPES: &[MessageType] = &[
     MessageType::of::<PolicyOutput>(),
     MessageType::of::<WorldState>(),
     MessageType::of::<TrialEvent>(),
+    MessageType::of::<TeacherState>(),
     MessageType::of::<Ping>(),
 ];
 
@@ -75,6 +77,7 @@ pub enum AnyMessage {
     PolicyOutput(PolicyOutput),
     WorldState(WorldState),
     TrialEvent(TrialEvent),
+    TeacherState(TeacherState),
     Ping(Ping),
 }
 
@@ -126,6 +129,7 @@ impl AnyMessage {
             AnyMessage::PolicyOutput(_) => MessageType::of::<PolicyOutput>(),
             AnyMessage::WorldState(_) => MessageType::of::<WorldState>(),
             AnyMessage::TrialEvent(_) => MessageType::of::<TrialEvent>(),
+            AnyMessage::TeacherState(_) => MessageType::of::<TeacherState>(),
             AnyMessage::Ping(_) => MessageType::of::<Ping>(),
         }
     }
@@ -139,6 +143,7 @@ impl AnyMessage {
             AnyMessage::PolicyOutput(m) => m,
             AnyMessage::WorldState(m) => m,
             AnyMessage::TrialEvent(m) => m,
+            AnyMessage::TeacherState(m) => m,
             AnyMessage::Ping(m) => m,
         }
     }
@@ -152,6 +157,7 @@ impl AnyMessage {
             AnyMessage::PolicyOutput(m) => m,
             AnyMessage::WorldState(m) => m,
             AnyMessage::TrialEvent(m) => m,
+            AnyMessage::TeacherState(m) => m,
             AnyMessage::Ping(m) => m,
         }
     }

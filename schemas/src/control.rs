@@ -26,6 +26,24 @@ pub struct ResetReply {
     pub start_ns: u64,
 }
 
+/// Body of a query on `bs/<rig>/teacher/start`: begin a demonstration whose first tick is
+/// `start_ns` (the `start_ns` of the world's reset reply).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TeacherStart {
+    /// Stamp of the demonstration's first tick, in nanoseconds.
+    pub start_ns: u64,
+    /// Catalog name of the bottle in the hand (the teacher's postures depend on it).
+    pub object: String,
+}
+
+/// Reply to `teacher/arm` and `teacher/start`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TeacherAck {
+    /// True: the teacher took the request.
+    pub ok: bool,
+}
+
 /// The error reply of a control query.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ControlError {

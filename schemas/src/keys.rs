@@ -133,6 +133,8 @@ pub enum Topic {
     WorldState,
     /// `supervisor/events`: [`TrialEvent`]s from the supervisor.
     TrialEvents,
+    /// `teacher/state`: [`TeacherState`] from the scripted teacher, with each of its commands.
+    TeacherState,
     /// `bench/ping`: [`Ping`] probes of `blindswitch bench bus`.
     BenchPing,
     /// `bench/pong`: [`Ping`] echoes of `blindswitch bench bus`.
@@ -141,7 +143,7 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 9] = [
+    pub const ALL: [Topic; 10] = [
         Topic::HandState,
         Topic::HandCommand,
         Topic::TactileRaw,
@@ -149,6 +151,7 @@ impl Topic {
         Topic::PolicyOutput,
         Topic::WorldState,
         Topic::TrialEvents,
+        Topic::TeacherState,
         Topic::BenchPing,
         Topic::BenchPong,
     ];
@@ -161,6 +164,7 @@ impl Topic {
             Topic::PolicyOutput => "policy",
             Topic::WorldState => "world",
             Topic::TrialEvents => "supervisor",
+            Topic::TeacherState => "teacher",
             Topic::BenchPing | Topic::BenchPong => "bench",
         }
     }
@@ -168,7 +172,7 @@ impl Topic {
     /// The topic chunk of the key.
     pub const fn name(self) -> &'static str {
         match self {
-            Topic::HandState | Topic::WorldState => "state",
+            Topic::HandState | Topic::WorldState | Topic::TeacherState => "state",
             Topic::HandCommand => "command",
             Topic::TactileRaw => "raw",
             Topic::TactileFeatures => "features",
@@ -194,6 +198,7 @@ impl Topic {
             Topic::PolicyOutput => MessageType::of::<PolicyOutput>(),
             Topic::WorldState => MessageType::of::<WorldState>(),
             Topic::TrialEvents => MessageType::of::<TrialEvent>(),
+            Topic::TeacherState => MessageType::of::<TeacherState>(),
             Topic::BenchPing | Topic::BenchPong => MessageType::of::<Ping>(),
         }
     }
@@ -225,6 +230,11 @@ impl Topic {
 pub enum Query {
     /// `world/reset`: [`crate::control::ResetRequest`] -> [`crate::control::ResetReply`].
     WorldReset,
+    /// `teacher/arm`: (empty) -> [`crate::control::TeacherAck`]. The teacher stops answering
+    /// ticks, so that world-sim waits for the next demonstration's first command.
+    TeacherArm,
+    /// `teacher/start`: [`crate::control::TeacherStart`] -> [`crate::control::TeacherAck`].
+    TeacherStart,
 }
 
 impl Query {
@@ -232,6 +242,8 @@ impl Query {
     pub const fn path(self) -> &'static str {
         match self {
             Query::WorldReset => "world/reset",
+            Query::TeacherArm => "teacher/arm",
+            Query::TeacherStart => "teacher/start",
         }
     }
 }
@@ -250,6 +262,7 @@ mod tests {
         assert_eq!(rig.topic_key(Topic::PolicyOutput), "bs/sim0/policy/output");
         assert_eq!(rig.topic_key(Topic::WorldState), "bs/sim0/world/state");
         assert_eq!(rig.topic_key(Topic::TrialEvents), "bs/sim0/supervisor/events");
+        assert_eq!(rig.topic_key(Topic::TeacherState), "bs/sim0/teacher/state");
         assert_eq!(rig.all(), "bs/sim0/**");
         let recorder = ServiceName::new("recorder").unwrap();
         assert_eq!(rig.alive_key(&recorder), "bs/sim0/recorder/alive");

@@ -243,6 +243,56 @@ pub struct TrialEvent {
 }
 message!(TrialEvent, "TrialEvent.msg");
 
+/// A sub-task of the scripted teacher's motion flow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
+#[repr(u8)]
+pub enum SubTask {
+    /// Closing the fingers on the bottle.
+    #[default]
+    Grasp = 0,
+    /// Trying to open the cap: the thumb flick.
+    Open = 1,
+    /// Retracting the thumb and re-grasping after a failed try.
+    Retract = 2,
+    /// Sliding the bottle along its axis with the finger base joints.
+    Slide = 3,
+    /// The cap is open: the hand stops and holds.
+    Done = 4,
+}
+
+impl SubTask {
+    /// Lowercase name, as in datasets and plots: `grasp`, `open`, `retract`, `slide`, `done`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            SubTask::Grasp => "grasp",
+            SubTask::Open => "open",
+            SubTask::Retract => "retract",
+            SubTask::Slide => "slide",
+            SubTask::Done => "done",
+        }
+    }
+}
+
+/// The teacher's sub-task, published with every command it sends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TeacherState {
+    /// Time of the policy tick the command is for, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `sim0/teacher`.
+    pub source: String,
+    /// The sub-task under way.
+    pub subtask: SubTask,
+    /// Opening tries so far, counting the one under way.
+    pub attempt: u32,
+    /// Slide direction along the bottle axis: -1, +1, or 0 when not sliding.
+    pub direction: i8,
+    /// True once the demonstration is over (the cap open and held, or the teacher gave up).
+    pub finished: bool,
+}
+message!(TeacherState, "TeacherState.msg");
+
 /// A round-trip probe for bus diagnostics and benchmarks.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Ping {

@@ -25,6 +25,7 @@ fn samples() -> Vec<(MessageType, TraceFn)> {
         entry(PolicyOutput { predicted: vec![0.5], hidden: vec![0.1], ..Default::default() }),
         entry(WorldState::default()),
         entry(TrialEvent::default()),
+        entry(TeacherState::default()),
         entry(Ping { payload: vec![1], ..Default::default() }),
     ]
 }
@@ -111,6 +112,17 @@ fn enum_constants_in_msg_files_match_the_rust_enums() {
         ("KIND_ABORTED", TrialEventKind::Aborted),
     ] {
         assert_eq!(value(name), (kind as u8).to_string(), "{name}");
+    }
+    let def = msgdef::parse(TeacherState::DEFINITION).unwrap();
+    let teacher = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
+    for (name, subtask) in [
+        ("SUBTASK_GRASP", SubTask::Grasp),
+        ("SUBTASK_OPEN", SubTask::Open),
+        ("SUBTASK_RETRACT", SubTask::Retract),
+        ("SUBTASK_SLIDE", SubTask::Slide),
+        ("SUBTASK_DONE", SubTask::Done),
+    ] {
+        assert_eq!(teacher(name), (subtask as u8).to_string(), "{name}");
     }
     for (name, outcome) in [
         ("OUTCOME_NONE", TrialOutcome::None),

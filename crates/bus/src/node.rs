@@ -110,6 +110,10 @@ impl Node {
             .encoding(Encoding::from(zenoh_encoding(M::TYPE_NAME)))
             // Control-loop traffic: send at once rather than batch.
             .express(true)
+            // Lossless: recordings and datasets must hold every frame. A subscriber that cannot
+            // keep up slows the publisher (in sim, the world) instead of losing messages;
+            // latest-value subscribers still never block, they skip.
+            .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .map_err(BusError::zenoh(format!("declare a publisher on {key}")))?;
         Ok(Publisher {

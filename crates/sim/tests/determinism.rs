@@ -64,3 +64,42 @@ fn another_seed_changes_the_sensor_noise_only() {
     assert_eq!(positions(&states_a), positions(&states_b), "the physics does not depend on the seed");
     assert_ne!(frames_a, frames_b);
 }
+
+#[test]
+fn a_reset_world_runs_exactly_like_a_new_one() {
+    let catalog = Catalog::embedded();
+    let scene = Scene::new(catalog.get("trained-a").unwrap()).unwrap();
+    let grasp = scene.placement.grasp_rad;
+    let run = |rig: &mut Rig| {
+        let mut out = Vec::new();
+        for _ in 0..20 {
+            rig.set_targets(&grasp);
+            for _ in 0..10 {
+                rig.advance(FRAME_NS).unwrap();
+                out.push(rig.hand().unwrap().position_rad.map(f64::to_bits));
+            }
+        }
+        out
+    };
+    let mut fresh = Rig::new(
+        World::with_scene(scene.clone(), 0.01, 4).unwrap(),
+        WorldConfig::default(),
+        HandDriverConfig::default(),
+    );
+    let mut used = Rig::new(
+        World::with_scene(scene, -0.02, 9).unwrap(),
+        WorldConfig::default(),
+        HandDriverConfig::default(),
+    );
+    for _ in 0..13 {
+        used.set_targets(&placement_flick_key(&used));
+        used.advance(100_000_000).unwrap();
+    }
+    used.reset(0.01, 4).unwrap();
+    fresh.reset(0.01, 4).unwrap();
+    assert_eq!(run(&mut fresh), run(&mut used));
+}
+
+fn placement_flick_key(rig: &Rig) -> [f64; 16] {
+    rig.world().scene().unwrap().placement.flick()[3]
+}

@@ -1,6 +1,7 @@
 //! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
 
 mod bench;
+mod collect;
 mod registry;
 mod sim;
 mod tools;
@@ -22,6 +23,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
+///   blindswitch collect                  # 40 teacher demonstrations, one MCAP file each
 ///   blindswitch bench bus                # round-trip latency over the bus
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
@@ -42,6 +44,7 @@ enum Command {
     Record(tools::RecordArgs),
     Inspect(tools::InspectArgs),
     Sim(sim::SimArgs),
+    Collect(collect::CollectArgs),
     Bench(bench::BenchArgs),
 }
 
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
             Command::Record(args) => tools::record(&cli.bus, args).await,
             Command::Inspect(args) => tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
+            Command::Collect(args) => collect::collect(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
         }
     });

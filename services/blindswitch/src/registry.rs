@@ -6,7 +6,8 @@ use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
 /// Every service this build knows, in the order `up` starts them.
-pub const KNOWN: &[&str] = &[blindswitch_world_sim::SERVICE, blindswitch_recorder::SERVICE];
+pub const KNOWN: &[&str] =
+    &[blindswitch_world_sim::SERVICE, blindswitch_teacher::SERVICE, blindswitch_recorder::SERVICE];
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
 pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
@@ -34,6 +35,7 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
             blindswitch_world_sim::SERVICE => {
                 blindswitch_world_sim::run(node, profile, cancel).await?;
             }
+            blindswitch_teacher::SERVICE => blindswitch_teacher::run(node, cancel).await?,
             other => bail!("{other} is not a service of this build (known: {})", KNOWN.join(", ")),
         }
         Ok(())

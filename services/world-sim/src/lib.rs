@@ -149,9 +149,11 @@ fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<WorldReport> {
     let settings: WorldSettings = profile.section(SERVICE)?;
     let mut sim = Sim::new(&settings).context("cannot build the world")?;
-    let hand_pub = node.publisher::<HandState>(Topic::HandState).await?;
-    let tactile_pub = node.publisher::<TactileFrame>(Topic::TactileRaw).await?;
-    let world_pub = node.publisher::<WorldState>(Topic::WorldState).await?;
+    let out = Outputs {
+        hand: node.publisher::<HandState>(Topic::HandState).await?,
+        tactile: node.publisher::<TactileFrame>(Topic::TactileRaw).await?,
+        world: node.publisher::<WorldState>(Topic::WorldState).await?,
+    };
     let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
     let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
     let server = ControlServer::declare(&node, Query::WorldReset).await?;
@@ -166,20 +168,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // The protocol at every tick t: the state at t goes out, then the command for t comes in.
     // So the state at the very start goes out before anything else.
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
-    publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
+    publish_frame(&mut sim, &out).await?;
     let wall_start = Instant::now();
     let sim_start = sim.now_ns();
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
     'run: while !cancel.is_cancelled() {
         while let Ok((request, reply)) = resets.try_recv() {
-            let result = sim.reset(request);
-            if result.is_ok() {
-                report.resets += 1;
-                newest_command_ns = None;
-                // The reset world's first state, for whoever commands its first tick.
-                publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
-            }
-            let _ = reply.send(result);
+            apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await?;
         }
         let now = sim.now_ns();
         // Commands that arrived, in order.
@@ -192,6 +187,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             && now % TICK_NS == 0
             && newest_command_ns.is_none_or(|t| t < now)
         {
+            // A reset may come instead of the command (a new demonstration or trial): take it
+            // at once rather than after the deadline.
             let waited = tokio::select! {
                 got = tokio::time::timeout(deadline, async {
                     loop {
@@ -203,6 +200,12 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                         }
                     }
                 }) => got,
+                job = resets.recv() => {
+                    if let Some((request, reply)) = job {
+                        apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await?;
+                    }
+                    continue 'run;
+                }
                 _ = cancel.cancelled() => break 'run,
             };
             match waited {
@@ -225,7 +228,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
         }
         sim.rig.advance(FRAME_NS).map_err(|e| anyhow::anyhow!("{e}"))?;
-        publish_frame(&mut sim, &hand_pub, &tactile_pub, &world_pub).await?;
+        publish_frame(&mut sim, &out).await?;
         match settings.pace {
             Pace::Wall => {
                 let due = wall_start + Duration::from_nanos(sim.now_ns() - sim_start);
@@ -242,24 +245,53 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     Ok(report)
 }
 
+/// What world-sim publishes every frame.
+struct Outputs {
+    hand: blindswitch_bus::Publisher<HandState>,
+    tactile: blindswitch_bus::Publisher<TactileFrame>,
+    world: blindswitch_bus::Publisher<WorldState>,
+}
+
+async fn apply_reset(
+    sim: &mut Sim,
+    request: ResetRequest,
+    reply: oneshot::Sender<Result<ResetReply, String>>,
+    report: &mut WorldReport,
+    newest_command_ns: &mut Option<u64>,
+    out: &Outputs,
+) -> anyhow::Result<()> {
+    let result = sim.reset(request);
+    if result.is_ok() {
+        report.resets += 1;
+        *newest_command_ns = None;
+        // The reset world's first state, for whoever commands its first tick.
+        publish_frame(sim, out).await?;
+    }
+    let _ = reply.send(result);
+    Ok(())
+}
+
 fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64>) {
+    // A command for a tick before the last reset was meant for the old world.
+    if command.stamp_ns < sim.epoch_ns {
+        tracing::debug!(stamp_ns = command.stamp_ns, "dropped a command from before the reset");
+        return;
+    }
+    if command.stamp_ns != sim.now_ns() {
+        tracing::warn!(stamp_ns = command.stamp_ns, now_ns = sim.now_ns(), "command applied off its tick");
+    }
     sim.rig.command(command);
     *newest_ns = Some(newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
 }
 
-async fn publish_frame(
-    sim: &mut Sim,
-    hand_pub: &blindswitch_bus::Publisher<HandState>,
-    tactile_pub: &blindswitch_bus::Publisher<TactileFrame>,
-    world_pub: &blindswitch_bus::Publisher<WorldState>,
-) -> anyhow::Result<()> {
+async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
     let stamp = sim.now_ns();
-    if let Some(out) = sim.rig.hand() {
-        let mut state = out.to_message();
-        hand_pub.publish(stamp, &mut state).await?;
+    if let Some(hand) = sim.rig.hand() {
+        let mut state = hand.to_message();
+        out.hand.publish(stamp, &mut state).await?;
     }
     let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    tactile_pub.publish(stamp, &mut frame).await?;
+    out.tactile.publish(stamp, &mut frame).await?;
     if let Some(b) = sim.rig.world().bottle() {
         let mut state = WorldState {
             object: sim.request.object.clone(),
@@ -269,7 +301,7 @@ async fn publish_frame(
             opened: b.opened,
             ..Default::default()
         };
-        world_pub.publish(stamp, &mut state).await?;
+        out.world.publish(stamp, &mut state).await?;
     }
     Ok(())
 }

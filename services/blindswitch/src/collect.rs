@@ -1,0 +1,401 @@
+//! `collect`: demonstrations on the simulated rig. World-sim, the teacher and a recorder run in
+//! this process (each with its own bus session); every demonstration is reset, driven by the
+//! teacher in lockstep and recorded to its own MCAP file with a JSON sidecar.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use blindswitch_bus::cli::BusArgs;
+use blindswitch_bus::{control, services as live, Hub, Node, RigProfile};
+use blindswitch_schemas::control::{ResetReply, ResetRequest, TeacherAck, TeacherStart};
+use blindswitch_schemas::keys::{Query, ServiceName, Topic};
+use blindswitch_schemas::{SubTask, TeacherState, WorldState};
+use blindswitch_sim::Catalog;
+use serde::Serialize;
+use tokio_util::sync::CancellationToken;
+
+/// Record demonstrations of the scripted teacher on the simulated rig.
+///
+/// By default the paper's set: the 4 trained bottles x 5 evenly spaced start positions x 2
+/// repetitions = 40 demonstrations, one MCAP file (+ JSON sidecar) each. A demonstration that
+/// does not end with the cap open and the hand at rest is reported and moved to `rejected/`.
+///
+/// Examples:
+///   blindswitch collect
+///   blindswitch collect --out demos --objects trained-a,untrained-e --positions 3 --reps 1
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct CollectArgs {
+    /// Folder for the demonstrations.
+    #[arg(long, default_value = "demos")]
+    out: PathBuf,
+    /// Bottles: `trained`, `untrained`, `all`, or comma-separated catalog names.
+    #[arg(long, default_value = "trained")]
+    objects: String,
+    /// Start positions per bottle, evenly spaced over +-range.
+    #[arg(long, default_value_t = 5)]
+    positions: usize,
+    /// Largest start offset from the window centre, in metres.
+    #[arg(long, default_value_t = 0.03)]
+    range_m: f64,
+    /// Repetitions of each bottle and position (each with its own seed).
+    #[arg(long, default_value_t = 2)]
+    reps: u32,
+    /// Seed of the first demonstration; the others count up from it.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Sim-time limit of one demonstration, in seconds.
+    #[arg(long, default_value_t = 90.0)]
+    limit_s: f64,
+    /// Join a hub that already runs instead of starting one.
+    #[arg(long)]
+    no_hub: bool,
+}
+
+/// One sub-task of a demonstration's timeline.
+#[derive(Debug, Clone, Serialize)]
+struct Segment {
+    #[serde(serialize_with = "subtask_name")]
+    subtask: SubTask,
+    /// Slide direction of a slide segment (-1, +1), else 0.
+    direction: i8,
+    start_ns: u64,
+    end_ns: u64,
+}
+
+/// The sidecar of one demonstration.
+#[derive(Debug, Clone, Serialize)]
+struct Demonstration {
+    recording: String,
+    object: String,
+    trained: bool,
+    initial_offset_m: f64,
+    seed: u64,
+    repetition: u32,
+    start_ns: u64,
+    end_ns: u64,
+    duration_s: f64,
+    opened: bool,
+    attempts: u32,
+    slides: usize,
+    kept: bool,
+    reason: Option<String>,
+    timeline: Vec<Segment>,
+    software: &'static str,
+}
+
+fn objects(spec: &str, catalog: &Catalog) -> anyhow::Result<Vec<(String, bool)>> {
+    let all: Vec<(String, bool)> = catalog.bottles.iter().map(|b| (b.name.clone(), b.trained)).collect();
+    Ok(match spec {
+        "all" => all,
+        "trained" => all.into_iter().filter(|b| b.1).collect(),
+        "untrained" => all.into_iter().filter(|b| !b.1).collect(),
+        names => names
+            .split(',')
+            .map(|n| {
+                let b = catalog
+                    .get(n.trim())
+                    .with_context(|| format!("--objects: {n:?} is not in the catalog"))?;
+                Ok((b.name.clone(), b.trained))
+            })
+            .collect::<anyhow::Result<_>>()?,
+    })
+}
+
+/// Evenly spaced start positions over [-range, range].
+fn positions(n: usize, range_m: f64) -> Vec<f64> {
+    match n {
+        0 => vec![],
+        1 => vec![0.0],
+        n => (0..n).map(|i| -range_m + 2.0 * range_m * i as f64 / (n - 1) as f64).collect(),
+    }
+}
+
+pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
+    let profile = bus.profile()?;
+    let catalog = Catalog::embedded();
+    let bottles = objects(&args.objects, &catalog)?;
+    let starts = positions(args.positions, args.range_m);
+    if starts.iter().any(|o| o.abs() > blindswitch_sim::mjcf::SLIDE_RANGE_M) {
+        bail!(
+            "--range-m {}: start offsets must stay within the slide range of +-{} m",
+            args.range_m,
+            blindswitch_sim::mjcf::SLIDE_RANGE_M
+        );
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let mut plan = Vec::new();
+    for (object, trained) in &bottles {
+        for &offset in &starts {
+            for rep in 0..args.reps {
+                plan.push((object.clone(), *trained, offset, rep));
+            }
+        }
+    }
+
+    let cancel = blindswitch_bus::shutdown::on_signals();
+    let hub = if args.no_hub { None } else { Some(Hub::start(&profile.hub).await?) };
+    let services = start_services(&profile, &cancel).await?;
+    let node = Node::start(&profile, "collect").await?;
+    let mut labels = node.subscribe_queue::<TeacherState>(Topic::TeacherState, 8192).await?;
+    let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
+    for name in ["world", "teacher"] {
+        wait_alive(&node, &profile, name).await?;
+    }
+
+    let bar = indicatif::ProgressBar::new(plan.len() as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let wall = Instant::now();
+    let mut demos = Vec::new();
+    for (i, (object, trained, offset, rep)) in plan.iter().enumerate() {
+        if cancel.is_cancelled() {
+            break;
+        }
+        bar.set_message(format!("{object} {offset:+.3} m #{rep}"));
+        let seed = args.seed + i as u64;
+        let side = if *offset < 0.0 { "m" } else { "p" };
+        let name = format!("{i:03}-{object}-{side}{:02.0}mm-r{rep}", offset.abs() * 1000.0);
+        let demo = demonstrate(
+            &profile,
+            &node,
+            &mut labels,
+            &mut worlds,
+            &args,
+            &name,
+            object,
+            *trained,
+            *offset,
+            *rep,
+            seed,
+        )
+        .await?;
+        if !demo.kept {
+            bar.println(format!("rejected {name}: {}", demo.reason.clone().unwrap_or_default()));
+        }
+        demos.push(demo);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let wall_s = wall.elapsed().as_secs_f64();
+
+    let kept: Vec<&Demonstration> = demos.iter().filter(|d| d.kept).collect();
+    let manifest = serde_json::json!({
+        "demonstrations": demos,
+        "kept": kept.len(),
+        "wall_s": wall_s,
+        "software": concat!("blindswitch ", env!("CARGO_PKG_VERSION")),
+    });
+    let manifest_path = args.out.join("collection.json");
+    std::fs::write(&manifest_path, serde_json::to_string_pretty(&manifest)?)
+        .with_context(|| format!("cannot write {}", manifest_path.display()))?;
+    let lengths: Vec<f64> = kept.iter().map(|d| d.duration_s).collect();
+    let slides: Vec<usize> = kept.iter().map(|d| d.slides).collect();
+    println!(
+        "{} of {} demonstrations kept in {} ({wall_s:.1} s wall)",
+        kept.len(),
+        demos.len(),
+        args.out.display()
+    );
+    if !lengths.is_empty() {
+        let max = lengths.iter().cloned().fold(f64::MIN, f64::max);
+        let min = lengths.iter().cloned().fold(f64::MAX, f64::min);
+        let retried = kept.iter().filter(|d| d.attempts > 1).count();
+        let directions =
+            [-1i8, 1].map(|d| kept.iter().filter(|x| x.timeline.iter().any(|s| s.direction == d)).count());
+        println!(
+            "lengths {min:.1}-{max:.1} s; {retried} needed retries (slides per demonstration: max {}); slid toward -y in {}, toward +y in {}",
+            slides.iter().max().unwrap_or(&0),
+            directions[0],
+            directions[1]
+        );
+    }
+    cancel.cancel();
+    for task in services {
+        let _ = task.await;
+    }
+    node.close().await;
+    if let Some(hub) = hub {
+        hub.close().await;
+    }
+    Ok(())
+}
+
+async fn start_services(
+    profile: &RigProfile,
+    cancel: &CancellationToken,
+) -> anyhow::Result<Vec<tokio::task::JoinHandle<()>>> {
+    let mut tasks = Vec::new();
+    let world = Node::start(profile, blindswitch_world_sim::SERVICE).await?;
+    let (p, c) = (profile.clone(), cancel.clone());
+    tasks.push(tokio::spawn(async move {
+        if let Err(e) = blindswitch_world_sim::run(world, &p, c).await {
+            tracing::error!("world-sim failed: {e:#}");
+        }
+    }));
+    let teacher = Node::start(profile, blindswitch_teacher::SERVICE).await?;
+    let c = cancel.clone();
+    tasks.push(tokio::spawn(async move {
+        if let Err(e) = blindswitch_teacher::run(teacher, c).await {
+            tracing::error!("teacher failed: {e:#}");
+        }
+    }));
+    Ok(tasks)
+}
+
+async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Result<()> {
+    let service = ServiceName::new(name)?;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if live::alive(node.session(), &profile.rig, Duration::from_secs(1)).await?.contains(&service) {
+            return Ok(());
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    bail!("{name} did not come up")
+}
+
+#[allow(clippy::too_many_arguments)] // one demonstration's coordinates, each named at the call
+async fn demonstrate(
+    profile: &RigProfile,
+    node: &Node,
+    labels: &mut blindswitch_bus::Subscriber<TeacherState>,
+    worlds: &mut blindswitch_bus::Subscriber<WorldState>,
+    args: &CollectArgs,
+    name: &str,
+    object: &str,
+    trained: bool,
+    offset: f64,
+    rep: u32,
+    seed: u64,
+) -> anyhow::Result<Demonstration> {
+    let timeout = Duration::from_secs(10);
+    let session = node.session();
+    let rig = &profile.rig;
+    // The recorder first, so that it hears the demonstration from its first frame.
+    let path = args.out.join(format!("{name}.mcap"));
+    let rec_cancel = CancellationToken::new();
+    let recorder =
+        Node::start(profile, &format!("recorder-{}", name.split('-').next().unwrap_or("x"))).await?;
+    let (p, c, out) = (profile.clone(), rec_cancel.clone(), path.clone());
+    let rec_task = tokio::spawn(async move { blindswitch_recorder::run(recorder, &p, Some(out), c).await });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+
+    let _: TeacherAck = control::call(session, &rig.query_key(Query::TeacherArm), &(), timeout).await?;
+    let reset: ResetReply = control::call(
+        session,
+        &rig.query_key(Query::WorldReset),
+        &ResetRequest { object: object.to_owned(), slide_offset_m: offset, seed },
+        timeout,
+    )
+    .await?;
+    let start_ns = reset.start_ns;
+    let _: TeacherAck = control::call(
+        session,
+        &rig.query_key(Query::TeacherStart),
+        &TeacherStart { start_ns, object: object.to_owned() },
+        timeout,
+    )
+    .await?;
+
+    let limit_ns = start_ns + (args.limit_s * 1e9) as u64;
+    let mut timeline: Vec<Segment> = Vec::new();
+    let mut attempts = 0;
+    let mut finished = false;
+    let mut end_ns = start_ns;
+    let mut opened = false;
+    loop {
+        tokio::select! {
+            label = labels.recv() => {
+                let label = label?;
+                if label.stamp_ns < start_ns {
+                    continue;
+                }
+                end_ns = end_ns.max(label.stamp_ns);
+                attempts = label.attempt;
+                match timeline.last_mut() {
+                    Some(s) if s.subtask == label.subtask => s.end_ns = label.stamp_ns,
+                    _ => timeline.push(Segment {
+                        subtask: label.subtask,
+                        direction: label.direction,
+                        start_ns: label.stamp_ns,
+                        end_ns: label.stamp_ns,
+                    }),
+                }
+                if label.finished {
+                    finished = true;
+                    break;
+                }
+            }
+            world = worlds.recv() => {
+                let world = world?;
+                if world.stamp_ns >= start_ns {
+                    opened = world.opened;
+                    if world.stamp_ns > limit_ns {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+    // Arm the teacher for the next one: it stops answering, so world-sim waits at the next
+    // tick and the recording ends there, not after seconds of holding.
+    let _: TeacherAck = control::call(session, &rig.query_key(Query::TeacherArm), &(), timeout).await?;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    rec_cancel.cancel();
+    let report = rec_task.await.context("recorder task")??;
+    if let Some(world) = worlds.try_recv() {
+        opened = world.opened;
+    }
+    let slides = timeline.iter().filter(|s| s.subtask == SubTask::Slide).count();
+    let reason = if !finished {
+        Some(format!("not finished within {} s of sim time", args.limit_s))
+    } else if !opened {
+        Some("the teacher gave up: the cap is still closed".to_owned())
+    } else if report.malformed > 0 {
+        Some(format!("{} malformed messages", report.malformed))
+    } else {
+        None
+    };
+    let kept = reason.is_none();
+    let mut demo = Demonstration {
+        recording: path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
+        object: object.to_owned(),
+        trained,
+        initial_offset_m: offset,
+        seed,
+        repetition: rep,
+        start_ns,
+        end_ns,
+        duration_s: (end_ns - start_ns) as f64 * 1e-9,
+        opened,
+        attempts,
+        slides,
+        kept,
+        reason,
+        timeline,
+        software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")),
+    };
+    let dir = if kept { args.out.clone() } else { args.out.join("rejected") };
+    if !kept {
+        std::fs::create_dir_all(&dir)?;
+        let moved = dir.join(&demo.recording);
+        std::fs::rename(&path, &moved)
+            .with_context(|| format!("cannot move {} to {}", path.display(), moved.display()))?;
+    }
+    write_sidecar(&dir.join(format!("{name}.json")), &demo)?;
+    demo.recording = dir.join(&demo.recording).display().to_string();
+    Ok(demo)
+}
+
+fn subtask_name<S: serde::Serializer>(subtask: &SubTask, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(subtask.name())
+}
+
+fn write_sidecar(path: &Path, demo: &Demonstration) -> anyhow::Result<()> {
+    std::fs::write(path, serde_json::to_string_pretty(demo)?)
+        .with_context(|| format!("cannot write {}", path.display()))
+}

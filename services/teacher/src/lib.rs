@@ -1,0 +1,152 @@
+//! The teacher service: the paper's scripted motion flow (grasp, try to open, retract, slide,
+//! repeat) that produces demonstrations.
+//!
+//! [`plan::Teacher`] is the flow itself, a pure function of the ticks and of what it sees of
+//! the world; the service runs it on the bus in lockstep with world-sim: at every 10 Hz tick it
+//! answers the tick's `HandState` with a `HandCommand` and a `TeacherState` (its sub-task),
+//! stamped for that tick. It is the only service that reads `WorldState`: it decides the
+//! slide direction from the true slide offset, as the paper's programmed motion does.
+
+pub mod plan;
+
+pub use plan::{Observation, Step, Teacher, TeacherConfig};
+
+/// The service's name on the bus.
+pub const SERVICE: &str = "teacher";
+
+use std::collections::HashMap;
+
+use blindswitch_bus::control::ControlServer;
+use blindswitch_bus::Node;
+use blindswitch_schemas::control::{TeacherAck, TeacherStart};
+use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
+use blindswitch_sim::{Catalog, Placement, Scene};
+use tokio_util::sync::CancellationToken;
+
+/// Sim time between policy ticks.
+pub const TICK_NS: u64 = 100_000_000;
+
+enum Mode {
+    /// No demonstration: hold the hand, so world-sim stays in lockstep.
+    Idle,
+    /// Waiting for the next demonstration's start: answer nothing, so world-sim waits.
+    Armed,
+    /// A demonstration under way.
+    Running { teacher: Box<Teacher>, start_ns: u64 },
+    /// The demonstration is over: hold, and say so.
+    Finished { attempt: u32 },
+}
+
+/// Runs the teacher until `cancel` fires.
+pub async fn run(node: Node, cancel: CancellationToken) -> anyhow::Result<()> {
+    let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
+    let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
+    let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
+    let labels = node.publisher::<TeacherState>(Topic::TeacherState).await?;
+    let arm = ControlServer::declare(&node, Query::TeacherArm).await?;
+    let start = ControlServer::declare(&node, Query::TeacherStart).await?;
+    let catalog = Catalog::embedded();
+    let mut placements: HashMap<String, Placement> = HashMap::new();
+    let mut mode = Mode::Idle;
+    let mut answered: Option<u64> = None;
+    let mut latest_tick: Option<u64> = None;
+    let mut seen = Observation::default();
+    let mut seen_ns: Option<u64> = None;
+    tracing::info!("teacher is ready");
+    loop {
+        tokio::select! {
+            state = states.recv() => {
+                let state = state?;
+                if state.stamp_ns % TICK_NS == 0 {
+                    latest_tick = Some(state.stamp_ns);
+                }
+            }
+            world = worlds.recv() => {
+                let world = world?;
+                seen = Observation { slide_offset_m: world.slide_offset_m, opened: world.opened };
+                seen_ns = Some(world.stamp_ns);
+            }
+            call = arm.next() => {
+                let call = call?;
+                mode = Mode::Armed;
+                call.reply(&TeacherAck { ok: true }).await;
+            }
+            call = start.next() => {
+                let call = call?;
+                match call.parse::<TeacherStart>().and_then(|req| {
+                    let placement = match placements.get(&req.object) {
+                        Some(p) => p.clone(),
+                        None => {
+                            let bottle = catalog.get(&req.object).ok_or_else(|| format!("object {:?} is not in the catalog", req.object))?;
+                            let p = Scene::new(bottle).map_err(|e| e.to_string())?.placement;
+                            placements.insert(req.object.clone(), p.clone());
+                            p
+                        }
+                    };
+                    Ok((req, placement))
+                }) {
+                    Ok((req, placement)) => {
+                        tracing::info!(object = %req.object, start_ns = req.start_ns, "demonstration starts");
+                        mode = Mode::Running { teacher: Box::new(Teacher::new(placement, TeacherConfig::default())), start_ns: req.start_ns };
+                        call.reply(&TeacherAck { ok: true }).await;
+                    }
+                    Err(e) => call.fail(e).await,
+                }
+            }
+            _ = cancel.cancelled() => break,
+        }
+        // Answer the newest tick once, when the world's state of that same tick is in: the
+        // decision must not depend on which of the two messages arrived first.
+        let Some(tick) = latest_tick else { continue };
+        if answered == Some(tick) || seen_ns != Some(tick) {
+            continue;
+        }
+        let reply = match &mut mode {
+            Mode::Armed => None,
+            Mode::Running { start_ns, .. } if tick < *start_ns => None,
+            Mode::Running { teacher, .. } => {
+                let step = teacher.tick(&seen);
+                let label = TeacherState {
+                    subtask: step.subtask,
+                    attempt: step.attempt,
+                    direction: step.direction,
+                    finished: step.finished,
+                    ..Default::default()
+                };
+                if step.finished {
+                    tracing::info!(opened = seen.opened, attempts = step.attempt, "demonstration finished");
+                    mode = Mode::Finished { attempt: step.attempt };
+                }
+                Some((
+                    HandCommand {
+                        mode: CommandMode::Position,
+                        target_rad: step.target_rad,
+                        ..Default::default()
+                    },
+                    Some(label),
+                ))
+            }
+            Mode::Idle => Some((HandCommand { mode: CommandMode::Hold, ..Default::default() }, None)),
+            Mode::Finished { attempt } => Some((
+                HandCommand { mode: CommandMode::Hold, ..Default::default() },
+                Some(TeacherState {
+                    subtask: SubTask::Done,
+                    attempt: *attempt,
+                    finished: true,
+                    ..Default::default()
+                }),
+            )),
+        };
+        if let Some((mut command, label)) = reply {
+            // The label first: whoever waits for `finished` then knows this tick's command is the last.
+            if let Some(mut label) = label {
+                labels.publish(tick, &mut label).await?;
+            }
+            commands.publish(tick, &mut command).await?;
+            answered = Some(tick);
+        }
+    }
+    node.close().await;
+    Ok(())
+}

@@ -1,0 +1,94 @@
+//! The motion flow on the simulated rig: from every start position of a small set it opens the
+//! cap, sliding the bottle both ways where it must, and its sub-task labels match the motion.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+
+use blindswitch_drivers::HandDriverConfig;
+use blindswitch_schemas::SubTask;
+use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
+use blindswitch_teacher::{Observation, Teacher, TeacherConfig};
+
+const TICK_NS: u64 = 100_000_000;
+
+struct Tick {
+    subtask: SubTask,
+    direction: i8,
+    slide_offset_m: f64,
+    thumb_j0: f64,
+}
+
+fn demonstrate(bottle: &str, offset: f64) -> (Vec<Tick>, bool, f64) {
+    let catalog = Catalog::embedded();
+    let scene = Scene::new(catalog.get(bottle).unwrap()).unwrap();
+    let mut teacher = Teacher::new(scene.placement.clone(), TeacherConfig::default());
+    let world = World::with_scene(scene, offset, 1).unwrap();
+    let mut rig = Rig::new(world, WorldConfig::default(), HandDriverConfig::default());
+    let mut ticks = Vec::new();
+    while rig.time_ns() < 90_000_000_000 {
+        let b = rig.world().bottle().unwrap();
+        let step = teacher.tick(&Observation { slide_offset_m: b.slide_offset_m, opened: b.opened });
+        if step.finished {
+            break;
+        }
+        ticks.push(Tick {
+            subtask: step.subtask,
+            direction: step.direction,
+            slide_offset_m: b.slide_offset_m,
+            thumb_j0: rig.hand().map_or(0.0, |h| h.position_rad[12]),
+        });
+        rig.set_targets(&step.target_rad);
+        rig.advance(TICK_NS).unwrap();
+    }
+    let speed = rig.hand().unwrap().velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    (ticks, rig.world().bottle().unwrap().opened, speed)
+}
+
+/// Runs of the same sub-task, as (sub-task, first tick, last tick).
+fn segments(ticks: &[Tick]) -> Vec<(SubTask, usize, usize)> {
+    let mut out: Vec<(SubTask, usize, usize)> = Vec::new();
+    for (i, t) in ticks.iter().enumerate() {
+        match out.last_mut() {
+            Some(s) if s.0 == t.subtask => s.2 = i,
+            _ => out.push((t.subtask, i, i)),
+        }
+    }
+    out
+}
+
+#[test]
+fn the_teacher_opens_the_cap_from_every_start_and_slides_both_ways() {
+    let mut directions = Vec::new();
+    for offset in [-0.03, 0.0, 0.03] {
+        let (ticks, opened, speed) = demonstrate("trained-a", offset);
+        let segs = segments(&ticks);
+        assert!(
+            opened,
+            "offset {offset}: not opened; segments {:?}",
+            segs.iter().map(|s| s.0).collect::<Vec<_>>()
+        );
+        assert!(speed < 0.05, "offset {offset}: the hand is not at rest at the end ({speed} rad/s)");
+        assert_eq!(segs.first().unwrap().0, SubTask::Grasp);
+        assert_eq!(segs.last().unwrap().0, SubTask::Done);
+        for (subtask, first, last) in &segs {
+            match subtask {
+                SubTask::Slide => {
+                    let d = ticks[*first].direction;
+                    let moved = ticks[*last].slide_offset_m - ticks[*first].slide_offset_m;
+                    assert!(
+                        moved * f64::from(d) > 0.005,
+                        "offset {offset}: a slide labelled {d} moved the bottle {moved} m"
+                    );
+                    directions.push(d);
+                }
+                SubTask::Open => {
+                    let swept = ticks[*first].thumb_j0 - ticks[*last].thumb_j0;
+                    assert!(swept > 0.2, "offset {offset}: an opening try swept the thumb only {swept} rad");
+                }
+                _ => {}
+            }
+        }
+        if offset == 0.0 {
+            assert!(!segs.iter().any(|s| s.0 == SubTask::Slide), "an aligned bottle needs no slide");
+        }
+    }
+    assert!(directions.contains(&1) && directions.contains(&-1), "slide directions seen: {directions:?}");
+}
