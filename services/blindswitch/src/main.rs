@@ -2,6 +2,7 @@
 
 mod bench;
 mod collect;
+mod dataset;
 mod registry;
 mod sim;
 mod tools;
@@ -24,6 +25,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
 ///   blindswitch collect                  # 40 teacher demonstrations, one MCAP file each
+///   blindswitch dataset build            # demos/ -> dataset/ (safetensors + manifest)
 ///   blindswitch bench bus                # round-trip latency over the bus
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
@@ -45,6 +47,7 @@ enum Command {
     Inspect(tools::InspectArgs),
     Sim(sim::SimArgs),
     Collect(collect::CollectArgs),
+    Dataset(dataset::DatasetArgs),
     Bench(bench::BenchArgs),
 }
 
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
             Command::Inspect(args) => tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Collect(args) => collect::collect(&cli.bus, args).await,
+            Command::Dataset(args) => dataset::dataset(args),
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
         }
     });

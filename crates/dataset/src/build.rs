@@ -1,0 +1,320 @@
+//! Building a dataset from a folder of demonstrations.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use blindswitch_schemas::layout::{
+    thumb_values, AXES, JOINTS, PATCHES, SKIN, TACTILE_VALUES, THUMB_TACTILE_VALUES,
+};
+use blindswitch_schemas::SubTask;
+use safetensors::tensor::{Dtype, TensorView};
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::demo::{read_demo, Demo, TICK_NS};
+use crate::normalize::{Bounds, CLIP_COUNTS, HIGH, LOW};
+
+/// How a dataset is built.
+#[derive(Debug, Clone)]
+pub struct BuildOptions {
+    /// The folder `blindswitch collect` wrote.
+    pub demos_dir: PathBuf,
+    /// Where the dataset goes.
+    pub out_dir: PathBuf,
+    /// Share of the demonstrations held out for validation.
+    pub val_fraction: f64,
+    /// Picks which demonstrations are held out.
+    pub seed: u64,
+}
+
+/// A dataset could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BuildError {
+    /// A file could not be read or written.
+    #[error("{path}: {reason}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What went wrong.
+        reason: String,
+    },
+    /// No demonstration could be read.
+    #[error("{0}: no readable demonstrations")]
+    Empty(PathBuf),
+}
+
+/// A sub-task segment of a demonstration, in tick indices (end inclusive).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Segment {
+    /// `grasp`, `open`, `retract`, `slide` or `done`.
+    pub subtask: String,
+    /// First tick.
+    pub start: usize,
+    /// Last tick.
+    pub end: usize,
+}
+
+/// One demonstration in the manifest.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DemoEntry {
+    /// Name.
+    pub name: String,
+    /// Its recording.
+    pub recording: String,
+    /// Bottle.
+    pub object: String,
+    /// Trained set or not.
+    pub trained: bool,
+    /// Start offset from the window centre, in metres.
+    pub initial_offset_m: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Ticks (valid rows of its tensors).
+    pub length: usize,
+    /// Sub-task segments.
+    pub segments: Vec<Segment>,
+    /// Ticks at which the sub-task switches (the first tick of each segment but the first).
+    pub switches: Vec<usize>,
+}
+
+/// One split's tensors and demonstrations.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Split {
+    /// The safetensors file, relative to the manifest.
+    pub file: String,
+    /// Padded sequence length of its tensors.
+    pub max_len: usize,
+    /// Its demonstrations, in tensor order.
+    pub demos: Vec<DemoEntry>,
+}
+
+/// Scaling bounds of every modality (fitted on the training split).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModalityBounds {
+    /// Per joint, radians.
+    pub joints: Bounds,
+    /// Per joint, normalised torque.
+    pub torques: Bounds,
+    /// Per patch and axis (`patch * 3 + axis`), baseline-subtracted clipped counts.
+    pub tactile: Bounds,
+}
+
+/// The dataset's description: everything a model needs to undo the preparation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version of this manifest.
+    pub format: u32,
+    /// Software that built it.
+    pub software: String,
+    /// Sim time between samples, in nanoseconds (10 Hz).
+    pub tick_ns: u64,
+    /// Tactile values are clipped to +-this (counts) before scaling.
+    pub clip_counts: f32,
+    /// The scaled range.
+    pub range: [f32; 2],
+    /// Tensor names and their per-tick sizes.
+    pub layout: Vec<(String, usize)>,
+    /// Scaling bounds.
+    pub bounds: ModalityBounds,
+    /// The training split.
+    pub train: Split,
+    /// The validation split.
+    pub val: Split,
+    /// SHA-256 of the tensor files (train, then val), hex.
+    pub content_hash: String,
+}
+
+/// What a build did.
+#[derive(Debug, Clone)]
+pub struct BuildReport {
+    /// The manifest written.
+    pub manifest: Manifest,
+    /// Demonstrations that could not be used, with the reason.
+    pub skipped: Vec<(PathBuf, String)>,
+}
+
+fn segments(subtasks: &[SubTask]) -> Vec<Segment> {
+    let mut out: Vec<Segment> = Vec::new();
+    for (i, s) in subtasks.iter().enumerate() {
+        match out.last_mut() {
+            Some(seg) if seg.subtask == s.name() => seg.end = i,
+            _ => out.push(Segment { subtask: s.name().to_owned(), start: i, end: i }),
+        }
+    }
+    out
+}
+
+fn tactile_channel(value: usize) -> usize {
+    let taxel = value / AXES;
+    let patch =
+        SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&taxel)).unwrap_or(0);
+    patch * AXES + value % AXES
+}
+
+/// Builds the dataset: reads every demonstration sidecar in the folder (skipping, with the
+/// reason, any that cannot be read), fits the bounds on the training split, writes
+/// `train.safetensors`, `val.safetensors` and `manifest.json`.
+pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
+    let io = |path: &Path, e: &dyn std::fmt::Display| BuildError::Io {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    };
+    let mut sidecars: Vec<PathBuf> = std::fs::read_dir(&options.demos_dir)
+        .map_err(|e| io(&options.demos_dir, &e))?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "json")
+                && p.file_name().is_some_and(|n| n != "collection.json")
+        })
+        .collect();
+    sidecars.sort();
+    let mut demos = Vec::new();
+    let mut skipped = Vec::new();
+    for path in sidecars {
+        match read_demo(&path) {
+            Ok(d) => demos.push(d),
+            Err(e) => skipped.push((path, e.to_string())),
+        }
+    }
+    if demos.is_empty() {
+        return Err(BuildError::Empty(options.demos_dir.clone()));
+    }
+    // Every k-th demonstration (in name order, offset by the seed) is held out: the split
+    // spreads over bottles and positions and is the same for the same seed.
+    let k = (1.0 / options.val_fraction.clamp(0.01, 1.0)).round().max(1.0) as usize;
+    let (mut train, mut val): (Vec<Demo>, Vec<Demo>) = (Vec::new(), Vec::new());
+    for (i, d) in demos.into_iter().enumerate() {
+        if options.val_fraction > 0.0 && (i + options.seed as usize) % k == k - 1 {
+            val.push(d);
+        } else {
+            train.push(d);
+        }
+    }
+    if train.is_empty() {
+        train = std::mem::take(&mut val);
+    }
+
+    let joints = Bounds::fit(JOINTS, train.iter().flat_map(|d| d.joints.iter().map(|j| j.as_slice())));
+    let torques = Bounds::fit(JOINTS, train.iter().flat_map(|d| d.torques.iter().map(|t| t.as_slice())));
+    let mut tmin = vec![f32::INFINITY; PATCHES * AXES];
+    let mut tmax = vec![f32::NEG_INFINITY; PATCHES * AXES];
+    let channel: Vec<usize> = (0..TACTILE_VALUES).map(tactile_channel).collect();
+    for d in &train {
+        for row in &d.tactile {
+            for (v, x) in row.iter().enumerate() {
+                let c = channel[v];
+                tmin[c] = tmin[c].min(*x);
+                tmax[c] = tmax[c].max(*x);
+            }
+        }
+    }
+    let tactile = Bounds { min: tmin, max: tmax };
+    let bounds = ModalityBounds { joints, torques, tactile };
+
+    std::fs::create_dir_all(&options.out_dir).map_err(|e| io(&options.out_dir, &e))?;
+    let mut hasher = Sha256::new();
+    let mut splits = Vec::new();
+    for (name, set) in [("train", &train), ("val", &val)] {
+        let file = format!("{name}.safetensors");
+        let path = options.out_dir.join(&file);
+        let bytes = tensors(set, &bounds, &channel).map_err(|e| io(&path, &e))?;
+        hasher.update(&bytes);
+        std::fs::write(&path, &bytes).map_err(|e| io(&path, &e))?;
+        splits.push(Split {
+            file,
+            max_len: set.iter().map(|d| d.ticks_ns.len()).max().unwrap_or(0),
+            demos: set
+                .iter()
+                .map(|d| {
+                    let segs = segments(&d.subtasks);
+                    DemoEntry {
+                        name: d.name.clone(),
+                        recording: d.recording.display().to_string(),
+                        object: d.object.clone(),
+                        trained: d.trained,
+                        initial_offset_m: d.initial_offset_m,
+                        seed: d.seed,
+                        length: d.ticks_ns.len(),
+                        switches: segs.iter().skip(1).map(|s| s.start).collect(),
+                        segments: segs,
+                    }
+                })
+                .collect(),
+        });
+    }
+    let val_split = splits.pop().unwrap_or_else(|| unreachable!("two splits were built"));
+    let train_split = splits.pop().unwrap_or_else(|| unreachable!("two splits were built"));
+    let manifest = Manifest {
+        format: 1,
+        software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned(),
+        tick_ns: TICK_NS,
+        clip_counts: CLIP_COUNTS,
+        range: [LOW, HIGH],
+        layout: vec![
+            ("joints".into(), JOINTS),
+            ("torques".into(), JOINTS),
+            ("tactile_whole".into(), TACTILE_VALUES),
+            ("tactile_thumb".into(), THUMB_TACTILE_VALUES),
+            ("mask".into(), 1),
+            ("subtask".into(), 1),
+        ],
+        bounds,
+        train: train_split,
+        val: val_split,
+        content_hash: format!("{:x}", hasher.finalize()),
+    };
+    let path = options.out_dir.join("manifest.json");
+    let text = serde_json::to_string_pretty(&manifest).map_err(|e| io(&path, &e))?;
+    std::fs::write(&path, text).map_err(|e| io(&path, &e))?;
+    Ok(BuildReport { manifest, skipped })
+}
+
+fn le_bytes(values: &[f32]) -> Vec<u8> {
+    values.iter().flat_map(|v| v.to_le_bytes()).collect()
+}
+
+/// The scaled, padded tensors of a split as safetensors bytes. Padding repeats the last tick
+/// and has mask 0.
+fn tensors(
+    set: &[Demo],
+    bounds: &ModalityBounds,
+    channel: &[usize],
+) -> Result<Vec<u8>, safetensors::SafeTensorError> {
+    let n = set.len();
+    let t = set.iter().map(|d| d.ticks_ns.len()).max().unwrap_or(0);
+    let mut joints = Vec::with_capacity(n * t * JOINTS);
+    let mut torques = Vec::with_capacity(n * t * JOINTS);
+    let mut whole = Vec::with_capacity(n * t * TACTILE_VALUES);
+    let mut thumb = Vec::with_capacity(n * t * THUMB_TACTILE_VALUES);
+    let mut mask = Vec::with_capacity(n * t);
+    let mut subtask = Vec::with_capacity(n * t);
+    for d in set {
+        for i in 0..t {
+            let k = i.min(d.ticks_ns.len() - 1);
+            joints.extend((0..JOINTS).map(|j| bounds.joints.scale(j, d.joints[k][j])));
+            torques.extend((0..JOINTS).map(|j| bounds.torques.scale(j, d.torques[k][j])));
+            let scaled: Vec<f32> =
+                d.tactile[k].iter().enumerate().map(|(v, x)| bounds.tactile.scale(channel[v], *x)).collect();
+            let array: &[f32; TACTILE_VALUES] =
+                scaled.as_slice().try_into().unwrap_or_else(|_| unreachable!("a frame has 1104 values"));
+            thumb.extend(thumb_values(array));
+            whole.extend(scaled);
+            mask.push(if i < d.ticks_ns.len() { 1.0f32 } else { 0.0 });
+            subtask.push(d.subtasks[k] as u8);
+        }
+    }
+    let (jb, tb, wb, hb, mb) =
+        (le_bytes(&joints), le_bytes(&torques), le_bytes(&whole), le_bytes(&thumb), le_bytes(&mask));
+    let views = vec![
+        ("joints", TensorView::new(Dtype::F32, vec![n, t, JOINTS], &jb)?),
+        ("torques", TensorView::new(Dtype::F32, vec![n, t, JOINTS], &tb)?),
+        ("tactile_whole", TensorView::new(Dtype::F32, vec![n, t, TACTILE_VALUES], &wb)?),
+        ("tactile_thumb", TensorView::new(Dtype::F32, vec![n, t, THUMB_TACTILE_VALUES], &hb)?),
+        ("mask", TensorView::new(Dtype::F32, vec![n, t], &mb)?),
+        ("subtask", TensorView::new(Dtype::U8, vec![n, t], &subtask)?),
+    ];
+    let info: HashMap<String, String> = [("format".to_owned(), "blindswitch-dataset-1".to_owned())].into();
+    safetensors::serialize(views, Some(info))
+}

@@ -1,0 +1,205 @@
+//! One demonstration: its sidecar and recording, resampled to the 10 Hz policy ticks.
+
+use std::path::{Path, PathBuf};
+
+use blindswitch_schemas::layout::{JOINTS, PATCHES, SKIN, TACTILE_VALUES};
+use blindswitch_schemas::{decode, HandState, SubTask, TactileFrame, TeacherState};
+use serde::Deserialize;
+
+/// Sim time between policy ticks.
+pub const TICK_NS: u64 = 100_000_000;
+
+/// A demonstration could not be read. Names the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DemoError {
+    /// The sidecar is missing or unreadable.
+    #[error("{path}: {reason}")]
+    Sidecar {
+        /// The sidecar file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The recording cannot be read.
+    #[error(transparent)]
+    Recording(#[from] blindswitch_recording::RecordingError),
+    /// The recording lacks what a demonstration needs, or is cut off.
+    #[error("{path}: {reason}")]
+    Incomplete {
+        /// The recording.
+        path: PathBuf,
+        /// What is missing.
+        reason: String,
+    },
+}
+
+#[derive(Debug, Deserialize)]
+struct Sidecar {
+    recording: String,
+    object: String,
+    trained: bool,
+    initial_offset_m: f64,
+    seed: u64,
+    start_ns: u64,
+    end_ns: u64,
+    kept: bool,
+}
+
+/// A demonstration at 10 Hz, before scaling.
+#[derive(Debug, Clone)]
+pub struct Demo {
+    /// The demonstration's name (its files' stem).
+    pub name: String,
+    /// Its recording.
+    pub recording: PathBuf,
+    /// Bottle.
+    pub object: String,
+    /// Trained set or not.
+    pub trained: bool,
+    /// Start offset from the window centre, in metres.
+    pub initial_offset_m: f64,
+    /// Seed.
+    pub seed: u64,
+    /// Tick stamps, in nanoseconds.
+    pub ticks_ns: Vec<u64>,
+    /// Joint positions per tick, in radians.
+    pub joints: Vec<[f32; JOINTS]>,
+    /// Joint torques per tick, normalised units.
+    pub torques: Vec<[f32; JOINTS]>,
+    /// Baseline-subtracted, clipped tactile counts per tick.
+    pub tactile: Vec<Vec<f32>>,
+    /// The teacher's sub-task per tick.
+    pub subtasks: Vec<SubTask>,
+}
+
+/// The newest sample at or before each tick (zero-order hold); before the first, the first.
+pub fn hold_at<T: Clone>(samples: &[(u64, T)], ticks: &[u64]) -> Vec<T> {
+    let mut out = Vec::with_capacity(ticks.len());
+    let mut i = 0;
+    for &t in ticks {
+        while i + 1 < samples.len() && samples[i + 1].0 <= t {
+            i += 1;
+        }
+        out.push(samples[i].1.clone());
+    }
+    out
+}
+
+/// Per-taxel no-contact baseline: the first fresh reading of every patch at the start.
+fn baseline(frames: &[(u64, TactileFrame)]) -> Option<Vec<f32>> {
+    let mut base = vec![f32::NAN; TACTILE_VALUES];
+    let mut seen = [false; PATCHES];
+    for (_, f) in frames {
+        for (p, patch) in SKIN.iter().enumerate() {
+            if f.fresh[p] && !seen[p] {
+                seen[p] = true;
+                for v in patch.value_range() {
+                    base[v] = f32::from(f.raw[v]);
+                }
+            }
+        }
+        if seen.iter().all(|s| *s) {
+            return Some(base);
+        }
+    }
+    None
+}
+
+/// Reads one demonstration from its sidecar (`<name>.json`, next to `<name>.mcap`).
+pub fn read_demo(sidecar_path: &Path) -> Result<Demo, DemoError> {
+    let sidecar_err = |reason: String| DemoError::Sidecar { path: sidecar_path.to_owned(), reason };
+    let text = std::fs::read_to_string(sidecar_path).map_err(|e| sidecar_err(e.to_string()))?;
+    let side: Sidecar = serde_json::from_str(&text).map_err(|e| sidecar_err(e.to_string()))?;
+    if !side.kept {
+        return Err(sidecar_err("the demonstration was not kept by collect".into()));
+    }
+    let dir = sidecar_path.parent().unwrap_or(Path::new("."));
+    let file = Path::new(&side.recording)
+        .file_name()
+        .map(|n| dir.join(n))
+        .unwrap_or_else(|| dir.join(&side.recording));
+    let recording = blindswitch_recording::read(&file)?;
+    let incomplete = |reason: String| DemoError::Incomplete { path: file.clone(), reason };
+    if let Some(why) = &recording.cut_off {
+        return Err(incomplete(format!("cut off ({why})")));
+    }
+    let in_span = |stamp: u64| (side.start_ns..=side.end_ns).contains(&stamp);
+    let mut states = Vec::new();
+    let mut frames = Vec::new();
+    let mut labels = Vec::new();
+    for m in &recording.messages {
+        let bad = |e: blindswitch_schemas::DecodeError| incomplete(format!("{}: {e}", m.topic));
+        if m.topic.ends_with("/hand/state") {
+            let s = decode::<HandState>(&m.data).map_err(bad)?;
+            if in_span(s.stamp_ns) {
+                states.push((s.stamp_ns, s));
+            }
+        } else if m.topic.ends_with("/tactile/raw") {
+            let f = decode::<TactileFrame>(&m.data).map_err(bad)?;
+            if in_span(f.stamp_ns) {
+                frames.push((f.stamp_ns, f));
+            }
+        } else if m.topic.ends_with("/teacher/state") {
+            let l = decode::<TeacherState>(&m.data).map_err(bad)?;
+            if in_span(l.stamp_ns) {
+                labels.push((l.stamp_ns, l.subtask));
+            }
+        }
+    }
+    if states.is_empty() || frames.is_empty() || labels.is_empty() {
+        return Err(incomplete(format!(
+            "{} hand states, {} tactile frames, {} teacher labels between {} and {} ns",
+            states.len(),
+            frames.len(),
+            labels.len(),
+            side.start_ns,
+            side.end_ns
+        )));
+    }
+    let base = baseline(&frames).ok_or_else(|| incomplete("no full refresh of the skin".into()))?;
+    let ticks: Vec<u64> = (side.start_ns..=side.end_ns).step_by(TICK_NS as usize).collect();
+    let held_states = hold_at(&states, &ticks);
+    let held_frames = hold_at(&frames, &ticks);
+    Ok(Demo {
+        name: sidecar_path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        recording: file,
+        object: side.object,
+        trained: side.trained,
+        initial_offset_m: side.initial_offset_m,
+        seed: side.seed,
+        joints: held_states.iter().map(|s| s.position_rad.map(|v| v as f32)).collect(),
+        torques: held_states.iter().map(|s| s.torque.map(|v| v as f32)).collect(),
+        tactile: held_frames
+            .iter()
+            .map(|f| {
+                f.raw
+                    .iter()
+                    .zip(&base)
+                    .map(|(r, b)| crate::normalize::clip_tactile(f32::from(*r), *b))
+                    .collect()
+            })
+            .collect(),
+        subtasks: hold_at(&labels, &ticks),
+        ticks_ns: ticks,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn holding_takes_the_newest_sample_at_or_before_each_tick() {
+        let samples = [(0u64, 'a'), (30, 'b'), (100, 'c'), (190, 'd')];
+        assert_eq!(hold_at(&samples, &[0, 100, 200]), vec!['a', 'c', 'd']);
+        assert_eq!(hold_at(&samples, &[99, 101]), vec!['b', 'c']);
+        // A 100 Hz sine resampled to 10 Hz keeps the value at each tick exactly.
+        let sine: Vec<(u64, f64)> = (0..1000).map(|i| (i * 10, (i as f64 * 0.01).sin())).collect();
+        let ticks: Vec<u64> = (0..100).map(|k| k * 100).collect();
+        let held = hold_at(&sine, &ticks);
+        for (k, v) in held.iter().enumerate() {
+            assert_eq!(*v, (k as f64 * 0.1).sin());
+        }
+    }
+}
