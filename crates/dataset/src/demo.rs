@@ -199,7 +199,7 @@ mod tests {
         let ticks: Vec<u64> = (0..100).map(|k| k * 100).collect();
         let held = hold_at(&sine, &ticks);
         for (k, v) in held.iter().enumerate() {
-            assert_eq!(*v, (k as f64 * 0.1).sin());
+            assert_eq!(*v, ((k * 10) as f64 * 0.01).sin());
         }
     }
 }

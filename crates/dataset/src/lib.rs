@@ -12,8 +12,10 @@
 
 pub mod build;
 pub mod demo;
+pub mod noise;
 pub mod normalize;
 
 pub use build::{build, BuildOptions, BuildReport, Manifest};
 pub use demo::{read_demo, Demo, DemoError};
+pub use noise::{noise_rng, Modality, NoiseConfig};
 pub use normalize::{Bounds, CLIP_COUNTS, HIGH, LOW};
