@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The main job on the simulated rig, as far as the project has come: bring up the sim rig
 # (world-sim and the recorder, one process), reset the world, drive the hand over the bus in
-# lockstep, draw the scene, and read the recording back.
+# lockstep, draw the scene, read the recording back, then record teacher demonstrations and
+# build a dataset from them.
 set -euo pipefail
 bin=${1:-target/release/blindswitch}
 up_pid=
@@ -31,6 +32,12 @@ up_pid=
 
 echo "== blindswitch sim snapshot --pose flick --out scene.png"
 "$bin" sim snapshot --pose flick --out scene.png
+
+echo "== blindswitch collect (3 teacher demonstrations) and dataset build"
+rm -rf demo-demos demo-dataset
+BS_LOG=warn "$bin" collect --objects trained-a --positions 3 --reps 1 --out demo-demos
+"$bin" dataset build --demos demo-demos --out demo-dataset --val-fraction 0.34
+"$bin" dataset inspect --dataset demo-dataset --png demo-dataset/demo0.png
 
 latest=$(ls -t recordings/*.mcap | head -n 1)
 echo "== blindswitch inspect $latest  (open it in Foxglove: File > Open local file)"
