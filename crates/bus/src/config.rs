@@ -57,6 +57,11 @@ pub fn session_config(settings: &ZenohSettings, role: Role) -> Result<Config, Bu
         insert(&mut config, "listen/endpoints", &settings.listen.clone().into())?;
     }
     insert(&mut config, "scouting/multicast/enabled", &settings.multicast.into())?;
+    if role == Role::Service {
+        // Services connect in the background and must not wait for peers at start (Zenoh
+        // would wait out its scouting delay and warn every time a service starts).
+        insert(&mut config, "open/return_conditions/connect_scouted", &false.into())?;
+    }
     // Our messages carry their own stamps; Zenoh's HLC timestamps are not needed.
     insert(
         &mut config,

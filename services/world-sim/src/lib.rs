@@ -278,7 +278,8 @@ fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64
         return;
     }
     if command.stamp_ns != sim.now_ns() {
-        tracing::warn!(stamp_ns = command.stamp_ns, now_ns = sim.now_ns(), "command applied off its tick");
+        // Normal while running free (before the first command, or after a source went away).
+        tracing::debug!(stamp_ns = command.stamp_ns, now_ns = sim.now_ns(), "command applied off its tick");
     }
     sim.rig.command(command);
     *newest_ns = Some(newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
