@@ -88,6 +88,18 @@ impl BusArgs {
     }
 }
 
+/// What a service binary needs to run: its profile, its node on the bus, and the token that
+/// SIGINT/SIGTERM cancel. Every `bs-*` binary starts with this.
+pub async fn start_service(
+    bus: &BusArgs,
+    service: &str,
+) -> Result<(RigProfile, crate::Node, tokio_util::sync::CancellationToken), crate::BusError> {
+    let profile = bus.profile()?;
+    let cancel = crate::shutdown::on_signals();
+    let node = crate::Node::start(&profile, service).await?;
+    Ok((profile, node, cancel))
+}
+
 /// Logs to stderr, filtered by `BS_LOG` (or `RUST_LOG`); Zenoh's own logs only from warnings.
 pub fn init_logging() {
     let filter = std::env::var("BS_LOG")

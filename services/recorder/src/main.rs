@@ -3,8 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use blindswitch_bus::cli::{init_logging, BusArgs};
-use blindswitch_bus::{shutdown, Node};
+use blindswitch_bus::cli::{init_logging, start_service, BusArgs};
 use clap::Parser;
 
 /// Records every message of a rig to an MCAP file that Foxglove opens.
@@ -24,9 +23,8 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     init_logging();
     let args = Args::parse();
-    let profile = args.bus.profile()?;
-    let cancel = shutdown::on_signals();
-    let node = Node::start(&profile, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
+    let (profile, node, cancel) =
+        start_service(&args.bus, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
     let report = blindswitch_recorder::run(node, &profile, args.out, cancel).await?;
     println!("{}", report.path.display());
     Ok(())

@@ -1,8 +1,7 @@
 //! `bs-teacher`: the teacher service as its own process.
 
 use anyhow::Context;
-use blindswitch_bus::cli::{init_logging, BusArgs};
-use blindswitch_bus::{shutdown, Node};
+use blindswitch_bus::cli::{init_logging, start_service, BusArgs};
 use clap::Parser;
 
 /// Drives the simulated hand through the scripted motion flow, for demonstrations.
@@ -19,8 +18,7 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     init_logging();
     let args = Args::parse();
-    let profile = args.bus.profile()?;
-    let cancel = shutdown::on_signals();
-    let node = Node::start(&profile, blindswitch_teacher::SERVICE).await.context("cannot join the bus")?;
+    let (_profile, node, cancel) =
+        start_service(&args.bus, blindswitch_teacher::SERVICE).await.context("cannot join the bus")?;
     blindswitch_teacher::run(node, cancel).await
 }

@@ -1,8 +1,7 @@
 //! `bs-world-sim`: the world-sim service as its own process.
 
 use anyhow::Context;
-use blindswitch_bus::cli::{init_logging, BusArgs};
-use blindswitch_bus::{shutdown, Node};
+use blindswitch_bus::cli::{init_logging, start_service, BusArgs};
 use clap::Parser;
 
 /// Hosts the simulated hand, skin and bottle, and publishes their streams in sim time.
@@ -19,9 +18,8 @@ struct Args {
 async fn main() -> anyhow::Result<()> {
     init_logging();
     let args = Args::parse();
-    let profile = args.bus.profile()?;
-    let cancel = shutdown::on_signals();
-    let node = Node::start(&profile, blindswitch_world_sim::SERVICE).await.context("cannot join the bus")?;
+    let (profile, node, cancel) =
+        start_service(&args.bus, blindswitch_world_sim::SERVICE).await.context("cannot join the bus")?;
     blindswitch_world_sim::run(node, &profile, cancel).await?;
     Ok(())
 }
