@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use blindswitch_integration::TestRig;
+use blindswitch_integration::{segment_rows, TestRig};
 use blindswitch_schemas::{decode, HandState, SubTask, TeacherState};
 
 fn collect(rig: &TestRig, out: &Path, extra: &[&str]) -> serde_json::Value {
@@ -47,18 +47,7 @@ fn demonstrations_open_the_cap_both_ways_and_labels_match_the_recording() {
                 _ => from_recording.push((l.subtask.name().to_owned(), l.stamp_ns, l.stamp_ns)),
             }
         }
-        let from_sidecar: Vec<(String, u64, u64)> = demo["timeline"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| {
-                (
-                    s["subtask"].as_str().unwrap().to_owned(),
-                    s["start_ns"].as_u64().unwrap(),
-                    s["end_ns"].as_u64().unwrap(),
-                )
-            })
-            .collect();
+        let from_sidecar = segment_rows(&demo["timeline"], "start_ns", "end_ns");
         assert_eq!(from_sidecar, from_recording);
         assert_eq!(labels.first().unwrap().subtask, SubTask::Grasp);
         assert!(labels.last().unwrap().finished);

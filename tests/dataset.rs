@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use blindswitch_integration::TestRig;
+use blindswitch_integration::{segment_rows, TestRig};
 use blindswitch_schemas::{decode, HandState};
 
 const TICK_NS: u64 = 100_000_000;
@@ -72,27 +72,11 @@ fn a_dataset_keeps_the_labels_and_values_and_skips_broken_files() {
         )
         .unwrap();
         let start = side["start_ns"].as_u64().unwrap();
-        let expected: Vec<(String, u64, u64)> = side["timeline"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| {
-                let tick = |k: &str| (s[k].as_u64().unwrap() - start) / TICK_NS;
-                (s["subtask"].as_str().unwrap().to_owned(), tick("start_ns"), tick("end_ns"))
-            })
+        let expected: Vec<(String, u64, u64)> = segment_rows(&side["timeline"], "start_ns", "end_ns")
+            .into_iter()
+            .map(|(name, a, b)| (name, (a - start) / TICK_NS, (b - start) / TICK_NS))
             .collect();
-        let got: Vec<(String, u64, u64)> = entry["segments"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|s| {
-                (
-                    s["subtask"].as_str().unwrap().to_owned(),
-                    s["start"].as_u64().unwrap(),
-                    s["end"].as_u64().unwrap(),
-                )
-            })
-            .collect();
+        let got = segment_rows(&entry["segments"], "start", "end");
         assert_eq!(got, expected, "{}", entry["name"]);
     }
 

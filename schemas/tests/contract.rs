@@ -94,45 +94,55 @@ fn every_rust_type_matches_its_msg_file_field_by_field() {
     }
 }
 
+/// The constants of a `.msg` definition, by name.
+fn constants(definition: &str) -> std::collections::HashMap<String, String> {
+    msgdef::parse(definition).unwrap().constants.into_iter().map(|c| (c.name, c.value)).collect()
+}
+
+/// Checks that each named constant of a `.msg` definition has its Rust enum's value.
+fn assert_constants(definition: &str, expected: &[(&str, u8)]) {
+    let found = constants(definition);
+    for (name, value) in expected {
+        assert_eq!(found.get(*name), Some(&value.to_string()), "{name}");
+    }
+}
+
 #[test]
 fn enum_constants_in_msg_files_match_the_rust_enums() {
-    let def = msgdef::parse(HandCommand::DEFINITION).unwrap();
-    let value = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
-    assert_eq!(value("MODE_POSITION"), (CommandMode::Position as u8).to_string());
-    assert_eq!(value("MODE_HOLD"), (CommandMode::Hold as u8).to_string());
-    assert_eq!(value("MODE_RELAX"), (CommandMode::Relax as u8).to_string());
-    let def = msgdef::parse(TrialEvent::DEFINITION).unwrap();
-    let value = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
-    for (name, kind) in [
-        ("KIND_RESET", TrialEventKind::Reset),
-        ("KIND_STARTED", TrialEventKind::Started),
-        ("KIND_OPENED", TrialEventKind::Opened),
-        ("KIND_AT_REST", TrialEventKind::AtRest),
-        ("KIND_FINISHED", TrialEventKind::Finished),
-        ("KIND_ABORTED", TrialEventKind::Aborted),
-    ] {
-        assert_eq!(value(name), (kind as u8).to_string(), "{name}");
-    }
-    let def = msgdef::parse(TeacherState::DEFINITION).unwrap();
-    let teacher = |name: &str| def.constants.iter().find(|c| c.name == name).unwrap().value.clone();
-    for (name, subtask) in [
-        ("SUBTASK_GRASP", SubTask::Grasp),
-        ("SUBTASK_OPEN", SubTask::Open),
-        ("SUBTASK_RETRACT", SubTask::Retract),
-        ("SUBTASK_SLIDE", SubTask::Slide),
-        ("SUBTASK_DONE", SubTask::Done),
-    ] {
-        assert_eq!(teacher(name), (subtask as u8).to_string(), "{name}");
-    }
-    for (name, outcome) in [
-        ("OUTCOME_NONE", TrialOutcome::None),
-        ("OUTCOME_COMPLETE", TrialOutcome::Complete),
-        ("OUTCOME_PARTIAL", TrialOutcome::Partial),
-        ("OUTCOME_FAILURE", TrialOutcome::Failure),
-        ("OUTCOME_ABORTED", TrialOutcome::Aborted),
-    ] {
-        assert_eq!(value(name), (outcome as u8).to_string(), "{name}");
-    }
+    assert_constants(
+        HandCommand::DEFINITION,
+        &[
+            ("MODE_POSITION", CommandMode::Position as u8),
+            ("MODE_HOLD", CommandMode::Hold as u8),
+            ("MODE_RELAX", CommandMode::Relax as u8),
+        ],
+    );
+    assert_constants(
+        TrialEvent::DEFINITION,
+        &[
+            ("KIND_RESET", TrialEventKind::Reset as u8),
+            ("KIND_STARTED", TrialEventKind::Started as u8),
+            ("KIND_OPENED", TrialEventKind::Opened as u8),
+            ("KIND_AT_REST", TrialEventKind::AtRest as u8),
+            ("KIND_FINISHED", TrialEventKind::Finished as u8),
+            ("KIND_ABORTED", TrialEventKind::Aborted as u8),
+            ("OUTCOME_NONE", TrialOutcome::None as u8),
+            ("OUTCOME_COMPLETE", TrialOutcome::Complete as u8),
+            ("OUTCOME_PARTIAL", TrialOutcome::Partial as u8),
+            ("OUTCOME_FAILURE", TrialOutcome::Failure as u8),
+            ("OUTCOME_ABORTED", TrialOutcome::Aborted as u8),
+        ],
+    );
+    assert_constants(
+        TeacherState::DEFINITION,
+        &[
+            ("SUBTASK_GRASP", SubTask::Grasp as u8),
+            ("SUBTASK_OPEN", SubTask::Open as u8),
+            ("SUBTASK_RETRACT", SubTask::Retract as u8),
+            ("SUBTASK_SLIDE", SubTask::Slide as u8),
+            ("SUBTASK_DONE", SubTask::Done as u8),
+        ],
+    );
 }
 
 fn tactile_frame() -> TactileFrame {

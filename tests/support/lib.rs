@@ -189,6 +189,19 @@ pub fn only_recording(dir: &Path) -> PathBuf {
     files[0].clone()
 }
 
+/// `(subtask, start, end)` rows of a JSON list of segments, reading the given keys: a
+/// sidecar's `timeline` (`start_ns`, `end_ns`) or a manifest's `segments` (`start`, `end`).
+pub fn segment_rows(list: &serde_json::Value, start: &str, end: &str) -> Vec<(String, u64, u64)> {
+    list.as_array()
+        .expect("a list of segments")
+        .iter()
+        .map(|s| {
+            let field = |k: &str| s[k].as_u64().unwrap_or_else(|| panic!("segment without {k}: {s}"));
+            (s["subtask"].as_str().expect("subtask").to_owned(), field(start), field(end))
+        })
+        .collect()
+}
+
 /// A HandState as JSON, with every position set to `position`.
 pub fn hand_state_json(position: f64) -> String {
     serde_json::json!({
