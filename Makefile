@@ -20,6 +20,8 @@ bench: mujoco
 	$(CARGO) build --release -p blindswitch
 	target/release/blindswitch bench bus
 	target/release/blindswitch bench sim
+	target/release/blindswitch bench train
+	target/release/blindswitch bench infer
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

@@ -1,44 +1,26 @@
 #!/usr/bin/env bash
-# The main job on the simulated rig, as far as the project has come: bring up the sim rig
-# (world-sim and the recorder, one process), reset the world, drive the hand over the bus in
-# lockstep, draw the scene, read the recording back, then record teacher demonstrations and
-# build a dataset from them.
+# The main job on the simulated rig: evaluate the four shipped policy variants in closed loop
+# on the paper's protocol (68 trials each: every service in its own process, the supervisor
+# deciding each outcome in sim time) and print Table I; then plot what variant I attends to
+# and its hidden-state loops.
+#
+# Resumable: trials already in results/results.sqlite for the same model files are not run
+# again, so a second run prints the table at once (delete the file to start over).
 set -euo pipefail
 bin=${1:-target/release/blindswitch}
-up_pid=
-trap '[ -n "$up_pid" ] && kill "$up_pid" 2>/dev/null || true' EXIT
 
-echo "== blindswitch up (sim rig: hub, world-sim, recorder), for 10 s"
-BS_LOG=warn "$bin" up --for 10s &
-up_pid=$!
-sleep 1
+echo "== blindswitch eval  (models/variant-{i,ii,iii,iv}.safetensors on deploy/protocols/paper.toml)"
+BS_LOG=${BS_LOG:-warn} "$bin" eval --protocol deploy/protocols/paper.toml --db results/results.sqlite
 
-echo "== blindswitch services"
-"$bin" services
-
-echo "== blindswitch sim reset --object trained-b --offset 0.008 --seed 1"
-"$bin" sim reset --object trained-b --offset 0.008 --seed 1
-
-echo "== a command source drives the hand for 50 policy ticks (5 s of sim time) in lockstep"
-BS_LOG=warn "$bin" bench sim-commander --ticks 50
-
-echo "== blindswitch topic echo world/state --count 1"
-"$bin" topic echo world/state --count 1
-
-echo "== blindswitch services (counters after the run)"
-"$bin" services
-wait "$up_pid"
-up_pid=
-
-echo "== blindswitch sim snapshot --pose flick --out scene.png"
-"$bin" sim snapshot --pose flick --out scene.png
-
-echo "== blindswitch collect (3 teacher demonstrations) and dataset build"
-rm -rf demo-demos demo-dataset
-BS_LOG=warn "$bin" collect --objects trained-a --positions 3 --reps 1 --out demo-demos
-"$bin" dataset build --demos demo-demos --out demo-dataset --val-fraction 0.34
-"$bin" dataset inspect --dataset demo-dataset --png demo-dataset/demo0.png
-
-latest=$(ls -t recordings/*.mcap | head -n 1)
-echo "== blindswitch inspect $latest  (open it in Foxglove: File > Open local file)"
-"$bin" inspect "$latest"
+latest=$(ls -t recordings/trials/variant-i-*.mcap 2>/dev/null | head -n 1 || true)
+if [ -n "$latest" ]; then
+  echo "== blindswitch analyze attention --recording $latest"
+  "$bin" analyze attention --model models/variant-i.safetensors --recording "$latest" --png results/attention-trial.png
+  echo "== blindswitch inspect $latest  (open it in Foxglove: File > Open local file)"
+  "$bin" inspect "$latest"
+fi
+if [ -f dataset/manifest.json ]; then
+  echo "== blindswitch analyze attention / pca (on the dataset the models were trained on)"
+  "$bin" analyze attention --model models/variant-i.safetensors --demo 1 --png results/attention.png
+  "$bin" analyze pca --model models/variant-i.safetensors --png results/pca.png
+fi

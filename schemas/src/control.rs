@@ -50,3 +50,88 @@ pub struct ControlError {
     /// What was wrong, naming the field and value.
     pub error: String,
 }
+
+/// Body of `encoder/start` and `policy/start`: a trial whose first tick is `start_ns`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrialStart {
+    /// Stamp of the trial's first tick (the world's `ResetReply::start_ns`), in nanoseconds.
+    pub start_ns: u64,
+    /// The trial's id, for logs and outputs.
+    pub trial_id: String,
+}
+
+/// Reply to `encoder/start`, `policy/start` and `policy/stop`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct TrialAck {
+    /// The model the service runs: `<name>@<first 12 hex digits of the file's SHA-256>`.
+    pub model_id: String,
+    /// The model's name (`variant-i`).
+    pub model_name: String,
+    /// Its paper variant (`I`..`IV`).
+    pub variant: String,
+}
+
+/// Body of `supervisor/run`: run a protocol with whatever policy is on the bus.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunRequest {
+    /// The protocol file's text (TOML), so the supervisor needs no access to the caller's files.
+    pub protocol_toml: String,
+    /// Where the protocol came from (for the record).
+    pub protocol_origin: String,
+}
+
+/// Reply to `supervisor/run`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunReply {
+    /// The run's id; every `TrialEvent` of it has a `trial_id` starting with it.
+    pub run_id: String,
+    /// The model the trials run with.
+    pub model_id: String,
+    /// Trials in the protocol.
+    pub planned: usize,
+    /// Their ids, in order, of the trials that will run (those not stored yet).
+    pub to_run: Vec<String>,
+}
+
+/// One stored trial, as `supervisor/results` returns it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrialRecord {
+    /// Unique id of this attempt.
+    pub trial_id: String,
+    /// Protocol name.
+    pub protocol: String,
+    /// `<name>@<hash>` of the model.
+    pub model_id: String,
+    /// Model name.
+    pub model_name: String,
+    /// Paper variant.
+    pub variant: String,
+    /// Bottle.
+    pub object: String,
+    /// `trained` or `untrained`.
+    pub object_set: String,
+    /// Start offset from the openable window's centre, metres.
+    pub position_m: f64,
+    /// Repetition index (0-based).
+    pub repetition: u32,
+    /// World seed.
+    pub seed: u64,
+    /// `complete`, `partial`, `failure` or `aborted`.
+    pub outcome: String,
+    /// Trial time at which the cap opened, seconds.
+    pub opened_s: Option<f64>,
+    /// Trial time at which the hand came to rest after opening, seconds.
+    pub rest_s: Option<f64>,
+    /// Trial time when the trial ended, seconds.
+    pub duration_s: f64,
+    /// Why it ended so (always set for aborted trials).
+    pub reason: String,
+    /// The trial's MCAP recording.
+    pub recording: String,
+    /// Software that ran it.
+    pub software: String,
+    /// Wall-clock time it ended, RFC 3339.
+    pub finished_at: String,
+}

@@ -235,6 +235,23 @@ pub enum Query {
     TeacherArm,
     /// `teacher/start`: [`crate::control::TeacherStart`] -> [`crate::control::TeacherAck`].
     TeacherStart,
+    /// `encoder/start`: [`crate::control::TrialStart`] -> [`crate::control::TrialAck`]. The
+    /// encoder takes a new no-contact baseline from the frames stamped from `start_ns` on.
+    EncoderStart,
+    /// `policy/start`: [`crate::control::TrialStart`] -> [`crate::control::TrialAck`]. The
+    /// policy resets its recurrent state and answers the ticks from `start_ns` on.
+    PolicyStart,
+    /// `policy/stop`: (empty) -> [`crate::control::TrialAck`]. The policy stops answering
+    /// ticks (the trial is over), so world-sim waits for the next trial.
+    PolicyStop,
+    /// `supervisor/run`: [`crate::control::RunRequest`] -> [`crate::control::RunReply`]. The
+    /// supervisor queues the trials of a protocol not yet stored and runs them one by one;
+    /// progress comes as `TrialEvent`s.
+    SupervisorRun,
+    /// `supervisor/results`: selector parameters `model`, `variant`, `set`, `outcome` (all
+    /// optional) -> a JSON array of [`crate::control::TrialRecord`]. The supervisor answers
+    /// on `supervisor/results/**`.
+    SupervisorResults,
 }
 
 impl Query {
@@ -244,6 +261,11 @@ impl Query {
             Query::WorldReset => "world/reset",
             Query::TeacherArm => "teacher/arm",
             Query::TeacherStart => "teacher/start",
+            Query::EncoderStart => "encoder/start",
+            Query::PolicyStart => "policy/start",
+            Query::PolicyStop => "policy/stop",
+            Query::SupervisorRun => "supervisor/run",
+            Query::SupervisorResults => "supervisor/results",
         }
     }
 }
@@ -269,6 +291,8 @@ mod tests {
         assert_eq!(rig.stats_key(&recorder), "bs/sim0/recorder/stats");
         assert_eq!(rig.alive_selector(), "bs/sim0/*/alive");
         assert_eq!(rig.query_key(Query::WorldReset), "bs/sim0/world/reset");
+        assert_eq!(rig.query_key(Query::PolicyStart), "bs/sim0/policy/start");
+        assert_eq!(rig.query_key(Query::SupervisorResults), "bs/sim0/supervisor/results");
     }
 
     #[test]

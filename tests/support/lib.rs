@@ -16,6 +16,11 @@ pub fn blindswitch_bin() -> PathBuf {
     bin
 }
 
+/// A model file shipped in the repository's `models/`.
+pub fn shipped_model(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models").join(format!("{name}.safetensors"))
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
 }
@@ -44,8 +49,13 @@ impl TestRig {
              [zenoh]\nmode = \"peer\"\nconnect = [\"{hub}\"]\nlisten = [\"tcp/127.0.0.1:0\"]\n\
              [hub]\nlisten = [\"{hub}\"]\n\
              [world]\nobject = \"trained-a\"\ndeadline_ms = 1000\n\
-             [recorder]\ndir = \"{}\"\nflush_interval_ms = {flush_interval_ms}\nchunk_bytes = 4194304\ncompression = \"zstd\"\n",
-            dir.path().join("recordings").display()
+             [recorder]\ndir = \"{}\"\nflush_interval_ms = {flush_interval_ms}\nchunk_bytes = 4194304\ncompression = \"zstd\"\n\
+             [encoder]\nmodel = \"{model}\"\n[policy]\nmodel = \"{model}\"\n\
+             [supervisor]\ndb = \"{}\"\nrecordings = \"{}\"\npolicy_wait_s = 60.0\n",
+            dir.path().join("recordings").display(),
+            dir.path().join("results.sqlite").display(),
+            dir.path().join("trials").display(),
+            model = shipped_model("variant-i").display(),
         );
         std::fs::write(&profile, text).expect("write profile");
         Self { id: name.to_owned(), hub, dir, profile }

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::demo::{read_demo, Demo, TICK_NS};
-use crate::normalize::{Bounds, CLIP_COUNTS, HIGH, LOW};
+use crate::normalize::{Bounds, CLIP_COUNTS, HIGH, LOW, TACTILE_MIN_SPAN};
 
 /// How a dataset is built.
 #[derive(Debug, Clone)]
@@ -90,7 +90,7 @@ pub struct Split {
 }
 
 /// Scaling bounds of every modality (fitted on the training split).
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModalityBounds {
     /// Per joint, radians.
     pub joints: Bounds,
@@ -145,7 +145,8 @@ fn segments(subtasks: &[SubTask]) -> Vec<Segment> {
     out
 }
 
-fn tactile_channel(value: usize) -> usize {
+/// The scaling channel (`patch * 3 + axis`) of each of the 1104 tactile values.
+pub fn tactile_channel(value: usize) -> usize {
     let taxel = value / AXES;
     let patch =
         SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&taxel)).unwrap_or(0);
@@ -209,6 +210,10 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
                 tmax[c] = tmax[c].max(*x);
             }
         }
+    }
+    for c in 0..PATCHES * AXES {
+        tmin[c] = tmin[c].min(-TACTILE_MIN_SPAN);
+        tmax[c] = tmax[c].max(TACTILE_MIN_SPAN);
     }
     let tactile = Bounds { min: tmin, max: tmax };
     let bounds = ModalityBounds { joints, torques, tactile };

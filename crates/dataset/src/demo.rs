@@ -88,22 +88,43 @@ pub fn hold_at<T: Clone>(samples: &[(u64, T)], ticks: &[u64]) -> Vec<T> {
 
 /// Per-taxel no-contact baseline: the first fresh reading of every patch at the start.
 fn baseline(frames: &[(u64, TactileFrame)]) -> Option<Vec<f32>> {
-    let mut base = vec![f32::NAN; TACTILE_VALUES];
-    let mut seen = [false; PATCHES];
-    for (_, f) in frames {
+    let mut base = Baseline::default();
+    frames.iter().find(|(_, f)| base.feed(f)).map(|_| base.values)
+}
+
+/// Collects a no-contact baseline from a stream of frames: each taxel's value in the first
+/// frame in which its patch was fresh. The dataset and the online encoder use the same rule.
+#[derive(Debug, Clone)]
+pub struct Baseline {
+    /// One value per tactile value (NaN until its patch has been seen).
+    pub values: Vec<f32>,
+    seen: [bool; PATCHES],
+}
+
+impl Default for Baseline {
+    fn default() -> Self {
+        Self { values: vec![f32::NAN; TACTILE_VALUES], seen: [false; PATCHES] }
+    }
+}
+
+impl Baseline {
+    /// Takes the fresh patches of a frame not seen yet; true once every patch is in.
+    pub fn feed(&mut self, f: &TactileFrame) -> bool {
         for (p, patch) in SKIN.iter().enumerate() {
-            if f.fresh[p] && !seen[p] {
-                seen[p] = true;
+            if f.fresh[p] && !self.seen[p] {
+                self.seen[p] = true;
                 for v in patch.value_range() {
-                    base[v] = f32::from(f.raw[v]);
+                    self.values[v] = f32::from(f.raw[v]);
                 }
             }
         }
-        if seen.iter().all(|s| *s) {
-            return Some(base);
-        }
+        self.complete()
     }
-    None
+
+    /// Every patch has been seen.
+    pub fn complete(&self) -> bool {
+        self.seen.iter().all(|s| *s)
+    }
 }
 
 /// Reads one demonstration from its sidecar (`<name>.json`, next to `<name>.mcap`).

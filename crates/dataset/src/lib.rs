@@ -12,10 +12,12 @@
 
 pub mod build;
 pub mod demo;
+pub mod load;
 pub mod noise;
 pub mod normalize;
 
 pub use build::{build, BuildOptions, BuildReport, Manifest};
-pub use demo::{read_demo, Demo, DemoError};
+pub use demo::{read_demo, Baseline, Demo, DemoError};
+pub use load::{Dataset, LoadError, SplitTensors};
 pub use noise::{noise_rng, Modality, NoiseConfig};
 pub use normalize::{Bounds, CLIP_COUNTS, HIGH, LOW};

@@ -21,7 +21,8 @@ pub struct NoiseConfig {
 }
 
 /// Which modality each input channel belongs to, in order: a run of `n` channels each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Modality {
     /// Whole-hand tactile.
     TactileWhole,
@@ -31,6 +32,18 @@ pub enum Modality {
     Joints,
     /// Joint torques.
     Torques,
+}
+
+impl Modality {
+    /// The name used in configs, model files and plots.
+    pub fn name(self) -> &'static str {
+        match self {
+            Modality::TactileWhole => "tactile_whole",
+            Modality::TactileThumb => "tactile_thumb",
+            Modality::Joints => "joints",
+            Modality::Torques => "torques",
+        }
+    }
 }
 
 impl NoiseConfig {

@@ -8,6 +8,11 @@ pub const LOW: f32 = 0.1;
 pub const HIGH: f32 = 0.9;
 /// Baseline-subtracted tactile counts are clipped to +-this before scaling.
 pub const CLIP_COUNTS: f32 = 1000.0;
+/// Each tactile channel's bounds span at least +-this many counts around its baseline. A patch
+/// that is never touched in the training data only sees sensor noise (sigma ~10 counts);
+/// scaled min-max, that noise would fill the whole [0.1, 0.9] range and drown the features
+/// the autoencoders learn. With the floor it stays within a few percent of the middle.
+pub const TACTILE_MIN_SPAN: f32 = 200.0;
 
 /// Per-channel bounds of a min-max scaling.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -61,6 +66,17 @@ impl Bounds {
 /// Baseline-subtracted, clipped tactile value.
 pub fn clip_tactile(raw: f32, baseline: f32) -> f32 {
     (raw - baseline).clamp(-CLIP_COUNTS, CLIP_COUNTS)
+}
+
+/// Scales a raw tactile frame the way the dataset was scaled: baseline subtracted, clipped,
+/// min-max per patch and axis with `bounds` (the dataset's `bounds.tactile`).
+pub fn scale_tactile(raw: &[u16], baseline: &[f32], bounds: &Bounds, out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(
+        raw.iter().zip(baseline).enumerate().map(|(v, (r, b))| {
+            bounds.scale(crate::build::tactile_channel(v), clip_tactile(f32::from(*r), *b))
+        }),
+    );
 }
 
 #[cfg(test)]

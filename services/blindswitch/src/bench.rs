@@ -20,6 +20,9 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 /// Examples:
 ///   blindswitch bench bus
 ///   blindswitch bench bus --count 10000 --sizes 64,4500,65536 --json
+///   blindswitch bench sim
+///   blindswitch bench train              # s/epoch, batch 40 x 600 steps
+///   blindswitch bench infer              # us per online step
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -40,6 +43,34 @@ enum Which {
         /// Message sizes on the wire, in bytes (4500 is about one tactile frame).
         #[arg(long, value_delimiter = ',', default_values_t = [64usize, 4500])]
         sizes: Vec<usize>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Seconds per training epoch of the attention-LSTM (forward + backward + Adam), default
+    /// shape, synthetic data.
+    Train {
+        /// Sequences per batch.
+        #[arg(long, default_value_t = 40)]
+        batch: usize,
+        /// Steps per sequence.
+        #[arg(long, default_value_t = 600)]
+        steps: usize,
+        /// Epochs measured.
+        #[arg(long, default_value_t = 10)]
+        epochs: usize,
+        /// Shards computed in parallel (threads).
+        #[arg(long, default_value_t = 2)]
+        shards: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Microseconds per online step of the attention-LSTM at batch 1.
+    Infer {
+        /// Steps measured.
+        #[arg(long, default_value_t = 100_000)]
+        steps: usize,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -73,6 +104,10 @@ enum Which {
 pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
         Which::Bus { count, warmup, sizes, json } => bus_bench(bus, count, warmup, &sizes, json).await,
+        Which::Train { batch, steps, epochs, shards, json } => {
+            crate::bench_model::train_bench(batch, steps, epochs, shards, json)
+        }
+        Which::Infer { steps, json } => crate::bench_model::infer_bench(steps, json),
         Which::BusEcho => bus_echo(bus).await,
         Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
         Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,

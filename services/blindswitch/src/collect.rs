@@ -144,11 +144,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
         wait_alive(&node, &profile, name).await?;
     }
 
-    let bar = indicatif::ProgressBar::new(plan.len() as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} {msg}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
+    let bar = crate::progress::bar(plan.len(), "collect");
     let wall = Instant::now();
     let mut demos = Vec::new();
     for (i, (object, trained, offset, rep)) in plan.iter().enumerate() {

@@ -1,11 +1,16 @@
 //! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
 
+mod analyze;
 mod bench;
+mod bench_model;
 mod collect;
 mod dataset;
+mod eval;
+mod progress;
 mod registry;
 mod sim;
 mod tools;
+mod train;
 mod up;
 
 use std::process::ExitCode;
@@ -26,6 +31,10 @@ use clap::{Parser, Subcommand};
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
 ///   blindswitch collect                  # 40 teacher demonstrations, one MCAP file each
 ///   blindswitch dataset build            # demos/ -> dataset/ (safetensors + manifest)
+///   blindswitch train deploy/train/autoencoders.toml deploy/train/variant-i.toml
+///   blindswitch eval                     # the shipped models in closed loop, Table I
+///   blindswitch results                  # Table I from the stored trials
+///   blindswitch analyze pca --model models/variant-i.safetensors --png pca.png
 ///   blindswitch bench bus                # round-trip latency over the bus
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
@@ -48,6 +57,10 @@ enum Command {
     Sim(sim::SimArgs),
     Collect(collect::CollectArgs),
     Dataset(dataset::DatasetArgs),
+    Train(train::TrainArgs),
+    Eval(eval::EvalArgs),
+    Analyze(analyze::AnalyzeArgs),
+    Results(eval::ResultsArgs),
     Bench(bench::BenchArgs),
 }
 
@@ -73,6 +86,10 @@ fn main() -> ExitCode {
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Collect(args) => collect::collect(&cli.bus, args).await,
             Command::Dataset(args) => dataset::dataset(args),
+            Command::Train(args) => train::train(args).await,
+            Command::Eval(args) => eval::eval(&cli.bus, args).await,
+            Command::Analyze(args) => analyze::analyze(args),
+            Command::Results(args) => eval::results(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
         }
     });
@@ -84,5 +101,14 @@ fn main() -> ExitCode {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_command_line_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
     }
 }

@@ -6,8 +6,14 @@ use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
 /// Every service this build knows, in the order `up` starts them.
-pub const KNOWN: &[&str] =
-    &[blindswitch_world_sim::SERVICE, blindswitch_teacher::SERVICE, blindswitch_recorder::SERVICE];
+pub const KNOWN: &[&str] = &[
+    blindswitch_world_sim::SERVICE,
+    blindswitch_teacher::SERVICE,
+    blindswitch_recorder::SERVICE,
+    blindswitch_encoder::SERVICE,
+    blindswitch_policy::SERVICE,
+    blindswitch_supervisor::SERVICE,
+];
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
 pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
@@ -36,6 +42,9 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
                 blindswitch_world_sim::run(node, profile, cancel).await?;
             }
             blindswitch_teacher::SERVICE => blindswitch_teacher::run(node, cancel).await?,
+            blindswitch_encoder::SERVICE => blindswitch_encoder::run(node, profile, cancel).await?,
+            blindswitch_policy::SERVICE => blindswitch_policy::run(node, profile, cancel).await?,
+            blindswitch_supervisor::SERVICE => blindswitch_supervisor::run(node, profile, cancel).await?,
             other => bail!("{other} is not a service of this build (known: {})", KNOWN.join(", ")),
         }
         Ok(())

@@ -91,7 +91,7 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> {
+pub(crate) fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("cannot find this program to start services")?;
     Command::new(exe)
         .arg("service")

@@ -37,6 +37,8 @@ pub struct RecorderSettings {
     pub compression: String,
     /// Samples buffered between Zenoh and the writer before new ones are dropped.
     pub queue: usize,
+    /// Topics (paths such as `tactile/raw`) not to record.
+    pub exclude: Vec<String>,
 }
 
 impl Default for RecorderSettings {
@@ -47,6 +49,7 @@ impl Default for RecorderSettings {
             chunk_bytes: 4 << 20,
             compression: "zstd".into(),
             queue: 65_536,
+            exclude: Vec::new(),
         }
     }
 }
@@ -80,6 +83,17 @@ pub async fn run(
     cancel: CancellationToken,
 ) -> anyhow::Result<RecorderReport> {
     let settings: RecorderSettings = profile.section(SERVICE)?;
+    run_with(node, profile, settings, out, cancel).await
+}
+
+/// [`run`] with settings other than the profile's (the supervisor records each trial so).
+pub async fn run_with(
+    node: Node,
+    profile: &RigProfile,
+    settings: RecorderSettings,
+    out: Option<PathBuf>,
+    cancel: CancellationToken,
+) -> anyhow::Result<RecorderReport> {
     let compression: Compression = settings
         .compression
         .parse()
@@ -106,7 +120,7 @@ pub async fn run(
         let counters = node.counters().clone();
         std::thread::Builder::new()
             .name("recorder-writer".into())
-            .spawn(move || write_loop(writer, queue, &stop, flush_every, &counters))
+            .spawn(move || write_loop(writer, queue, &stop, flush_every, &counters, &settings.exclude))
             .context("cannot start the writer thread")?
     };
     cancel.cancelled().await;
@@ -131,6 +145,7 @@ fn write_loop(
     stop: &AtomicBool,
     flush_every: Duration,
     counters: &blindswitch_bus::Counters,
+    exclude: &[String],
 ) -> anyhow::Result<RecorderReport> {
     let mut report = RecorderReport { path: writer.path().to_owned(), ..Default::default() };
     let mut warned_keys = HashSet::new();
@@ -140,6 +155,7 @@ fn write_loop(
         // On stop, drain what is queued without waiting, then close.
         let sample = if stopping { queue.try_recv() } else { queue.recv_timeout(flush_every / 4)? };
         match sample {
+            Some(sample) if excluded(&sample.key, exclude) => {}
             Some(sample) => record(&mut writer, sample, &mut report, &mut warned_keys, counters)?,
             None if stopping => break,
             None => {}
@@ -151,6 +167,10 @@ fn write_loop(
     }
     writer.finish()?;
     Ok(report)
+}
+
+fn excluded(key: &str, exclude: &[String]) -> bool {
+    !exclude.is_empty() && Topic::from_key(key).is_some_and(|(_, t)| exclude.iter().any(|e| *e == t.path()))
 }
 
 fn record(

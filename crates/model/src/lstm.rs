@@ -1,0 +1,578 @@
+//! The attention-LSTM: modality attention, one LSTM layer, a linear head predicting the input
+//! two ticks ahead, the weighted MSE plus the loop constraint, and its exact gradient.
+//!
+//! Shapes (B sequences, T steps, I inputs, H hidden, A attention hidden, M modalities):
+//! - attention: `alpha(t) = softmax(W2 tanh(W1 [h(t-1); x(t)] + b1) + b2)`, `M` weights, each
+//!   multiplying its modality's inputs: `xw(t)`;
+//! - LSTM: `z = [h(t-1); xw(t)] W + b`, gates `i f g o` (each `H` wide, in that order);
+//! - head: `y(t) = h(t) Wy + by`, compared with the target (the input at `t + 2`).
+//!
+//! Every buffer is time-major (`row = t * B + b`), so a step's rows are contiguous for the
+//! per-step GEMMs and all steps together form one matrix for the weight-gradient GEMMs, which
+//! are done once after the time loop instead of once per step.
+
+use blindswitch_dataset::Modality;
+use serde::{Deserialize, Serialize};
+
+use crate::kernels::{add_column_sums, gemm, lstm_cell, tanh_in_place, vec_mat, Op};
+use crate::params::Params;
+
+/// The attention-LSTM's shape.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LstmArch {
+    /// Input runs, in order: (modality, channels). Their sum is the input size.
+    pub modalities: Vec<(Modality, usize)>,
+    /// LSTM hidden size.
+    pub hidden: usize,
+    /// Modality attention on or off.
+    pub attention: bool,
+    /// Width of the attention MLP's hidden layer.
+    pub attention_hidden: usize,
+    /// Share of each modality's weight that does not depend on the attention: the weight of
+    /// modality m is `floor / M + (1 - floor) * softmax(...)_m`. 0 is the paper's attention.
+    /// Without a floor the softmax can saturate on one modality, after which the others get
+    /// no gradient at all and stay switched off.
+    #[serde(default)]
+    pub attention_floor: f32,
+}
+
+impl LstmArch {
+    /// The weight a modality gets from its softmax attention `a`.
+    pub fn attention_weight(&self, a: f32) -> f32 {
+        let m = self.modalities.len().max(1) as f32;
+        self.attention_floor / m + (1.0 - self.attention_floor) * a
+    }
+
+    /// Input (and output) size.
+    pub fn inputs(&self) -> usize {
+        self.modalities.iter().map(|(_, n)| n).sum()
+    }
+
+    /// Which modality (index into `modalities`) each input channel belongs to.
+    pub fn channel_modality(&self) -> Vec<usize> {
+        self.modalities.iter().enumerate().flat_map(|(m, (_, n))| std::iter::repeat_n(m, *n)).collect()
+    }
+
+    /// The parameter tensors, in file order.
+    pub fn param_shapes(&self) -> Vec<(String, Vec<usize>)> {
+        let (i, h, a, m) = (self.inputs(), self.hidden, self.attention_hidden, self.modalities.len());
+        let mut out = Vec::new();
+        if self.attention {
+            out.push(("attn.w1.w".into(), vec![h + i, a]));
+            out.push(("attn.w1.b".into(), vec![a]));
+            out.push(("attn.w2.w".into(), vec![a, m]));
+            out.push(("attn.w2.b".into(), vec![m]));
+        }
+        out.push(("lstm.w".into(), vec![h + i, 4 * h]));
+        out.push(("lstm.b".into(), vec![4 * h]));
+        out.push(("head.w".into(), vec![h, i]));
+        out.push(("head.b".into(), vec![i]));
+        out
+    }
+
+    /// Fresh parameters: uniform weights, zero biases but the forget gate's (1, so the cell
+    /// remembers by default).
+    pub fn init(&self, seed: u64) -> Params {
+        let mut p = Params::zeros(&self.param_shapes());
+        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(seed);
+        p.init_uniform(&mut rng);
+        let b = p.range("lstm.b");
+        let h = self.hidden;
+        for v in &mut p.data[b.start + h..b.start + 2 * h] {
+            *v = 1.0;
+        }
+        p
+    }
+}
+
+/// Where each tensor lies in the flat buffer (resolved once, not by name per step).
+#[derive(Debug, Clone)]
+struct Idx {
+    w1: std::ops::Range<usize>,
+    b1: std::ops::Range<usize>,
+    w2: std::ops::Range<usize>,
+    b2: std::ops::Range<usize>,
+    w: std::ops::Range<usize>,
+    b: std::ops::Range<usize>,
+    wy: std::ops::Range<usize>,
+    by: std::ops::Range<usize>,
+}
+
+impl Idx {
+    fn new(arch: &LstmArch, p: &Params) -> Self {
+        let opt = |n: &str| if arch.attention { p.range(n) } else { 0..0 };
+        Self {
+            w1: opt("attn.w1.w"),
+            b1: opt("attn.w1.b"),
+            w2: opt("attn.w2.w"),
+            b2: opt("attn.w2.b"),
+            w: p.range("lstm.w"),
+            b: p.range("lstm.b"),
+            wy: p.range("head.w"),
+            by: p.range("head.b"),
+        }
+    }
+}
+
+/// A batch of sequences, time-major, as one training shard sees it.
+#[derive(Debug, Clone, Default)]
+pub struct Batch {
+    /// Sequences.
+    pub batch: usize,
+    /// Steps (padded length).
+    pub steps: usize,
+    /// `[T][B][I]` inputs (noised in training).
+    pub inputs: Vec<f32>,
+    /// `[T][B][I]` targets (the clean input two steps later).
+    pub targets: Vec<f32>,
+    /// `[T][B]`: 1 where the target exists and counts, else 0.
+    pub loss_mask: Vec<f32>,
+    /// Per sequence, its sub-task segments as (first step, last step), for the constraint.
+    pub segments: Vec<Vec<(usize, usize)>>,
+}
+
+/// How a batch's loss is formed.
+#[derive(Debug, Clone)]
+pub struct LossConfig {
+    /// Weight of each output channel in the MSE.
+    pub channel_weights: Vec<f32>,
+    /// Strength of the loop constraint (0 = off).
+    pub gamma: f32,
+    /// The MSE is divided by this (the counted steps of the whole batch, over all shards,
+    /// times the sum of the channel weights).
+    pub mse_norm: f32,
+    /// The constraint is divided by this (the sequences of the whole batch).
+    pub constraint_norm: f32,
+}
+
+impl LossConfig {
+    /// The normalisers for a batch split into `shards`.
+    pub fn for_shards(channel_weights: Vec<f32>, gamma: f32, shards: &[Batch]) -> Self {
+        let steps: f32 = shards.iter().map(|s| s.loss_mask.iter().sum::<f32>()).sum();
+        let seqs: usize = shards.iter().map(|s| s.batch).sum();
+        let wsum: f32 = channel_weights.iter().sum();
+        Self {
+            channel_weights,
+            gamma,
+            mse_norm: (steps * wsum).max(1e-12),
+            constraint_norm: seqs.max(1) as f32,
+        }
+    }
+}
+
+/// A loss, in its parts.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct LossParts {
+    /// Weighted MSE.
+    pub mse: f64,
+    /// `gamma * sum ||h(end) - h(start)||^2`, normalised.
+    pub constraint: f64,
+    /// The unweighted loop gap `sum ||h(end) - h(start)||` over all segments (a diagnostic,
+    /// computed whether or not the constraint is on).
+    pub loop_gap: f64,
+    /// Number of segments in `loop_gap`.
+    pub segments: usize,
+}
+
+impl LossParts {
+    /// The total loss.
+    pub fn total(&self) -> f64 {
+        self.mse + self.constraint
+    }
+
+    /// Adds another shard's parts.
+    pub fn add(&mut self, o: &LossParts) {
+        self.mse += o.mse;
+        self.constraint += o.constraint;
+        self.loop_gap += o.loop_gap;
+        self.segments += o.segments;
+    }
+}
+
+/// Reusable buffers of one shard's forward and backward pass.
+#[derive(Debug, Default)]
+pub struct Workspace {
+    xa: Vec<f32>,
+    u: Vec<f32>,
+    alpha: Vec<f32>,
+    xl: Vec<f32>,
+    gates: Vec<f32>,
+    c: Vec<f32>,
+    tc: Vec<f32>,
+    h: Vec<f32>,
+    y: Vec<f32>,
+    dy: Vec<f32>,
+    dh_all: Vec<f32>,
+    dz: Vec<f32>,
+    dpre: Vec<f32>,
+    ds: Vec<f32>,
+    dxl: Vec<f32>,
+    dxa: Vec<f32>,
+    dh: Vec<f32>,
+    dc: Vec<f32>,
+}
+
+fn sized(v: &mut Vec<f32>, n: usize) {
+    v.clear();
+    v.resize(n, 0.0);
+}
+
+/// The attention-LSTM with its parameters.
+#[derive(Debug, Clone)]
+pub struct AttnLstm {
+    /// Shape.
+    pub arch: LstmArch,
+    /// Parameters.
+    pub params: Params,
+    idx: Idx,
+    modality_of: Vec<usize>,
+}
+
+impl AttnLstm {
+    /// Wraps parameters of this shape.
+    ///
+    /// # Panics
+    /// If `params` lacks a tensor of the shape (loaders check shapes before).
+    pub fn new(arch: LstmArch, params: Params) -> Self {
+        let idx = Idx::new(&arch, &params);
+        let modality_of = arch.channel_modality();
+        Self { arch, params, idx, modality_of }
+    }
+
+    /// Runs the forward pass over a batch, leaving every intermediate in `ws`.
+    pub fn forward(&self, batch: &Batch, ws: &mut Workspace) {
+        let (bn, tn) = (batch.batch, batch.steps);
+        let (i_n, h_n, a_n) = (self.arch.inputs(), self.arch.hidden, self.arch.attention_hidden);
+        let m_n = self.arch.modalities.len();
+        let k = h_n + i_n;
+        let g_n = 4 * h_n;
+        let rows = bn * tn;
+        assert_eq!(batch.inputs.len(), rows * i_n, "batch inputs");
+        let p = &self.params.data;
+        sized(&mut ws.xa, rows * k);
+        sized(&mut ws.gates, rows * g_n);
+        sized(&mut ws.c, rows * h_n);
+        sized(&mut ws.tc, rows * h_n);
+        sized(&mut ws.h, rows * h_n);
+        if self.arch.attention {
+            sized(&mut ws.u, rows * a_n);
+            sized(&mut ws.alpha, rows * m_n);
+            sized(&mut ws.xl, rows * k);
+        }
+        let mut s = vec![0.0f32; bn * m_n];
+        for t in 0..tn {
+            let r0 = t * bn;
+            for b in 0..bn {
+                let row = &mut ws.xa[(r0 + b) * k..(r0 + b + 1) * k];
+                if t > 0 {
+                    row[..h_n].copy_from_slice(&ws.h[(r0 - bn + b) * h_n..(r0 - bn + b + 1) * h_n]);
+                }
+                row[h_n..].copy_from_slice(&batch.inputs[(r0 + b) * i_n..(r0 + b + 1) * i_n]);
+            }
+            let xa_t = &ws.xa[r0 * k..(r0 + bn) * k];
+            if self.arch.attention {
+                let u_t = &mut ws.u[r0 * a_n..(r0 + bn) * a_n];
+                for r in u_t.chunks_exact_mut(a_n) {
+                    r.copy_from_slice(&p[self.idx.b1.clone()]);
+                }
+                gemm(bn, k, a_n, 1.0, xa_t, Op::N, &p[self.idx.w1.clone()], Op::N, 1.0, u_t);
+                tanh_in_place(u_t);
+                for r in s.chunks_exact_mut(m_n) {
+                    r.copy_from_slice(&p[self.idx.b2.clone()]);
+                }
+                gemm(bn, a_n, m_n, 1.0, u_t, Op::N, &p[self.idx.w2.clone()], Op::N, 1.0, &mut s);
+                let al = &mut ws.alpha[r0 * m_n..(r0 + bn) * m_n];
+                for (srow, arow) in s.chunks_exact(m_n).zip(al.chunks_exact_mut(m_n)) {
+                    let mx = srow.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                    let mut sum = 0.0;
+                    for (a, v) in arow.iter_mut().zip(srow) {
+                        *a = (v - mx).exp();
+                        sum += *a;
+                    }
+                    for a in arow.iter_mut() {
+                        *a /= sum;
+                    }
+                }
+                for b in 0..bn {
+                    let src = &ws.xa[(r0 + b) * k..(r0 + b + 1) * k];
+                    let dst = &mut ws.xl[(r0 + b) * k..(r0 + b + 1) * k];
+                    dst[..h_n].copy_from_slice(&src[..h_n]);
+                    let arow = &ws.alpha[(r0 + b) * m_n..(r0 + b + 1) * m_n];
+                    for (j, (d, x)) in dst[h_n..].iter_mut().zip(&src[h_n..]).enumerate() {
+                        *d = x * self.arch.attention_weight(arow[self.modality_of[j]]);
+                    }
+                }
+            }
+            let xl_t = if self.arch.attention {
+                &ws.xl[r0 * k..(r0 + bn) * k]
+            } else {
+                &ws.xa[r0 * k..(r0 + bn) * k]
+            };
+            let z = &mut ws.gates[r0 * g_n..(r0 + bn) * g_n];
+            for r in z.chunks_exact_mut(g_n) {
+                r.copy_from_slice(&p[self.idx.b.clone()]);
+            }
+            gemm(bn, k, g_n, 1.0, xl_t, Op::N, &p[self.idx.w.clone()], Op::N, 1.0, z);
+            let zero = vec![0.0f32; h_n];
+            for b in 0..bn {
+                let r = r0 + b;
+                let zr = &mut ws.gates[r * g_n..(r + 1) * g_n];
+                let (c_done, c_now) = ws.c.split_at_mut(r * h_n);
+                let c_prev = if t > 0 { &c_done[(r - bn) * h_n..(r - bn + 1) * h_n] } else { &zero[..] };
+                lstm_cell(
+                    zr,
+                    c_prev,
+                    &mut c_now[..h_n],
+                    &mut ws.tc[r * h_n..(r + 1) * h_n],
+                    &mut ws.h[r * h_n..(r + 1) * h_n],
+                );
+            }
+        }
+        sized(&mut ws.y, rows * i_n);
+        for r in ws.y.chunks_exact_mut(i_n) {
+            r.copy_from_slice(&p[self.idx.by.clone()]);
+        }
+        gemm(rows, h_n, i_n, 1.0, &ws.h, Op::N, &p[self.idx.wy.clone()], Op::N, 1.0, &mut ws.y);
+    }
+
+    /// The loss of the batch after [`AttnLstm::forward`]; with `grad`, also adds its gradient
+    /// with respect to every parameter into `grad` (same layout as the parameters).
+    pub fn loss(
+        &self,
+        batch: &Batch,
+        cfg: &LossConfig,
+        ws: &mut Workspace,
+        grad: Option<&mut [f32]>,
+    ) -> LossParts {
+        let (bn, tn) = (batch.batch, batch.steps);
+        let (i_n, h_n) = (self.arch.inputs(), self.arch.hidden);
+        let rows = bn * tn;
+        let want_grad = grad.is_some();
+        let mut parts = LossParts::default();
+        if want_grad {
+            sized(&mut ws.dy, rows * i_n);
+            sized(&mut ws.dh_all, rows * h_n);
+        }
+        for r in 0..rows {
+            let m = batch.loss_mask[r];
+            if m == 0.0 {
+                continue;
+            }
+            for o in 0..i_n {
+                let e = ws.y[r * i_n + o] - batch.targets[r * i_n + o];
+                let w = cfg.channel_weights[o] * m;
+                parts.mse += f64::from(w * e * e) / f64::from(cfg.mse_norm);
+                if want_grad {
+                    ws.dy[r * i_n + o] = 2.0 * w * e / cfg.mse_norm;
+                }
+            }
+        }
+        let scale = cfg.gamma / cfg.constraint_norm;
+        for (b, segs) in batch.segments.iter().enumerate() {
+            for &(s, e) in segs {
+                if e >= tn || s >= e {
+                    continue;
+                }
+                let mut sq = 0.0f64;
+                for j in 0..h_n {
+                    let d = ws.h[(e * bn + b) * h_n + j] - ws.h[(s * bn + b) * h_n + j];
+                    sq += f64::from(d * d);
+                    if want_grad && cfg.gamma > 0.0 {
+                        ws.dh_all[(e * bn + b) * h_n + j] += 2.0 * scale * d;
+                        ws.dh_all[(s * bn + b) * h_n + j] -= 2.0 * scale * d;
+                    }
+                }
+                parts.constraint += f64::from(scale) * sq;
+                parts.loop_gap += sq.sqrt();
+                parts.segments += 1;
+            }
+        }
+        if let Some(grad) = grad {
+            self.backward(batch, ws, grad);
+        }
+        parts
+    }
+
+    fn backward(&self, batch: &Batch, ws: &mut Workspace, grad: &mut [f32]) {
+        let (bn, tn) = (batch.batch, batch.steps);
+        let (i_n, h_n, a_n) = (self.arch.inputs(), self.arch.hidden, self.arch.attention_hidden);
+        let m_n = self.arch.modalities.len();
+        let (k, g_n, rows) = (h_n + i_n, 4 * h_n, bn * tn);
+        let p = &self.params.data;
+        let idx = &self.idx;
+        // Head: dWy = H^T dY, dby = colsum dY, dH += dY Wy^T.
+        gemm(h_n, rows, i_n, 1.0, &ws.h, Op::T, &ws.dy, Op::N, 1.0, &mut grad[idx.wy.clone()]);
+        add_column_sums(&ws.dy, rows, i_n, &mut grad[idx.by.clone()]);
+        gemm(rows, i_n, h_n, 1.0, &ws.dy, Op::N, &p[idx.wy.clone()], Op::T, 1.0, &mut ws.dh_all);
+
+        sized(&mut ws.dz, rows * g_n);
+        sized(&mut ws.dxl, bn * k);
+        sized(&mut ws.dh, bn * h_n);
+        sized(&mut ws.dc, bn * h_n);
+        if self.arch.attention {
+            sized(&mut ws.dpre, rows * a_n);
+            sized(&mut ws.ds, rows * m_n);
+            sized(&mut ws.dxa, bn * k);
+        }
+        let mut du = vec![0.0f32; bn * a_n];
+        for t in (0..tn).rev() {
+            let r0 = t * bn;
+            for b in 0..bn {
+                let r = r0 + b;
+                let gr = &ws.gates[r * g_n..(r + 1) * g_n];
+                let dzr = &mut ws.dz[r * g_n..(r + 1) * g_n];
+                for j in 0..h_n {
+                    let dh = ws.dh_all[r * h_n + j] + ws.dh[b * h_n + j];
+                    let (ig, fg, gg, og) = (gr[j], gr[h_n + j], gr[2 * h_n + j], gr[3 * h_n + j]);
+                    let tc = ws.tc[r * h_n + j];
+                    let dc = ws.dc[b * h_n + j] + dh * og * (1.0 - tc * tc);
+                    let c_prev = if t > 0 { ws.c[(r - bn) * h_n + j] } else { 0.0 };
+                    dzr[j] = dc * gg * ig * (1.0 - ig);
+                    dzr[h_n + j] = dc * c_prev * fg * (1.0 - fg);
+                    dzr[2 * h_n + j] = dc * ig * (1.0 - gg * gg);
+                    dzr[3 * h_n + j] = dh * tc * og * (1.0 - og);
+                    ws.dc[b * h_n + j] = dc * fg;
+                }
+            }
+            let dz_t = &ws.dz[r0 * g_n..(r0 + bn) * g_n];
+            gemm(bn, g_n, k, 1.0, dz_t, Op::N, &p[idx.w.clone()], Op::T, 0.0, &mut ws.dxl);
+            for b in 0..bn {
+                ws.dh[b * h_n..(b + 1) * h_n].copy_from_slice(&ws.dxl[b * k..b * k + h_n]);
+            }
+            if self.arch.attention {
+                let ds_t = &mut ws.ds[r0 * m_n..(r0 + bn) * m_n];
+                for b in 0..bn {
+                    let r = r0 + b;
+                    let x = &ws.xa[r * k + h_n..(r + 1) * k];
+                    let dxw = &ws.dxl[b * k + h_n..(b + 1) * k];
+                    let mut dalpha = [0.0f32; 8];
+                    let keep = 1.0 - self.arch.attention_floor;
+                    for j in 0..i_n {
+                        dalpha[self.modality_of[j]] += keep * dxw[j] * x[j];
+                    }
+                    let al = &ws.alpha[r * m_n..(r + 1) * m_n];
+                    let dot: f32 = (0..m_n).map(|m| al[m] * dalpha[m]).sum();
+                    for m in 0..m_n {
+                        ds_t[b * m_n + m] = al[m] * (dalpha[m] - dot);
+                    }
+                }
+                gemm(bn, m_n, a_n, 1.0, ds_t, Op::N, &p[idx.w2.clone()], Op::T, 0.0, &mut du);
+                let dpre_t = &mut ws.dpre[r0 * a_n..(r0 + bn) * a_n];
+                let u_t = &ws.u[r0 * a_n..(r0 + bn) * a_n];
+                for ((d, g), u) in dpre_t.iter_mut().zip(&du).zip(u_t) {
+                    *d = g * (1.0 - u * u);
+                }
+                gemm(bn, a_n, k, 1.0, dpre_t, Op::N, &p[idx.w1.clone()], Op::T, 0.0, &mut ws.dxa);
+                for b in 0..bn {
+                    for j in 0..h_n {
+                        ws.dh[b * h_n + j] += ws.dxa[b * k + j];
+                    }
+                }
+            }
+        }
+        let xl = if self.arch.attention { &ws.xl } else { &ws.xa };
+        gemm(k, rows, g_n, 1.0, xl, Op::T, &ws.dz, Op::N, 1.0, &mut grad[idx.w.clone()]);
+        add_column_sums(&ws.dz, rows, g_n, &mut grad[idx.b.clone()]);
+        if self.arch.attention {
+            gemm(k, rows, a_n, 1.0, &ws.xa, Op::T, &ws.dpre, Op::N, 1.0, &mut grad[idx.w1.clone()]);
+            add_column_sums(&ws.dpre, rows, a_n, &mut grad[idx.b1.clone()]);
+            gemm(a_n, rows, m_n, 1.0, &ws.u, Op::T, &ws.ds, Op::N, 1.0, &mut grad[idx.w2.clone()]);
+            add_column_sums(&ws.ds, rows, m_n, &mut grad[idx.b2.clone()]);
+        }
+    }
+
+    /// Hidden states `[T][B][H]` of the last forward pass.
+    pub fn hidden<'a>(&self, ws: &'a Workspace) -> &'a [f32] {
+        &ws.h
+    }
+
+    /// Modality weights `[T][B][M]` of the last forward pass (empty without attention).
+    pub fn attention(&self, ws: &Workspace) -> Vec<f32> {
+        if self.arch.attention {
+            ws.alpha.iter().map(|a| self.arch.attention_weight(*a)).collect()
+        } else {
+            Vec::new()
+        }
+    }
+
+    /// Predictions `[T][B][I]` of the last forward pass.
+    pub fn predictions<'a>(&self, ws: &'a Workspace) -> &'a [f32] {
+        &ws.y
+    }
+
+    /// A fresh online state (zero hidden and cell state, as at the start of a trial).
+    pub fn online(&self) -> Online {
+        let (i_n, h_n) = (self.arch.inputs(), self.arch.hidden);
+        let k = h_n + i_n;
+        Online {
+            h: vec![0.0; h_n],
+            c: vec![0.0; h_n],
+            xa: vec![0.0; k],
+            xl: vec![0.0; k],
+            u: vec![0.0; self.arch.attention_hidden],
+            alpha: vec![1.0; self.arch.modalities.len()],
+            s: vec![0.0; self.arch.modalities.len()],
+            z: vec![0.0; 4 * h_n],
+            c_prev: vec![0.0; h_n],
+            tc: vec![0.0; h_n],
+            y: vec![0.0; i_n],
+        }
+    }
+
+    /// One online step, batch 1: takes `x(t)`, advances the state, and leaves the prediction
+    /// of `x(t + 2)`, the attention weights and the new hidden state in `state`.
+    pub fn step(&self, state: &mut Online, x: &[f32]) {
+        let (i_n, h_n) = (self.arch.inputs(), self.arch.hidden);
+        assert_eq!(x.len(), i_n, "step: input size");
+        let p = &self.params.data;
+        let idx = &self.idx;
+        state.xa[..h_n].copy_from_slice(&state.h);
+        state.xa[h_n..].copy_from_slice(x);
+        let xl = if self.arch.attention {
+            vec_mat(&state.xa, &p[idx.w1.clone()], &p[idx.b1.clone()], &mut state.u);
+            tanh_in_place(&mut state.u);
+            vec_mat(&state.u, &p[idx.w2.clone()], &p[idx.b2.clone()], &mut state.s);
+            let mx = state.s.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0;
+            for (a, v) in state.alpha.iter_mut().zip(&state.s) {
+                *a = (v - mx).exp();
+                sum += *a;
+            }
+            for a in &mut state.alpha {
+                *a = self.arch.attention_weight(*a / sum);
+            }
+            state.xl[..h_n].copy_from_slice(&state.h);
+            for ((d, v), m) in state.xl[h_n..].iter_mut().zip(x).zip(&self.modality_of) {
+                *d = v * state.alpha[*m];
+            }
+            &state.xl
+        } else {
+            &state.xa
+        };
+        vec_mat(xl, &p[idx.w.clone()], &p[idx.b.clone()], &mut state.z);
+        state.c_prev.copy_from_slice(&state.c);
+        lstm_cell(&mut state.z, &state.c_prev, &mut state.c, &mut state.tc, &mut state.h);
+        vec_mat(&state.h, &p[idx.wy.clone()], &p[idx.by.clone()], &mut state.y);
+    }
+}
+
+/// The recurrent state of an online run, plus its last outputs.
+#[derive(Debug, Clone)]
+pub struct Online {
+    /// Hidden state `h(t)`.
+    pub h: Vec<f32>,
+    /// Cell state `c(t)`.
+    pub c: Vec<f32>,
+    xa: Vec<f32>,
+    xl: Vec<f32>,
+    u: Vec<f32>,
+    /// Attention weights of the last step (all 1 without attention).
+    pub alpha: Vec<f32>,
+    s: Vec<f32>,
+    z: Vec<f32>,
+    c_prev: Vec<f32>,
+    tc: Vec<f32>,
+    /// Prediction of the input two steps ahead.
+    pub y: Vec<f32>,
+}

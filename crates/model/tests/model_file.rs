@@ -1,0 +1,136 @@
+//! The model file: saved and loaded it gives the same outputs bit for bit; a file whose
+//! tensors or description do not fit is refused with the tensor or field named.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+
+use std::collections::HashMap;
+
+use blindswitch_dataset::build::ModalityBounds;
+use blindswitch_dataset::{Bounds, Modality};
+use blindswitch_model::file::{Model, ModelMeta, FORMAT, THUMB, WHOLE};
+use blindswitch_model::{AeArch, AttnLstm, Autoencoder, LstmArch, ModelFileError, TrainingRecord};
+
+fn model() -> Model {
+    let whole = AeArch { input: 1104, hidden: vec![16], features: 10 };
+    let thumb = AeArch { input: 186, hidden: vec![16], features: 10 };
+    let lstm = LstmArch {
+        modalities: vec![
+            (Modality::TactileWhole, 10),
+            (Modality::TactileThumb, 10),
+            (Modality::Joints, 16),
+            (Modality::Torques, 16),
+        ],
+        hidden: 12,
+        attention: true,
+        attention_hidden: 8,
+        attention_floor: 0.0,
+    };
+    let b = |n| Bounds { min: vec![-1.0; n], max: vec![1.0; n] };
+    Model {
+        meta: ModelMeta {
+            format: FORMAT,
+            name: "test".into(),
+            variant: "I".into(),
+            constraint_gamma: 0.001,
+            predict_ahead: 2,
+            tick_ns: 100_000_000,
+            lstm: lstm.clone(),
+            ae_whole: whole.clone(),
+            ae_thumb: thumb.clone(),
+            bounds: ModalityBounds { joints: b(16), torques: b(16), tactile: b(54) },
+            dataset_hash: "abc".into(),
+            software: "test".into(),
+            training: TrainingRecord::default(),
+        },
+        whole: Autoencoder::init(whole, WHOLE, 1).encoder_only(WHOLE),
+        thumb: Autoencoder::init(thumb, THUMB, 2).encoder_only(THUMB),
+        lstm: AttnLstm::new(lstm.clone(), lstm.init(3)),
+    }
+}
+
+fn outputs(m: &Model) -> Vec<u32> {
+    let whole: Vec<f32> = (0..1104).map(|i| 0.5 + 0.3 * (i as f32 * 0.1).sin()).collect();
+    let thumb = whole[..186].to_vec();
+    let (mut fw, mut ft) = (Vec::new(), Vec::new());
+    m.whole.encode_one(&whole, &mut fw);
+    m.thumb.encode_one(&thumb, &mut ft);
+    let mut state = m.lstm.online();
+    let mut out: Vec<u32> = fw.iter().chain(&ft).map(|v| v.to_bits()).collect();
+    for t in 0..5 {
+        let x: Vec<f32> =
+            fw.iter().chain(&ft).copied().chain((0..32).map(|i| 0.1 * (i + t) as f32 % 0.9)).collect();
+        m.lstm.step(&mut state, &x);
+        out.extend(state.y.iter().chain(&state.h).chain(&state.alpha).map(|v| v.to_bits()));
+    }
+    out
+}
+
+#[test]
+fn a_model_file_round_trips_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    let m = model();
+    m.save(&path).unwrap();
+    let back = Model::load(&path).unwrap();
+    assert_eq!(back.meta, m.meta);
+    assert_eq!(back.lstm.params.data, m.lstm.params.data);
+    assert_eq!(outputs(&back), outputs(&m));
+}
+
+/// Rewrites a saved file with its metadata JSON and tensors changed by `edit`.
+fn rewrite(
+    path: &std::path::Path,
+    edit: impl FnOnce(&mut serde_json::Value, &mut Vec<(String, Vec<usize>, Vec<u8>)>),
+) {
+    let bytes = std::fs::read(path).unwrap();
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+    let mut meta: serde_json::Value =
+        serde_json::from_str(&header.metadata().as_ref().unwrap()["blindswitch"]).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> =
+        st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec())).collect();
+    edit(&mut meta, &mut tensors);
+    let views: Vec<(String, safetensors::tensor::TensorView)> = tensors
+        .iter()
+        .map(|(n, s, d)| {
+            (n.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d).unwrap())
+        })
+        .collect();
+    let md = HashMap::from([("blindswitch".to_owned(), meta.to_string())]);
+    std::fs::write(path, safetensors::serialize(views, Some(md)).unwrap()).unwrap();
+}
+
+#[test]
+fn wrong_shapes_and_missing_fields_are_refused_by_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+
+    model().save(&path).unwrap();
+    rewrite(&path, |meta, _| meta["lstm"]["hidden"] = 13.into());
+    let e = Model::load(&path).unwrap_err();
+    assert!(
+        matches!(&e, ModelFileError::Shape { name, expected, found, .. }
+            if name == "attn.w1.w" && expected == &vec![13 + 52, 8] && found == &vec![12 + 52, 8]),
+        "{e}"
+    );
+    assert!(e.to_string().contains("m.safetensors"), "the error names the file: {e}");
+
+    model().save(&path).unwrap();
+    rewrite(&path, |meta, _| {
+        meta.as_object_mut().unwrap().remove("bounds");
+    });
+    let e = Model::load(&path).unwrap_err();
+    assert!(e.to_string().contains("bounds"), "{e}");
+
+    model().save(&path).unwrap();
+    rewrite(&path, |_, tensors| tensors.retain(|(n, _, _)| n != "head.b"));
+    let e = Model::load(&path).unwrap_err();
+    assert!(matches!(&e, ModelFileError::MissingTensor { name, .. } if name == "head.b"), "{e}");
+
+    model().save(&path).unwrap();
+    rewrite(&path, |meta, _| meta["lstm"]["modalities"][0][1] = 9.into());
+    let e = Model::load(&path).unwrap_err();
+    assert!(matches!(&e, ModelFileError::Metadata { field, .. } if field == "lstm.modalities"), "{e}");
+
+    std::fs::write(&path, b"not a model").unwrap();
+    assert!(matches!(Model::load(&path).unwrap_err(), ModelFileError::Format { .. }));
+}

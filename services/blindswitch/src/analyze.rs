@@ -1,0 +1,308 @@
+//! `analyze`: what a trained model attends to and how its hidden state moves (the paper's
+//! Fig. 7 and Fig. 8), as PNG.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use blindswitch_dataset::{Dataset, SplitTensors};
+use blindswitch_model::{Batch, Model, Workspace};
+use blindswitch_training::policy::model_sequences;
+use plotters::prelude::*;
+
+/// Plots of a trained model.
+///
+/// Examples:
+///   blindswitch analyze attention --model models/variant-i.safetensors --demo 3 --png attention.png
+///   blindswitch analyze attention --model models/variant-i.safetensors --recording recordings/trials/X.mcap --png trial.png
+///   blindswitch analyze pca --model models/variant-i.safetensors --png pca.png
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct AnalyzeArgs {
+    #[command(subcommand)]
+    command: AnalyzeCommand,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum AnalyzeCommand {
+    /// The four attention weights over a demonstration (the model run on it) or over a
+    /// recorded trial, sub-tasks shaded (grasp grey, open blue, retract orange, slide green,
+    /// done purple; in a trial, the time after the cap opened is shaded purple).
+    Attention {
+        /// The model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder.
+        #[arg(long, default_value = "dataset")]
+        dataset: PathBuf,
+        /// Index of the demonstration in the validation split.
+        #[arg(long, default_value_t = 0)]
+        demo: usize,
+        /// Plot a trial's recording instead (its PolicyOutput messages).
+        #[arg(long)]
+        recording: Option<PathBuf>,
+        /// The PNG to write.
+        #[arg(long, default_value = "attention.png")]
+        png: PathBuf,
+    },
+    /// The LSTM hidden states of the training demonstrations on their first two principal
+    /// components, coloured by sub-task.
+    Pca {
+        /// The model file.
+        #[arg(long)]
+        model: PathBuf,
+        /// Dataset folder.
+        #[arg(long, default_value = "dataset")]
+        dataset: PathBuf,
+        /// The PNG to write.
+        #[arg(long, default_value = "pca.png")]
+        png: PathBuf,
+    },
+}
+
+const SUBTASKS: [&str; 5] = ["grasp", "open", "retract", "slide", "done"];
+const SHADES: [RGBColor; 5] = [
+    RGBColor(225, 225, 225),
+    RGBColor(200, 215, 250),
+    RGBColor(250, 220, 190),
+    RGBColor(200, 240, 200),
+    RGBColor(225, 205, 240),
+];
+const STRONG: [RGBColor; 5] = [
+    RGBColor(120, 120, 120),
+    RGBColor(40, 90, 220),
+    RGBColor(230, 120, 20),
+    RGBColor(30, 160, 60),
+    RGBColor(140, 60, 190),
+];
+const MODALITIES: [(&str, RGBColor); 4] = [
+    ("whole tactile", RGBColor(200, 30, 30)),
+    ("thumb tactile", RGBColor(230, 140, 0)),
+    ("joints", RGBColor(30, 90, 200)),
+    ("torques", RGBColor(20, 150, 80)),
+];
+
+fn modality_slot(m: blindswitch_dataset::Modality) -> usize {
+    match m {
+        blindswitch_dataset::Modality::TactileWhole => 0,
+        blindswitch_dataset::Modality::TactileThumb => 1,
+        blindswitch_dataset::Modality::Joints => 2,
+        blindswitch_dataset::Modality::Torques => 3,
+    }
+}
+
+fn subtask_index(name: &str) -> usize {
+    SUBTASKS.iter().position(|s| *s == name).unwrap_or(4)
+}
+
+pub fn analyze(args: AnalyzeArgs) -> anyhow::Result<()> {
+    match args.command {
+        AnalyzeCommand::Attention { model, dataset, demo, recording, png } => match recording {
+            Some(rec) => attention_of_trial(&rec, &png),
+            None => attention_of_demo(&model, &dataset, demo, &png),
+        },
+        AnalyzeCommand::Pca { model, dataset, png } => pca(&model, &dataset, &png),
+    }
+}
+
+/// Runs the model over a split (inputs as in training, no noise): `[T][N][H]` hidden states
+/// and `[T][N][M]` attention weights.
+fn run_split(model: &Model, split: &SplitTensors) -> (Vec<f32>, Vec<f32>) {
+    let seqs = model_sequences(model, split);
+    let batch: Batch = seqs.shards(1, 2, None).pop().unwrap_or_default();
+    let mut ws = Workspace::default();
+    model.lstm.forward(&batch, &mut ws);
+    (model.lstm.hidden(&ws).to_vec(), model.lstm.attention(&ws).to_vec())
+}
+
+fn attention_of_demo(model_path: &Path, dataset: &Path, index: usize, png: &Path) -> anyhow::Result<()> {
+    let model = Model::load(model_path)?;
+    if !model.meta.lstm.attention {
+        bail!("{}: variant {} has no attention to plot", model_path.display(), model.meta.variant);
+    }
+    let data = Dataset::open(dataset)?;
+    let split = &data.val;
+    let entry =
+        split.split.demos.get(index).with_context(|| {
+            format!("--demo {index}: the validation split has {} demonstrations", split.n)
+        })?;
+    let (_, alpha) = run_split(&model, split);
+    let m_n = model.meta.lstm.modalities.len();
+    let len = entry.length;
+    let series: Vec<Vec<f32>> =
+        (0..m_n).map(|m| (0..len).map(|t| alpha[(t * split.n + index) * m_n + m]).collect()).collect();
+    let shading: Vec<(usize, usize, usize)> =
+        entry.segments.iter().map(|s| (s.start, s.end + 1, subtask_index(&s.subtask))).collect();
+    let labels: Vec<(&str, RGBColor)> =
+        model.meta.lstm.modalities.iter().map(|(m, _)| MODALITIES[modality_slot(*m)]).collect();
+    plot_attention(
+        png,
+        &format!("{} on {} (teacher-forced)", model.meta.name, entry.name),
+        &series,
+        &labels,
+        &shading,
+        0.1,
+    )?;
+    println!("{}: attention of {} over {} ({len} ticks)", png.display(), model.meta.name, entry.name);
+    Ok(())
+}
+
+fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
+    let rec = blindswitch_recording::read(recording)?;
+    let mut rows: Vec<(u64, [f32; 4])> = Vec::new();
+    let mut opened: Option<u64> = None;
+    for m in &rec.messages {
+        if m.topic.ends_with("/policy/output") {
+            let o: blindswitch_schemas::PolicyOutput = blindswitch_schemas::decode(&m.data)?;
+            rows.push((o.stamp_ns, o.attention));
+        } else if m.topic.ends_with("/supervisor/events") {
+            let e: blindswitch_schemas::TrialEvent = blindswitch_schemas::decode(&m.data)?;
+            if e.kind == blindswitch_schemas::TrialEventKind::Opened {
+                opened = Some(e.stamp_ns);
+            }
+        }
+    }
+    if rows.is_empty() {
+        bail!("{}: no policy outputs recorded", recording.display());
+    }
+    rows.sort_by_key(|r| r.0);
+    let series: Vec<Vec<f32>> = (0..4).map(|m| rows.iter().map(|r| r.1[m]).collect()).collect();
+    let shading: Vec<(usize, usize, usize)> = opened
+        .map(|o| vec![(rows.iter().position(|r| r.0 >= o).unwrap_or(rows.len()), rows.len(), 4)])
+        .unwrap_or_default();
+    let labels = MODALITIES;
+    plot_attention(png, &recording.display().to_string(), &series, &labels, &shading, 0.1)?;
+    println!("{}: attention over {} ticks of {}", png.display(), rows.len(), recording.display());
+    Ok(())
+}
+
+/// Pixel drawing without text (the build carries no font): time runs left to right over the
+/// whole width, weights 0..1 bottom to top; the legend goes to stdout.
+fn plot_attention(
+    png: &Path,
+    title: &str,
+    series: &[Vec<f32>],
+    labels: &[(&str, RGBColor)],
+    shading: &[(usize, usize, usize)],
+    tick_s: f64,
+) -> anyhow::Result<()> {
+    let len = series.first().map_or(0, Vec::len).max(2);
+    let (w, h) = (1200i32, 400i32);
+    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let x = |t: usize| (t as f64 / (len - 1) as f64 * f64::from(w - 1)) as i32;
+    let y = |v: f32| (f64::from(h - 1) * (1.0 - f64::from(v.clamp(0.0, 1.0)))) as i32;
+    for &(a, b, s) in shading {
+        root.draw(&Rectangle::new([(x(a), 0), (x(b.min(len - 1)), h)], SHADES[s].filled()))?;
+    }
+    // Grid lines at 0.25, 0.5, 0.75 and every second.
+    for g in [0.25f32, 0.5, 0.75] {
+        root.draw(&PathElement::new(vec![(0, y(g)), (w, y(g))], RGBColor(235, 235, 235)))?;
+    }
+    let per_s = (1.0 / tick_s).round() as usize;
+    for t in (0..len).step_by(per_s.max(1)) {
+        root.draw(&PathElement::new(vec![(x(t), h - 8), (x(t), h)], BLACK))?;
+    }
+    for (m, values) in series.iter().enumerate() {
+        let (_, color) = labels[m];
+        let pts: Vec<(i32, i32)> = values.iter().enumerate().map(|(t, v)| (x(t), y(*v))).collect();
+        root.draw(&PathElement::new(pts, color.stroke_width(2)))?;
+    }
+    root.present()?;
+    let legend: Vec<String> =
+        labels.iter().map(|(n, c)| format!("{n} = rgb({},{},{})", c.0, c.1, c.2)).collect();
+    println!(
+        "{title}: {len} ticks ({:.1} s, a tick mark every second); {}",
+        len as f64 * tick_s,
+        legend.join(", ")
+    );
+    Ok(())
+}
+
+/// The first two principal components of the rows of `x` (`n` rows of `d`), by power
+/// iteration with deflation on the covariance.
+fn principal_components(x: &[f32], d: usize) -> (Vec<f64>, [Vec<f64>; 2]) {
+    let n = (x.len() / d).max(1);
+    let mut mean = vec![0.0f64; d];
+    for row in x.chunks_exact(d) {
+        for (m, v) in mean.iter_mut().zip(row) {
+            *m += f64::from(*v) / n as f64;
+        }
+    }
+    let mut cov = vec![0.0f64; d * d];
+    for row in x.chunks_exact(d) {
+        for i in 0..d {
+            let a = f64::from(row[i]) - mean[i];
+            for j in 0..d {
+                cov[i * d + j] += a * (f64::from(row[j]) - mean[j]) / n as f64;
+            }
+        }
+    }
+    let mut comps: [Vec<f64>; 2] = [vec![0.0; d], vec![0.0; d]];
+    for comp in &mut comps {
+        let mut v: Vec<f64> = (0..d).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
+        for _ in 0..500 {
+            let mut w: Vec<f64> = (0..d).map(|i| (0..d).map(|j| cov[i * d + j] * v[j]).sum()).collect();
+            let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+            w.iter_mut().for_each(|x| *x /= norm);
+            v = w;
+        }
+        let lambda: f64 = (0..d).map(|i| v[i] * (0..d).map(|j| cov[i * d + j] * v[j]).sum::<f64>()).sum();
+        for i in 0..d {
+            for j in 0..d {
+                cov[i * d + j] -= lambda * v[i] * v[j];
+            }
+        }
+        *comp = v;
+    }
+    (mean, comps)
+}
+
+fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
+    let model = Model::load(model_path)?;
+    let data = Dataset::open(dataset)?;
+    let split = &data.train;
+    let (hidden, _) = run_split(&model, split);
+    let h_n = model.meta.lstm.hidden;
+    let mut rows = Vec::new();
+    let mut labels = Vec::new();
+    for (s, d) in split.split.demos.iter().enumerate() {
+        for seg in &d.segments {
+            for t in seg.start..=seg.end.min(d.length - 1) {
+                rows.extend_from_slice(&hidden[(t * split.n + s) * h_n..(t * split.n + s + 1) * h_n]);
+                labels.push(subtask_index(&seg.subtask));
+            }
+        }
+    }
+    let (mean, pcs) = principal_components(&rows, h_n);
+    let points: Vec<(f64, f64, usize)> = rows
+        .chunks_exact(h_n)
+        .zip(&labels)
+        .map(|(r, l)| {
+            let p = |c: &Vec<f64>| {
+                r.iter().zip(c).zip(&mean).map(|((v, c), m)| (f64::from(*v) - m) * c).sum::<f64>()
+            };
+            (p(&pcs[0]), p(&pcs[1]), *l)
+        })
+        .collect();
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (x, y, _) in &points {
+        (x0, x1, y0, y1) = (x0.min(*x), x1.max(*x), y0.min(*y), y1.max(*y));
+    }
+    let (w, h) = (900i32, 800i32);
+    let px = |v: f64| (((v - x0) / (x1 - x0).max(1e-9)) * f64::from(w - 40)) as i32 + 20;
+    let py =
+        |v: f64| f64::from(h - 20) as i32 - (((v - y0) / (y1 - y0).max(1e-9)) * f64::from(h - 40)) as i32;
+    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    root.draw(&PathElement::new(vec![(px(0.0), 0), (px(0.0), h)], RGBColor(230, 230, 230)))?;
+    root.draw(&PathElement::new(vec![(0, py(0.0)), (w, py(0.0))], RGBColor(230, 230, 230)))?;
+    for (x, y, k) in &points {
+        root.draw(&Circle::new((px(*x), py(*y)), 3, STRONG[*k].filled()))?;
+    }
+    root.present()?;
+    let legend: Vec<String> =
+        SUBTASKS.iter().zip(STRONG).map(|(n, c)| format!("{n} = rgb({},{},{})", c.0, c.1, c.2)).collect();
+    println!("PC1 left to right, PC2 bottom to top; {}", legend.join(", "));
+    println!("{}: {} hidden states of {} on PC1/PC2", png.display(), points.len(), model.meta.name);
+    Ok(())
+}

@@ -1,0 +1,439 @@
+//! `eval` and `results`: closed-loop evaluation of model files on a protocol, and the paper's
+//! Table I from the stored trials.
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context};
+use blindswitch_bus::cli::BusArgs;
+use blindswitch_bus::{control, services, shutdown, Hub};
+use blindswitch_schemas::control::{RunReply, RunRequest, TrialRecord};
+use blindswitch_schemas::keys::{Query, ServiceName, Topic};
+use blindswitch_schemas::{decode, TrialEvent, TrialEventKind};
+use blindswitch_supervisor::table;
+use tokio::process::Child;
+
+/// The shipped models, in Table I's order.
+pub const SHIPPED: [&str; 4] = [
+    "models/variant-i.safetensors",
+    "models/variant-ii.safetensors",
+    "models/variant-iii.safetensors",
+    "models/variant-iv.safetensors",
+];
+
+/// Evaluate model files in closed loop on a protocol and print Table I.
+///
+/// Starts the hub, world-sim and the supervisor, then for each model its own encoder and
+/// policy processes (every service in its own process), asks the supervisor to run the
+/// protocol, and follows the trials. Resumable: trials already stored for a model (same
+/// protocol, same model file) are not run again, so an interrupted evaluation goes on where it
+/// stopped. With --external nothing is started: the rig's services (e.g. a policy on another
+/// machine) must be up.
+///
+/// Examples:
+///   blindswitch eval                                    # the four shipped variants, paper.toml
+///   blindswitch eval --models models/variant-i.safetensors --protocol deploy/protocols/smoke.toml
+///   blindswitch eval --external --connect tcp/10.0.0.5:7447 --mode client
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct EvalArgs {
+    /// Model files, comma-separated (default: the four shipped variants).
+    #[arg(long, value_delimiter = ',')]
+    models: Vec<PathBuf>,
+    /// The protocol file.
+    #[arg(long, default_value = "deploy/protocols/paper.toml")]
+    protocol: PathBuf,
+    /// The results database (the supervisor's `db` setting).
+    #[arg(long, default_value = "results/results.sqlite")]
+    db: PathBuf,
+    /// Use the services already on the bus instead of starting them.
+    #[arg(long)]
+    external: bool,
+}
+
+/// Wall arrival times, at an observer, of each tick's tactile frame, policy output and command.
+#[derive(Default)]
+struct Latency {
+    frames: HashMap<u64, Instant>,
+    outputs: HashSet<u64>,
+    samples_us: Vec<f64>,
+}
+
+pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
+        SHIPPED.iter().map(PathBuf::from).collect()
+    } else {
+        args.models.clone()
+    };
+    if args.external && !models.is_empty() {
+        bail!("--external evaluates the policy already on the bus: leave out --models");
+    }
+    for m in &models {
+        blindswitch_model::Model::load(m).with_context(|| format!("model {}", m.display()))?;
+    }
+    let protocol_toml = std::fs::read_to_string(&args.protocol)
+        .with_context(|| format!("cannot read the protocol {}", args.protocol.display()))?;
+    let protocol = blindswitch_supervisor::protocol::Protocol::parse(
+        &protocol_toml,
+        &args.protocol.display().to_string(),
+    )?;
+    let mut bus = bus.clone();
+    bus.sets.push(format!("supervisor.db={:?}", args.db.display().to_string()));
+    let profile = bus.profile()?;
+    let cancel = shutdown::on_signals();
+
+    let mut hub = None;
+    let mut rig_children: Vec<(String, Child)> = Vec::new();
+    if !args.external {
+        hub = Some(Hub::start(&profile.hub).await?);
+        for name in [blindswitch_world_sim::SERVICE, blindswitch_supervisor::SERVICE] {
+            rig_children.push((name.to_owned(), crate::up::spawn_service(&bus, name)?));
+        }
+    }
+    let session = blindswitch_bus::open_session(&profile, "eval").await?;
+    let rig = profile.rig.clone();
+    wait_for(
+        &session,
+        &rig,
+        &[blindswitch_world_sim::SERVICE, blindswitch_supervisor::SERVICE],
+        Duration::from_secs(30),
+    )
+    .await?;
+
+    let latency = Arc::new(Mutex::new(Latency::default()));
+    let _probes = latency_probes(&session, &rig, latency.clone()).await?;
+    let (ev_tx, mut ev_rx) = tokio::sync::mpsc::unbounded_channel::<TrialEvent>();
+    let _events = session
+        .declare_subscriber(rig.topic_key(Topic::TrialEvents))
+        .callback(move |s| {
+            if let Ok(e) = decode::<TrialEvent>(&s.payload().to_bytes()) {
+                let _ = ev_tx.send(e);
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("subscribe to trial events: {e}"))?;
+
+    let mut result = Ok(());
+    // With --external the policy on the bus is whatever it is: one pass.
+    let passes: Vec<Option<&PathBuf>> =
+        if args.external { vec![None] } else { models.iter().map(Some).collect() };
+    for model in passes {
+        if cancel.is_cancelled() {
+            break;
+        }
+        let mut children = Vec::new();
+        if let Some(model) = model {
+            let mut b = bus.clone();
+            let path = format!("{:?}", model.display().to_string());
+            b.sets.push(format!("encoder.model={path}"));
+            b.sets.push(format!("policy.model={path}"));
+            for name in [blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE] {
+                children.push((name.to_owned(), crate::up::spawn_service(&b, name)?));
+            }
+            wait_for(
+                &session,
+                &rig,
+                &[blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE],
+                Duration::from_secs(30),
+            )
+            .await?;
+        }
+        let r = run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel).await;
+        stop_children(children).await;
+        if let Err(e) = r {
+            let what = model.map_or("the policy on the bus".to_owned(), |m| m.display().to_string());
+            result = Err(e.context(format!("evaluating {what}")));
+            break;
+        }
+    }
+
+    let rows = query_results(&session, &rig, "").await;
+    let wall = started.elapsed().as_secs_f64();
+    stop_children(rig_children).await;
+    if let Some(hub) = hub {
+        hub.close().await;
+    }
+    result?;
+    let rows = rows?;
+    println!("\nTable I: {} ({} trials per model), simulation", protocol.name, protocol.plan().len());
+    print!("{}", table::render(&table::table(&rows)));
+    let mut l = std::mem::take(&mut latency.lock().unwrap_or_else(|e| e.into_inner()).samples_us);
+    if !l.is_empty() {
+        l.sort_by(f64::total_cmp);
+        let p = |q: f64| l[((l.len() - 1) as f64 * q) as usize];
+        println!(
+            "TactileFrame -> HandCommand latency (seen from another process, {} ticks): median {:.2} ms, p99 {:.2} ms",
+            l.len(),
+            p(0.5) / 1e3,
+            p(0.99) / 1e3
+        );
+    }
+    println!("wall time {:.1} s; results in {}", wall, args.db.display());
+    Ok(())
+}
+
+async fn run_model(
+    session: &zenoh::Session,
+    rig: &blindswitch_schemas::keys::RigId,
+    protocol_toml: &str,
+    protocol_path: &Path,
+    events: &mut tokio::sync::mpsc::UnboundedReceiver<TrialEvent>,
+    cancel: &tokio_util::sync::CancellationToken,
+) -> anyhow::Result<()> {
+    while events.try_recv().is_ok() {}
+    let reply: RunReply = control::call(
+        session,
+        &rig.query_key(Query::SupervisorRun),
+        &RunRequest {
+            protocol_toml: protocol_toml.to_owned(),
+            protocol_origin: protocol_path.display().to_string(),
+        },
+        Duration::from_secs(30),
+    )
+    .await?;
+    let name = reply.model_id.split('@').next().unwrap_or("model").to_owned();
+    let pb = crate::progress::bar(reply.to_run.len(), &name);
+    if reply.to_run.len() < reply.planned {
+        let msg = format!(
+            "{}: {} of {} trials already stored; running the rest",
+            reply.model_id,
+            reply.planned - reply.to_run.len(),
+            reply.planned
+        );
+        pb.suspend(|| println!("{msg}"));
+    }
+    let mut left: HashSet<String> = reply.to_run.iter().cloned().collect();
+    let mut counts: HashMap<String, usize> = HashMap::new();
+    let supervisor = ServiceName::new(blindswitch_supervisor::SERVICE)?;
+    let mut check = tokio::time::interval(Duration::from_secs(2));
+    while !left.is_empty() {
+        let e = tokio::select! {
+            e = events.recv() => e.context("trial events stopped")?,
+            _ = cancel.cancelled() => bail!("stopped; run the same command again to resume"),
+            _ = check.tick() => {
+                let alive = services::alive(session, rig, Duration::from_secs(1)).await.unwrap_or_default();
+                if !alive.contains(&supervisor) {
+                    bail!("the supervisor left the bus with {} trials to go; start it and run the same command again to resume", left.len());
+                }
+                continue;
+            }
+        };
+        if !matches!(e.kind, TrialEventKind::Finished | TrialEventKind::Aborted) || !left.remove(&e.trial_id)
+        {
+            continue;
+        }
+        let record: Option<TrialRecord> = serde_json::from_str(&e.detail).ok();
+        let outcome = record.as_ref().map_or("?", |r| r.outcome.as_str()).to_owned();
+        *counts.entry(outcome.clone()).or_default() += 1;
+        if let Some(r) = record.as_ref().filter(|r| r.outcome == "aborted") {
+            pb.suspend(|| println!("{}: aborted: {}", r.trial_id, r.reason));
+        }
+        pb.inc(1);
+        let mut c: Vec<_> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        c.sort();
+        pb.set_message(c.join(", "));
+    }
+    pb.finish();
+    Ok(())
+}
+
+async fn wait_for(
+    session: &zenoh::Session,
+    rig: &blindswitch_schemas::keys::RigId,
+    names: &[&str],
+    limit: Duration,
+) -> anyhow::Result<()> {
+    let t0 = Instant::now();
+    loop {
+        let alive = services::alive(session, rig, Duration::from_millis(500)).await?;
+        let missing: Vec<&str> = names
+            .iter()
+            .copied()
+            .filter(|n| ServiceName::new(n).map(|s| !alive.contains(&s)).unwrap_or(true))
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        if t0.elapsed() > limit {
+            bail!("{} did not come up within {limit:?}", missing.join(", "));
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+async fn stop_children(children: Vec<(String, Child)>) {
+    for (name, mut child) in children {
+        if let Some(pid) = child.id().and_then(|p| i32::try_from(p).ok()) {
+            let _ =
+                nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGTERM);
+        }
+        if tokio::time::timeout(Duration::from_secs(5), child.wait()).await.is_err() {
+            tracing::warn!(service = %name, "did not stop in 5 s; killing it");
+            let _ = child.kill().await;
+        }
+    }
+}
+
+async fn latency_probes(
+    session: &zenoh::Session,
+    rig: &blindswitch_schemas::keys::RigId,
+    latency: Arc<Mutex<Latency>>,
+) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+    let mut subs = Vec::new();
+    for topic in [Topic::TactileRaw, Topic::PolicyOutput, Topic::HandCommand] {
+        let l = latency.clone();
+        let sub = session
+            .declare_subscriber(rig.topic_key(topic))
+            .callback(move |s| {
+                let now = Instant::now();
+                let bytes = s.payload().to_bytes();
+                // Every message starts with its stamp (CDR header, then uint64 stamp_ns).
+                let Some(stamp) = bytes.get(4..12).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes)
+                else {
+                    return;
+                };
+                if stamp % blindswitch_policy::TICK_NS != 0 {
+                    return;
+                }
+                let mut l = l.lock().unwrap_or_else(|e| e.into_inner());
+                match topic {
+                    Topic::TactileRaw => {
+                        l.frames.insert(stamp, now);
+                    }
+                    Topic::PolicyOutput => {
+                        l.outputs.insert(stamp);
+                    }
+                    _ => {
+                        if l.outputs.remove(&stamp) {
+                            if let Some(t) = l.frames.remove(&stamp) {
+                                l.samples_us.push(now.duration_since(t).as_secs_f64() * 1e6);
+                            }
+                        }
+                        if l.frames.len() > 1000 {
+                            l.frames.retain(|k, _| *k + 10_000_000_000 > stamp);
+                        }
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribe to {topic:?}: {e}"))?;
+        subs.push(sub);
+    }
+    Ok(subs)
+}
+
+async fn query_results(
+    session: &zenoh::Session,
+    rig: &blindswitch_schemas::keys::RigId,
+    parameters: &str,
+) -> anyhow::Result<Vec<TrialRecord>> {
+    let key = rig.query_key(Query::SupervisorResults);
+    let selector = if parameters.is_empty() { key.clone() } else { format!("{key}?{parameters}") };
+    let replies = session
+        .get(selector.clone())
+        .timeout(Duration::from_secs(10))
+        .await
+        .map_err(|e| anyhow::anyhow!("query {selector}: {e}"))?;
+    let reply = replies
+        .recv_async()
+        .await
+        .map_err(|_| anyhow::anyhow!("{selector}: no reply (is the supervisor running?)"))?;
+    match reply.result() {
+        Ok(sample) => Ok(serde_json::from_slice(&sample.payload().to_bytes())
+            .with_context(|| format!("{selector}: bad reply"))?),
+        Err(e) => bail!("{selector}: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+    }
+}
+
+/// Print Table I (or the trials) from the live supervisor or a results database.
+///
+/// Examples:
+///   blindswitch results                                 # ask the running supervisor
+///   blindswitch results --db results/results.sqlite     # read the file
+///   blindswitch results --db results/results.sqlite --variant I --objects untrained --list
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct ResultsArgs {
+    /// Read this database instead of asking the supervisor.
+    #[arg(long)]
+    db: Option<PathBuf>,
+    /// Only this model (name or id).
+    #[arg(long)]
+    model: Option<String>,
+    /// Only this variant (I, II, III, IV).
+    #[arg(long)]
+    variant: Option<String>,
+    /// Only this object set (trained, untrained).
+    #[arg(long = "objects", value_name = "SET")]
+    set: Option<String>,
+    /// Only this outcome (complete, partial, failure, aborted).
+    #[arg(long)]
+    outcome: Option<String>,
+    /// List the trials instead of the table.
+    #[arg(long)]
+    list: bool,
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
+    let filter = blindswitch_supervisor::store::Filter {
+        model: args.model.clone(),
+        variant: args.variant.clone(),
+        set: args.set.clone(),
+        outcome: args.outcome.clone(),
+    };
+    let rows = match &args.db {
+        Some(db) => {
+            if !db.exists() {
+                bail!("{}: no such results database", db.display());
+            }
+            blindswitch_supervisor::store::Store::open(db)?.query(&filter)?
+        }
+        None => {
+            let profile = bus.profile()?;
+            let session = blindswitch_bus::open_session(&profile, "results").await?;
+            let params: Vec<String> = [
+                ("model", &args.model),
+                ("variant", &args.variant),
+                ("set", &args.set),
+                ("outcome", &args.outcome),
+            ]
+            .iter()
+            .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
+            .collect();
+            query_results(&session, &profile.rig, &params.join(";")).await?
+        }
+    };
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+    } else if args.list {
+        println!(
+            "{:<40} {:<5} {:<12} {:>8} {:>3} {:<9} {:>7} {:>7} {:>7}  reason",
+            "trial", "var", "object", "pos mm", "rep", "outcome", "open s", "rest s", "dur s"
+        );
+        for r in &rows {
+            let f = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1}"));
+            println!(
+                "{:<40} {:<5} {:<12} {:>8.1} {:>3} {:<9} {:>7} {:>7} {:>7.1}  {}",
+                r.trial_id,
+                r.variant,
+                r.object,
+                r.position_m * 1e3,
+                r.repetition,
+                r.outcome,
+                f(r.opened_s),
+                f(r.rest_s),
+                r.duration_s,
+                r.reason
+            );
+        }
+    } else {
+        print!("{}", table::render(&table::table(&rows)));
+    }
+    Ok(())
+}

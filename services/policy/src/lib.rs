@@ -1,0 +1,214 @@
+//! The policy service: the attention-LSTM of a self-describing model file, closed around the
+//! hand at 10 Hz.
+//!
+//! At every policy tick of a trial it takes that tick's `HandState` (joints, torques) and the
+//! encoder's `TactileFeatures` of the same tick, scales them with the model's stored bounds,
+//! steps the LSTM (its state carried across ticks, reset by `policy/start`), and publishes a
+//! `HandCommand` stamped for the tick with the predicted joints (de-normalised) as targets,
+//! and a `PolicyOutput` with the prediction, attention weights and hidden state. It talks to
+//! the rig only through the bus, so it can run on another machine (`--connect`).
+//!
+//! Until the encoder's first features of a trial exist (it needs one frame cycle for its
+//! baseline) the policy answers with Hold. Outside a trial it answers nothing, so world-sim
+//! waits for the next trial in lockstep.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use blindswitch_bus::control::ControlServer;
+use blindswitch_bus::{Node, RigProfile};
+use blindswitch_dataset::Modality;
+use blindswitch_model::{Model, Online};
+use blindswitch_schemas::control::{TrialAck, TrialStart};
+use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::{CommandMode, HandCommand, HandState, PolicyOutput, TactileFeatures};
+use serde::Deserialize;
+use tokio_util::sync::CancellationToken;
+
+/// The model a profile without a `[policy]` section runs (shipped in the repository).
+pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
+
+/// The service's name on the bus.
+pub const SERVICE: &str = "policy";
+/// Sim time between policy ticks.
+pub const TICK_NS: u64 = 100_000_000;
+
+/// The `[policy]` section of a rig profile.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PolicySettings {
+    /// The model file to run.
+    pub model: PathBuf,
+}
+
+impl Default for PolicySettings {
+    fn default() -> Self {
+        Self { model: PathBuf::from(DEFAULT_MODEL) }
+    }
+}
+
+/// The model in the loop, apart from the bus: inputs in, command and outputs out.
+#[derive(Debug)]
+pub struct Policy {
+    model: Model,
+    state: Online,
+    x: Vec<f32>,
+}
+
+/// What one step gives.
+#[derive(Debug, Clone)]
+pub struct StepOut {
+    /// Joint targets, radians.
+    pub target_rad: [f64; JOINTS],
+    /// The whole prediction (scaled units).
+    pub predicted: Vec<f32>,
+    /// Attention per modality in the order whole, thumb, joints, torques (1 for every modality
+    /// present without attention, 0 for one absent).
+    pub attention: [f32; 4],
+    /// The new hidden state.
+    pub hidden: Vec<f32>,
+}
+
+impl Policy {
+    /// A policy with a fresh state.
+    pub fn new(model: Model) -> Self {
+        let state = model.lstm.online();
+        Self { model, state, x: Vec::new() }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Forgets the recurrent state (a new trial).
+    pub fn reset(&mut self) {
+        self.state = self.model.lstm.online();
+    }
+
+    /// One tick.
+    pub fn step(&mut self, hand: &HandState, features: &TactileFeatures) -> StepOut {
+        let b = &self.model.meta.bounds;
+        self.x.clear();
+        for &(m, _) in &self.model.meta.lstm.modalities {
+            match m {
+                Modality::TactileWhole => self.x.extend_from_slice(&features.whole),
+                Modality::TactileThumb => self.x.extend_from_slice(&features.thumb),
+                Modality::Joints => {
+                    self.x.extend((0..JOINTS).map(|j| b.joints.scale(j, hand.position_rad[j] as f32)))
+                }
+                Modality::Torques => {
+                    self.x.extend((0..JOINTS).map(|j| b.torques.scale(j, hand.torque[j] as f32)))
+                }
+            }
+        }
+        self.model.lstm.step(&mut self.state, &self.x);
+        let mut target_rad = hand.position_rad;
+        if let Some((at, _)) = self.model.meta.offset_of(Modality::Joints) {
+            for (j, t) in target_rad.iter_mut().enumerate() {
+                *t = f64::from(b.joints.unscale(j, self.state.y[at + j]));
+            }
+        }
+        let mut attention = [0.0f32; 4];
+        for (i, &(m, _)) in self.model.meta.lstm.modalities.iter().enumerate() {
+            let slot = match m {
+                Modality::TactileWhole => 0,
+                Modality::TactileThumb => 1,
+                Modality::Joints => 2,
+                Modality::Torques => 3,
+            };
+            attention[slot] = self.state.alpha[i];
+        }
+        StepOut { target_rad, predicted: self.state.y.clone(), attention, hidden: self.state.h.clone() }
+    }
+}
+
+enum Mode {
+    Idle,
+    Running { start_ns: u64 },
+}
+
+/// Runs the policy until `cancel` fires.
+pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
+    let settings: PolicySettings = profile.section(SERVICE)?;
+    let (model, model_id) = Model::load_identified(&settings.model)
+        .with_context(|| format!("cannot load the model {}", settings.model.display()))?;
+    let ack = TrialAck {
+        model_id: model_id.clone(),
+        model_name: model.meta.name.clone(),
+        variant: model.meta.variant.clone(),
+    };
+    let mut policy = Policy::new(model);
+    let mut states = node.subscribe_queue::<HandState>(Topic::HandState, 256).await?;
+    let mut features = node.subscribe_queue::<TactileFeatures>(Topic::TactileFeatures, 256).await?;
+    let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
+    let outputs = node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?;
+    let start = ControlServer::declare(&node, Query::PolicyStart).await?;
+    let stop = ControlServer::declare(&node, Query::PolicyStop).await?;
+    tracing::info!(model = %model_id, inputs = policy.model().meta.lstm.inputs(), "policy is ready");
+    let mut mode = Mode::Idle;
+    let mut tick_state: Option<HandState> = None;
+    let mut latest_features: Option<TactileFeatures> = None;
+    let mut answered: Option<u64> = None;
+    loop {
+        tokio::select! {
+            s = states.recv() => {
+                let s = s?;
+                if s.stamp_ns % TICK_NS == 0 {
+                    tick_state = Some(s);
+                }
+            }
+            f = features.recv() => latest_features = Some(f?),
+            call = start.next() => {
+                let call = call?;
+                match call.parse::<TrialStart>() {
+                    Ok(req) => {
+                        tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
+                        policy.reset();
+                        mode = Mode::Running { start_ns: req.start_ns };
+                        latest_features = latest_features.filter(|f| f.stamp_ns >= req.start_ns);
+                        call.reply(&ack).await;
+                    }
+                    Err(e) => call.fail(e).await,
+                }
+            }
+            call = stop.next() => {
+                let call = call?;
+                mode = Mode::Idle;
+                call.reply(&ack).await;
+            }
+            _ = cancel.cancelled() => break,
+        }
+        let Mode::Running { start_ns } = mode else { continue };
+        let Some(hand) =
+            tick_state.as_ref().filter(|s| s.stamp_ns >= start_ns && answered != Some(s.stamp_ns))
+        else {
+            continue;
+        };
+        let tick = hand.stamp_ns;
+        let fresh = latest_features.as_ref().filter(|f| f.stamp_ns >= start_ns);
+        let mut command = match fresh {
+            // The encoder is still taking the trial's baseline: hold.
+            None => HandCommand { mode: CommandMode::Hold, ..Default::default() },
+            // Features of an earlier tick than the state: the encoder's are still coming.
+            Some(f) if f.stamp_ns < tick => continue,
+            Some(f) => {
+                let out = policy.step(hand, f);
+                let mut o = PolicyOutput {
+                    model_id: model_id.clone(),
+                    predicted: out.predicted,
+                    attention: out.attention,
+                    hidden: out.hidden,
+                    ..Default::default()
+                };
+                outputs.publish(tick, &mut o).await?;
+                HandCommand { mode: CommandMode::Position, target_rad: out.target_rad, ..Default::default() }
+            }
+        };
+        commands.publish(tick, &mut command).await?;
+        answered = Some(tick);
+    }
+    node.close().await;
+    Ok(())
+}

@@ -1,0 +1,158 @@
+//! Evaluation protocols (`deploy/protocols/*.toml`) and the trials they plan.
+
+use serde::{Deserialize, Serialize};
+
+/// A protocol file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Protocol {
+    /// Name (stored with every trial).
+    pub name: String,
+    /// World seed of the first trial; trial k gets `seed + k`.
+    #[serde(default)]
+    pub seed: u64,
+    /// Time limits.
+    pub limits: Limits,
+    /// Outcome thresholds.
+    pub classify: Thresholds,
+    /// Object sets.
+    pub set: Vec<ObjectSet>,
+}
+
+/// Time limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Limits {
+    /// Trial time within which the cap must open, seconds (90 in the paper).
+    pub trial_s: f64,
+}
+
+/// Thresholds of the outcome classification (DESIGN.md section 7).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Thresholds {
+    /// At rest: every joint speed below this, rad/s.
+    pub rest_speed_rad_s: f64,
+    /// ... for at least this long, s.
+    pub rest_hold_s: f64,
+    /// Complete: at rest within this long after opening, s.
+    pub rest_window_s: f64,
+    /// Observation after opening, s.
+    pub observe_s: f64,
+}
+
+/// A set of bottles tried at the same positions.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSet {
+    /// `trained` or `untrained` (Table I's columns).
+    pub name: String,
+    /// Catalog names.
+    pub objects: Vec<String>,
+    /// Start offsets from the openable window's centre, metres.
+    pub positions_m: Vec<f64>,
+    /// Trials per bottle and position.
+    pub repetitions: u32,
+}
+
+/// One planned trial.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlannedTrial {
+    /// Index in the protocol.
+    pub index: usize,
+    /// Set name.
+    pub set: String,
+    /// Bottle.
+    pub object: String,
+    /// Start offset, metres.
+    pub position_m: f64,
+    /// Repetition (0-based).
+    pub repetition: u32,
+    /// World seed.
+    pub seed: u64,
+}
+
+impl PlannedTrial {
+    /// What identifies the trial across runs (with the protocol and the model): resuming skips
+    /// the planned trials whose key is stored with an outcome.
+    pub fn key(&self) -> String {
+        format!("{}/{}/{:+.4}/{}", self.set, self.object, self.position_m, self.repetition)
+    }
+}
+
+/// A protocol could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("protocol {origin}: {field}: {reason}")]
+pub struct ProtocolError {
+    /// Where it came from.
+    pub origin: String,
+    /// The field (path in the TOML).
+    pub field: String,
+    /// What is wrong.
+    pub reason: String,
+}
+
+impl Protocol {
+    /// Parses a protocol; errors name the field.
+    pub fn parse(text: &str, origin: &str) -> Result<Self, ProtocolError> {
+        let err = |field: String, reason: String| ProtocolError { origin: origin.to_owned(), field, reason };
+        let p: Protocol = toml::from_str(text).map_err(|e| err(String::from("(file)"), e.to_string()))?;
+        if !p.limits.trial_s.is_finite() || p.limits.trial_s <= 0.0 {
+            return Err(err("limits.trial_s".into(), format!("{} must be positive", p.limits.trial_s)));
+        }
+        for (i, s) in p.set.iter().enumerate() {
+            if s.objects.is_empty() || s.positions_m.is_empty() || s.repetitions == 0 {
+                return Err(err(
+                    format!("set[{i}]"),
+                    "needs objects, positions_m and repetitions > 0".into(),
+                ));
+            }
+        }
+        Ok(p)
+    }
+
+    /// Every trial, in order: set by set, bottle by bottle, position by position, repetition.
+    pub fn plan(&self) -> Vec<PlannedTrial> {
+        let mut out = Vec::new();
+        for s in &self.set {
+            for o in &s.objects {
+                for &p in &s.positions_m {
+                    for r in 0..s.repetitions {
+                        let index = out.len();
+                        out.push(PlannedTrial {
+                            index,
+                            set: s.name.clone(),
+                            object: o.clone(),
+                            position_m: p,
+                            repetition: r,
+                            seed: self.seed + index as u64,
+                        });
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_protocol_plans_32_trained_and_36_untrained_trials() {
+        let p = Protocol::parse(include_str!("../../../deploy/protocols/paper.toml"), "paper.toml").unwrap();
+        let plan = p.plan();
+        assert_eq!(plan.iter().filter(|t| t.set == "trained").count(), 32);
+        assert_eq!(plan.iter().filter(|t| t.set == "untrained").count(), 36);
+        let keys: std::collections::HashSet<_> = plan.iter().map(|t| t.key()).collect();
+        assert_eq!(keys.len(), 68, "every trial has its own key");
+        assert_eq!(p.limits.trial_s, 90.0);
+    }
+
+    #[test]
+    fn a_bad_field_is_named() {
+        let e = Protocol::parse("name = \"x\"\n[limits]\ntrial_s = -1\n[classify]\nrest_speed_rad_s = 0.1\nrest_hold_s = 1\nrest_window_s = 3\nobserve_s = 5\n[[set]]\nname = \"trained\"\nobjects = [\"trained-a\"]\npositions_m = [0.0]\nrepetitions = 1\n", "x.toml").unwrap_err();
+        assert!(e.to_string().contains("limits.trial_s"), "{e}");
+    }
+}

@@ -1,0 +1,160 @@
+//! The results store: every trial in one SQLite table.
+
+use std::path::Path;
+
+use blindswitch_schemas::control::TrialRecord;
+use rusqlite::{params, Connection, OptionalExtension};
+
+/// Filters of a results query (all optional, all must match).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Filter {
+    /// Model name or id.
+    pub model: Option<String>,
+    /// Paper variant.
+    pub variant: Option<String>,
+    /// Object set (`trained`, `untrained`).
+    pub set: Option<String>,
+    /// Outcome.
+    pub outcome: Option<String>,
+}
+
+/// The store could not be used.
+#[derive(Debug, thiserror::Error)]
+#[error("results database {path}: {reason}")]
+pub struct StoreError {
+    /// The file.
+    pub path: String,
+    /// What went wrong.
+    pub reason: String,
+}
+
+/// An open results database.
+pub struct Store {
+    // A mutex makes the store shareable across the supervisor's tasks; SQLite calls are short.
+    conn: std::sync::Mutex<Connection>,
+    path: String,
+}
+
+impl std::fmt::Debug for Store {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Store").field("path", &self.path).finish()
+    }
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS trials (
+    trial_id    TEXT PRIMARY KEY,
+    trial_key   TEXT NOT NULL,
+    protocol    TEXT NOT NULL,
+    model_id    TEXT NOT NULL,
+    model_name  TEXT NOT NULL,
+    variant     TEXT NOT NULL,
+    object      TEXT NOT NULL,
+    object_set  TEXT NOT NULL,
+    position_m  REAL NOT NULL,
+    repetition  INTEGER NOT NULL,
+    seed        INTEGER NOT NULL,
+    outcome     TEXT NOT NULL,
+    opened_s    REAL,
+    rest_s      REAL,
+    duration_s  REAL NOT NULL,
+    reason      TEXT NOT NULL,
+    recording   TEXT NOT NULL,
+    software    TEXT NOT NULL,
+    finished_at TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
+";
+
+impl Store {
+    /// Opens (or creates) the database.
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        let name = path.display().to_string();
+        let err = |e: &dyn std::fmt::Display| StoreError { path: name.clone(), reason: e.to_string() };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
+        }
+        let conn = Connection::open(path).map_err(|e| err(&e))?;
+        conn.execute_batch(SCHEMA).map_err(|e| err(&e))?;
+        Ok(Self { conn: std::sync::Mutex::new(conn), path: name })
+    }
+
+    fn conn(&self) -> std::sync::MutexGuard<'_, Connection> {
+        self.conn.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    fn err(&self, e: rusqlite::Error) -> StoreError {
+        StoreError { path: self.path.clone(), reason: e.to_string() }
+    }
+
+    /// Stores a trial.
+    pub fn insert(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
+        self.conn()
+            .execute(
+                "INSERT INTO trials VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16,?17,?18,?19)",
+                params![
+                    r.trial_id, trial_key, r.protocol, r.model_id, r.model_name, r.variant, r.object, r.object_set,
+                    r.position_m, r.repetition, r.seed as i64, r.outcome, r.opened_s, r.rest_s, r.duration_s,
+                    r.reason, r.recording, r.software, r.finished_at
+                ],
+            )
+            .map(|_| ())
+            .map_err(|e| self.err(e))
+    }
+
+    /// Whether a trial of this protocol, model and key has an outcome (aborted ones do not
+    /// count: resuming runs them again).
+    pub fn has_outcome(&self, protocol: &str, model_id: &str, trial_key: &str) -> Result<bool, StoreError> {
+        self.conn()
+            .query_row(
+                "SELECT 1 FROM trials WHERE protocol = ?1 AND model_id = ?2 AND trial_key = ?3 AND outcome != 'aborted' LIMIT 1",
+                params![protocol, model_id, trial_key],
+                |_| Ok(()),
+            )
+            .optional()
+            .map(|o| o.is_some())
+            .map_err(|e| self.err(e))
+    }
+
+    /// Stored trials matching the filter, oldest first.
+    pub fn query(&self, f: &Filter) -> Result<Vec<TrialRecord>, StoreError> {
+        let conn = self.conn();
+        let mut stmt = conn
+            .prepare(
+                "SELECT trial_id, protocol, model_id, model_name, variant, object, object_set, position_m, repetition,
+                        seed, outcome, opened_s, rest_s, duration_s, reason, recording, software, finished_at
+                 FROM trials
+                 WHERE (?1 IS NULL OR model_name = ?1 OR model_id = ?1)
+                   AND (?2 IS NULL OR variant = ?2)
+                   AND (?3 IS NULL OR object_set = ?3)
+                   AND (?4 IS NULL OR outcome = ?4)
+                 ORDER BY rowid",
+            )
+            .map_err(|e| self.err(e))?;
+        let rows = stmt
+            .query_map(params![f.model, f.variant, f.set, f.outcome], |r| {
+                Ok(TrialRecord {
+                    trial_id: r.get(0)?,
+                    protocol: r.get(1)?,
+                    model_id: r.get(2)?,
+                    model_name: r.get(3)?,
+                    variant: r.get(4)?,
+                    object: r.get(5)?,
+                    object_set: r.get(6)?,
+                    position_m: r.get(7)?,
+                    repetition: r.get(8)?,
+                    seed: r.get::<_, i64>(9)? as u64,
+                    outcome: r.get(10)?,
+                    opened_s: r.get(11)?,
+                    rest_s: r.get(12)?,
+                    duration_s: r.get(13)?,
+                    reason: r.get(14)?,
+                    recording: r.get(15)?,
+                    software: r.get(16)?,
+                    finished_at: r.get(17)?,
+                })
+            })
+            .map_err(|e| self.err(e))?;
+        rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
+    }
+}

@@ -1,0 +1,190 @@
+//! The paper's Table I from stored trials: per model, complete and partial success on the
+//! trained and the untrained bottles.
+
+use std::collections::BTreeMap;
+
+use blindswitch_schemas::control::TrialRecord;
+
+/// Counts of one model on one object set.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Cell {
+    /// Trials with an outcome (aborted ones excluded).
+    pub trials: usize,
+    /// Complete successes.
+    pub complete: usize,
+    /// Cap opened (complete + partial): the paper's partial-success column.
+    pub opened: usize,
+    /// Aborted attempts (not in `trials`).
+    pub aborted: usize,
+}
+
+impl Cell {
+    /// `84.4% (27/32)`.
+    pub fn rate(n: usize, of: usize) -> String {
+        if of == 0 {
+            "-".to_owned()
+        } else {
+            format!("{:.1}% ({n}/{of})", 100.0 * n as f64 / of as f64)
+        }
+    }
+}
+
+/// One row: a model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Row {
+    /// Variant (`I`..`IV`).
+    pub variant: String,
+    /// Model name.
+    pub model_name: String,
+    /// Model id.
+    pub model_id: String,
+    /// Per object set.
+    pub sets: BTreeMap<String, Cell>,
+}
+
+/// The table: the newest outcome of each trial (per protocol, model, bottle, position and
+/// repetition) counts once.
+pub fn table(records: &[TrialRecord]) -> Vec<Row> {
+    let mut latest: BTreeMap<(String, String, String, String, i64, u32), &TrialRecord> = BTreeMap::new();
+    let mut aborted: BTreeMap<(String, String), usize> = BTreeMap::new();
+    for r in records {
+        if r.outcome == "aborted" {
+            *aborted.entry((r.model_id.clone(), r.object_set.clone())).or_default() += 1;
+            continue;
+        }
+        let key = (
+            r.model_id.clone(),
+            r.protocol.clone(),
+            r.object_set.clone(),
+            r.object.clone(),
+            (r.position_m * 1e5).round() as i64,
+            r.repetition,
+        );
+        latest.insert(key, r);
+    }
+    let mut rows: BTreeMap<String, Row> = BTreeMap::new();
+    for r in latest.values() {
+        let row = rows.entry(r.model_id.clone()).or_insert_with(|| Row {
+            variant: r.variant.clone(),
+            model_name: r.model_name.clone(),
+            model_id: r.model_id.clone(),
+            sets: BTreeMap::new(),
+        });
+        let cell = row.sets.entry(r.object_set.clone()).or_default();
+        cell.trials += 1;
+        cell.complete += usize::from(r.outcome == "complete");
+        cell.opened += usize::from(r.outcome == "complete" || r.outcome == "partial");
+    }
+    for ((model, set), n) in aborted {
+        if let Some(row) = rows.get_mut(&model) {
+            row.sets.entry(set).or_default().aborted += n;
+        }
+    }
+    let order = |v: &str| ["I", "II", "III", "IV"].iter().position(|x| *x == v).unwrap_or(9);
+    let mut out: Vec<Row> = rows.into_values().collect();
+    out.sort_by(|a, b| order(&a.variant).cmp(&order(&b.variant)).then(a.model_name.cmp(&b.model_name)));
+    out
+}
+
+/// Table I as text, with the paper's figures (DESIGN.md section 1) beside each variant.
+pub fn render(rows: &[Row]) -> String {
+    let paper = |v: &str| match v {
+        "I" => "84.4 / 100  | 66.7 / 94.4",
+        "II" => "78.1 / 87.5 | 63.9 / 72.2",
+        "III" => "62.5 / 96.9 | 36.1 / 80.6",
+        "IV" => "62.5 / 81.3 | 36.1 / 69.4",
+        _ => "",
+    };
+    let mut s = String::new();
+    s.push_str(&format!(
+        "{:<8} {:<14} {:<17} {:<17} {:<17} {:<17} {}\n",
+        "variant",
+        "model",
+        "trained complete",
+        "trained partial",
+        "untrained compl.",
+        "untrained partial",
+        "paper % (trained c/p | untrained c/p)"
+    ));
+    for r in rows {
+        let c = |set: &str| r.sets.get(set).copied().unwrap_or_default();
+        let (t, u) = (c("trained"), c("untrained"));
+        s.push_str(&format!(
+            "{:<8} {:<14} {:<17} {:<17} {:<17} {:<17} {}\n",
+            r.variant,
+            r.model_name,
+            Cell::rate(t.complete, t.trials),
+            Cell::rate(t.opened, t.trials),
+            Cell::rate(u.complete, u.trials),
+            Cell::rate(u.opened, u.trials),
+            paper(&r.variant)
+        ));
+        let ab = t.aborted + u.aborted;
+        if ab > 0 {
+            s.push_str(&format!(
+                "{:<8} ({ab} aborted attempts not counted; `blindswitch results --list` shows them)\n",
+                ""
+            ));
+        }
+    }
+    s.push_str("partial = cap opened (complete + partial), as in the paper's Table I\n");
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::store::{Filter, Store};
+
+    fn rec(id: &str, set: &str, object: &str, rep: u32, outcome: &str) -> TrialRecord {
+        TrialRecord {
+            trial_id: id.into(),
+            protocol: "paper".into(),
+            model_id: "variant-i@abc".into(),
+            model_name: "variant-i".into(),
+            variant: "I".into(),
+            object: object.into(),
+            object_set: set.into(),
+            position_m: 0.0075,
+            repetition: rep,
+            seed: 1,
+            outcome: outcome.into(),
+            opened_s: None,
+            rest_s: None,
+            duration_s: 90.0,
+            reason: String::new(),
+            recording: String::new(),
+            software: "test".into(),
+            finished_at: String::new(),
+        }
+    }
+
+    #[test]
+    fn the_table_counts_the_newest_outcome_of_each_trial_and_keeps_aborts_apart() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        let rows = [
+            rec("a", "trained", "trained-a", 0, "aborted"),
+            rec("b", "trained", "trained-a", 0, "complete"),
+            rec("c", "trained", "trained-a", 1, "partial"),
+            rec("d", "trained", "trained-b", 0, "failure"),
+            rec("e", "untrained", "untrained-e", 0, "complete"),
+        ];
+        for r in &rows {
+            store.insert(&format!("{}/{}/{}", r.object_set, r.object, r.repetition), r).unwrap();
+        }
+        assert!(store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap());
+        assert!(!store.has_outcome("paper", "variant-i@abc", "trained/trained-c/0").unwrap());
+        let all = store.query(&Filter::default()).unwrap();
+        assert_eq!(all, rows.to_vec(), "stored and read back field for field");
+        let only = store.query(&Filter { outcome: Some("complete".into()), ..Default::default() }).unwrap();
+        assert_eq!(only.len(), 2);
+        let t = table(&all);
+        assert_eq!(t.len(), 1);
+        let trained = t[0].sets["trained"];
+        assert_eq!(trained, Cell { trials: 3, complete: 1, opened: 2, aborted: 1 });
+        assert_eq!(t[0].sets["untrained"], Cell { trials: 1, complete: 1, opened: 1, aborted: 0 });
+        let text = render(&t);
+        assert!(text.contains("33.3% (1/3)") && text.contains("66.7% (2/3)"), "{text}");
+    }
+}

@@ -1,0 +1,224 @@
+//! Closed-loop evaluation through separate processes: hub, world-sim, encoder, policy and
+//! supervisor each run as their own `blindswitch service` process, and `eval --external`
+//! asks the supervisor to run a protocol.
+#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use blindswitch_integration::{shipped_model, signal, wait_for, Proc, TestRig};
+
+const SECOND: Duration = Duration::from_secs(1);
+const STARTED: u64 = 1;
+const ABORTED: u64 = 5;
+
+/// A protocol of one set: `trials` as (bottle, offset) pairs, one repetition each.
+fn protocol(rig: &TestRig, name: &str, trials: &[(&str, f64)]) -> PathBuf {
+    let mut text = format!(
+        "name = \"{name}\"\nseed = 7\n[limits]\ntrial_s = 90.0\n[classify]\nrest_speed_rad_s = 0.15\n\
+         rest_hold_s = 1.0\nrest_window_s = 3.0\nobserve_s = 5.0\n"
+    );
+    for (object, offset) in trials {
+        text.push_str(&format!(
+            "[[set]]\nname = \"trained\"\nobjects = [\"{object}\"]\npositions_m = [{offset}]\nrepetitions = 1\n"
+        ));
+    }
+    let path = rig.dir.path().join(format!("{name}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// Hub, world, supervisor, encoder and policy, each in its own process.
+struct Services {
+    procs: Vec<(String, Proc)>,
+}
+
+impl Services {
+    fn start(rig: &TestRig, policy_model: &Path) -> Self {
+        let mut s = Services { procs: vec![("hub".into(), rig.spawn(&["router"]))] };
+        for name in ["world", "supervisor", "encoder"] {
+            s.procs.push((name.into(), rig.spawn(&["service", name])));
+        }
+        s.start_policy(rig, policy_model);
+        for name in ["world", "supervisor", "encoder", "policy"] {
+            rig.wait_live(name);
+        }
+        s
+    }
+
+    fn start_policy(&mut self, rig: &TestRig, model: &Path) {
+        let set = format!("policy.model={:?}", model.display().to_string());
+        self.procs.push(("policy".into(), rig.spawn(&["--set", &set, "service", "policy"])));
+    }
+
+    fn kill(&mut self, name: &str) {
+        let at = self.procs.iter().position(|(n, _)| n == name).unwrap();
+        let (_, mut p) = self.procs.remove(at);
+        signal(p.child.id(), "KILL");
+        let _ = p.child.wait();
+    }
+}
+
+fn results(rig: &TestRig, args: &[&str]) -> Vec<serde_json::Value> {
+    let mut all = vec!["results", "--json"];
+    all.extend_from_slice(args);
+    serde_json::from_str(rig.run(&all).trim()).unwrap()
+}
+
+fn db(rig: &TestRig) -> String {
+    rig.dir.path().join("results.sqlite").display().to_string()
+}
+
+#[test]
+fn a_full_trial_ends_stored_recorded_and_queryable() {
+    let rig = TestRig::new("it-eval-full", 200);
+    let _services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "one", &[("trained-a", 0.0)]);
+    let out = rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    assert!(out.contains("Table I"), "{out}");
+
+    // The live supervisor answers the result query, with filters.
+    let rows = results(&rig, &[]);
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    let r = &rows[0];
+    assert_eq!(r["object"], "trained-a");
+    assert_eq!(r["model_name"], "variant-i");
+    assert_eq!(r["variant"], "I");
+    assert!(["complete", "partial", "failure"].contains(&r["outcome"].as_str().unwrap()), "{r}");
+    assert!(r["model_id"].as_str().unwrap().starts_with("variant-i@"));
+    assert_eq!(results(&rig, &["--variant", "II"]).len(), 0);
+    assert_eq!(results(&rig, &["--objects", "trained", "--model", "variant-i"]).len(), 1);
+    // ... and the same from the database file.
+    assert_eq!(results(&rig, &["--db", &db(&rig)]), rows);
+
+    // The recording holds the trial: its events, the policy's outputs and commands.
+    let rec = blindswitch_recording::read(Path::new(r["recording"].as_str().unwrap())).unwrap();
+    let count = |suffix: &str| rec.messages.iter().filter(|m| m.topic.ends_with(suffix)).count();
+    assert!(count("/policy/output") > 10, "policy outputs recorded");
+    assert!(count("/hand/command") > 10);
+    assert!(count("/tactile/features") > 10);
+    assert!(count("/supervisor/events") >= 2, "the trial's reset and start events");
+    assert_eq!(count("/tactile/raw"), 0, "raw frames are left out of trial recordings");
+}
+
+/// The shipped model with its head replaced: it always predicts the posture the hand starts
+/// in, so the hand never moves and the cap never opens.
+fn still_model(rig: &TestRig) -> PathBuf {
+    let mut world =
+        vec![("hub".to_owned(), rig.spawn(&["router"])), ("world".into(), rig.spawn(&["service", "world"]))];
+    rig.wait_live("world");
+    rig.run(&["sim", "reset", "--object", "trained-a", "--offset", "0.0"]);
+    let line = rig.run(&["topic", "echo", "hand/state", "--count", "1"]);
+    let state: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    for (_, p) in &mut world {
+        p.terminate();
+    }
+    let mut model = blindswitch_model::Model::load(&shipped_model("variant-i")).unwrap();
+    let w = model.lstm.params.range("head.w");
+    let b = model.lstm.params.range("head.b");
+    model.lstm.params.data[w].iter_mut().for_each(|v| *v = 0.0);
+    let (at, _) = model.meta.offset_of(blindswitch_dataset::Modality::Joints).unwrap();
+    for j in 0..16 {
+        let rad = state["position_rad"][j].as_f64().unwrap() as f32;
+        model.lstm.params.data[b.start + at + j] = model.meta.bounds.joints.scale(j, rad);
+    }
+    model.meta.name = "still".into();
+    let path = rig.dir.path().join("still.safetensors");
+    model.save(&path).unwrap();
+    path
+}
+
+#[test]
+fn a_policy_that_never_opens_fails_at_exactly_the_limit() {
+    let rig = TestRig::new("it-eval-limit", 200);
+    let model = still_model(&rig);
+    let _services = Services::start(&rig, &model);
+    let p = protocol(&rig, "limit", &[("trained-a", 0.0)]);
+    rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let rows = results(&rig, &[]);
+    assert_eq!(rows.len(), 1);
+    assert_eq!(rows[0]["outcome"], "failure", "{}", rows[0]);
+    assert_eq!(rows[0]["duration_s"].as_f64().unwrap(), 90.0, "the limit is trial time, exactly");
+    assert!(rows[0]["opened_s"].is_null());
+}
+
+#[test]
+fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_it_is_back() {
+    let rig = TestRig::new("it-eval-kill", 200);
+    let mut services = Services::start(&rig, &shipped_model("variant-i"));
+    // Far from the window: the first trial is long, so the policy dies in the middle of it.
+    let p = protocol(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
+    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(500));
+    services.kill("policy");
+    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED).expect("the trial is aborted");
+    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
+    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    assert_eq!(detail["outcome"], "aborted");
+    assert!(detail["reason"].as_str().unwrap().contains("policy died"), "{detail}");
+
+    // Nobody commands the hand now: it holds where it was, it does not jump or drift. The
+    // first 300 ms of sim time may still settle onto the last command (PD lag, a few
+    // hundredths of a radian); after that
+    // (the driver's watchdog) it must be still.
+    let lines = rig.run(&["topic", "echo", "hand/state", "--count", "80"]);
+    let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let first = &states[0]["position_rad"];
+    for s in &states {
+        for j in 0..16 {
+            let d = (s["position_rad"][j].as_f64().unwrap() - first[j].as_f64().unwrap()).abs();
+            assert!(d < 0.1, "joint {j} jumped {d} rad while no policy ran");
+        }
+    }
+    let settled = &states[30]["position_rad"];
+    for s in &states[30..] {
+        for j in 0..16 {
+            let d = (s["position_rad"][j].as_f64().unwrap() - settled[j].as_f64().unwrap()).abs();
+            assert!(d < 2e-3, "joint {j} moved {d} rad while no policy ran");
+            assert!(s["velocity_rad_s"][j].as_f64().unwrap().abs() < 0.05);
+        }
+    }
+
+    // The policy comes back; the supervisor runs the next trial with it.
+    services.start_policy(&rig, &shipped_model("variant-i"));
+    let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");
+    assert!(done.success());
+    let rows = results(&rig, &["--db", &db(&rig)]);
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert_eq!(rows[0]["outcome"], "aborted");
+    assert_ne!(rows[1]["outcome"], "aborted", "{}", rows[1]);
+    assert_eq!(rows[1]["position_m"].as_f64().unwrap(), 0.0);
+}
+
+#[test]
+fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
+    let rig = TestRig::new("it-eval-resume", 200);
+    let mut services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "resume", &[("trained-a", 0.0), ("trained-b", 0.0), ("trained-c", 0.0)]);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
+    events.line_where(60 * SECOND, |l| kind(l) == 4).expect("the first trial finishes");
+    services.kill("supervisor");
+    let status = wait_for(30 * SECOND, || eval.child.try_wait().unwrap()).expect("eval notices");
+    assert!(!status.success(), "an interrupted evaluation says so");
+    let stored = results(&rig, &["--db", &db(&rig)]);
+    assert!(!stored.is_empty() && stored.len() < 3, "{stored:?}");
+
+    services.procs.push(("supervisor".into(), rig.spawn(&["service", "supervisor"])));
+    rig.wait_live("supervisor");
+    let out = rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let rows = results(&rig, &["--db", &db(&rig)]);
+    let finished: Vec<_> = rows.iter().filter(|r| r["outcome"] != "aborted").collect();
+    assert_eq!(finished.len(), 3, "{rows:?}");
+    let objects: std::collections::HashSet<_> =
+        finished.iter().map(|r| r["object"].as_str().unwrap()).collect();
+    assert_eq!(objects.len(), 3, "each trial once: {rows:?}");
+    for r in stored.iter().filter(|r| r["outcome"] != "aborted") {
+        assert!(rows.contains(r), "a stored trial is kept, not run again");
+    }
+    assert!(out.contains("already stored"), "{out}");
+}
