@@ -330,17 +330,17 @@ impl Supervisor {
         path: &std::path::Path,
     ) -> anyhow::Result<(
         CancellationToken,
-        tokio::task::JoinHandle<anyhow::Result<blindswitch_recorder::RecorderReport>>,
+        tokio::task::JoinHandle<anyhow::Result<blindswitch_capture::RecorderReport>>,
     )> {
-        let mut settings: blindswitch_recorder::RecorderSettings =
-            self.profile.section(blindswitch_recorder::SERVICE).unwrap_or_default();
+        let mut settings: blindswitch_capture::RecorderSettings =
+            self.profile.section(blindswitch_capture::SECTION).unwrap_or_default();
         settings.exclude = self.settings.record_exclude.clone();
         let node = Node::start(&self.profile, "supervisor-recorder").await.context("trial recorder")?;
         let cancel = CancellationToken::new();
         let (c, p, out) = (cancel.clone(), self.profile.clone(), path.to_owned());
         let task =
             tokio::spawn(
-                async move { blindswitch_recorder::run_with(node, &p, settings, Some(out), c).await },
+                async move { blindswitch_capture::run_with(node, &p, settings, Some(out), c).await },
             );
         // The recorder's subscription needs a moment to reach the publishers; without it the
         // trial's first messages (its reset and start events) were missing from the file.
