@@ -58,13 +58,12 @@ pub struct Encoder {
     baseline: Baseline,
     start_ns: u64,
     scaled: Vec<f32>,
-    thumb: Vec<f32>,
 }
 
 impl Encoder {
     /// An encoder for a model; its baseline comes from the first frames it sees.
     pub fn new(model: Model) -> Self {
-        Self { model, baseline: Baseline::default(), start_ns: 0, scaled: Vec::new(), thumb: Vec::new() }
+        Self { model, baseline: Baseline::default(), start_ns: 0, scaled: Vec::new() }
     }
 
     /// Starts a trial: a new baseline from the frames stamped `start_ns` or later.
@@ -85,12 +84,10 @@ impl Encoder {
         scale_tactile(&frame.raw, &self.baseline.values, &self.model.meta.bounds.tactile, &mut self.scaled);
         let array: &[f32; 1104] = self.scaled.as_slice().try_into().ok()?;
         let thumb_in = thumb_values(array);
-        let (mut w, mut t) = (Vec::new(), std::mem::take(&mut self.thumb));
+        let (mut w, mut t) = (Vec::new(), Vec::new());
         self.model.whole.encode_one(&self.scaled, &mut w);
         self.model.thumb.encode_one(&thumb_in, &mut t);
-        let out = (w.as_slice().try_into().ok()?, t.as_slice().try_into().ok()?);
-        self.thumb = t;
-        Some(out)
+        Some((w.as_slice().try_into().ok()?, t.as_slice().try_into().ok()?))
     }
 }
 
@@ -136,4 +133,96 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     }
     node.close().await;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use blindswitch_dataset::build::{tactile_channel, ModalityBounds};
+    use blindswitch_dataset::Bounds;
+    use blindswitch_model::file::{ModelMeta, FORMAT, THUMB, WHOLE};
+    use blindswitch_model::{AeArch, AttnLstm, Autoencoder, LstmArch, TrainingRecord};
+
+    fn model() -> Model {
+        let whole = AeArch { input: 1104, hidden: vec![8], features: 10 };
+        let thumb = AeArch { input: 186, hidden: vec![8], features: 10 };
+        let lstm = LstmArch {
+            modalities: vec![(blindswitch_dataset::Modality::Joints, 16)],
+            hidden: 4,
+            attention: false,
+            attention_hidden: 0,
+            attention_floor: 0.0,
+        };
+        let b = |n, lo: f32, hi: f32| Bounds { min: vec![lo; n], max: vec![hi; n] };
+        Model {
+            meta: ModelMeta {
+                format: FORMAT,
+                name: "t".into(),
+                variant: "IV".into(),
+                constraint_gamma: 0.0,
+                predict_ahead: 2,
+                tick_ns: 100_000_000,
+                lstm: lstm.clone(),
+                ae_whole: whole.clone(),
+                ae_thumb: thumb.clone(),
+                bounds: ModalityBounds {
+                    joints: b(16, -1.0, 1.0),
+                    torques: b(16, -1.0, 1.0),
+                    tactile: b(54, -200.0, 600.0),
+                },
+                dataset_hash: String::new(),
+                software: String::new(),
+                training: TrainingRecord::default(),
+            },
+            whole: Autoencoder::init(whole, WHOLE, 1).encoder_only(WHOLE),
+            thumb: Autoencoder::init(thumb, THUMB, 2).encoder_only(THUMB),
+            lstm: AttnLstm::new(lstm.clone(), lstm.init(0)),
+        }
+    }
+
+    #[test]
+    fn frames_are_scaled_as_the_dataset_was_from_a_baseline_taken_at_the_trial_start() {
+        let m = model();
+        let mut enc = Encoder::new(m.clone());
+        enc.start(1_000);
+        let base: Vec<u16> = (0..1104).map(|v| 32_000 + (v % 7) as u16 * 100).collect();
+        let mut frame = TactileFrame { stamp_ns: 500, fresh: [true; 18], ..Default::default() };
+        frame.raw.copy_from_slice(&base);
+        assert_eq!(enc.encode(&frame), None, "a frame from before the trial is not used");
+        frame.stamp_ns = 1_000;
+        assert!(enc.encode(&frame).is_some(), "all patches fresh: the baseline is complete at once");
+        // Press one taxel of the thumb by 300 counts and one of a fingertip by 5000 (clipped).
+        let mut pressed = frame.clone();
+        pressed.stamp_ns = 1_010;
+        let thumb_value =
+            blindswitch_schemas::layout::SKIN.iter().find(|p| p.is_thumb()).unwrap().value_range().start + 2;
+        pressed.raw[thumb_value] += 300;
+        pressed.raw[5] += 5_000;
+        let (w, t) = enc.encode(&pressed).unwrap();
+        let scaled: Vec<f32> = (0..1104)
+            .map(|v| {
+                let counts = match v {
+                    _ if v == thumb_value => 300.0,
+                    5 => 1000.0,
+                    _ => 0.0,
+                };
+                m.meta.bounds.tactile.scale(tactile_channel(v), counts)
+            })
+            .collect();
+        let array: &[f32; 1104] = scaled.as_slice().try_into().unwrap();
+        let (mut ew, mut et) = (Vec::new(), Vec::new());
+        m.whole.encode_one(&scaled, &mut ew);
+        m.thumb.encode_one(&thumb_values(array), &mut et);
+        assert_eq!(w.to_vec(), ew);
+        assert_eq!(t.to_vec(), et);
+        // A new trial takes a new baseline: the pressed frame is then "no contact".
+        enc.start(2_000);
+        pressed.stamp_ns = 2_000;
+        let (w2, _) = enc.encode(&pressed).unwrap();
+        let zero: Vec<f32> =
+            (0..1104).map(|v| m.meta.bounds.tactile.scale(tactile_channel(v), 0.0)).collect();
+        let mut ez = Vec::new();
+        m.whole.encode_one(&zero, &mut ez);
+        assert_eq!(w2.to_vec(), ez);
+    }
 }
