@@ -175,6 +175,13 @@ impl Mlp {
     }
 }
 
+/// A reconstruction was asked of an autoencoder loaded without its decoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "this autoencoder has no decoder (model files carry only the encoder): train from an autoencoders file"
+)]
+pub struct NoDecoder;
+
 /// An autoencoder with its parameters.
 #[derive(Debug, Clone)]
 pub struct Autoencoder {
@@ -216,11 +223,9 @@ impl Autoencoder {
     }
 
     /// Reconstruction MSE (mean over values) of `rows` rows and, with `grad`, its gradient.
-    ///
-    /// # Panics
-    /// Without a decoder.
-    pub fn loss(&self, x: &[f32], rows: usize, grad: Option<&mut [f32]>) -> f64 {
-        let dec = self.decoder.as_ref().expect("reconstruction needs the decoder");
+    /// An encoder-only autoencoder (as model files carry) cannot reconstruct.
+    pub fn loss(&self, x: &[f32], rows: usize, grad: Option<&mut [f32]>) -> Result<f64, NoDecoder> {
+        let dec = self.decoder.as_ref().ok_or(NoDecoder)?;
         let p = &self.params.data;
         let enc_acts = self.encoder.forward(p, x, rows);
         let z = enc_acts.last().map_or(&[][..], |v| v.as_slice());
@@ -233,7 +238,7 @@ impl Autoencoder {
             let dz = dec.backward(p, z, rows, &dec_acts, dy, grad);
             self.encoder.backward(p, x, rows, &enc_acts, dz, grad);
         }
-        loss
+        Ok(loss)
     }
 
     /// Feature width.

@@ -213,6 +213,19 @@ pub struct Workspace {
     dc: Vec<f32>,
 }
 
+/// `out = softmax(logits)`, shifted by the largest logit so it cannot overflow.
+fn softmax(logits: &[f32], out: &mut [f32]) {
+    let mx = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let mut sum = 0.0;
+    for (a, v) in out.iter_mut().zip(logits) {
+        *a = (v - mx).exp();
+        sum += *a;
+    }
+    for a in out.iter_mut() {
+        *a /= sum;
+    }
+}
+
 fn sized(v: &mut Vec<f32>, n: usize) {
     v.clear();
     v.resize(n, 0.0);
@@ -284,15 +297,7 @@ impl AttnLstm {
                 gemm(bn, a_n, m_n, 1.0, u_t, Op::N, &p[self.idx.w2.clone()], Op::N, 1.0, &mut s);
                 let al = &mut ws.alpha[r0 * m_n..(r0 + bn) * m_n];
                 for (srow, arow) in s.chunks_exact(m_n).zip(al.chunks_exact_mut(m_n)) {
-                    let mx = srow.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                    let mut sum = 0.0;
-                    for (a, v) in arow.iter_mut().zip(srow) {
-                        *a = (v - mx).exp();
-                        sum += *a;
-                    }
-                    for a in arow.iter_mut() {
-                        *a /= sum;
-                    }
+                    softmax(srow, arow);
                 }
                 for b in 0..bn {
                     let src = &ws.xa[(r0 + b) * k..(r0 + b + 1) * k];
@@ -533,14 +538,9 @@ impl AttnLstm {
             vec_mat(&state.xa, &p[idx.w1.clone()], &p[idx.b1.clone()], &mut state.u);
             tanh_in_place(&mut state.u);
             vec_mat(&state.u, &p[idx.w2.clone()], &p[idx.b2.clone()], &mut state.s);
-            let mx = state.s.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-            let mut sum = 0.0;
-            for (a, v) in state.alpha.iter_mut().zip(&state.s) {
-                *a = (v - mx).exp();
-                sum += *a;
-            }
+            softmax(&state.s, &mut state.alpha);
             for a in &mut state.alpha {
-                *a = self.arch.attention_weight(*a / sum);
+                *a = self.arch.attention_weight(*a);
             }
             state.xl[..h_n].copy_from_slice(&state.h);
             for ((d, v), m) in state.xl[h_n..].iter_mut().zip(x).zip(&self.modality_of) {

@@ -102,14 +102,14 @@ fn autoencoder_matches_finite_differences() {
     let rows = 5;
     let x: Vec<f32> = (0..rows * 9).map(|i| wave(i, 0.53)).collect();
     let mut grad = vec![0.0f32; ae.params.len()];
-    ae.loss(&x, rows, Some(&mut grad));
+    ae.loss(&x, rows, Some(&mut grad)).unwrap();
     let eps = 1e-3f32;
     for (i, analytic) in grad.iter().enumerate() {
         let orig = ae.params.data[i];
         ae.params.data[i] = orig + eps;
-        let up = ae.loss(&x, rows, None);
+        let up = ae.loss(&x, rows, None).unwrap();
         ae.params.data[i] = orig - eps;
-        let down = ae.loss(&x, rows, None);
+        let down = ae.loss(&x, rows, None).unwrap();
         ae.params.data[i] = orig;
         let numeric = (up - down) / (2.0 * f64::from(eps));
         let analytic = f64::from(*analytic);

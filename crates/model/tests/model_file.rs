@@ -74,6 +74,8 @@ fn a_model_file_round_trips_bit_for_bit() {
     assert_eq!(back.meta, m.meta);
     assert_eq!(back.lstm.params.data, m.lstm.params.data);
     assert_eq!(outputs(&back), outputs(&m));
+    // A model file carries only the encoders: asking it to reconstruct is an error, not a panic.
+    assert_eq!(back.whole.loss(&vec![0.5; 1104], 1, None), Err(blindswitch_model::ae::NoDecoder));
 }
 
 /// Rewrites a saved file with its metadata JSON and tensors changed by `edit`.

@@ -3,6 +3,7 @@
 //! once, one thread each.
 
 use blindswitch_dataset::{Dataset, SplitTensors};
+use blindswitch_model::ae::NoDecoder;
 use blindswitch_model::file::{AeFile, AeMeta, FORMAT, THUMB, WHOLE};
 use blindswitch_model::{Adam, AeArch, Autoencoder, TrainingRecord};
 use blindswitch_schemas::layout::{TACTILE_VALUES, THUMB_TACTILE_VALUES};
@@ -37,7 +38,7 @@ fn fit(
     cfg: &AeConfig,
     seed: u64,
     mut progress: impl FnMut(usize, f64, f64),
-) -> Fit {
+) -> Result<Fit, NoDecoder> {
     let width = ae.arch.input;
     let rows = train.len() / width;
     let val_rows = val.len() / width;
@@ -56,17 +57,17 @@ fn fit(
                 mb.extend_from_slice(&train[r * width..(r + 1) * width]);
             }
             grad.iter_mut().for_each(|g| *g = 0.0);
-            train_loss += ae.loss(&mb, chunk.len(), Some(&mut grad)) * chunk.len() as f64 / rows as f64;
+            train_loss += ae.loss(&mb, chunk.len(), Some(&mut grad))? * chunk.len() as f64 / rows as f64;
             adam.update(&mut ae.params.data, &grad);
         }
-        let val_loss = if val_rows > 0 { ae.loss(val, val_rows, None) } else { train_loss };
+        let val_loss = if val_rows > 0 { ae.loss(val, val_rows, None)? } else { train_loss };
         if val_loss < best.0 {
             best = (val_loss, epoch, ae.params.data.clone(), train_loss);
         }
         progress(epoch, train_loss, val_loss);
     }
     ae.params.data = best.2;
-    Fit { ae, best_epoch: best.1, best_val: best.0, train: best.3 }
+    Ok(Fit { ae, best_epoch: best.1, best_val: best.0, train: best.3 })
 }
 
 /// Trains both autoencoders and writes them (with decoders) to `cfg.out`.
@@ -92,6 +93,10 @@ pub fn train_autoencoders(
         });
         (whole, thumb.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
     });
+    let (whole, thumb) = (
+        whole.map_err(|e| TrainError::Mismatch(e.to_string()))?,
+        thumb.map_err(|e| TrainError::Mismatch(e.to_string()))?,
+    );
     let file = AeFile {
         meta: AeMeta {
             format: FORMAT,

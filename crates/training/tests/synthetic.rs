@@ -5,6 +5,7 @@
 
 use blindswitch_dataset::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
+use blindswitch_training::data::Sequences;
 use blindswitch_training::{batch_gradient, batch_loss};
 
 /// Sequences of two sub-tasks: "reach" (joints ramp out, no touch) then "return" (touch on,
@@ -31,30 +32,16 @@ fn task(shards: usize) -> Vec<Batch> {
         }
         segments.push(vec![(0, switch - 1), (switch, t_n - 1)]);
     }
-    (0..shards)
-        .map(|sh| {
-            let seqs: Vec<usize> = (sh..n).step_by(shards).collect();
-            let b_n = seqs.len();
-            let mut b = Batch {
-                batch: b_n,
-                steps: t_n,
-                inputs: vec![0.0; t_n * b_n * i_n],
-                targets: vec![0.0; t_n * b_n * i_n],
-                loss_mask: vec![0.0; t_n * b_n],
-                segments: seqs.iter().map(|&s| segments[s].clone()).collect(),
-            };
-            for (bi, &s) in seqs.iter().enumerate() {
-                for t in 0..t_n {
-                    let d = (t * b_n + bi) * i_n;
-                    b.inputs[d..d + i_n].copy_from_slice(&x[(s * t_n + t) * i_n..(s * t_n + t + 1) * i_n]);
-                    let tt = (t + 2).min(t_n - 1);
-                    b.targets[d..d + i_n].copy_from_slice(&x[(s * t_n + tt) * i_n..(s * t_n + tt + 1) * i_n]);
-                    b.loss_mask[t * b_n + bi] = if t + 2 < t_n { 1.0 } else { 0.0 };
-                }
-            }
-            b
-        })
-        .collect()
+    let seqs = Sequences {
+        n,
+        t: t_n,
+        inputs: i_n,
+        x,
+        lengths: vec![t_n; n],
+        segments,
+        layout: vec![(Modality::TactileWhole, 2), (Modality::Joints, 4)],
+    };
+    seqs.shards(shards, 2, None)
 }
 
 struct Run {

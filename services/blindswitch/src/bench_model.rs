@@ -5,7 +5,7 @@
 use std::time::Instant;
 
 use blindswitch_dataset::Modality;
-use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch, Workspace};
+use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
 use blindswitch_training::batch_gradient;
 
 /// The default variant I shape (DESIGN.md section 6).
@@ -104,7 +104,6 @@ pub fn infer_bench(steps: usize, json: bool) -> anyhow::Result<()> {
         per_step.sort_by(f64::total_cmp);
         let p = |q: f64| per_step[((per_step.len() - 1) as f64 * q) as usize];
         rows.push((name, arch.inputs(), p(0.5), p(0.99)));
-        let _ = Workspace::default();
     }
     if json {
         let v: Vec<_> = rows

@@ -11,7 +11,7 @@ use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, services, shutdown, Hub};
 use blindswitch_schemas::control::{RunReply, RunRequest, TrialRecord};
 use blindswitch_schemas::keys::{Query, ServiceName, Topic};
-use blindswitch_schemas::{decode, TrialEvent, TrialEventKind};
+use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
 use blindswitch_supervisor::table;
 use tokio::process::Child;
 
@@ -289,12 +289,11 @@ async fn latency_probes(
             .declare_subscriber(rig.topic_key(topic))
             .callback(move |s| {
                 let now = Instant::now();
-                let bytes = s.payload().to_bytes();
-                // Every message starts with its stamp (CDR header, then uint64 stamp_ns).
-                let Some(stamp) = bytes.get(4..12).and_then(|b| b.try_into().ok()).map(u64::from_le_bytes)
+                let Ok(message) = AnyMessage::decode(topic.message_type().name, &s.payload().to_bytes())
                 else {
                     return;
                 };
+                let stamp = message.stamp_ns();
                 if stamp % blindswitch_policy::TICK_NS != 0 {
                     return;
                 }

@@ -416,7 +416,7 @@ impl Supervisor {
                 }
                 _ = liveness.tick() => {
                     if !self.policy_alive() {
-                        return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge_now(&judge)))));
+                        return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge.now()))));
                     }
                     if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
                         return Err((start_ns, Abort(format!("world-sim sent no state for {} s", self.settings.stall_s))));
@@ -429,10 +429,6 @@ impl Supervisor {
             }
         }
     }
-}
-
-fn judge_now(j: &Judge) -> f64 {
-    j.now()
 }
 
 /// Answers `supervisor/results/**` from the database until `cancel`.
