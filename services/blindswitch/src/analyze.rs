@@ -9,6 +9,8 @@ use blindswitch_model::{Batch, Model, Workspace};
 use blindswitch_training::policy::model_sequences;
 use plotters::prelude::*;
 
+use crate::plot::{subtask_index, SHADES, STRONG, SUBTASKS};
+
 /// Plots of a trained model.
 ///
 /// Examples:
@@ -59,21 +61,6 @@ enum AnalyzeCommand {
     },
 }
 
-const SUBTASKS: [&str; 5] = ["grasp", "open", "retract", "slide", "done"];
-const SHADES: [RGBColor; 5] = [
-    RGBColor(225, 225, 225),
-    RGBColor(200, 215, 250),
-    RGBColor(250, 220, 190),
-    RGBColor(200, 240, 200),
-    RGBColor(225, 205, 240),
-];
-const STRONG: [RGBColor; 5] = [
-    RGBColor(120, 120, 120),
-    RGBColor(40, 90, 220),
-    RGBColor(230, 120, 20),
-    RGBColor(30, 160, 60),
-    RGBColor(140, 60, 190),
-];
 const MODALITIES: [(&str, RGBColor); 4] = [
     ("whole tactile", RGBColor(200, 30, 30)),
     ("thumb tactile", RGBColor(230, 140, 0)),
@@ -88,10 +75,6 @@ fn modality_slot(m: blindswitch_dataset::Modality) -> usize {
         blindswitch_dataset::Modality::Joints => 2,
         blindswitch_dataset::Modality::Torques => 3,
     }
-}
-
-fn subtask_index(name: &str) -> usize {
-    SUBTASKS.iter().position(|s| *s == name).unwrap_or(4)
 }
 
 pub fn analyze(args: AnalyzeArgs) -> anyhow::Result<()> {
@@ -300,8 +283,11 @@ fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
         root.draw(&Circle::new((px(*x), py(*y)), 3, STRONG[*k].filled()))?;
     }
     root.present()?;
-    let legend: Vec<String> =
-        SUBTASKS.iter().zip(STRONG).map(|(n, c)| format!("{n} = rgb({},{},{})", c.0, c.1, c.2)).collect();
+    let legend: Vec<String> = SUBTASKS
+        .iter()
+        .zip(STRONG)
+        .map(|(n, c)| format!("{} = rgb({},{},{})", n.name(), c.0, c.1, c.2))
+        .collect();
     println!("PC1 left to right, PC2 bottom to top; {}", legend.join(", "));
     println!("{}: {} hidden states of {} on PC1/PC2", png.display(), points.len(), model.meta.name);
     Ok(())

@@ -3,8 +3,10 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use blindswitch_dataset::{build, BuildOptions, Manifest};
+use blindswitch_dataset::{build, BuildOptions, Dataset, Manifest};
 use plotters::prelude::*;
+
+use crate::plot::{subtask_index, SHADES};
 
 /// Build and inspect datasets.
 ///
@@ -95,20 +97,12 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
     let entry = manifest.train.demos.get(index).with_context(|| {
         format!("--demo {index}: the training split has {} demonstrations", manifest.train.demos.len())
     })?;
-    let file = dir.join(&manifest.train.file);
-    let bytes = std::fs::read(&file).with_context(|| format!("cannot read {}", file.display()))?;
-    let tensors = safetensors::SafeTensors::deserialize(&bytes)
-        .with_context(|| format!("{} is not safetensors", file.display()))?;
-    let t = manifest.train.max_len;
-    let floats = |name: &str, width: usize| -> anyhow::Result<Vec<f32>> {
-        let view = tensors.tensor(name).with_context(|| format!("{}: no tensor {name}", file.display()))?;
-        let all: Vec<f32> =
-            view.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect();
-        Ok(all[index * t * width..(index + 1) * t * width].to_vec())
-    };
-    let joints = floats("joints", 16)?;
-    let torques = floats("torques", 16)?;
-    let whole = floats("tactile_whole", 1104)?;
+    let data = Dataset::open(dir)?;
+    let t = data.train.t;
+    let demo = |values: &[f32], width: usize| values[index * t * width..(index + 1) * t * width].to_vec();
+    let joints = demo(&data.train.joints, 16);
+    let torques = demo(&data.train.torques, 16);
+    let whole = demo(&data.train.tactile_whole, 1104);
     let len = entry.length;
     // Touch: how far each value is from where its baseline (0 counts) scales to, on average.
     let zero: Vec<f32> = (0..1104)
@@ -134,24 +128,11 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
     root.fill(&WHITE)?;
     let panels = root.split_evenly((3, 1));
     let x = |i: usize| (i as f64 / len.max(2) as f64 * f64::from(w)) as i32;
-    let colors = [
-        RGBColor(225, 225, 225),
-        RGBColor(200, 215, 250),
-        RGBColor(250, 220, 190),
-        RGBColor(200, 240, 200),
-        RGBColor(225, 205, 240),
-    ];
     for panel in &panels {
         let ph = panel.dim_in_pixel().1 as i32;
         for s in &entry.segments {
-            let c = match s.subtask.as_str() {
-                "grasp" => 0,
-                "open" => 1,
-                "retract" => 2,
-                "slide" => 3,
-                _ => 4,
-            };
-            panel.draw(&Rectangle::new([(x(s.start), 0), (x(s.end + 1), ph)], colors[c].filled()))?;
+            let c = subtask_index(&s.subtask);
+            panel.draw(&Rectangle::new([(x(s.start), 0), (x(s.end + 1), ph)], SHADES[c].filled()))?;
         }
     }
     let line = |panel: &DrawingArea<BitMapBackend, plotters::coord::Shift>,

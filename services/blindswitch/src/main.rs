@@ -6,6 +6,7 @@ mod bench_model;
 mod collect;
 mod dataset;
 mod eval;
+mod plot;
 mod progress;
 mod registry;
 mod sim;
