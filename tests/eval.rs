@@ -222,3 +222,62 @@ fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
     }
     assert!(out.contains("already stored"), "{out}");
 }
+
+/// What a trial's outcome is made of: everything but ids, paths and wall-clock times.
+fn outcome_fields(rows: &[serde_json::Value]) -> Vec<String> {
+    let keys = ["object", "position_m", "seed", "outcome", "opened_s", "rest_s", "duration_s", "reason"];
+    rows.iter().map(|r| keys.iter().map(|k| format!("{k}={}", r[*k])).collect::<Vec<_>>().join(" ")).collect()
+}
+
+/// Keeps both cores busy until dropped.
+struct Burn {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<()>>,
+}
+
+impl Burn {
+    fn start(threads: usize) -> Self {
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let threads = (0..threads)
+            .map(|_| {
+                let stop = stop.clone();
+                std::thread::spawn(move || {
+                    let mut x = 0u64;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+                    }
+                })
+            })
+            .collect();
+        Self { stop, threads }
+    }
+}
+
+impl Drop for Burn {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+    }
+}
+
+#[test]
+fn the_same_protocol_and_model_give_the_same_trials_to_the_tick_on_a_busy_machine_too() {
+    let run = |name: &str, busy: bool| {
+        let rig = TestRig::new(name, 200);
+        let _services = Services::start(&rig, &shipped_model("variant-i"));
+        // A first trial that needs a slide, then one already in the window; 15 s of trial
+        // time each are enough for a grasp, flicks and a slide.
+        let p = protocol(&rig, "repeat", &[("trained-a", -0.0225), ("trained-b", 0.0075)]);
+        let text = std::fs::read_to_string(&p).unwrap().replace("trial_s = 90.0", "trial_s = 15.0");
+        std::fs::write(&p, text).unwrap();
+        let _burn = busy.then(|| Burn::start(3));
+        rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+        outcome_fields(&results(&rig, &["--db", &db(&rig)]))
+    };
+    let quiet = run("it-eval-repeat-quiet", false);
+    assert_eq!(quiet.len(), 2, "{quiet:?}");
+    assert!(quiet.iter().all(|r| !r.contains("outcome=\"aborted\"")), "{quiet:?}");
+    assert_eq!(run("it-eval-repeat-busy", true), quiet, "the closed loop repeats itself");
+}

@@ -2,7 +2,7 @@
 //! result queries). Data-plane messages are CDR; control bodies are JSON so that any tool
 //! (curl through a Zenoh REST bridge, a Python script) can speak them.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use blindswitch_schemas::control::ControlError;
 use blindswitch_schemas::keys::Query;
@@ -13,7 +13,11 @@ use zenoh::Session;
 use crate::error::BusError;
 use crate::node::Node;
 
-/// Sends a control request and waits for its reply.
+/// Pause before asking again when no service answered.
+const RETRY_PAUSE: Duration = Duration::from_millis(50);
+
+/// Sends a control request and waits for its reply (asking again while no service answers,
+/// until `timeout`).
 pub async fn call<Req: Serialize, Rep: DeserializeOwned>(
     session: &Session,
     key: &str,
@@ -22,17 +26,27 @@ pub async fn call<Req: Serialize, Rep: DeserializeOwned>(
 ) -> Result<Rep, BusError> {
     let body = serde_json::to_vec(request)
         .map_err(|e| BusError::Control { key: key.to_owned(), message: e.to_string() })?;
-    let replies = session
-        .get(key.to_owned())
-        .payload(body)
-        .timeout(timeout)
-        .await
-        .map_err(BusError::zenoh(format!("query {key}")))?;
-    let Ok(reply) = replies.recv_async().await else {
-        return Err(BusError::Control {
-            key: key.to_owned(),
-            message: format!("no reply within {timeout:?} (is the service running?)"),
-        });
+    // A query that no queryable matched ends at once with no reply: the service may still be
+    // starting (world-sim builds its scene first), so ask again until the timeout is spent.
+    let deadline = Instant::now() + timeout;
+    let reply = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let replies = session
+            .get(key.to_owned())
+            .payload(body.clone())
+            .timeout(left)
+            .await
+            .map_err(BusError::zenoh(format!("query {key}")))?;
+        if let Ok(reply) = replies.recv_async().await {
+            break reply;
+        }
+        if Instant::now() + RETRY_PAUSE >= deadline {
+            return Err(BusError::Control {
+                key: key.to_owned(),
+                message: format!("no reply within {timeout:?} (is the service running?)"),
+            });
+        }
+        tokio::time::sleep(RETRY_PAUSE).await;
     };
     let control = |message: String| BusError::Control { key: key.to_owned(), message };
     match reply.result() {

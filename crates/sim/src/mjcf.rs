@@ -9,7 +9,7 @@ use std::fmt::Write;
 use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
 
 use crate::catalog::Bottle;
-use crate::scene::Placement;
+use crate::scene::{Placement, RIB_DEPTH_M, RIB_THICKNESS_M};
 
 /// Physics time step, in seconds. 2 ms keeps a 90 s trial above 100x real time on two
 /// cores (1 ms steps gave 46x); the hand driver then ticks every other step (250 Hz, the
@@ -30,6 +30,8 @@ fn v3(v: [f64; 3]) -> String {
     format!("{} {} {}", v[0], v[1], v[2])
 }
 
+/// How much longer the simulated lip is than the catalog's `lid_tab_m`, in metres.
+pub const LIP_BELOW_TAB_M: f64 = 0.004;
 /// Half thickness of the lid disc, in metres.
 pub const LID_HALF_THICKNESS_M: f64 = 0.003;
 /// Slide range of the bottle along its axis either side of the window centre, in metres.
@@ -49,17 +51,20 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
     let r = b.radius_m;
     let half_len = 0.5 * b.length_m;
     let t = LID_HALF_THICKNESS_M;
-    let tab = b.lid_tab_m;
+    // The lip reaches LIP_BELOW_TAB_M further down than the catalog's tab size, so that the
+    // thumb returning at lip height meets it squarely and does not slip under it.
+    let tab = b.lid_tab_m + LIP_BELOW_TAB_M;
     format!(
         r#"      <body name="bottle" pos="{x} 0 {z}">
         <joint name="bottle_slide" type="slide" axis="0 1 0" range="{lo} {hi}" damping="2" frictionloss="{sf}" armature="0.01"/>
         <joint name="bottle_roll" axis="0 1 0" range="-0.2 0.2" stiffness="0.5" damping="0.05" armature="0.0001"/>
         <geom name="bottle" class="object" type="cylinder" size="{r} {half_len}" pos="0 {body_y} 0" euler="1.5707963 0 0" mass="{m}" friction="{mu} 0.005 0.0001" rgba="0.35 0.55 0.8 1"/>
         <body name="lid" pos="0 {cap} {r}">
-          <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001" armature="0.00002"/>
+          <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001" armature="0.00002" solreflimit="0.004 1"/>
           <geom name="lid" class="object" type="cylinder" size="{r} {t}" pos="0 {t} {neg_r}" euler="1.5707963 0 0" mass="0.004" rgba="0.9 0.5 0.2 1"/>
           <geom name="lid_lip" class="object" type="box" size="{tab_hx} {t} {tab_hz}" pos="{tab_x} {t} {tab_z}" mass="0.001" rgba="0.9 0.4 0.1 1"/>
         </body>
+        <geom name="bottle_rib" class="object" type="box" size="{tab_hx} {rib_hy} {rib_hz}" pos="{tab_x} {rib_y} {rib_z}" mass="0.001" rgba="0.3 0.45 0.7 1"/>
       </body>
 "#,
         x = p.axis_xz_m[0],
@@ -76,6 +81,11 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
         tab_hz = 0.5 * tab,
         tab_x = 0.3 * r,
         tab_z = -2.0 * r - 0.5 * tab + 0.002,
+        rib_hy = 0.5 * RIB_THICKNESS_M,
+        // From 2 mm inside the body to RIB_DEPTH_M below its underside at the lip's x.
+        rib_hz = 0.5 * (RIB_DEPTH_M + 0.002),
+        rib_y = p.cap_y_m - p.rib_from_lip_m - 0.5 * RIB_THICKNESS_M,
+        rib_z = -(r * r - (0.3 * r).powi(2)).sqrt() - 0.5 * RIB_DEPTH_M + 0.001,
     )
 }
 

@@ -4,7 +4,13 @@
 //! a bottle of another radius gets a posture that fits it: the thumb's flick sweeps its tip
 //! along the bottle axis just under the body, and the lid's lip is placed in the middle of
 //! that sweep at slide offset 0. The openable window is therefore where the lip lies inside
-//! the sweep; outside it the thumb passes under the body or beyond the end.
+//! the sweep; outside it the thumb starts beyond the lip or cannot push it far enough.
+//!
+//! An attempt ends with the thumb swept back along its path at lip height, where it feels
+//! for the lid: a shut lid whose lip it started beyond stops it on the lip's outer face; a
+//! bottle too far out stops it on the rib under the body; after an opening nothing is there.
+//! So the lid's state is in the touch at the attempt's last tick, where the policy decides
+//! (docs/lid.md has the forces).
 
 use std::sync::Arc;
 
@@ -27,8 +33,25 @@ pub const THUMB_DROP_RAD: f64 = 0.4;
 const PUSH_M: f64 = 0.024;
 /// Thumb abduction while it waits clear of the lid.
 pub const THUMB_PARKED_RAD: f64 = 1.35;
+/// How far past the sweep's start the thumb comes back after the flick, at lip height, in
+/// metres: it confirms by touch where the closed lid would be (see [`Placement::flick`]).
+pub const RETURN_PAST_START_M: f64 = 0.025;
+/// Where the rib sits, inward of the lip, before it is placed: beyond the thumb's reach.
+pub const RIB_UNPLACED_M: f64 = 0.12;
+/// Ticks (10 Hz) of each step of an opening attempt: the ramps to key postures 0-3 of
+/// [`Placement::flick`], a hold at the end of the sweep (a learned copy of the motion cuts
+/// the corner without it and falls short of the lip), the ramp back to the confirming return
+/// ([`FLICK_CONFIRM`]), and the rest there that ends the attempt.
+pub const FLICK_TICKS: [u32; 7] = [3, 3, 3, 5, 4, 4, 3];
+/// Ticks of the ramps from the confirming return back to the grasp when the lid stayed shut.
+pub const RETRACT_TICKS: [u32; 4] = [3, 3, 3, 2];
+/// Thickness of the rib under the bottle body along the axis, in metres.
+pub const RIB_THICKNESS_M: f64 = 0.004;
+/// How far the rib reaches below the bottle body, in metres (the thumb tip passes 1 mm
+/// below the body, so it meets a rib that reaches lower).
+pub const RIB_DEPTH_M: f64 = 0.008;
 /// How far the fingertips press into the bottle surface in the grasp posture, in metres.
-pub const GRASP_PRESS_M: f64 = 0.004;
+pub const GRASP_PRESS_M: f64 = 0.006;
 
 /// Where a bottle sits and how the hand holds it.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,15 +60,28 @@ pub struct Placement {
     pub axis_xz_m: [f64; 2],
     /// y of the lid face (the cap end of the body) at slide offset 0, in metres.
     pub cap_y_m: f64,
-    /// Grasp posture: fingers pressing on the bottle top, thumb parked.
+    /// Grasp posture: fingers pressing on the bottle top, thumb parked below the lip.
     pub grasp_rad: [f64; JOINTS],
     /// Thumb joints 1-3 for the flick (joint 0 runs from FLICK_FROM_RAD to FLICK_TO_RAD).
     pub thumb_flex_rad: [f64; 3],
     /// y range of the thumb tip over the flick, in metres.
     pub sweep_y_m: [f64; 2],
-    /// Nominal slide offsets between which a flick opens the lid, in metres.
+    /// Slide offsets between which a flick opens the lid, in metres: from kinematics in
+    /// [`place`], then as found by trying flicks in [`crate::Scene::new`], which also moves
+    /// the cap so that the window is centred on 0.
     pub window_m: [f64; 2],
+    /// Thumb abduction at the end of the flick's return, where the tip confirms the lid.
+    pub return_rad: f64,
+    /// y of the thumb tip's centre at the end of the return, in metres.
+    pub return_tip_y_m: f64,
+    /// Distance of the rib under the body from the lip's inner face, in metres (set by
+    /// [`crate::Scene::new`], which finds by trying where the flick stops opening the lid).
+    pub rib_from_lip_m: f64,
 }
+
+/// Index into [`Placement::flick`] of the posture that ends an opening attempt: the thumb
+/// back along its sweep, resting against the closed lid or the rib, or free if the lid opened.
+pub const FLICK_CONFIRM: usize = 4;
 
 /// Forward kinematics of the hand model.
 pub struct Kinematics {
@@ -84,6 +120,11 @@ impl Kinematics {
 fn thumb(posture: &mut [f64; JOINTS], j0: f64, flex: [f64; 3]) {
     posture[12] = j0;
     posture[13..16].copy_from_slice(&flex);
+}
+
+/// Thumb joints 1-3 with the tip dropped below the lip.
+fn low(flex: [f64; 3]) -> [f64; 3] {
+    [flex[0], flex[1] - THUMB_DROP_RAD, flex[2] - THUMB_DROP_RAD]
 }
 
 /// Finds the placement of a bottle.
@@ -133,7 +174,8 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
             }
         }
     }
-    thumb(&mut grasp, THUMB_PARKED_RAD, thumb_flex);
+    // The thumb waits dropped, below the lip and the rib, so a slide carries them past it.
+    thumb(&mut grasp, THUMB_PARKED_RAD, low(thumb_flex));
 
     // 4. The flick's sweep, and the lip in its middle.
     let mut posture = grasp;
@@ -146,6 +188,28 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
     let lo = from_y + r_tip;
     let hi = to_y + r_tip - PUSH_M;
     let cap_y = 0.5 * (lo + hi);
+
+    // 5. The return: the tip comes back along the sweep at lip height to RETURN_PAST_START_M
+    // inward of where the sweep began. A closed lid whose lip the sweep started beyond is
+    // met by the tip's pad (the thumb stops against it); an open lid is not there. The rib
+    // sits where the returning tip just reaches it once the lip lies beyond the window: a
+    // bottle too far out for the flick is felt on the way back too.
+    let want_y = from_y - RETURN_PAST_START_M;
+    let mut return_rad = FLICK_FROM_RAD;
+    let mut best_err = f64::INFINITY;
+    let upper = blindswitch_allegro::JOINT_SPECS[12].upper_rad;
+    let steps = ((upper - FLICK_FROM_RAD) / 0.002).floor() as u32;
+    for k in 0..=steps {
+        let j0 = FLICK_FROM_RAD + 0.002 * f64::from(k);
+        thumb(&mut posture, j0, thumb_flex);
+        let err = (kin.tips(&posture)[3][1] - want_y).abs();
+        if err < best_err {
+            best_err = err;
+            return_rad = j0;
+        }
+    }
+    thumb(&mut posture, return_rad, thumb_flex);
+    let return_y = kin.tips(&posture)[3][1];
     Placement {
         axis_xz_m: [axis_x, axis_z],
         cap_y_m: cap_y,
@@ -153,6 +217,10 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
         thumb_flex_rad: thumb_flex,
         sweep_y_m: [from_y, to_y],
         window_m: [lo - cap_y, hi - cap_y],
+        return_rad,
+        return_tip_y_m: return_y,
+        // Out of the thumb's reach until the window's outer edge is known.
+        rib_from_lip_m: RIB_UNPLACED_M,
     }
 }
 
@@ -166,23 +234,41 @@ impl Placement {
 
     /// The grasp posture with the thumb at abduction `thumb_j0`, tip dropped below the lip.
     pub fn with_thumb_low(&self, thumb_j0: f64) -> [f64; JOINTS] {
-        let f = self.thumb_flex_rad;
         let mut posture = self.grasp_rad;
-        thumb(&mut posture, thumb_j0, [f[0], f[1] - THUMB_DROP_RAD, f[2] - THUMB_DROP_RAD]);
+        thumb(&mut posture, thumb_j0, low(self.thumb_flex_rad));
         posture
     }
 
     /// Key postures of one opening attempt, from the grasp and back to it: drop the thumb, move
-    /// it under the lip, raise it, sweep it outward (the flick), drop it, and bring it back.
-    pub fn flick(&self) -> [[f64; JOINTS]; 7] {
+    /// it under the lip, raise it, sweep it outward (the flick), sweep it back at lip height
+    /// to feel where the closed lid would be (`FLICK_CONFIRM`, where the attempt ends), drop
+    /// it, and bring it back.
+    pub fn flick(&self) -> [[f64; JOINTS]; 8] {
         [
             self.with_thumb_low(THUMB_PARKED_RAD),
             self.with_thumb_low(FLICK_FROM_RAD),
             self.with_thumb(FLICK_FROM_RAD),
             self.with_thumb(FLICK_TO_RAD),
-            self.with_thumb_low(FLICK_TO_RAD),
+            self.with_thumb(self.return_rad),
+            self.with_thumb_low(self.return_rad),
             self.with_thumb_low(THUMB_PARKED_RAD),
             self.grasp_rad,
+        ]
+    }
+
+    /// An opening attempt as (key posture, ticks to it) steps, from the grasp to its end
+    /// resting at the confirming return: the teacher's `open` sub-task.
+    pub fn attempt(&self) -> [([f64; JOINTS], u32); 7] {
+        let f = self.flick();
+        let t = FLICK_TICKS;
+        [
+            (f[0], t[0]),
+            (f[1], t[1]),
+            (f[2], t[2]),
+            (f[3], t[3]),
+            (f[3], t[4]),
+            (f[FLICK_CONFIRM], t[5]),
+            (f[FLICK_CONFIRM], t[6]),
         ]
     }
 

@@ -124,3 +124,55 @@ fn the_same_script_gives_the_same_bottle_motion_bit_for_bit() {
     };
     assert_eq!(run(), run());
 }
+
+/// One opening attempt as the teacher makes it (grasp, sweep, return, rest), then a full
+/// refresh of the skin without moving: whether the lid opened, and the thumb's normal force
+/// there in newtons (z counts above baseline over the thumb's taxels, at 1200 counts/N).
+fn attempt_and_feel(bottle: &str, offset_m: f64) -> (bool, f64) {
+    use blindswitch_schemas::layout::{AXES, SKIN};
+    use blindswitch_sim::skin::{COUNTS_PER_N_NORMAL, REFRESH_FRAMES};
+    let mut w = world(bottle, offset_m);
+    let p = w.world().scene().unwrap().placement.clone();
+    grasp(&mut w);
+    for (key, ticks) in p.attempt() {
+        ramp(&mut w, key, 100 * u64::from(ticks));
+    }
+    let mut raw = w.world_mut().tactile().0;
+    for _ in 1..REFRESH_FRAMES {
+        raw = w.world_mut().tactile().0;
+    }
+    let skin = w.world().skin();
+    let counts: f64 = SKIN
+        .iter()
+        .filter(|p| p.is_thumb())
+        .flat_map(|p| p.value_range().step_by(AXES))
+        .map(|v| (f64::from(raw[v + 2]) - skin.baseline(v + 2)).max(0.0))
+        .sum();
+    (w.world().bottle().unwrap().opened, counts / COUNTS_PER_N_NORMAL)
+}
+
+#[test]
+fn where_an_attempt_ends_the_thumb_rests_on_a_shut_lid_or_the_rib_and_is_free_once_it_opened() {
+    for bottle in ["trained-a", "untrained-e", "untrained-f"] {
+        let window = Scene::new(Catalog::embedded().get(bottle).unwrap()).unwrap().placement.window_m;
+        let (opened, free) = attempt_and_feel(bottle, 0.0);
+        assert!(opened, "{bottle}: the aligned attempt did not open the lid");
+        // 62 taxels of noise (10 counts sd) read about 0.2 N in this sum.
+        assert!(free < 0.4, "{bottle}: {free:.2} N on the thumb after the lid opened");
+        // Bottle too far in: the sweep starts beyond the lip, the return meets its outer face.
+        let (opened, on_lid) = attempt_and_feel(bottle, window[0] - 0.008);
+        assert!(!opened && on_lid > 1.5, "{bottle}: near miss inward: opened {opened}, {on_lid:.2} N");
+        // Bottle too far out: the sweep cannot push the lip far enough, the return meets the rib.
+        let (opened, on_rib) = attempt_and_feel(bottle, window[1] + 0.008);
+        assert!(!opened && on_rib > 0.6, "{bottle}: near miss outward: opened {opened}, {on_rib:.2} N");
+    }
+}
+
+#[test]
+fn the_openable_window_is_narrow_and_centred() {
+    for b in Catalog::embedded().set(true).chain(Catalog::embedded().set(false)) {
+        let w = Scene::new(b).unwrap().placement.window_m;
+        assert!((w[0] + w[1]).abs() < 1e-3, "{}: window {w:?} not centred", b.name);
+        assert!((0.006..0.02).contains(&w[1]), "{}: window +-{} m", b.name, w[1]);
+    }
+}

@@ -17,6 +17,7 @@ use crate::plot::{subtask_index, SHADES, STRONG, SUBTASKS};
 ///   blindswitch analyze attention --model models/variant-i.safetensors --demo 3 --png attention.png
 ///   blindswitch analyze attention --model models/variant-i.safetensors --recording recordings/trials/X.mcap --png trial.png
 ///   blindswitch analyze pca --model models/variant-i.safetensors --png pca.png
+///   blindswitch analyze cues --demos demos --png cues.png
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct AnalyzeArgs {
@@ -59,6 +60,21 @@ enum AnalyzeCommand {
         #[arg(long, default_value = "pca.png")]
         png: PathBuf,
     },
+    /// Whether the cap's state can be told from each modality where an opening attempt
+    /// ends: leave-one-out accuracy of opened vs not for every attempt of a set of
+    /// demonstrations, at the switching tick and over the ticks after it; plots the mean
+    /// thumb pressure of opened and not-opened attempts.
+    Cues {
+        /// Folder of demonstrations (`blindswitch collect --out DIR`).
+        #[arg(long, default_value = "demos")]
+        demos: PathBuf,
+        /// The PNG to write.
+        #[arg(long, default_value = "cues.png")]
+        png: PathBuf,
+        /// Also list every attempt with the thumb's pressure around its end.
+        #[arg(long)]
+        list: bool,
+    },
 }
 
 const MODALITIES: [(&str, RGBColor); 4] = [
@@ -84,7 +100,36 @@ pub fn analyze(args: AnalyzeArgs) -> anyhow::Result<()> {
             None => attention_of_demo(&model, &dataset, demo, &png),
         },
         AnalyzeCommand::Pca { model, dataset, png } => pca(&model, &dataset, &png),
+        AnalyzeCommand::Cues { demos, png, list } => cues(&demos, &png, list),
     }
+}
+
+fn cues(dir: &Path, png: &Path, list: bool) -> anyhow::Result<()> {
+    let demos = crate::cues::read_demos(dir)?;
+    let report = crate::cues::probe(&demos);
+    let opened = report.attempts.iter().filter(|a| a.opened).count();
+    println!(
+        "{} opening attempts in {} demonstrations ({opened} opened, {} not); leave-one-out kernel ridge:",
+        report.attempts.len(),
+        demos.len(),
+        report.attempts.len() - opened
+    );
+    println!("{:<14} {:>10} {:>14}", "modality", "at switch", "switch..+0.2 s");
+    for (name, acc) in crate::cues::MODALITIES.iter().zip(report.accuracy) {
+        println!("{name:<14} {:>9.1}% {:>13.1}%", 100.0 * acc.at_switch, 100.0 * acc.after);
+    }
+    crate::cues::plot(&demos, &report, png)?;
+    if list {
+        println!("{:<36} {:>6} {:>7}  thumb z counts from 0.5 s before to 0.2 s after", "demonstration", "s", "opened");
+        for a in &report.attempts {
+            let Some(d) = demos.iter().find(|d| d.name == a.demo) else { continue };
+            let p: Vec<String> = (a.switch.saturating_sub(5)..=a.switch + crate::cues::AFTER_TICKS)
+                .map(|t| format!("{:.0}", crate::cues::thumb_pressure(d, t)))
+                .collect();
+            println!("{:<36} {:>6.1} {:>7}  {}", a.demo, a.switch as f64 * 0.1, a.opened, p.join(" "));
+        }
+    }
+    Ok(())
 }
 
 /// Runs the model over a split (inputs as in training, no noise): `[T][N][H]` hidden states
@@ -132,11 +177,17 @@ fn attention_of_demo(model_path: &Path, dataset: &Path, index: usize, png: &Path
 fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
     let rec = blindswitch_recording::read(recording)?;
     let mut rows: Vec<(u64, [f32; 4])> = Vec::new();
+    let mut thumb: Vec<(u64, f64)> = Vec::new();
     let mut opened: Option<u64> = None;
     for m in &rec.messages {
         if m.topic.ends_with("/policy/output") {
             let o: blindswitch_schemas::PolicyOutput = blindswitch_schemas::decode(&m.data)?;
             rows.push((o.stamp_ns, o.attention));
+        } else if m.topic.ends_with("/hand/command") {
+            let c: blindswitch_schemas::HandCommand = blindswitch_schemas::decode(&m.data)?;
+            if c.mode == blindswitch_schemas::CommandMode::Position {
+                thumb.push((c.stamp_ns, c.target_rad[12]));
+            }
         } else if m.topic.ends_with("/supervisor/events") {
             let e: blindswitch_schemas::TrialEvent = blindswitch_schemas::decode(&m.data)?;
             if e.kind == blindswitch_schemas::TrialEventKind::Opened {
@@ -155,7 +206,42 @@ fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
     let labels = MODALITIES;
     plot_attention(png, &recording.display().to_string(), &series, &labels, &shading, 0.1)?;
     println!("{}: attention over {} ticks of {}", png.display(), rows.len(), recording.display());
+    // The paper's Fig. 7: right after an opening motion the model attends to the thumb.
+    thumb.sort_by_key(|t| t.0);
+    let mean = |from: usize, to: usize| {
+        let span = &rows[from.min(rows.len())..to.min(rows.len())];
+        span.iter().map(|r| f64::from(r.1[1])).sum::<f64>() / span.len().max(1) as f64
+    };
+    let ends = flick_ends(&thumb);
+    println!("thumb-tactile attention: {:.3} over the trial", mean(0, rows.len()));
+    for (k, end) in ends.iter().enumerate() {
+        let at = rows.iter().position(|r| r.0 >= *end).unwrap_or(rows.len());
+        println!(
+            "  flick {} ends at {:.1} s: {:.3} in the second after it",
+            k + 1,
+            (*end - rows[0].0) as f64 * 1e-9,
+            mean(at, at + 10)
+        );
+    }
     Ok(())
+}
+
+/// The stamps where opening attempts end in a series of commanded thumb abductions: the
+/// thumb swept outward (below the middle of the flick) and came back to its furthest return.
+fn flick_ends(thumb: &[(u64, f64)]) -> Vec<u64> {
+    use blindswitch_sim::scene::{FLICK_FROM_RAD, FLICK_TO_RAD};
+    let mid = 0.5 * (FLICK_FROM_RAD + FLICK_TO_RAD);
+    let mut ends = Vec::new();
+    let mut swept = false;
+    for (i, &(stamp, j0)) in thumb.iter().enumerate() {
+        if j0 < mid {
+            swept = true;
+        } else if swept && j0 >= FLICK_FROM_RAD && thumb.get(i + 1).is_none_or(|n| n.1 <= j0) {
+            ends.push(stamp);
+            swept = false;
+        }
+    }
+    ends
 }
 
 /// Pixel drawing without text (the build carries no font): time runs left to right over the
@@ -291,4 +377,18 @@ fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
     println!("PC1 left to right, PC2 bottom to top; {}", legend.join(", "));
     println!("{}: {} hidden states of {} on PC1/PC2", png.display(), points.len(), model.meta.name);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_attempt_ends_where_the_thumb_is_furthest_back_after_its_sweep() {
+        // Parked, swept out to 0.5, back to 1.25 and resting, then again with a stop at 1.1.
+        let j0 = [1.35, 1.0, 0.8, 0.6, 0.5, 0.5, 0.9, 1.2, 1.25, 1.25, 1.25, 1.3, 0.7, 0.5, 1.0, 1.1, 1.05];
+        let thumb: Vec<(u64, f64)> = j0.iter().enumerate().map(|(t, v)| (t as u64 * 100, *v)).collect();
+        assert_eq!(flick_ends(&thumb), vec![800, 1500]);
+        assert!(flick_ends(&thumb[..4]).is_empty(), "a sweep that has not come back is no attempt yet");
+    }
 }

@@ -353,6 +353,7 @@ async fn query_results(
 ///   blindswitch results                                 # ask the running supervisor
 ///   blindswitch results --db results/results.sqlite     # read the file
 ///   blindswitch results --db results/results.sqlite --variant I --objects untrained --list
+///   blindswitch results --db results/results.sqlite --markdown > docs/results.md
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct ResultsArgs {
@@ -377,6 +378,10 @@ pub struct ResultsArgs {
     /// Print JSON.
     #[arg(long)]
     json: bool,
+    /// Print Table I as a Markdown document (the paper's figures and claims beside it), as
+    /// docs/results.md is made.
+    #[arg(long)]
+    markdown: bool,
 }
 
 pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
@@ -431,6 +436,9 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
                 r.reason
             );
         }
+    } else if args.markdown {
+        let now = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
+        print!("{}", table::render_markdown(&table::table(&rows), &now[..10]));
     } else {
         print!("{}", table::render(&table::table(&rows)));
     }

@@ -1,6 +1,7 @@
 //! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
 
 mod analyze;
+mod cues;
 mod bench;
 mod bench_model;
 mod collect;

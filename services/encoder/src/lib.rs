@@ -8,6 +8,7 @@
 //! each taxel's first fresh reading from that stamp on. Until every patch has been seen no
 //! features go out (one frame cycle, 100 ms).
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -28,6 +29,9 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 
 /// The service's name on the bus.
 pub const SERVICE: &str = "encoder";
+
+/// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).
+const RECENT_FRAMES: usize = 10;
 
 /// The `[encoder]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
@@ -89,6 +93,18 @@ impl Encoder {
         self.model.thumb.encode_one(&thumb_in, &mut t);
         Some((w.as_slice().try_into().ok()?, t.as_slice().try_into().ok()?))
     }
+
+    /// [`Encoder::encode`] as the message the service publishes.
+    pub fn features(&mut self, frame: &TactileFrame, model_id: &str) -> Option<TactileFeatures> {
+        let (whole, thumb) = self.encode(frame)?;
+        Some(TactileFeatures {
+            frame_seq: frame.seq,
+            whole,
+            thumb,
+            encoder_model: model_id.to_owned(),
+            ..Default::default()
+        })
+    }
 }
 
 /// Runs the encoder until `cancel` fires.
@@ -104,6 +120,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         );
     }
     let mut encoder = Encoder::new(model);
+    // The frames of the last frame cycle: a trial's first frame (world-sim publishes it with
+    // the reset, before `encoder/start` is called) may arrive before the start does.
+    let mut recent: VecDeque<TactileFrame> = VecDeque::with_capacity(RECENT_FRAMES);
     let mut frames = node.subscribe_queue::<TactileFrame>(Topic::TactileRaw, 256).await?;
     let features = node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?;
     let start = ControlServer::declare(&node, Query::EncoderStart).await?;
@@ -112,10 +131,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         tokio::select! {
             frame = frames.recv() => {
                 let frame = frame?;
-                if let Some((whole, thumb)) = encoder.encode(&frame) {
-                    let mut msg = TactileFeatures { frame_seq: frame.seq, whole, thumb, encoder_model: ack.model_id.clone(), ..Default::default() };
+                if let Some(mut msg) = encoder.features(&frame, &ack.model_id) {
                     features.publish(frame.stamp_ns, &mut msg).await?;
                 }
+                if recent.len() == RECENT_FRAMES {
+                    recent.pop_front();
+                }
+                recent.push_back(frame);
             }
             call = start.next() => {
                 let call = call?;
@@ -123,6 +145,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                     Ok(req) => {
                         tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "new baseline");
                         encoder.start(req.start_ns);
+                        // Frames of the trial that came before its start feed the new
+                        // baseline now, in order, as if they had come after it.
+                        for frame in recent.iter().filter(|f| f.stamp_ns >= req.start_ns) {
+                            if let Some(mut msg) = encoder.features(frame, &ack.model_id) {
+                                features.publish(frame.stamp_ns, &mut msg).await?;
+                            }
+                        }
                         call.reply(&ack).await;
                     }
                     Err(e) => call.fail(e).await,

@@ -8,10 +8,12 @@
 //! and a `PolicyOutput` with the prediction, attention weights and hidden state. It talks to
 //! the rig only through the bus, so it can run on another machine (`--connect`).
 //!
-//! Until the encoder's first features of a trial exist (it needs one frame cycle for its
-//! baseline) the policy answers with Hold. Outside a trial it answers nothing, so world-sim
-//! waits for the next trial in lockstep.
+//! The first `warmup_ticks` ticks of a trial (the encoder needs one frame cycle for its
+//! baseline) the policy answers with Hold; every later tick waits for the features stamped
+//! with that tick, so in lockstep a trial is the same whatever order messages arrive in.
+//! Outside a trial it answers nothing, so world-sim waits for the next trial in lockstep.
 
+use std::collections::VecDeque;
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -40,13 +42,20 @@ pub const TICK_NS: u64 = 100_000_000;
 pub struct PolicySettings {
     /// The model file to run.
     pub model: PathBuf,
+    /// Ticks at a trial's start that hold without features: the encoder's baseline takes one
+    /// whole-skin refresh (100 ms), so the first tick has none. From then on every tick waits
+    /// for the features stamped with it, so a trial does not depend on which arrived first.
+    pub warmup_ticks: u32,
 }
 
 impl Default for PolicySettings {
     fn default() -> Self {
-        Self { model: PathBuf::from(DEFAULT_MODEL) }
+        Self { model: PathBuf::from(DEFAULT_MODEL), warmup_ticks: 1 }
     }
 }
+
+/// Features kept for ticks whose `HandState` has not come yet.
+const FEATURES_KEPT: usize = 16;
 
 /// The model in the loop, apart from the bus: inputs in, command and outputs out.
 #[derive(Debug)]
@@ -149,7 +158,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     tracing::info!(model = %model_id, inputs = policy.model().meta.lstm.inputs(), "policy is ready");
     let mut mode = Mode::Idle;
     let mut tick_state: Option<HandState> = None;
-    let mut latest_features: Option<TactileFeatures> = None;
+    // Features of policy ticks only, oldest first: a tick steps on the features of that tick.
+    let mut tick_features: VecDeque<TactileFeatures> = VecDeque::with_capacity(FEATURES_KEPT);
     let mut answered: Option<u64> = None;
     loop {
         tokio::select! {
@@ -159,7 +169,15 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                     tick_state = Some(s);
                 }
             }
-            f = features.recv() => latest_features = Some(f?),
+            f = features.recv() => {
+                let f = f?;
+                if f.stamp_ns % TICK_NS == 0 {
+                    if tick_features.len() == FEATURES_KEPT {
+                        tick_features.pop_front();
+                    }
+                    tick_features.push_back(f);
+                }
+            }
             call = start.next() => {
                 let call = call?;
                 match call.parse::<TrialStart>() {
@@ -167,7 +185,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                         tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
                         policy.reset();
                         mode = Mode::Running { start_ns: req.start_ns };
-                        latest_features = latest_features.filter(|f| f.stamp_ns >= req.start_ns);
+                        tick_features.retain(|f| f.stamp_ns >= req.start_ns);
                         call.reply(&ack).await;
                     }
                     Err(e) => call.fail(e).await,
@@ -187,12 +205,14 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             continue;
         };
         let tick = hand.stamp_ns;
-        let fresh = latest_features.as_ref().filter(|f| f.stamp_ns >= start_ns);
-        let mut command = match fresh {
-            // The encoder is still taking the trial's baseline: hold.
-            None => HandCommand { mode: CommandMode::Hold, ..Default::default() },
-            // Features of an earlier tick than the state: the encoder's are still coming.
-            Some(f) if f.stamp_ns < tick => continue,
+        let warming_up = tick < start_ns + u64::from(settings.warmup_ticks) * TICK_NS;
+        let same_tick = tick_features.iter().find(|f| f.stamp_ns == tick);
+        let mut command = match same_tick {
+            // The encoder is still taking the trial's baseline: hold (whatever features of
+            // this tick exist were made before the encoder heard of the trial).
+            _ if warming_up => HandCommand { mode: CommandMode::Hold, ..Default::default() },
+            // This tick's features are still coming: wait for them (world-sim waits too).
+            None => continue,
             Some(f) => {
                 let out = policy.step(hand, f);
                 let mut o = PolicyOutput {
@@ -208,6 +228,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         };
         commands.publish(tick, &mut command).await?;
         answered = Some(tick);
+        tick_features.retain(|f| f.stamp_ns > tick);
     }
     node.close().await;
     Ok(())

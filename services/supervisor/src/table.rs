@@ -86,7 +86,19 @@ pub fn table(records: &[TrialRecord]) -> Vec<Row> {
     out
 }
 
-/// Table I as text, with the paper's figures (DESIGN.md section 1) beside each variant.
+/// The paper's Table I (real robot), per variant: trained complete, trained opened,
+/// untrained complete, untrained opened, as (successes, trials).
+pub fn paper(variant: &str) -> Option<[(usize, usize); 4]> {
+    Some(match variant {
+        "I" => [(27, 32), (32, 32), (24, 36), (34, 36)],
+        "II" => [(25, 32), (28, 32), (23, 36), (26, 36)],
+        "III" => [(20, 32), (31, 32), (13, 36), (29, 36)],
+        "IV" => [(20, 32), (26, 32), (13, 36), (25, 36)],
+        _ => return None,
+    })
+}
+
+/// Table I as text, with the paper's figures beside each variant.
 pub fn render(rows: &[Row]) -> String {
     let paper = |v: &str| match v {
         "I" => "84.4 / 100  | 66.7 / 94.4",
@@ -128,6 +140,65 @@ pub fn render(rows: &[Row]) -> String {
         }
     }
     s.push_str("partial = cap opened (complete + partial), as in the paper's Table I\n");
+    s
+}
+
+/// Table I as a Markdown document: the counts, the paper's beside them, and whether the
+/// paper's two claims hold (the constraint raises complete success: II over IV and I over
+/// III; attention raises opening: III over IV and I over II). `generated` says when.
+pub fn render_markdown(rows: &[Row], generated: &str) -> String {
+    let mut s = format!(
+        "# Table I in simulation\n\nGenerated {generated} by `blindswitch results --markdown` from the \
+         results database. Complete: the cap opened and the hand came to rest; opened: complete or \
+         partial (the paper's partial-success column). Paper: real robot, Funabashi et al. (arXiv \
+         2503.07757).\n\n| variant | model | trained complete | trained opened | untrained complete \
+         | untrained opened | paper trained c / o | paper untrained c / o |\n|---|---|---|---|---|---|---|---|\n"
+    );
+    for r in rows {
+        let c = |set: &str| r.sets.get(set).copied().unwrap_or_default();
+        let (t, u) = (c("trained"), c("untrained"));
+        let p = paper(&r.variant).map_or(["-".to_owned(), "-".to_owned()], |p| {
+            [
+                format!("{} / {}", Cell::rate(p[0].0, p[0].1), Cell::rate(p[1].0, p[1].1)),
+                format!("{} / {}", Cell::rate(p[2].0, p[2].1), Cell::rate(p[3].0, p[3].1)),
+            ]
+        });
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.variant,
+            r.model_name,
+            Cell::rate(t.complete, t.trials),
+            Cell::rate(t.opened, t.trials),
+            Cell::rate(u.complete, u.trials),
+            Cell::rate(u.opened, u.trials),
+            p[0],
+            p[1]
+        ));
+    }
+    let rate = |v: &str, set: &str, opened: bool| {
+        rows.iter().find(|r| r.variant == v).and_then(|r| r.sets.get(set)).and_then(|c| {
+            (c.trials > 0).then(|| (if opened { c.opened } else { c.complete }) as f64 / c.trials as f64)
+        })
+    };
+    let claims = [
+        ("the constraint raises complete success", "II", "IV", false),
+        ("the constraint raises complete success", "I", "III", false),
+        ("attention raises opening", "III", "IV", true),
+        ("attention raises opening", "I", "II", true),
+    ];
+    s.push_str("\n| claim | comparison | trained | untrained |\n|---|---|---|---|\n");
+    for (claim, a, b, opened) in claims {
+        let cmp = |set: &str| match (rate(a, set, opened), rate(b, set, opened)) {
+            (Some(x), Some(y)) => format!(
+                "{} ({:.1}% vs {:.1}%)",
+                if x > y { "holds" } else { "does not hold" },
+                100.0 * x,
+                100.0 * y
+            ),
+            _ => "-".to_owned(),
+        };
+        s.push_str(&format!("| {claim} | {a} over {b} | {} | {} |\n", cmp("trained"), cmp("untrained")));
+    }
     s
 }
 
@@ -186,5 +257,8 @@ mod tests {
         assert_eq!(t[0].sets["untrained"], Cell { trials: 1, complete: 1, opened: 1, aborted: 0 });
         let text = render(&t);
         assert!(text.contains("33.3% (1/3)") && text.contains("66.7% (2/3)"), "{text}");
+        let md = render_markdown(&t, "2026-12-14");
+        assert!(md.contains("| I | variant-i | 33.3% (1/3) | 66.7% (2/3) | 100.0% (1/1) | 100.0% (1/1) |"), "{md}");
+        assert!(md.contains("84.4% (27/32) / 100.0% (32/32)"), "{md}");
     }
 }

@@ -9,6 +9,7 @@ use std::collections::VecDeque;
 
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::SubTask;
+use blindswitch_sim::scene::RETRACT_TICKS;
 use blindswitch_sim::{pre_grasp, Placement};
 
 /// How the teacher decides.
@@ -23,13 +24,15 @@ pub struct TeacherConfig {
     pub max_slide_rad: f64,
     /// Opening tries before the teacher gives up.
     pub max_attempts: u32,
-    /// Ticks the hand holds still after the cap opened, before the demonstration ends.
+    /// Ticks the hand holds still after the cap opened, before the demonstration ends: 6 s,
+    /// longer than a trial watches the hand after opening (5 s), so stopping is shown for
+    /// as long as it is judged.
     pub hold_ticks: u32,
 }
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        Self { aligned_m: 0.004, slide_m_per_rad: 0.066, max_slide_rad: 0.3, max_attempts: 8, hold_ticks: 20 }
+        Self { aligned_m: 0.004, slide_m_per_rad: 0.066, max_slide_rad: 0.3, max_attempts: 8, hold_ticks: 60 }
     }
 }
 
@@ -138,7 +141,8 @@ impl Teacher {
             }
             SubTask::Open => {
                 self.subtask = SubTask::Retract;
-                self.plan(&[(flick[4], 3), (flick[5], 3), (flick[6], 3), (p.grasp_rad, 2)]);
+                let [a, b, c, d] = RETRACT_TICKS;
+                self.plan(&[(flick[5], a), (flick[6], b), (flick[7], c), (p.grasp_rad, d)]);
             }
             _ if self.attempt >= self.config.max_attempts => {
                 self.subtask = SubTask::Done;
@@ -175,11 +179,11 @@ impl Teacher {
 
     fn open(&mut self) {
         let p = self.placement.clone();
-        let flick = p.flick();
         self.subtask = SubTask::Open;
         self.direction = 0;
         self.attempt += 1;
-        self.plan(&[(flick[0], 3), (flick[1], 3), (flick[2], 3), (flick[3], 4), (flick[3], 2)]);
+        // The sweep, then back along it to feel for the lid; the attempt ends resting there.
+        self.plan(&p.attempt());
     }
 
     /// The sub-task under way.

@@ -80,8 +80,15 @@ fn the_teacher_opens_the_cap_from_every_start_and_slides_both_ways() {
                     directions.push(d);
                 }
                 SubTask::Open => {
-                    let swept = ticks[*first].thumb_j0 - ticks[*last].thumb_j0;
-                    assert!(swept > 0.2, "offset {offset}: an opening try swept the thumb only {swept} rad");
+                    // Out along the bottle (abduction down), then back past the start to
+                    // feel for the lid: the attempt ends there.
+                    let span = &ticks[*first..=*last];
+                    let outmost = span.iter().map(|t| t.thumb_j0).fold(f64::INFINITY, f64::min);
+                    let swept = ticks[*first].thumb_j0 - outmost;
+                    assert!(swept > 0.5, "offset {offset}: an opening try swept the thumb only {swept} rad");
+                    // (less where the shut lid's lip stops it on the way back)
+                    let back = ticks[*last].thumb_j0 - outmost;
+                    assert!(back > 0.3, "offset {offset}: the thumb came back only {back} rad");
                 }
                 _ => {}
             }

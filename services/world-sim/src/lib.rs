@@ -5,9 +5,10 @@
 //! driver every 4 ms, and every 10 ms publishes `HandState`, `TactileFrame` and `WorldState`
 //! stamped with sim time. In lockstep it does not step past a policy tick (every 100 ms)
 //! until a `HandCommand` stamped for that tick has arrived, or a wall-clock deadline has
-//! passed (counted as a missed deadline; the driver's watchdog then holds the hand). Before
-//! the first command, or after several missed deadlines in a row, nobody is driving and it
-//! runs free. With `pace = "wall"` it runs at real time instead, as the real rig does.
+//! passed (counted as a missed deadline; the driver's watchdog then holds the hand). A reset
+//! starts an episode that someone drives, so from a reset on it waits at every tick, the
+//! first one included; before the first command or reset, or after several missed deadlines
+//! in a row, nobody is driving and it runs free. With `pace = "wall"` it runs at real time instead, as the real rig does.
 
 use std::time::{Duration, Instant};
 
@@ -174,7 +175,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
     'run: while !cancel.is_cancelled() {
         while let Ok((request, reply)) = resets.try_recv() {
-            apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await?;
+            if apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await? {
+                (attached, misses_in_a_row) = (true, 0);
+            }
         }
         let now = sim.now_ns();
         // Commands that arrived, in order.
@@ -202,7 +205,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 }) => got,
                 job = resets.recv() => {
                     if let Some((request, reply)) = job {
-                        apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await?;
+                        if apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await? {
+                            (attached, misses_in_a_row) = (true, 0);
+                        }
                     }
                     continue 'run;
                 }
@@ -259,16 +264,17 @@ async fn apply_reset(
     report: &mut WorldReport,
     newest_command_ns: &mut Option<u64>,
     out: &Outputs,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<bool> {
     let result = sim.reset(request);
-    if result.is_ok() {
+    let done = result.is_ok();
+    if done {
         report.resets += 1;
         *newest_command_ns = None;
         // The reset world's first state, for whoever commands its first tick.
         publish_frame(sim, out).await?;
     }
     let _ = reply.send(result);
-    Ok(())
+    Ok(done)
 }
 
 fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64>) {
