@@ -38,6 +38,8 @@ pub const THUMB_PARKED_RAD: f64 = 1.35;
 pub const RETURN_PAST_START_M: f64 = 0.025;
 /// Where the rib sits, inward of the lip, before it is placed: beyond the thumb's reach.
 pub const RIB_UNPLACED_M: f64 = 0.12;
+/// Ticks (10 Hz) of the ramp from the pre-grasp posture to the grasp, and of the settling there.
+pub const GRASP_TICKS: [u32; 2] = [5, 3];
 /// Ticks (10 Hz) of each step of an opening attempt: the ramps to key postures 0-3 of
 /// [`Placement::flick`], a hold at the end of the sweep (a learned copy of the motion cuts
 /// the corner without it and falls short of the lip), the ramp back to the confirming return

@@ -86,23 +86,23 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// Places a bottle in the hand, and its rib where a flick stops opening the lid.
+    /// Places a bottle in the hand: by kinematics, then fitted to the flicks it takes.
     pub fn new(bottle: &Bottle) -> Result<Self, SimError> {
         let mut kin = Kinematics::new()?;
         let mut scene = Self { bottle: bottle.clone(), placement: place(bottle, &mut kin) };
-        scene.place_rib()?;
+        scene.fit_to_flicks()?;
         Ok(scene)
     }
 
-    /// Finds the window's outer edge by trying flicks (how far the thumb pushes the lip, and
-    /// how far that pushes the bottle, depend on the lid's stiffness, which kinematics cannot
+    /// Finds the window's edges by trying flicks (how far the thumb pushes the lip, and how
+    /// far that pushes the bottle, depend on the lid's stiffness, which kinematics cannot
     /// tell), then puts the rib where the returning thumb tip meets it once the lid stays
-    /// shut: past the edge the thumb comes back onto the rib, inside it the thumb comes back
-    /// free.
+    /// shut: past the outer edge the thumb comes back onto the rib, inside it the thumb
+    /// comes back free.
     ///
     /// Then it moves the bottle along its axis so that the window found by trying is centred
     /// on slide offset 0 (everything relative to the lip, the rib included, moves with it).
-    fn place_rib(&mut self) -> Result<(), SimError> {
+    fn fit_to_flicks(&mut self) -> Result<(), SimError> {
         self.placement.rib_from_lip_m = crate::scene::RIB_UNPLACED_M;
         let inner = self.window_edge(self.placement.window_m[0] - 0.02)?;
         let [opens, shut] = self.window_edge(self.placement.window_m[1] + 0.02)?;
@@ -138,7 +138,7 @@ impl Scene {
     /// `shut_m`, by bisection.
     fn window_edge(&self, shut_m: f64) -> Result<[f64; 2], SimError> {
         let (mut opens, mut shut) = (0.0, shut_m);
-        for _ in 0..RIB_BISECTIONS {
+        for _ in 0..EDGE_BISECTIONS {
             let mid = 0.5 * (opens + shut);
             if self.try_flick(mid)?.opened {
                 opens = mid;
@@ -156,7 +156,8 @@ impl Scene {
         let world = World::with_scene(self.clone(), offset_m, 0)?;
         let mut rig = crate::Rig::new(world, WorldConfig::default(), Default::default());
         let grasp = self.placement.grasp_rad;
-        let keys = [(grasp, 5), (grasp, 3)].into_iter().chain(self.placement.attempt());
+        let [ramp, settle] = crate::scene::GRASP_TICKS;
+        let keys = [(grasp, ramp), (grasp, settle)].into_iter().chain(self.placement.attempt());
         let mut from = pre_grasp(&self.placement);
         for (to, ticks) in keys {
             for i in 1..=ticks {
@@ -177,7 +178,8 @@ impl Scene {
         // RIB_DEPTH_M below the body, whose underside the tip passes 1 mm under).
         let r_tip = blindswitch_allegro::FINGER_GEOMETRY[3].tip_radius_m;
         let r = self.bottle.radius_m;
-        let underside = crate::mjcf::PALM_HEIGHT_M + self.placement.axis_xz_m[1] - (r * r - (0.3 * r).powi(2)).sqrt();
+        let underside =
+            crate::mjcf::PALM_HEIGHT_M + self.placement.axis_xz_m[1] - (r * r - (0.3 * r).powi(2)).sqrt();
         let dz = (underside - RIB_DEPTH_M - tip_z).clamp(0.0, r_tip);
         Ok(TriedFlick {
             opened: state.opened,
@@ -200,7 +202,7 @@ const RIB_PROBES: usize = 4;
 /// Spacing of those flicks, in metres.
 const RIB_PROBE_STEP_M: f64 = 0.003;
 /// Bisection steps for each edge of the window (0.5 mm from a 30 mm bracket).
-const RIB_BISECTIONS: usize = 6;
+const EDGE_BISECTIONS: usize = 6;
 /// A policy tick, for [`Scene::try_flick`].
 const TRY_TICK_NS: u64 = 100_000_000;
 

@@ -120,7 +120,10 @@ fn cues(dir: &Path, png: &Path, list: bool) -> anyhow::Result<()> {
     }
     crate::cues::plot(&demos, &report, png)?;
     if list {
-        println!("{:<36} {:>6} {:>7}  thumb z counts from 0.5 s before to 0.2 s after", "demonstration", "s", "opened");
+        println!(
+            "{:<36} {:>6} {:>7}  thumb z counts from 0.5 s before to 0.2 s after",
+            "demonstration", "s", "opened"
+        );
         for a in &report.attempts {
             let Some(d) = demos.iter().find(|d| d.name == a.demo) else { continue };
             let p: Vec<String> = (a.switch.saturating_sub(5)..=a.switch + crate::cues::AFTER_TICKS)

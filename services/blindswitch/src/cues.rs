@@ -102,7 +102,8 @@ pub fn loo_accuracy(x: &[Vec<f64>], labels: &[bool], scale: Scale) -> f64 {
     let mut m = DMatrix::<f64>::zeros(n, d);
     for j in 0..d {
         let mean = x.iter().map(|r| r[j]).sum::<f64>() / n as f64;
-        let (lo, hi) = x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), r| (l.min(r[j]), h.max(r[j])));
+        let (lo, hi) =
+            x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), r| (l.min(r[j]), h.max(r[j])));
         let unit = match scale {
             Scale::PerFeature => hi - lo,
             Scale::Counts => CLIP_COUNTS,
@@ -123,7 +124,8 @@ pub fn loo_accuracy(x: &[Vec<f64>], labels: &[bool], scale: Scale) -> f64 {
             d2[(i, j)] = (gram[(i, i)] + gram[(j, j)] - 2.0 * gram[(i, j)]).max(0.0);
         }
     }
-    let mut off: Vec<f64> = (0..n).flat_map(|i| (0..i).map(move |j| (i, j))).map(|(i, j)| d2[(i, j)]).collect();
+    let mut off: Vec<f64> =
+        (0..n).flat_map(|i| (0..i).map(move |j| (i, j))).map(|(i, j)| d2[(i, j)]).collect();
     off.sort_by(f64::total_cmp);
     let width = off.get(off.len() / 2).copied().unwrap_or(1.0).max(1e-12);
     let k = d2.map(|v| (-v / width).exp());
@@ -179,7 +181,10 @@ pub fn probe(demos: &[Demo]) -> CueReport {
             })
             .collect();
         let scale = if m < 2 { Scale::PerFeature } else { Scale::Counts };
-        CueAccuracy { at_switch: loo_accuracy(&at, &labels, scale), after: loo_accuracy(&after, &labels, scale) }
+        CueAccuracy {
+            at_switch: loo_accuracy(&at, &labels, scale),
+            after: loo_accuracy(&after, &labels, scale),
+        }
     });
     CueReport { attempts: rows.into_iter().map(|(_, a)| a).collect(), accuracy }
 }
@@ -189,7 +194,10 @@ pub fn read_demos(dir: &Path) -> anyhow::Result<Vec<Demo>> {
     let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
         .with_context(|| format!("cannot read the demonstrations folder {}", dir.display()))?
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "json") && p.file_name().is_some_and(|n| n != "collection.json"))
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "json")
+                && p.file_name().is_some_and(|n| n != "collection.json")
+        })
         .collect();
     paths.sort();
     let mut demos = Vec::new();
@@ -200,7 +208,11 @@ pub fn read_demos(dir: &Path) -> anyhow::Result<Vec<Demo>> {
         }
     }
     if demos.is_empty() {
-        bail!("{}: no readable demonstrations (run `blindswitch collect --out {}`)", dir.display(), dir.display());
+        bail!(
+            "{}: no readable demonstrations (run `blindswitch collect --out {}`)",
+            dir.display(),
+            dir.display()
+        );
     }
     Ok(demos)
 }
@@ -218,7 +230,8 @@ pub fn thumb_pressure(demo: &Demo, t: usize) -> f64 {
 /// Plots the mean thumb pressure around the switching tick, opened vs not, with +-1 sd.
 pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()> {
     let span = PLOT_BEFORE + 1 + AFTER_TICKS;
-    let mut curves: [(Vec<f64>, Vec<f64>, usize); 2] = [(vec![0.0; span], vec![0.0; span], 0), (vec![0.0; span], vec![0.0; span], 0)];
+    let mut curves: [(Vec<f64>, Vec<f64>, usize); 2] =
+        [(vec![0.0; span], vec![0.0; span], 0), (vec![0.0; span], vec![0.0; span], 0)];
     for a in &report.attempts {
         let Some(d) = demos.iter().find(|d| d.name == a.demo) else { continue };
         let c = &mut curves[usize::from(a.opened)];
@@ -289,7 +302,11 @@ mod tests {
         let labels: Vec<bool> = (0..40).map(|i| i % 3 == 0).collect();
         let informative: Vec<Vec<f64>> = labels
             .iter()
-            .map(|&o| (0..30).map(|j| if j == 0 { (if o { 2.0 } else { -2.0 }) + 0.3 * noise() } else { noise() }).collect())
+            .map(|&o| {
+                (0..30)
+                    .map(|j| if j == 0 { (if o { 2.0 } else { -2.0 }) + 0.3 * noise() } else { noise() })
+                    .collect()
+            })
             .collect();
         let blind: Vec<Vec<f64>> = labels.iter().map(|_| (0..30).map(|_| noise()).collect()).collect();
         assert_eq!(loo_accuracy(&informative, &labels, Scale::PerFeature), 1.0);

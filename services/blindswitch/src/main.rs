@@ -1,10 +1,10 @@
 //! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
 
 mod analyze;
-mod cues;
 mod bench;
 mod bench_model;
 mod collect;
+mod cues;
 mod dataset;
 mod eval;
 mod plot;

@@ -98,14 +98,28 @@ pub fn paper(variant: &str) -> Option<[(usize, usize); 4]> {
     })
 }
 
+impl Row {
+    /// Trained complete, trained opened, untrained complete, untrained opened, as
+    /// `84.4% (27/32)`.
+    pub fn rates(&self) -> [String; 4] {
+        let c = |set: &str| self.sets.get(set).copied().unwrap_or_default();
+        let (t, u) = (c("trained"), c("untrained"));
+        [
+            Cell::rate(t.complete, t.trials),
+            Cell::rate(t.opened, t.trials),
+            Cell::rate(u.complete, u.trials),
+            Cell::rate(u.opened, u.trials),
+        ]
+    }
+}
+
 /// Table I as text, with the paper's figures beside each variant.
 pub fn render(rows: &[Row]) -> String {
-    let paper = |v: &str| match v {
-        "I" => "84.4 / 100  | 66.7 / 94.4",
-        "II" => "78.1 / 87.5 | 63.9 / 72.2",
-        "III" => "62.5 / 96.9 | 36.1 / 80.6",
-        "IV" => "62.5 / 81.3 | 36.1 / 69.4",
-        _ => "",
+    let paper = |v: &str| {
+        paper(v).map_or(String::new(), |p| {
+            let pct = |(n, of): (usize, usize)| 100.0 * n as f64 / of as f64;
+            format!("{:.1} / {:.1} | {:.1} / {:.1}", pct(p[0]), pct(p[1]), pct(p[2]), pct(p[3]))
+        })
     };
     let mut s = String::new();
     s.push_str(&format!(
@@ -119,19 +133,14 @@ pub fn render(rows: &[Row]) -> String {
         "paper % (trained c/p | untrained c/p)"
     ));
     for r in rows {
-        let c = |set: &str| r.sets.get(set).copied().unwrap_or_default();
-        let (t, u) = (c("trained"), c("untrained"));
+        let [tc, to, uc, uo] = r.rates();
         s.push_str(&format!(
-            "{:<8} {:<14} {:<17} {:<17} {:<17} {:<17} {}\n",
+            "{:<8} {:<14} {tc:<17} {to:<17} {uc:<17} {uo:<17} {}\n",
             r.variant,
             r.model_name,
-            Cell::rate(t.complete, t.trials),
-            Cell::rate(t.opened, t.trials),
-            Cell::rate(u.complete, u.trials),
-            Cell::rate(u.opened, u.trials),
             paper(&r.variant)
         ));
-        let ab = t.aborted + u.aborted;
+        let ab = r.sets.values().map(|c| c.aborted).sum::<usize>();
         if ab > 0 {
             s.push_str(&format!(
                 "{:<8} ({ab} aborted attempts not counted; `blindswitch results --list` shows them)\n",
@@ -155,24 +164,16 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
          | untrained opened | paper trained c / o | paper untrained c / o |\n|---|---|---|---|---|---|---|---|\n"
     );
     for r in rows {
-        let c = |set: &str| r.sets.get(set).copied().unwrap_or_default();
-        let (t, u) = (c("trained"), c("untrained"));
         let p = paper(&r.variant).map_or(["-".to_owned(), "-".to_owned()], |p| {
             [
                 format!("{} / {}", Cell::rate(p[0].0, p[0].1), Cell::rate(p[1].0, p[1].1)),
                 format!("{} / {}", Cell::rate(p[2].0, p[2].1), Cell::rate(p[3].0, p[3].1)),
             ]
         });
+        let [tc, to, uc, uo] = r.rates();
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            r.variant,
-            r.model_name,
-            Cell::rate(t.complete, t.trials),
-            Cell::rate(t.opened, t.trials),
-            Cell::rate(u.complete, u.trials),
-            Cell::rate(u.opened, u.trials),
-            p[0],
-            p[1]
+            "| {} | {} | {tc} | {to} | {uc} | {uo} | {} | {} |\n",
+            r.variant, r.model_name, p[0], p[1]
         ));
     }
     let rate = |v: &str, set: &str, opened: bool| {
@@ -258,7 +259,10 @@ mod tests {
         let text = render(&t);
         assert!(text.contains("33.3% (1/3)") && text.contains("66.7% (2/3)"), "{text}");
         let md = render_markdown(&t, "2026-12-14");
-        assert!(md.contains("| I | variant-i | 33.3% (1/3) | 66.7% (2/3) | 100.0% (1/1) | 100.0% (1/1) |"), "{md}");
+        assert!(
+            md.contains("| I | variant-i | 33.3% (1/3) | 66.7% (2/3) | 100.0% (1/1) | 100.0% (1/1) |"),
+            "{md}"
+        );
         assert!(md.contains("84.4% (27/32) / 100.0% (32/32)"), "{md}");
     }
 }

@@ -9,7 +9,7 @@ use std::collections::VecDeque;
 
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::SubTask;
-use blindswitch_sim::scene::RETRACT_TICKS;
+use blindswitch_sim::scene::{GRASP_TICKS, RETRACT_TICKS};
 use blindswitch_sim::{pre_grasp, Placement};
 
 /// How the teacher decides.
@@ -89,7 +89,8 @@ impl Teacher {
             finished: false,
         };
         let grasp = teacher.placement.grasp_rad;
-        teacher.plan(&[(grasp, 5), (grasp, 3)]);
+        let [ramp, settle] = GRASP_TICKS;
+        teacher.plan(&[(grasp, ramp), (grasp, settle)]);
         teacher
     }
 

@@ -59,6 +59,10 @@ pub struct WorldSettings {
     pub pace: Pace,
     /// Wall time to wait for a tick's command in lockstep, in milliseconds.
     pub deadline_ms: u64,
+    /// The same for the first tick after a reset, when whoever drives the episode may still
+    /// be preparing it (the teacher fits its bottle's scene, the supervisor starts encoder
+    /// and policy), in milliseconds.
+    pub first_deadline_ms: u64,
     /// Sim time without commands after which the hand holds, in milliseconds.
     pub command_timeout_ms: u64,
 }
@@ -71,6 +75,7 @@ impl Default for WorldSettings {
             seed: 0,
             pace: Pace::Lockstep,
             deadline_ms: 1000,
+            first_deadline_ms: 10_000,
             command_timeout_ms: 300,
         }
     }
@@ -162,6 +167,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
 
     let deadline = Duration::from_millis(settings.deadline_ms);
+    let first_deadline = Duration::from_millis(settings.first_deadline_ms.max(settings.deadline_ms));
     let mut report = WorldReport::default();
     let mut attached = false;
     let mut misses_in_a_row = 0;
@@ -192,8 +198,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         {
             // A reset may come instead of the command (a new demonstration or trial): take it
             // at once rather than after the deadline.
+            let wait = if now == sim.epoch_ns { first_deadline } else { deadline };
             let waited = tokio::select! {
-                got = tokio::time::timeout(deadline, async {
+                got = tokio::time::timeout(wait, async {
                     loop {
                         let command = commands.recv().await?;
                         let stamp = command.stamp_ns;
