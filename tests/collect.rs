@@ -22,7 +22,8 @@ fn demonstrations_open_the_cap_both_ways_and_labels_match_the_recording() {
     assert_eq!(manifest["kept"], 3, "{manifest:#}");
     // Where each opening attempt ends, the thumb's touch tells whether it opened the cap.
     let png = rig.dir.path().join("cues.png");
-    let cues = rig.run(&["analyze", "cues", "--demos", out.to_str().unwrap(), "--png", png.to_str().unwrap()]);
+    let cues =
+        rig.run(&["analyze", "cues", "--demos", out.to_str().unwrap(), "--png", png.to_str().unwrap()]);
     assert!(cues.starts_with("7 opening attempts in 3 demonstrations (3 opened, 4 not)"), "{cues}");
     let thumb = cues.lines().find(|l| l.starts_with("thumb tactile")).unwrap();
     assert_eq!(thumb.split_whitespace().nth(2), Some("100.0%"), "{cues}");
