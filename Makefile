@@ -15,7 +15,7 @@ test: mujoco
 	$(CARGO) build --workspace --locked
 	$(CARGO) test --workspace --locked
 
-# Benchmarks with their reference figures (DESIGN.md section 9). Release build.
+# Benchmarks with their reference figures (docs/reference.md). Release build.
 bench: mujoco
 	$(CARGO) build --release -p blindswitch
 	target/release/blindswitch bench bus

@@ -206,7 +206,7 @@ pub enum TrialEventKind {
     Aborted = 5,
 }
 
-/// Outcome of a trial, as the supervisor classifies it (DESIGN.md section 7).
+/// Outcome of a trial, as the supervisor classifies it (docs/reference.md, the evaluation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
 #[repr(u8)]
 pub enum TrialOutcome {

@@ -1,7 +1,7 @@
 //! Facts of the Allegro Hand v4: joint limits, kinematics, the firmware PD law, PWM clamps and
 //! count conversions.
 //!
-//! Taken from the public allegro_hand_ros v4 and ROS 2 drivers (DESIGN.md section 4). The
+//! Taken from the public allegro_hand_ros v4 and ROS 2 drivers (docs/reference.md). The
 //! simulator and the CAN driver both use this crate, so the simulated hand obeys the same
 //! limits and control law as the real one.
 //!

@@ -161,16 +161,7 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
         path: path.to_owned(),
         reason: e.to_string(),
     };
-    let mut sidecars: Vec<PathBuf> = std::fs::read_dir(&options.demos_dir)
-        .map_err(|e| io(&options.demos_dir, &e))?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| {
-            p.extension().is_some_and(|x| x == "json")
-                && p.file_name().is_some_and(|n| n != "collection.json")
-        })
-        .collect();
-    sidecars.sort();
+    let sidecars = crate::demo::sidecars(&options.demos_dir).map_err(|e| io(&options.demos_dir, &e))?;
     let mut demos = Vec::new();
     let mut skipped = Vec::new();
     for path in sidecars {

@@ -127,6 +127,20 @@ impl Baseline {
     }
 }
 
+/// The demonstration sidecars (`<name>.json`, not `collection.json`) of a folder, sorted.
+pub fn sidecars(dir: &Path) -> std::io::Result<Vec<std::path::PathBuf>> {
+    let mut paths: Vec<std::path::PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .filter(|p| {
+            p.extension().is_some_and(|x| x == "json")
+                && p.file_name().is_some_and(|n| n != "collection.json")
+        })
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
 /// Reads one demonstration from its sidecar (`<name>.json`, next to `<name>.mcap`).
 pub fn read_demo(sidecar_path: &Path) -> Result<Demo, DemoError> {
     let sidecar_err = |reason: String| DemoError::Sidecar { path: sidecar_path.to_owned(), reason };

@@ -8,7 +8,7 @@ use blindswitch_dataset::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
 use blindswitch_training::batch_gradient;
 
-/// The default variant I shape (DESIGN.md section 6).
+/// The default variant I shape (docs/reference.md, the default model).
 fn default_arch(attention: bool) -> LstmArch {
     let mut modalities = vec![(Modality::TactileWhole, 10)];
     if attention {

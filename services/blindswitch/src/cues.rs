@@ -9,7 +9,7 @@
 //! modality gets a leave-one-out kernel ridge classifier (features centred and scaled as the
 //! model's inputs are, a Gaussian kernel, closed-form LOO residuals, labels +-1).
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Context};
 use blindswitch_dataset::demo::{read_demo, Demo};
@@ -191,15 +191,8 @@ pub fn probe(demos: &[Demo]) -> CueReport {
 
 /// Reads every kept demonstration of a folder (sidecars `*.json`, not `collection.json`).
 pub fn read_demos(dir: &Path) -> anyhow::Result<Vec<Demo>> {
-    let mut paths: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("cannot read the demonstrations folder {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.extension().is_some_and(|e| e == "json")
-                && p.file_name().is_some_and(|n| n != "collection.json")
-        })
-        .collect();
-    paths.sort();
+    let paths = blindswitch_dataset::demo::sidecars(dir)
+        .with_context(|| format!("cannot read the demonstrations folder {}", dir.display()))?;
     let mut demos = Vec::new();
     for p in &paths {
         match read_demo(p) {

@@ -1,4 +1,4 @@
-//! The outcome of a trial from what the supervisor sees, in trial time (DESIGN.md section 7):
+//! The outcome of a trial from what the supervisor sees, in trial time (docs/reference.md):
 //! complete (opened, at rest within a short window and still at rest at the end), partial
 //! (opened, the motion went on), failure (not opened within the limit). Pure: fed with
 //! stamped observations, it gives the same verdict however fast the simulation runs.

@@ -27,7 +27,7 @@ pub struct Limits {
     pub trial_s: f64,
 }
 
-/// Thresholds of the outcome classification (DESIGN.md section 7).
+/// Thresholds of the outcome classification (docs/reference.md, the evaluation).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Thresholds {
