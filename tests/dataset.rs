@@ -7,7 +7,7 @@ use std::path::Path;
 use blindswitch_integration::{segment_rows, TestRig};
 use blindswitch_schemas::{decode, HandState};
 
-const TICK_NS: u64 = 100_000_000;
+use blindswitch_schemas::timing::TICK_NS;
 
 #[test]
 fn a_dataset_keeps_the_labels_and_values_and_skips_broken_files() {

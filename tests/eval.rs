@@ -117,7 +117,7 @@ fn still_model(rig: &TestRig) -> PathBuf {
     let w = model.lstm.params.range("head.w");
     let b = model.lstm.params.range("head.b");
     model.lstm.params.data[w].iter_mut().for_each(|v| *v = 0.0);
-    let (at, _) = model.meta.offset_of(blindswitch_dataset::Modality::Joints).unwrap();
+    let (at, _) = model.meta.offset_of(blindswitch_inputs::Modality::Joints).unwrap();
     for j in 0..16 {
         let rad = state["position_rad"][j].as_f64().unwrap() as f32;
         model.lstm.params.data[b.start + at + j] = model.meta.bounds.joints.scale(j, rad);

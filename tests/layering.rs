@@ -1,15 +1,85 @@
-//! The layout shows the architecture, and this test keeps it so: dependencies point down
-//! (schemas <- crates <- services), and only world-sim may link MuJoCo, so a policy host
-//! builds without it.
+//! The layout shows the architecture, and this test keeps it so (ARCHITECTURE.md, "Code map"):
+//!
+//! - every edge between workspace packages is in [`ALLOWED`], the one table of who may use
+//!   whom; an edge that is not there (a new dependency, or one pointing up) fails;
+//! - the pure crates ([`PURE`]) reach neither Zenoh nor tokio, through any dependency, so they
+//!   stay testable without a bus and usable off the rig;
+//! - only the packages of [`MAY_LINK_MUJOCO`] reach MuJoCo, so a policy host builds without it.
 #![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
 
-/// Packages that may link MuJoCo, directly or through another workspace crate: the simulator,
-/// the service that hosts it, the teacher (a sim-only service: its postures come from the
-/// sim's kinematics), the CLI (which runs every service in one process) and the tests.
-/// Any other service (the policy, the encoder) must build on a host without MuJoCo.
+/// Each workspace package and the workspace packages it may depend on (normal, build or dev).
+/// Layers, bottom up: the contract; pure crates; the service runtime and what runs on it;
+/// services; the CLI and the integration tests, which may use anything.
+const ALLOWED: &[(&str, &[&str])] = &[
+    // The contract.
+    ("blindswitch-schemas", &[]),
+    // Pure crates: data, arithmetic, files. No bus.
+    ("blindswitch-allegro", &["blindswitch-schemas"]),
+    ("blindswitch-inputs", &["blindswitch-schemas"]),
+    ("blindswitch-recording", &["blindswitch-schemas"]),
+    ("blindswitch-drivers", &["blindswitch-schemas", "blindswitch-allegro"]),
+    ("blindswitch-dataset", &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-recording"]),
+    ("blindswitch-model", &["blindswitch-schemas", "blindswitch-inputs"]),
+    (
+        "blindswitch-training",
+        &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-dataset", "blindswitch-model"],
+    ),
+    ("blindswitch-sim", &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-drivers"]),
+    // The service runtime, and the recording lifecycle on it.
+    ("blindswitch-bus", &["blindswitch-schemas"]),
+    ("blindswitch-capture", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording"]),
+    // Services: each knows the runtime and the pure crates of its job, never another service.
+    ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture"]),
+    (
+        "blindswitch-world-sim",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-sim", "blindswitch-drivers"],
+    ),
+    (
+        "blindswitch-teacher",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-sim", "blindswitch-drivers"],
+    ),
+    (
+        "blindswitch-encoder",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-inputs", "blindswitch-model"],
+    ),
+    (
+        "blindswitch-policy",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-allegro",
+            "blindswitch-bus",
+            "blindswitch-inputs",
+            "blindswitch-model",
+        ],
+    ),
+    ("blindswitch-supervisor", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-capture"]),
+    // The CLI runs every service in one process and holds the offline tools; the tests drive it.
+    ("blindswitch", &["*"]),
+    ("blindswitch-integration", &["*"]),
+];
+
+/// Packages that must reach neither Zenoh nor tokio through their normal dependencies.
+const PURE: &[&str] = &[
+    "blindswitch-schemas",
+    "blindswitch-allegro",
+    "blindswitch-inputs",
+    "blindswitch-recording",
+    "blindswitch-drivers",
+    "blindswitch-dataset",
+    "blindswitch-model",
+    "blindswitch-training",
+    "blindswitch-sim",
+];
+
+/// What a pure crate must not reach.
+const BUS_CRATES: &[&str] = &["zenoh", "tokio"];
+
+/// Packages that may reach MuJoCo: the simulator, the service that hosts it, the teacher (a
+/// sim-only service: its postures come from the sim's kinematics), the CLI (which runs every
+/// service in one process) and the tests. The policy and the encoder build without it.
 const MAY_LINK_MUJOCO: &[&str] = &[
     "blindswitch-sim",
     "blindswitch-world-sim",
@@ -18,65 +88,146 @@ const MAY_LINK_MUJOCO: &[&str] = &[
     "blindswitch-integration",
 ];
 
-/// Layer of a workspace package, from the folder it lives in.
-fn layer(manifest_path: &str) -> u8 {
-    if manifest_path.contains("/schemas/") {
-        0
-    } else if manifest_path.contains("/crates/") {
-        1
-    } else if manifest_path.contains("/services/") {
-        2
-    } else {
-        3 // tests/
-    }
+struct Graph {
+    /// Workspace package names.
+    workspace: BTreeSet<String>,
+    /// Every workspace package's direct workspace dependencies, any kind.
+    workspace_edges: BTreeMap<String, BTreeSet<String>>,
+    /// Every resolved package's normal and build dependencies, by package name.
+    normal_edges: BTreeMap<String, BTreeSet<String>>,
 }
 
-#[test]
-fn dependencies_point_down_and_only_world_sim_links_mujoco() {
+/// The host's target triple: the resolve is filtered to it, as a build here is (other
+/// platforms' dependencies are not in the offline cache).
+fn host_triple() -> String {
+    let out = Command::new("rustc").arg("-vV").output().expect("rustc -vV");
+    let text = String::from_utf8_lossy(&out.stdout).into_owned();
+    text.lines().find_map(|l| l.strip_prefix("host: ")).expect("rustc -vV names the host").to_owned()
+}
+
+fn graph() -> &'static Graph {
+    static GRAPH: std::sync::OnceLock<Graph> = std::sync::OnceLock::new();
+    GRAPH.get_or_init(read_graph)
+}
+
+fn read_graph() -> Graph {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args(["metadata", "--format-version", "1", "--no-deps", "--offline"])
+        .args([
+            "metadata",
+            "--format-version",
+            "1",
+            "--offline",
+            "--locked",
+            "--filter-platform",
+            &host_triple(),
+        ])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("cargo metadata");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let meta: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let packages = meta["packages"].as_array().unwrap();
-    let layers: BTreeMap<String, u8> = packages
+    let name_of: BTreeMap<String, String> = meta["packages"]
+        .as_array()
+        .unwrap()
         .iter()
-        .map(|p| (p["name"].as_str().unwrap().to_owned(), layer(p["manifest_path"].as_str().unwrap())))
+        .map(|p| (p["id"].as_str().unwrap().to_owned(), p["name"].as_str().unwrap().to_owned()))
         .collect();
-    assert!(layers.len() >= 5, "found {layers:?}");
-    let deps: BTreeMap<String, Vec<String>> = packages
+    let workspace: BTreeSet<String> = meta["workspace_members"]
+        .as_array()
+        .unwrap()
         .iter()
-        .map(|p| {
-            let names =
-                p["dependencies"].as_array().unwrap().iter().map(|d| d["name"].as_str().unwrap().to_owned());
-            (p["name"].as_str().unwrap().to_owned(), names.collect())
-        })
+        .map(|id| name_of[id.as_str().unwrap()].clone())
         .collect();
-    for (name, own_deps) in &deps {
-        for dep_name in own_deps {
-            let Some(&dep_layer) = layers.get(dep_name) else { continue };
-            let own = layers[name];
+    let mut workspace_edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let mut normal_edges: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for node in meta["resolve"]["nodes"].as_array().unwrap() {
+        let name = name_of[node["id"].as_str().unwrap()].clone();
+        for dep in node["deps"].as_array().unwrap() {
+            let dep_name = name_of[dep["pkg"].as_str().unwrap()].clone();
+            let kinds: Vec<&str> = dep["dep_kinds"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|k| k["kind"].as_str().unwrap_or("normal"))
+                .collect();
+            if workspace.contains(&name) && workspace.contains(&dep_name) {
+                workspace_edges.entry(name.clone()).or_default().insert(dep_name.clone());
+            }
+            if kinds.iter().any(|k| *k != "dev") {
+                normal_edges.entry(name.clone()).or_default().insert(dep_name);
+            }
+        }
+    }
+    Graph { workspace, workspace_edges, normal_edges }
+}
+
+/// Everything `from` reaches through normal and build dependencies, `from` excluded.
+fn reach(g: &Graph, from: &str) -> BTreeSet<String> {
+    let mut seen = BTreeSet::new();
+    let mut todo = vec![from.to_owned()];
+    while let Some(p) = todo.pop() {
+        for d in g.normal_edges.get(&p).into_iter().flatten() {
+            if seen.insert(d.clone()) {
+                todo.push(d.clone());
+            }
+        }
+    }
+    seen
+}
+
+#[test]
+fn every_workspace_edge_is_in_the_table() {
+    let g = graph();
+    let table: BTreeMap<&str, &[&str]> = ALLOWED.iter().copied().collect();
+    for name in &g.workspace {
+        let allowed = table.get(name.as_str()).unwrap_or_else(|| {
+            panic!("{name} is not in ALLOWED: add it with the packages it may use, and a line in ARCHITECTURE.md")
+        });
+        for dep in g.workspace_edges.get(name).into_iter().flatten() {
             assert!(
-                dep_layer < own || (dep_layer == own && (own == 1 || name == "blindswitch")),
-                "{name} (layer {own}) depends on {dep_name} (layer {dep_layer}): dependencies must point down"
+                allowed.contains(&"*") || allowed.contains(&dep.as_str()),
+                "{name} depends on {dep}, an edge the layering table (tests/layering.rs) does not allow"
             );
         }
-        // Everything `name` reaches through workspace crates.
-        let mut seen = vec![name.clone()];
-        let mut i = 0;
-        while i < seen.len() {
-            for d in deps.get(&seen[i]).into_iter().flatten() {
-                if !seen.contains(d) {
-                    seen.push(d.clone());
-                }
-            }
-            i += 1;
+    }
+    for (name, _) in ALLOWED {
+        assert!(g.workspace.contains(*name), "ALLOWED names {name}, which is not a workspace package");
+    }
+}
+
+#[test]
+fn pure_crates_reach_neither_zenoh_nor_tokio() {
+    let g = graph();
+    for name in PURE {
+        let reached = reach(g, name);
+        for bus in BUS_CRATES {
+            assert!(!reached.contains(*bus), "{name} must stay pure but reaches {bus}");
         }
-        if seen.iter().any(|d| d.starts_with("mujoco")) {
-            assert!(MAY_LINK_MUJOCO.contains(&name.as_str()), "{name} links MuJoCo (through {seen:?})");
+    }
+    // The check sees what it looks for: the runtime does reach both.
+    let bus = reach(g, "blindswitch-bus");
+    assert!(BUS_CRATES.iter().all(|c| bus.contains(*c)), "blindswitch-bus reaches {bus:?}");
+}
+
+#[test]
+fn only_the_simulator_side_links_mujoco() {
+    let g = graph();
+    for name in &g.workspace {
+        if reach(g, name).iter().any(|d| d.starts_with("mujoco")) {
+            assert!(MAY_LINK_MUJOCO.contains(&name.as_str()), "{name} links MuJoCo");
+        }
+    }
+    assert!(reach(g, "blindswitch-sim").iter().any(|d| d.starts_with("mujoco")), "the check sees MuJoCo");
+}
+
+#[test]
+fn the_policy_host_links_neither_the_dataset_builder_nor_the_recording_reader() {
+    let g = graph();
+    for service in ["blindswitch-policy", "blindswitch-encoder"] {
+        let reached = reach(g, service);
+        for heavy in ["blindswitch-dataset", "blindswitch-recording", "mcap"] {
+            assert!(!reached.contains(heavy), "{service} reaches {heavy}");
         }
     }
 }

@@ -7,7 +7,7 @@ use std::time::{Duration, Instant};
 use blindswitch_integration::TestRig;
 
 const SECOND: Duration = Duration::from_secs(1);
-const TICK_NS: u64 = 100_000_000;
+use blindswitch_schemas::timing::TICK_NS;
 
 #[test]
 fn the_reset_query_puts_the_world_in_the_requested_state() {

@@ -111,3 +111,44 @@ pub fn init_logging() {
         .with_writer(std::io::stderr)
         .try_init();
 }
+
+/// What a service binary says of itself in `--help`.
+#[derive(Debug, Clone, Copy)]
+pub struct ServiceBinary {
+    /// The binary's name, e.g. `bs-policy`.
+    pub bin: &'static str,
+    /// The service's name on the bus, e.g. `policy`.
+    pub service: &'static str,
+    /// One line on what it does.
+    pub about: &'static str,
+    /// An example command line.
+    pub example: &'static str,
+}
+
+/// The whole `main` of a service binary that takes only the bus flags: parses them, logs to
+/// stderr, joins the bus as the service and runs `run` until SIGINT/SIGTERM cancel it. Every
+/// `bs-*` binary but the recorder (which has flags of its own) is this one call.
+pub fn service_main<F, Fut, E>(binary: ServiceBinary, run: F) -> Result<(), E>
+where
+    F: FnOnce(crate::Node, RigProfile, tokio_util::sync::CancellationToken) -> Fut,
+    Fut: std::future::Future<Output = Result<(), E>>,
+    E: From<crate::BusError> + From<std::io::Error>,
+{
+    use clap::{Args, FromArgMatches};
+    // The flags first: augmenting sets the command's about to BusArgs' own doc line.
+    let command = BusArgs::augment_args(clap::Command::new(binary.bin))
+        .version(env!("CARGO_PKG_VERSION"))
+        .about(binary.about)
+        .after_help(format!("Example: {}", binary.example));
+    let matches = command.get_matches();
+    let bus = match BusArgs::from_arg_matches(&matches) {
+        Ok(bus) => bus,
+        Err(e) => e.exit(),
+    };
+    init_logging();
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    runtime.block_on(async {
+        let (profile, node, cancel) = start_service(&bus, binary.service).await?;
+        run(node, profile, cancel).await
+    })
+}

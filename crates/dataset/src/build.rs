@@ -4,15 +4,17 @@ use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use blindswitch_schemas::layout::{
-    thumb_values, AXES, JOINTS, PATCHES, SKIN, TACTILE_VALUES, THUMB_TACTILE_VALUES,
+    thumb_values, AXES, JOINTS, PATCHES, TACTILE_VALUES, THUMB_TACTILE_VALUES,
 };
 use blindswitch_schemas::SubTask;
 use safetensors::tensor::{Dtype, TensorView};
 use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
-use crate::demo::{read_demo, Demo, TICK_NS};
-use crate::normalize::{Bounds, CLIP_COUNTS, HIGH, LOW, TACTILE_MIN_SPAN};
+use blindswitch_schemas::timing::TICK_NS;
+
+use crate::demo::{read_demo, Demo};
+use blindswitch_inputs::{tactile_channel, Bounds, ModalityBounds, CLIP_COUNTS, HIGH, LOW, TACTILE_MIN_SPAN};
 
 /// How a dataset is built.
 #[derive(Debug, Clone)]
@@ -89,17 +91,6 @@ pub struct Split {
     pub demos: Vec<DemoEntry>,
 }
 
-/// Scaling bounds of every modality (fitted on the training split).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct ModalityBounds {
-    /// Per joint, radians.
-    pub joints: Bounds,
-    /// Per joint, normalised torque.
-    pub torques: Bounds,
-    /// Per patch and axis (`patch * 3 + axis`), baseline-subtracted clipped counts.
-    pub tactile: Bounds,
-}
-
 /// The dataset's description: everything a model needs to undo the preparation.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Manifest {
@@ -143,14 +134,6 @@ fn segments(subtasks: &[SubTask]) -> Vec<Segment> {
         }
     }
     out
-}
-
-/// The scaling channel (`patch * 3 + axis`) of each of the 1104 tactile values.
-pub fn tactile_channel(value: usize) -> usize {
-    let taxel = value / AXES;
-    let patch =
-        SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&taxel)).unwrap_or(0);
-    patch * AXES + value % AXES
 }
 
 /// Builds the dataset: reads every demonstration sidecar in the folder (skipping, with the

@@ -2,12 +2,11 @@
 
 use std::path::{Path, PathBuf};
 
-use blindswitch_schemas::layout::{JOINTS, PATCHES, SKIN, TACTILE_VALUES};
+use blindswitch_inputs::{clip_tactile, Baseline};
+use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{decode, HandState, SubTask, TactileFrame, TeacherState};
 use serde::Deserialize;
-
-/// Sim time between policy ticks.
-pub const TICK_NS: u64 = 100_000_000;
 
 /// A demonstration could not be read. Names the file.
 #[derive(Debug, thiserror::Error)]
@@ -92,41 +91,6 @@ fn baseline(frames: &[(u64, TactileFrame)]) -> Option<Vec<f32>> {
     frames.iter().find(|(_, f)| base.feed(f)).map(|_| base.values)
 }
 
-/// Collects a no-contact baseline from a stream of frames: each taxel's value in the first
-/// frame in which its patch was fresh. The dataset and the online encoder use the same rule.
-#[derive(Debug, Clone)]
-pub struct Baseline {
-    /// One value per tactile value (NaN until its patch has been seen).
-    pub values: Vec<f32>,
-    seen: [bool; PATCHES],
-}
-
-impl Default for Baseline {
-    fn default() -> Self {
-        Self { values: vec![f32::NAN; TACTILE_VALUES], seen: [false; PATCHES] }
-    }
-}
-
-impl Baseline {
-    /// Takes the fresh patches of a frame not seen yet; true once every patch is in.
-    pub fn feed(&mut self, f: &TactileFrame) -> bool {
-        for (p, patch) in SKIN.iter().enumerate() {
-            if f.fresh[p] && !self.seen[p] {
-                self.seen[p] = true;
-                for v in patch.value_range() {
-                    self.values[v] = f32::from(f.raw[v]);
-                }
-            }
-        }
-        self.complete()
-    }
-
-    /// Every patch has been seen.
-    pub fn complete(&self) -> bool {
-        self.seen.iter().all(|s| *s)
-    }
-}
-
 /// The demonstration sidecars (`<name>.json`, not `collection.json`) of a folder, sorted.
 pub fn sidecars(dir: &Path) -> std::io::Result<Vec<std::path::PathBuf>> {
     let mut paths: Vec<std::path::PathBuf> = std::fs::read_dir(dir)?
@@ -207,13 +171,7 @@ pub fn read_demo(sidecar_path: &Path) -> Result<Demo, DemoError> {
         torques: held_states.iter().map(|s| s.torque.map(|v| v as f32)).collect(),
         tactile: held_frames
             .iter()
-            .map(|f| {
-                f.raw
-                    .iter()
-                    .zip(&base)
-                    .map(|(r, b)| crate::normalize::clip_tactile(f32::from(*r), *b))
-                    .collect()
-            })
+            .map(|f| f.raw.iter().zip(&base).map(|(r, b)| clip_tactile(f32::from(*r), *b)).collect())
             .collect(),
         subtasks: hold_at(&labels, &ticks),
         ticks_ns: ticks,

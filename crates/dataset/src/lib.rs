@@ -7,6 +7,8 @@
 //! min-max scaled per joint to [0.1, 0.9]. Bounds come from the training split and are stored
 //! with the dataset, so the model (and the encoder and policy services) can undo them.
 //!
+//! The scaling rules themselves live in `blindswitch-inputs`, shared with the online services.
+//!
 //! Knows nothing of Zenoh or MuJoCo: it reads recordings and writes files.
 #![warn(missing_docs)]
 
@@ -14,10 +16,8 @@ pub mod build;
 pub mod demo;
 pub mod load;
 pub mod noise;
-pub mod normalize;
 
 pub use build::{build, BuildOptions, BuildReport, Manifest};
-pub use demo::{read_demo, Baseline, Demo, DemoError};
+pub use demo::{read_demo, Demo, DemoError};
 pub use load::{Dataset, LoadError, SplitTensors};
-pub use noise::{noise_rng, Modality, NoiseConfig};
-pub use normalize::{Bounds, CLIP_COUNTS, HIGH, LOW};
+pub use noise::{noise_rng, NoiseConfig};

@@ -1,6 +1,7 @@
 //! Training-time noise: Gaussian noise per modality on the model's inputs, never on its
 //! targets (the model learns to predict the clean next state from noisy observations).
 
+use blindswitch_inputs::Modality;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -18,32 +19,6 @@ pub struct NoiseConfig {
     pub joints: f32,
     /// Standard deviation on joint torques.
     pub torques: f32,
-}
-
-/// Which modality each input channel belongs to, in order: a run of `n` channels each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Modality {
-    /// Whole-hand tactile.
-    TactileWhole,
-    /// Thumb tactile.
-    TactileThumb,
-    /// Joint positions.
-    Joints,
-    /// Joint torques.
-    Torques,
-}
-
-impl Modality {
-    /// The name used in configs, model files and plots.
-    pub fn name(self) -> &'static str {
-        match self {
-            Modality::TactileWhole => "tactile_whole",
-            Modality::TactileThumb => "tactile_thumb",
-            Modality::Joints => "joints",
-            Modality::Torques => "torques",
-        }
-    }
 }
 
 impl NoiseConfig {

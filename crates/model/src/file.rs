@@ -9,8 +9,8 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
-use blindswitch_dataset::build::ModalityBounds;
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
+use blindswitch_inputs::ModalityBounds;
 use safetensors::tensor::{Dtype, TensorView};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};

@@ -11,7 +11,7 @@
 //! per-step GEMMs and all steps together form one matrix for the weight-gradient GEMMs, which
 //! are done once after the time loop instead of once per step.
 
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
 use serde::{Deserialize, Serialize};
 
 use crate::kernels::{add_column_sums, gemm, lstm_cell, tanh_in_place, vec_mat, Op};

@@ -1,7 +1,7 @@
 //! The hand-written backward passes against central finite differences of the loss.
 #![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
 use blindswitch_model::ae::{AeArch, Autoencoder};
 use blindswitch_model::lstm::{AttnLstm, Batch, LossConfig, LstmArch, Workspace};
 

@@ -4,8 +4,8 @@
 
 use std::collections::HashMap;
 
-use blindswitch_dataset::build::ModalityBounds;
-use blindswitch_dataset::{Bounds, Modality};
+use blindswitch_inputs::ModalityBounds;
+use blindswitch_inputs::{Bounds, Modality};
 use blindswitch_model::file::{Model, ModelMeta, FORMAT, THUMB, WHOLE};
 use blindswitch_model::{AeArch, AttnLstm, Autoencoder, LstmArch, ModelFileError, TrainingRecord};
 
@@ -32,7 +32,7 @@ fn model() -> Model {
             variant: "I".into(),
             constraint_gamma: 0.001,
             predict_ahead: 2,
-            tick_ns: 100_000_000,
+            tick_ns: blindswitch_schemas::timing::TICK_NS,
             lstm: lstm.clone(),
             ae_whole: whole.clone(),
             ae_thumb: thumb.clone(),

@@ -3,6 +3,7 @@ use std::sync::Arc;
 use blindswitch_allegro::{clamp_targets, CONTROL_HZ, JOINT_SPECS};
 use blindswitch_drivers::{DeviceError, HandDevice, JointReading, RawTactile, TactileDevice};
 use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::timing::TICK_NS;
 use mujoco_rs::prelude::*;
 
 use crate::catalog::Bottle;
@@ -163,7 +164,7 @@ impl Scene {
             for i in 1..=ticks {
                 let a = f64::from(i) / f64::from(ticks);
                 rig.set_targets(&std::array::from_fn(|j| from[j] + a * (to[j] - from[j])));
-                rig.advance(TRY_TICK_NS)?;
+                rig.advance(TICK_NS)?;
             }
             from = to;
         }
@@ -203,8 +204,6 @@ const RIB_PROBES: usize = 4;
 const RIB_PROBE_STEP_M: f64 = 0.003;
 /// Bisection steps for each edge of the window (0.5 mm from a 30 mm bracket).
 const EDGE_BISECTIONS: usize = 6;
-/// A policy tick, for [`Scene::try_flick`].
-const TRY_TICK_NS: u64 = 100_000_000;
 
 /// The simulated hand (and its bottle), stepped in sim time.
 pub struct World {

@@ -6,7 +6,7 @@ use blindswitch_drivers::{HandDriverConfig, TactileDriver};
 use blindswitch_schemas::{HandState, TactileFrame};
 use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
-const FRAME_NS: u64 = 10_000_000;
+use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
 
 fn run(seed: u64) -> (Vec<HandState>, Vec<TactileFrame>) {
     let catalog = Catalog::embedded();
@@ -31,7 +31,7 @@ fn run(seed: u64) -> (Vec<HandState>, Vec<TactileFrame>) {
             states.push(rig.hand().unwrap().to_message());
             frames.push(tactile.read(rig.world_mut()).unwrap());
         }
-        assert_eq!(rig.time_ns(), (tick as u64 + 1) * 100_000_000);
+        assert_eq!(rig.time_ns(), (tick as u64 + 1) * TICK_NS);
     }
     (states, frames)
 }
@@ -93,7 +93,7 @@ fn a_reset_world_runs_exactly_like_a_new_one() {
     );
     for _ in 0..13 {
         used.set_targets(&placement_flick_key(&used));
-        used.advance(100_000_000).unwrap();
+        used.advance(TICK_NS).unwrap();
     }
     used.reset(0.01, 4).unwrap();
     fresh.reset(0.01, 4).unwrap();

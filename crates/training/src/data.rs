@@ -1,7 +1,8 @@
 //! From dataset tensors to the policy's sequences: tactile values through the autoencoders,
 //! modalities laid out as the model wants them, targets two ticks ahead, shards.
 
-use blindswitch_dataset::{Modality, NoiseConfig, SplitTensors};
+use blindswitch_dataset::{NoiseConfig, SplitTensors};
+use blindswitch_inputs::Modality;
 use blindswitch_model::{Autoencoder, Batch};
 use blindswitch_schemas::layout::JOINTS;
 use rand_chacha::ChaCha8Rng;

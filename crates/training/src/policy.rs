@@ -5,7 +5,8 @@ use std::collections::HashMap;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use blindswitch_dataset::{noise_rng, Dataset, Modality};
+use blindswitch_dataset::{noise_rng, Dataset};
+use blindswitch_inputs::Modality;
 use blindswitch_model::file::{AeFile, Model, ModelMeta, FORMAT};
 use blindswitch_model::{Adam, AttnLstm, LossConfig, LstmArch, TrainingRecord};
 use safetensors::tensor::{Dtype, TensorView};

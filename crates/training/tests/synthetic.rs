@@ -3,7 +3,7 @@
 //! model trained without it.
 #![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
 
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
 use blindswitch_training::data::Sequences;
 use blindswitch_training::{batch_gradient, batch_loss};

@@ -84,12 +84,12 @@ const MODALITIES: [(&str, RGBColor); 4] = [
     ("torques", RGBColor(20, 150, 80)),
 ];
 
-fn modality_slot(m: blindswitch_dataset::Modality) -> usize {
+fn modality_slot(m: blindswitch_inputs::Modality) -> usize {
     match m {
-        blindswitch_dataset::Modality::TactileWhole => 0,
-        blindswitch_dataset::Modality::TactileThumb => 1,
-        blindswitch_dataset::Modality::Joints => 2,
-        blindswitch_dataset::Modality::Torques => 3,
+        blindswitch_inputs::Modality::TactileWhole => 0,
+        blindswitch_inputs::Modality::TactileThumb => 1,
+        blindswitch_inputs::Modality::Joints => 2,
+        blindswitch_inputs::Modality::Torques => 3,
     }
 }
 

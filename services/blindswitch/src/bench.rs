@@ -144,12 +144,13 @@ async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyh
             s = states.recv() => s?,
             _ = cancel.cancelled() => break,
         };
-        let tick = state.stamp_ns / blindswitch_world_sim::TICK_NS * blindswitch_world_sim::TICK_NS;
+        let tick =
+            state.stamp_ns / blindswitch_schemas::timing::TICK_NS * blindswitch_schemas::timing::TICK_NS;
         if last_tick == Some(tick) {
             continue;
         }
         if let Some(last) = last_tick {
-            gaps.push(tick.saturating_sub(last) / blindswitch_world_sim::TICK_NS);
+            gaps.push(tick.saturating_sub(last) / blindswitch_schemas::timing::TICK_NS);
         }
         first_tick.get_or_insert(tick);
         last_tick = Some(tick);
@@ -188,10 +189,10 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let mut rig = blindswitch_sim::Rig::new(world, Default::default(), Default::default());
     let t0 = Instant::now();
     while rig.time_ns() < sim_ns {
-        if rig.time_ns() % blindswitch_world_sim::TICK_NS == 0 {
+        if rig.time_ns() % blindswitch_schemas::timing::TICK_NS == 0 {
             rig.set_targets(&scripted(&base, rig.time_ns()));
         }
-        rig.advance(blindswitch_world_sim::FRAME_NS)?;
+        rig.advance(blindswitch_schemas::timing::FRAME_NS)?;
         let _ = rig.world_mut().tactile();
     }
     let alone_s = t0.elapsed().as_secs_f64();
@@ -227,7 +228,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     // `seconds` of sim time.
     let first = loop {
         let s = states.recv().await?;
-        if s.stamp_ns > 2 * blindswitch_world_sim::TICK_NS {
+        if s.stamp_ns > 2 * blindswitch_schemas::timing::TICK_NS {
             break s.stamp_ns;
         }
     };

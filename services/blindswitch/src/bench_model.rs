@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
 use blindswitch_training::batch_gradient;
 

@@ -84,7 +84,7 @@ pub enum Scale {
 }
 
 /// The clip of baseline-subtracted tactile counts.
-const CLIP_COUNTS: f64 = blindswitch_dataset::CLIP_COUNTS as f64;
+const CLIP_COUNTS: f64 = blindswitch_inputs::CLIP_COUNTS as f64;
 
 /// Leave-one-out accuracy of a ridge classifier of `labels` (+-1) from the rows of `x`.
 ///

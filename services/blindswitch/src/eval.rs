@@ -105,12 +105,14 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
 
     let latency = Arc::new(Mutex::new(Latency::default()));
     let _probes = latency_probes(&session, &rig, latency.clone()).await?;
-    let (ev_tx, mut ev_rx) = tokio::sync::mpsc::unbounded_channel::<TrialEvent>();
+    // Two events a trial, read as they come: the bound is never reached in practice, and a
+    // full queue would drop (and the progress would show a missing trial), never block Zenoh.
+    let (ev_tx, mut ev_rx) = tokio::sync::mpsc::channel::<TrialEvent>(1024);
     let _events = session
         .declare_subscriber(rig.topic_key(Topic::TrialEvents))
         .callback(move |s| {
             if let Ok(e) = decode::<TrialEvent>(&s.payload().to_bytes()) {
-                let _ = ev_tx.send(e);
+                let _ = ev_tx.try_send(e);
             }
         })
         .await
@@ -180,7 +182,7 @@ async fn run_model(
     rig: &blindswitch_schemas::keys::RigId,
     protocol_toml: &str,
     protocol_path: &Path,
-    events: &mut tokio::sync::mpsc::UnboundedReceiver<TrialEvent>,
+    events: &mut tokio::sync::mpsc::Receiver<TrialEvent>,
     cancel: &tokio_util::sync::CancellationToken,
 ) -> anyhow::Result<()> {
     while events.try_recv().is_ok() {}
@@ -294,7 +296,7 @@ async fn latency_probes(
                     return;
                 };
                 let stamp = message.stamp_ns();
-                if stamp % blindswitch_policy::TICK_NS != 0 {
+                if stamp % blindswitch_schemas::timing::TICK_NS != 0 {
                     return;
                 }
                 let mut l = l.lock().unwrap_or_else(|e| e.into_inner());

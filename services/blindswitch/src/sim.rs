@@ -109,7 +109,7 @@ fn snapshot(object: &str, offset: f64, pose: Pose, out: &std::path::Path) -> any
     let drive = |rig: &mut Rig, target: [f64; 16]| -> anyhow::Result<()> {
         for _ in 0..6 {
             rig.set_targets(&target);
-            rig.advance(100_000_000)?;
+            rig.advance(blindswitch_schemas::timing::TICK_NS)?;
         }
         Ok(())
     };

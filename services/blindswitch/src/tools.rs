@@ -1,5 +1,6 @@
 //! Looking at a rig from outside: `services`, `topic`, `record` and `inspect`.
 
+use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -303,17 +304,28 @@ pub async fn record(bus: &BusArgs, args: RecordArgs) -> anyhow::Result<()> {
 
 /// Summarise a recording: topics, message counts, time span, and whether it is complete.
 ///
-/// Example:
+/// With --echo, print the messages of one topic instead, one JSON object per line (log time
+/// in ns and the decoded message), for jq or a notebook.
+///
+/// Examples:
 ///   blindswitch inspect recordings/sim0-2026-12-12T10-00-00Z.mcap
+///   blindswitch inspect recordings/trials/X.mcap --echo world/state | jq .msg.lid_angle_rad
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct InspectArgs {
     /// The MCAP file.
     file: PathBuf,
+    /// Print this topic's messages as JSON lines: a key (`bs/sim0/world/state`) or its end
+    /// (`world/state`).
+    #[arg(long, value_name = "TOPIC")]
+    echo: Option<String>,
 }
 
 pub fn inspect(args: InspectArgs) -> anyhow::Result<()> {
     let recording = blindswitch_recording::read(&args.file)?;
+    if let Some(topic) = &args.echo {
+        return echo_recorded(&recording, topic);
+    }
     println!("{}", recording.path.display());
     for (k, v) in &recording.metadata {
         println!("  {k}: {v}");
@@ -327,6 +339,37 @@ pub fn inspect(args: InspectArgs) -> anyhow::Result<()> {
     for (topic, t) in recording.topics() {
         let span_s = (t.last_ns - t.first_ns) as f64 / 1e9;
         println!("  {topic:<40} {:<40} {:>8} {span_s:>10.3}", t.schema_name, t.messages);
+    }
+    Ok(())
+}
+
+fn echo_recorded(recording: &blindswitch_recording::Recording, topic: &str) -> anyhow::Result<()> {
+    let wanted = |t: &str| t == topic || t.ends_with(&format!("/{}", topic.trim_start_matches('/')));
+    let topics = recording.topics();
+    let Some(key) = topics.keys().find(|t| wanted(t)) else {
+        let names: Vec<&str> = topics.keys().map(String::as_str).collect();
+        anyhow::bail!(
+            "{}: no topic {topic:?} in the recording; it has {}",
+            recording.path.display(),
+            names.join(", ")
+        );
+    };
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut undecodable = 0u64;
+    for m in recording.messages.iter().filter(|m| &m.topic == key) {
+        match AnyMessage::decode(&m.schema_name, &m.data) {
+            Ok(msg) => {
+                let line = serde_json::json!({ "log_time_ns": m.log_time_ns, "msg": msg });
+                if writeln!(out, "{line}").is_err() {
+                    // The reader went away (`| head`): nothing more to say.
+                    return Ok(());
+                }
+            }
+            Err(_) => undecodable += 1,
+        }
+    }
+    if undecodable > 0 {
+        tracing::warn!(topic = %key, undecodable, "messages that do not decode as their schema were skipped");
     }
     Ok(())
 }

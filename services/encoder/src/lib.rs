@@ -14,8 +14,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use blindswitch_bus::control::ControlServer;
 use blindswitch_bus::{Node, RigProfile};
-use blindswitch_dataset::normalize::scale_tactile;
-use blindswitch_dataset::Baseline;
+use blindswitch_inputs::scale_tactile;
+use blindswitch_inputs::Baseline;
 use blindswitch_model::Model;
 use blindswitch_schemas::control::{TrialAck, TrialStart};
 use blindswitch_schemas::keys::{Query, Topic};
@@ -167,8 +167,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
 #[cfg(test)]
 mod tests {
     use super::*;
-    use blindswitch_dataset::build::{tactile_channel, ModalityBounds};
-    use blindswitch_dataset::Bounds;
+    use blindswitch_inputs::Bounds;
+    use blindswitch_inputs::{tactile_channel, ModalityBounds};
     use blindswitch_model::file::{ModelMeta, FORMAT, THUMB, WHOLE};
     use blindswitch_model::{AeArch, AttnLstm, Autoencoder, LstmArch, TrainingRecord};
 
@@ -176,7 +176,7 @@ mod tests {
         let whole = AeArch { input: 1104, hidden: vec![8], features: 10 };
         let thumb = AeArch { input: 186, hidden: vec![8], features: 10 };
         let lstm = LstmArch {
-            modalities: vec![(blindswitch_dataset::Modality::Joints, 16)],
+            modalities: vec![(blindswitch_inputs::Modality::Joints, 16)],
             hidden: 4,
             attention: false,
             attention_hidden: 0,
@@ -190,7 +190,7 @@ mod tests {
                 variant: "IV".into(),
                 constraint_gamma: 0.0,
                 predict_ahead: 2,
-                tick_ns: 100_000_000,
+                tick_ns: blindswitch_schemas::timing::TICK_NS,
                 lstm: lstm.clone(),
                 ae_whole: whole.clone(),
                 ae_thumb: thumb.clone(),

@@ -4,8 +4,9 @@
 //! At every policy tick of a trial it takes that tick's `HandState` (joints, torques) and the
 //! encoder's `TactileFeatures` of the same tick, scales them with the model's stored bounds,
 //! steps the LSTM (its state carried across ticks, reset by `policy/start`), and publishes a
-//! `HandCommand` stamped for the tick with the predicted joints (de-normalised) as targets,
-//! and a `PolicyOutput` with the prediction, attention weights and hidden state. It talks to
+//! `HandCommand` stamped for the tick whose targets are the predicted joints plus the PD
+//! error that gives the predicted torques ([`Targets`]: the hand is driven to the state *and*
+//! the effort of the demonstrations), and a `PolicyOutput` with the prediction, attention weights and hidden state. It talks to
 //! the rig only through the bus, so it can run on another machine (`--connect`).
 //!
 //! The first `warmup_ticks` ticks of a trial (the encoder needs one frame cycle for its
@@ -17,13 +18,15 @@ use std::collections::VecDeque;
 use std::path::PathBuf;
 
 use anyhow::Context;
+use blindswitch_allegro::{KP, PWM_PER_TORQUE};
 use blindswitch_bus::control::ControlServer;
 use blindswitch_bus::{Node, RigProfile};
-use blindswitch_dataset::Modality;
+use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};
 use blindswitch_schemas::control::{TrialAck, TrialStart};
 use blindswitch_schemas::keys::{Query, Topic};
 use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::timing::{is_tick, TICK_NS};
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, PolicyOutput, TactileFeatures};
 use serde::Deserialize;
 use tokio_util::sync::CancellationToken;
@@ -33,8 +36,6 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 
 /// The service's name on the bus.
 pub const SERVICE: &str = "policy";
-/// Sim time between policy ticks.
-pub const TICK_NS: u64 = 100_000_000;
 
 /// The `[policy]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
@@ -46,12 +47,34 @@ pub struct PolicySettings {
     /// whole-skin refresh (100 ms), so the first tick has none. From then on every tick waits
     /// for the features stamped with it, so a trial does not depend on which arrived first.
     pub warmup_ticks: u32,
+    /// How the predicted joints and torques become the command's targets.
+    pub targets: Targets,
 }
 
 impl Default for PolicySettings {
     fn default() -> Self {
-        Self { model: PathBuf::from(DEFAULT_MODEL), warmup_ticks: 1 }
+        Self { model: PathBuf::from(DEFAULT_MODEL), warmup_ticks: 1, targets: Targets::default() }
     }
+}
+
+/// How a prediction becomes joint targets.
+///
+/// The model predicts the hand's *state* two ticks ahead, joints and torques, but the hand is
+/// commanded by *targets* that its PD loop turns into torque. Where a finger pushes on
+/// something (the grasp, the thumb on the lid's lip) the state lags the target by the PD
+/// error that makes the force, so commanding the predicted joints alone asks for less force
+/// than the demonstration used: the thumb stalls on the lip short of the detent. With
+/// `Force`, the target is the predicted joint plus the PD error that gives the predicted
+/// torque at it, `q + tau * 1200 / kp` (the Allegro firmware law), i.e. the command that
+/// produces the predicted state and effort together.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Targets {
+    /// The predicted joints plus the PD error of the predicted torque.
+    #[default]
+    Force,
+    /// The predicted joints as they are.
+    Position,
 }
 
 /// Features kept for ticks whose `HandState` has not come yet.
@@ -63,6 +86,7 @@ pub struct Policy {
     model: Model,
     state: Online,
     x: Vec<f32>,
+    targets: Targets,
 }
 
 /// What one step gives.
@@ -82,8 +106,13 @@ pub struct StepOut {
 impl Policy {
     /// A policy with a fresh state.
     pub fn new(model: Model) -> Self {
+        Self::with_targets(model, Targets::default())
+    }
+
+    /// A policy with a fresh state that turns predictions into targets as `targets` says.
+    pub fn with_targets(model: Model, targets: Targets) -> Self {
         let state = model.lstm.online();
-        Self { model, state, x: Vec::new() }
+        Self { model, state, x: Vec::new(), targets }
     }
 
     /// The model.
@@ -118,6 +147,13 @@ impl Policy {
             for (j, t) in target_rad.iter_mut().enumerate() {
                 *t = f64::from(b.joints.unscale(j, self.state.y[at + j]));
             }
+            let torques = self.model.meta.offset_of(Modality::Torques);
+            if let (Targets::Force, Some((at, _))) = (self.targets, torques) {
+                for (j, t) in target_rad.iter_mut().enumerate() {
+                    let tau = f64::from(b.torques.unscale(j, self.state.y[at + j]));
+                    *t += tau * PWM_PER_TORQUE / KP;
+                }
+            }
         }
         let mut attention = [0.0f32; 4];
         for (i, &(m, _)) in self.model.meta.lstm.modalities.iter().enumerate() {
@@ -148,7 +184,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         model_name: model.meta.name.clone(),
         variant: model.meta.variant.clone(),
     };
-    let mut policy = Policy::new(model);
+    let mut policy = Policy::with_targets(model, settings.targets);
     let mut states = node.subscribe_queue::<HandState>(Topic::HandState, 256).await?;
     let mut features = node.subscribe_queue::<TactileFeatures>(Topic::TactileFeatures, 256).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
@@ -165,13 +201,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         tokio::select! {
             s = states.recv() => {
                 let s = s?;
-                if s.stamp_ns % TICK_NS == 0 {
+                if is_tick(s.stamp_ns) {
                     tick_state = Some(s);
                 }
             }
             f = features.recv() => {
                 let f = f?;
-                if f.stamp_ns % TICK_NS == 0 {
+                if is_tick(f.stamp_ns) {
                     if tick_features.len() == FEATURES_KEPT {
                         tick_features.pop_front();
                     }
@@ -232,4 +268,53 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     }
     node.close().await;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped_model() -> Model {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(DEFAULT_MODEL);
+        Model::load(&path).expect("the shipped variant I model loads")
+    }
+
+    fn inputs() -> (HandState, TactileFeatures) {
+        // A grasp-like posture pressing on something: the torques are not zero.
+        let hand = HandState {
+            position_rad: std::array::from_fn(|j| [0.0, 0.3, 1.1, 0.7][j % 4]),
+            torque: std::array::from_fn(|j| if j % 4 == 1 { 0.2 } else { 0.01 }),
+            ..Default::default()
+        };
+        let features = TactileFeatures { whole: [0.3; 10], thumb: [0.2; 10], ..Default::default() };
+        (hand, features)
+    }
+
+    #[test]
+    fn force_targets_make_the_pd_law_give_the_predicted_torque_at_the_predicted_joints() {
+        let (hand, features) = inputs();
+        let mut force = Policy::with_targets(shipped_model(), Targets::Force);
+        let mut position = Policy::with_targets(shipped_model(), Targets::Position);
+        let f = force.step(&hand, &features);
+        let p = position.step(&hand, &features);
+        assert_eq!(f.predicted, p.predicted, "the targets setting does not touch the model");
+        let meta = &force.model().meta;
+        let (jt, _) = meta.offset_of(Modality::Torques).expect("variant I predicts torques");
+        let mut pushing = 0;
+        for j in 0..JOINTS {
+            // Position targets are the predicted joints themselves.
+            let q = p.target_rad[j];
+            let tau = f64::from(meta.bounds.torques.unscale(j, f.predicted[jt + j]));
+            // At rest at the predicted joints, the hand's PD law on the force target gives the
+            // predicted torque (where it is inside the joint's PWM clamp).
+            let pd = blindswitch_allegro::pd_torque(j, f.target_rad[j], q, 0.0);
+            if (tau * PWM_PER_TORQUE).abs() < blindswitch_allegro::JOINT_SPECS[j].pwm_limit {
+                assert!((pd - tau).abs() < 1e-6, "joint {j}: PD gives {pd}, predicted torque {tau}");
+            }
+            if tau.abs() > 0.05 {
+                pushing += 1;
+            }
+        }
+        assert!(pushing > 0, "some predicted torque is large enough to matter: {:?}", f.predicted);
+    }
 }

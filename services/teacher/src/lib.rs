@@ -20,12 +20,10 @@ use blindswitch_bus::control::ControlServer;
 use blindswitch_bus::Node;
 use blindswitch_schemas::control::{TeacherAck, TeacherStart};
 use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::timing::is_tick;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
 use blindswitch_sim::{Catalog, Placement, Scene};
 use tokio_util::sync::CancellationToken;
-
-/// Sim time between policy ticks.
-pub const TICK_NS: u64 = 100_000_000;
 
 enum Mode {
     /// No demonstration: hold the hand, so world-sim stays in lockstep.
@@ -58,7 +56,7 @@ pub async fn run(node: Node, cancel: CancellationToken) -> anyhow::Result<()> {
         tokio::select! {
             state = states.recv() => {
                 let state = state?;
-                if state.stamp_ns % TICK_NS == 0 {
+                if is_tick(state.stamp_ns) {
                     latest_tick = Some(state.stamp_ns);
                 }
             }

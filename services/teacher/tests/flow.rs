@@ -7,7 +7,7 @@ use blindswitch_schemas::SubTask;
 use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 use blindswitch_teacher::{Observation, Teacher, TeacherConfig};
 
-const TICK_NS: u64 = 100_000_000;
+use blindswitch_schemas::timing::TICK_NS;
 
 struct Tick {
     subtask: SubTask,

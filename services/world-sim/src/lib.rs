@@ -27,10 +27,7 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = "world";
 
-/// Sim time between published frames (100 Hz).
-pub const FRAME_NS: u64 = 10_000_000;
-/// Sim time between policy ticks (10 Hz).
-pub const TICK_NS: u64 = 100_000_000;
+use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
 /// Missed deadlines in a row after which world-sim stops waiting for a command source.
 const DETACH_AFTER_MISSES: u32 = 3;
 

@@ -73,9 +73,10 @@ pub fn clip_tactile(raw: f32, baseline: f32) -> f32 {
 pub fn scale_tactile(raw: &[u16], baseline: &[f32], bounds: &Bounds, out: &mut Vec<f32>) {
     out.clear();
     out.extend(
-        raw.iter().zip(baseline).enumerate().map(|(v, (r, b))| {
-            bounds.scale(crate::build::tactile_channel(v), clip_tactile(f32::from(*r), *b))
-        }),
+        raw.iter()
+            .zip(baseline)
+            .enumerate()
+            .map(|(v, (r, b))| bounds.scale(crate::tactile_channel(v), clip_tactile(f32::from(*r), *b))),
     );
 }
 

@@ -1,0 +1,100 @@
+//! The model's input vector: which modalities, in which order, and the rules that turn raw
+//! readings into scaled inputs and back.
+//!
+//! The dataset builder (offline), the encoder and the policy (online) and the model file all
+//! share these rules, so a value is scaled the same way wherever it is scaled: tactile counts
+//! have each taxel's no-contact [`Baseline`] subtracted, are clipped to +-[`CLIP_COUNTS`] and
+//! min-max scaled per patch and axis ([`tactile_channel`]); joints and torques per joint; all
+//! to [[`LOW`], [`HIGH`]] with [`Bounds`] fitted on the training split.
+//!
+//! Pure data and arithmetic: no files, no Zenoh, no MuJoCo. The policy host links this crate,
+//! not the dataset builder.
+#![warn(missing_docs)]
+
+mod scale;
+
+pub use scale::{clip_tactile, scale_tactile, Bounds, CLIP_COUNTS, HIGH, LOW, TACTILE_MIN_SPAN};
+
+use blindswitch_schemas::layout::{AXES, PATCHES, SKIN, TACTILE_VALUES};
+use blindswitch_schemas::TactileFrame;
+use serde::{Deserialize, Serialize};
+
+/// Which modality each input channel belongs to, in order: a run of `n` channels each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Modality {
+    /// Whole-hand tactile.
+    TactileWhole,
+    /// Thumb tactile.
+    TactileThumb,
+    /// Joint positions.
+    Joints,
+    /// Joint torques.
+    Torques,
+}
+
+impl Modality {
+    /// The name used in configs, model files and plots.
+    pub fn name(self) -> &'static str {
+        match self {
+            Modality::TactileWhole => "tactile_whole",
+            Modality::TactileThumb => "tactile_thumb",
+            Modality::Joints => "joints",
+            Modality::Torques => "torques",
+        }
+    }
+}
+
+/// Scaling bounds of every modality (fitted on the training split).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModalityBounds {
+    /// Per joint, radians.
+    pub joints: Bounds,
+    /// Per joint, normalised torque.
+    pub torques: Bounds,
+    /// Per patch and axis (`patch * 3 + axis`), baseline-subtracted clipped counts.
+    pub tactile: Bounds,
+}
+
+/// The scaling channel (`patch * 3 + axis`) of each of the 1104 tactile values.
+pub fn tactile_channel(value: usize) -> usize {
+    let taxel = value / AXES;
+    let patch =
+        SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&taxel)).unwrap_or(0);
+    patch * AXES + value % AXES
+}
+
+/// Collects a no-contact baseline from a stream of frames: each taxel's value in the first
+/// frame in which its patch was fresh. The dataset and the online encoder use the same rule.
+#[derive(Debug, Clone)]
+pub struct Baseline {
+    /// One value per tactile value (NaN until its patch has been seen).
+    pub values: Vec<f32>,
+    seen: [bool; PATCHES],
+}
+
+impl Default for Baseline {
+    fn default() -> Self {
+        Self { values: vec![f32::NAN; TACTILE_VALUES], seen: [false; PATCHES] }
+    }
+}
+
+impl Baseline {
+    /// Takes the fresh patches of a frame not seen yet; true once every patch is in.
+    pub fn feed(&mut self, f: &TactileFrame) -> bool {
+        for (p, patch) in SKIN.iter().enumerate() {
+            if f.fresh[p] && !self.seen[p] {
+                self.seen[p] = true;
+                for v in patch.value_range() {
+                    self.values[v] = f32::from(f.raw[v]);
+                }
+            }
+        }
+        self.complete()
+    }
+
+    /// Every patch has been seen.
+    pub fn complete(&self) -> bool {
+        self.seen.iter().all(|s| *s)
+    }
+}
