@@ -1,5 +1,5 @@
 //! Services and tools as separate OS processes on one rig, talking over Zenoh TCP loopback.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::time::{Duration, Instant};
 

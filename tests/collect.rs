@@ -1,6 +1,6 @@
 //! `blindswitch collect` end to end: world-sim, the teacher and the recorder on one rig, one
 //! MCAP file and sidecar per demonstration, reproducible for a seed.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::path::Path;
 

@@ -1,6 +1,6 @@
 //! `blindswitch dataset build` on real demonstrations: segments match the teacher's labels to
 //! the tick, values de-normalise to what was recorded, and a broken file is named and skipped.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::path::Path;
 

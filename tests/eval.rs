@@ -1,7 +1,7 @@
 //! Closed-loop evaluation through separate processes: hub, world-sim, encoder, policy and
 //! supervisor each run as their own `blindswitch service` process, and `eval --external`
 //! asks the supervisor to run a protocol.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -5,7 +5,7 @@
 //! - the pure crates ([`PURE`]) reach neither Zenoh nor tokio, through any dependency, so they
 //!   stay testable without a bus and usable off the rig;
 //! - only the packages of [`MAY_LINK_MUJOCO`] reach MuJoCo, so a policy host builds without it.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::process::Command;
@@ -229,5 +229,26 @@ fn the_policy_host_links_neither_the_dataset_builder_nor_the_recording_reader() 
         for heavy in ["blindswitch-dataset", "blindswitch-recording", "mcap"] {
             assert!(!reached.contains(heavy), "{service} reaches {heavy}");
         }
+    }
+}
+
+#[test]
+fn the_learned_services_never_read_the_ground_truth() {
+    // The policy and the encoder must act on what a real rig gives them: joints, torques and
+    // touch. The simulator's WorldState (the cap's state, the bottle's offset) is for the
+    // teacher and the supervisor's judge only.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    for service in ["policy", "encoder"] {
+        let dir = root.join("services").join(service).join("src");
+        let mut read = 0;
+        for entry in std::fs::read_dir(&dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.extension().is_some_and(|e| e == "rs") {
+                let text = std::fs::read_to_string(&path).unwrap();
+                assert!(!text.contains("WorldState"), "{} mentions WorldState", path.display());
+                read += 1;
+            }
+        }
+        assert!(read > 0, "no sources under {}", dir.display());
     }
 }

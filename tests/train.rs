@@ -1,7 +1,7 @@
 //! `blindswitch train` on real (small) data: the autoencoders and a policy variant train from
 //! their configs, a policy run stopped mid-way resumes from its checkpoint and ends with the
 //! same bits as a run that was never stopped, and the model file runs as it is.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::ops::ControlFlow;
 use std::path::Path;

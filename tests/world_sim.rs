@@ -1,6 +1,6 @@
 //! world-sim as a service: resets over the control plane, and lockstep sim time with a command
 //! source in another process.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::time::{Duration, Instant};
 

@@ -64,11 +64,11 @@ pub const ALL_TYPES: &[MessageType] = &[
 /// Any message of the contract.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
-#[allow(missing_docs)]
-// one variant per message type, named after it
-// Values are short-lived (decode, inspect, drop); boxing the tactile frame would cost an
-// allocation per recorded frame for no gain.
-#[allow(clippy::large_enum_variant)]
+#[allow(missing_docs, reason = "one variant per message type, named after it")]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "values are short-lived (decode, inspect, drop); boxing the tactile frame would cost an allocation per recorded frame for no gain"
+)]
 pub enum AnyMessage {
     HandState(HandState),
     HandCommand(HandCommand),

@@ -95,6 +95,70 @@ pub struct RunReply {
     pub to_run: Vec<String>,
 }
 
+/// How a trial ended: the one outcome type of the supervisor's judge, the results store and
+/// query, and Table I. Written as its lowercase name, in JSON and in the results database.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Outcome {
+    /// The cap opened and the hand came to rest (and stayed).
+    Complete,
+    /// The cap opened but the motion went on.
+    Partial,
+    /// The cap was not open within the trial limit.
+    Failure,
+    /// The trial could not run to an outcome (its reason says why); not counted in Table I.
+    Aborted,
+}
+
+impl Outcome {
+    /// Every outcome.
+    pub const ALL: [Outcome; 4] = [Outcome::Complete, Outcome::Partial, Outcome::Failure, Outcome::Aborted];
+
+    /// The name as stored and sent: `complete`, `partial`, `failure`, `aborted`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Outcome::Complete => "complete",
+            Outcome::Partial => "partial",
+            Outcome::Failure => "failure",
+            Outcome::Aborted => "aborted",
+        }
+    }
+
+    /// The cap opened (complete or partial): the paper's partial-success column.
+    pub const fn opened(self) -> bool {
+        matches!(self, Outcome::Complete | Outcome::Partial)
+    }
+
+    /// The same outcome in a `TrialEvent` (whose enum also has "none yet").
+    pub const fn as_event(self) -> crate::TrialOutcome {
+        match self {
+            Outcome::Complete => crate::TrialOutcome::Complete,
+            Outcome::Partial => crate::TrialOutcome::Partial,
+            Outcome::Failure => crate::TrialOutcome::Failure,
+            Outcome::Aborted => crate::TrialOutcome::Aborted,
+        }
+    }
+}
+
+impl std::fmt::Display for Outcome {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A name that is not an [`Outcome`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown outcome {0:?}: one of complete, partial, failure, aborted")]
+pub struct UnknownOutcome(pub String);
+
+impl std::str::FromStr for Outcome {
+    type Err = UnknownOutcome;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Outcome::ALL.into_iter().find(|o| o.name() == s).ok_or_else(|| UnknownOutcome(s.to_owned()))
+    }
+}
+
 /// One stored trial, as `supervisor/results` returns it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrialRecord {
@@ -118,8 +182,8 @@ pub struct TrialRecord {
     pub repetition: u32,
     /// World seed.
     pub seed: u64,
-    /// `complete`, `partial`, `failure` or `aborted`.
-    pub outcome: String,
+    /// How it ended.
+    pub outcome: Outcome,
     /// Trial time at which the cap opened, seconds.
     pub opened_s: Option<f64>,
     /// Trial time at which the hand came to rest after opening, seconds.
@@ -135,3 +199,50 @@ pub struct TrialRecord {
     /// Wall-clock time it ended, RFC 3339.
     pub finished_at: String,
 }
+
+/// A control query together with its request and reply types: the one description the
+/// service that answers it and every caller share, so a body of the wrong shape does not
+/// compile. The bus serves and calls these (`blindswitch_bus::control`).
+pub struct Endpoint<Req, Rep> {
+    /// Which query.
+    pub query: crate::keys::Query,
+    types: std::marker::PhantomData<fn(Req) -> Rep>,
+}
+
+impl<Req, Rep> Endpoint<Req, Rep> {
+    /// The endpoint of `query`, whose bodies are `Req` and `Rep`.
+    pub const fn new(query: crate::keys::Query) -> Self {
+        Self { query, types: std::marker::PhantomData }
+    }
+}
+
+impl<Req, Rep> Clone for Endpoint<Req, Rep> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+
+impl<Req, Rep> Copy for Endpoint<Req, Rep> {}
+
+impl<Req, Rep> std::fmt::Debug for Endpoint<Req, Rep> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Endpoint({})", self.query.path())
+    }
+}
+
+use crate::keys::Query;
+
+/// `world/reset`: put the simulated world in a known state.
+pub const WORLD_RESET: Endpoint<ResetRequest, ResetReply> = Endpoint::new(Query::WorldReset);
+/// `teacher/arm`: the teacher stops answering ticks until the next start.
+pub const TEACHER_ARM: Endpoint<(), TeacherAck> = Endpoint::new(Query::TeacherArm);
+/// `teacher/start`: begin a demonstration at a reset's tick.
+pub const TEACHER_START: Endpoint<TeacherStart, TeacherAck> = Endpoint::new(Query::TeacherStart);
+/// `encoder/start`: take a new baseline from the trial's start.
+pub const ENCODER_START: Endpoint<TrialStart, TrialAck> = Endpoint::new(Query::EncoderStart);
+/// `policy/start`: reset the recurrent state and answer the trial's ticks.
+pub const POLICY_START: Endpoint<TrialStart, TrialAck> = Endpoint::new(Query::PolicyStart);
+/// `policy/stop`: stop answering ticks.
+pub const POLICY_STOP: Endpoint<(), TrialAck> = Endpoint::new(Query::PolicyStop);
+/// `supervisor/run`: run a protocol's trials not yet stored.
+pub const SUPERVISOR_RUN: Endpoint<RunRequest, RunReply> = Endpoint::new(Query::SupervisorRun);

@@ -225,6 +225,25 @@ impl Topic {
     }
 }
 
+/// The services' names on the bus: the third chunk of their keys, their liveliness token, and
+/// the section of a rig profile that configures them.
+pub mod services {
+    /// The simulated world (hand, skin, bottle): `world-sim`.
+    pub const WORLD: &str = "world";
+    /// The scripted teacher of the demonstrations.
+    pub const TEACHER: &str = "teacher";
+    /// The recorder (the whole rig to MCAP).
+    pub const RECORDER: &str = "recorder";
+    /// The tactile feature encoder.
+    pub const ENCODER: &str = "encoder";
+    /// The attention-LSTM policy.
+    pub const POLICY: &str = "policy";
+    /// The experiment supervisor.
+    pub const SUPERVISOR: &str = "supervisor";
+    /// Every service, in the order a rig starts them.
+    pub const ALL: [&str; 6] = [WORLD, TEACHER, RECORDER, ENCODER, POLICY, SUPERVISOR];
+}
+
 /// Control-plane queries (JSON bodies, see [`crate::control`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Query {
@@ -291,6 +310,20 @@ mod tests {
         assert_eq!(rig.stats_key(&recorder), "bs/sim0/recorder/stats");
         assert_eq!(rig.alive_selector(), "bs/sim0/*/alive");
         assert_eq!(rig.query_key(Query::WorldReset), "bs/sim0/world/reset");
+        // Every query lives under the service that answers it.
+        for (q, service) in [
+            (Query::WorldReset, services::WORLD),
+            (Query::TeacherArm, services::TEACHER),
+            (Query::TeacherStart, services::TEACHER),
+            (Query::EncoderStart, services::ENCODER),
+            (Query::PolicyStart, services::POLICY),
+            (Query::PolicyStop, services::POLICY),
+            (Query::SupervisorRun, services::SUPERVISOR),
+            (Query::SupervisorResults, services::SUPERVISOR),
+        ] {
+            assert_eq!(q.path().split('/').next(), Some(service), "{q:?}");
+            assert!(ServiceName::new(service).is_ok());
+        }
         assert_eq!(rig.query_key(Query::PolicyStart), "bs/sim0/policy/start");
         assert_eq!(rig.query_key(Query::SupervisorResults), "bs/sim0/supervisor/results");
     }

@@ -1,6 +1,6 @@
 //! The Rust types and the `.msg` files are two spellings of one contract. These tests fail when
 //! they drift apart, and pin the codec's behaviour on bad input.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_schemas::msgdef::{self, ArrayShape};
 use blindswitch_schemas::*;

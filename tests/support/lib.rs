@@ -1,6 +1,8 @@
 //! Helpers for the cross-service tests: start `blindswitch` processes on an isolated rig (its
 //! own rig id and hub port), read their output, stop them.
 
+#![allow(clippy::expect_used, reason = "test support: a panic is the failure report")]
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
@@ -111,6 +113,10 @@ impl TestRig {
     }
 }
 
+#[allow(
+    clippy::disallowed_methods,
+    reason = "a child's whole stdout is kept for the test: a bounded channel would block the child once a test stops reading"
+)]
 fn lines_of(stdout: ChildStdout) -> mpsc::Receiver<String> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {

@@ -32,13 +32,34 @@ pub enum BusError {
         /// The type asked for.
         requested: &'static str,
     },
-    /// A control query failed or was refused.
-    #[error("{key}: {message}")]
-    Control {
+    /// No service answered a control query in time.
+    #[error("{key}: no reply within {timeout:?} (is the service running?)")]
+    NoReply {
         /// The query key.
         key: String,
-        /// What went wrong, or the service's error reply.
-        message: String,
+        /// How long the caller waited.
+        timeout: std::time::Duration,
+    },
+    /// The service answered a control query with an error.
+    #[error("{key}: {reason}")]
+    Refused {
+        /// The query key.
+        key: String,
+        /// The service's error reply.
+        reason: String,
+    },
+    /// A control body is not the JSON its endpoint expects (or could not be written).
+    #[error("{key}: bad {what}, field `{field}`: {cause}")]
+    BadBody {
+        /// The query key.
+        key: String,
+        /// `request` or `reply`.
+        what: &'static str,
+        /// Where in the body, e.g. `object` (`.` for the body itself).
+        field: String,
+        /// What serde_json said.
+        #[source]
+        cause: serde_json::Error,
     },
     /// The session or subscription is closed.
     #[error("{0} is closed")]

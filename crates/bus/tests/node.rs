@@ -1,5 +1,5 @@
 //! The runtime's behaviour with real Zenoh sessions in one process: a hub and two nodes.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::time::Duration;
 
@@ -169,4 +169,62 @@ async fn a_tool_with_no_hub_fails_with_a_hint() {
     let p = profile("t-nohub", free_port());
     let err = blindswitch_bus::open_session(&p, "test").await.unwrap_err().to_string();
     assert!(err.contains("no hub answered"), "{err}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_typed_endpoint_answers_refuses_a_malformed_body_by_field_and_keeps_serving() {
+    use blindswitch_bus::control::{self, Server};
+    use blindswitch_bus::BusError;
+    use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
+
+    let port = free_port();
+    let p = profile("t-endpoint", port);
+    let hub = Hub::start(&p.hub).await.unwrap();
+    let server_node = Node::start(&p, "world").await.unwrap();
+    let client = Node::start(&p, "caller").await.unwrap();
+    let server = Server::declare(&server_node, WORLD_RESET).await.unwrap();
+    let serving = tokio::spawn(async move {
+        for _ in 0..2 {
+            let call = server.next().await.unwrap();
+            if call.body.object == "nope" {
+                call.fail(&"object \"nope\" is not in the catalog").await;
+            } else {
+                let reply = ResetReply { request: call.body.clone(), start_ns: 700_000_000 };
+                call.reply(&reply).await;
+            }
+        }
+    });
+    let key = p.rig.query_key(WORLD_RESET.query);
+    let timeout = Duration::from_secs(5);
+    // A body that is not a ResetRequest: refused with the parse error, naming the field.
+    let bad =
+        control::call::<_, ResetReply>(client.session(), &key, &serde_json::json!({ "object": 3 }), timeout)
+            .await
+            .unwrap_err();
+    match &bad {
+        BusError::Refused { key: k, reason } => {
+            assert_eq!(k, &key);
+            assert!(reason.contains("bad request, field `object`"), "{reason}");
+        }
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+    // The server went on: a good request gets its typed reply, a refused one its reason.
+    let request = ResetRequest { object: "trained-a".into(), slide_offset_m: 0.01, seed: 3 };
+    let reply = control::ask(client.session(), &p.rig, WORLD_RESET, &request, timeout).await.unwrap();
+    assert_eq!((&reply.request, reply.start_ns), (&request, 700_000_000));
+    let nope = ResetRequest { object: "nope".into(), slide_offset_m: 0.0, seed: 0 };
+    let refused = control::ask(client.session(), &p.rig, WORLD_RESET, &nope, timeout).await.unwrap_err();
+    assert!(
+        matches!(&refused, BusError::Refused { reason, .. } if reason.contains("not in the catalog")),
+        "{refused}"
+    );
+    serving.await.unwrap();
+    // Nobody serves any more: the caller is told no reply came, and after how long.
+    let gone = control::ask(client.session(), &p.rig, WORLD_RESET, &request, Duration::from_millis(300))
+        .await
+        .unwrap_err();
+    assert!(matches!(gone, BusError::NoReply { .. }), "{gone}");
+    server_node.close().await;
+    client.close().await;
+    hub.close().await;
 }

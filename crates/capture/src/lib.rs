@@ -22,7 +22,7 @@ use serde::Deserialize;
 use tokio_util::sync::CancellationToken;
 
 /// The rig-profile section the settings come from (the recorder service's).
-pub const SECTION: &str = "recorder";
+pub const SECTION: &str = blindswitch_schemas::keys::services::RECORDER;
 
 /// The `[recorder]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]

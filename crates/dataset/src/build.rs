@@ -194,14 +194,13 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
 
     std::fs::create_dir_all(&options.out_dir).map_err(|e| io(&options.out_dir, &e))?;
     let mut hasher = Sha256::new();
-    let mut splits = Vec::new();
-    for (name, set) in [("train", &train), ("val", &val)] {
+    let mut write_split = |name: &str, set: &[Demo]| -> Result<Split, BuildError> {
         let file = format!("{name}.safetensors");
         let path = options.out_dir.join(&file);
         let bytes = tensors(set, &bounds, &channel).map_err(|e| io(&path, &e))?;
         hasher.update(&bytes);
         std::fs::write(&path, &bytes).map_err(|e| io(&path, &e))?;
-        splits.push(Split {
+        Ok(Split {
             file,
             max_len: set.iter().map(|d| d.ticks_ns.len()).max().unwrap_or(0),
             demos: set
@@ -221,10 +220,11 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
                     }
                 })
                 .collect(),
-        });
-    }
-    let val_split = splits.pop().unwrap_or_else(|| unreachable!("two splits were built"));
-    let train_split = splits.pop().unwrap_or_else(|| unreachable!("two splits were built"));
+        })
+    };
+    // Train first, then val: the content hash covers the files in that order.
+    let train_split = write_split("train", &train)?;
+    let val_split = write_split("val", &val)?;
     let manifest = Manifest {
         format: 1,
         software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned(),

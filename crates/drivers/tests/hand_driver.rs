@@ -1,6 +1,6 @@
 //! The hand driver's logic against a recording test double of the hand (the real ones are
 //! the simulated world and, later, the Allegro on CAN).
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::{DeviceError, HandDevice, HandDriver, HandDriverConfig, JointReading};
 use blindswitch_schemas::layout::JOINTS;

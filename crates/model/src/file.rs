@@ -219,10 +219,7 @@ impl Model {
         let mut shapes = meta.ae_whole.param_shapes(WHOLE, false);
         shapes.extend(meta.ae_thumb.param_shapes(THUMB, false));
         shapes.extend(meta.lstm.param_shapes());
-        let mut all = take_tensors(path, tensors, &shapes)?;
-        let lstm_p = all.pop().unwrap_or_else(|| unreachable!());
-        let thumb_p = all.pop().unwrap_or_else(|| unreachable!());
-        let whole_p = all.pop().unwrap_or_else(|| unreachable!());
+        let [whole_p, thumb_p, lstm_p] = take_tensors(path, tensors, &shapes)?;
         Ok(Self {
             whole: Autoencoder::new(meta.ae_whole.clone(), whole_p, WHOLE),
             thumb: Autoencoder::new(meta.ae_thumb.clone(), thumb_p, THUMB),
@@ -313,9 +310,7 @@ impl AeFile {
         let meta: AeMeta = parse_meta(path, &meta_json)?;
         let mut shapes = meta.ae_whole.param_shapes(WHOLE, true);
         shapes.extend(meta.ae_thumb.param_shapes(THUMB, true));
-        let mut all = take_tensors(path, tensors, &shapes)?;
-        let thumb_p = all.pop().unwrap_or_else(|| unreachable!());
-        let whole_p = all.pop().unwrap_or_else(|| unreachable!());
+        let [whole_p, thumb_p] = take_tensors(path, tensors, &shapes)?;
         Ok(Self {
             whole: Autoencoder::new(meta.ae_whole.clone(), whole_p, WHOLE),
             thumb: Autoencoder::new(meta.ae_thumb.clone(), thumb_p, THUMB),
@@ -391,11 +386,13 @@ fn load_tensors(path: &Path) -> Result<(String, Loaded), ModelFileError> {
 
 /// Splits the loaded tensors into one [`Params`] per group of `shapes` (groups are runs of the
 /// same prefix up to the second dot: `ae.whole`, `ae.thumb`, then everything else).
-fn take_tensors(
+/// The file's tensors as `N` parameter groups (each autoencoder, then the LSTM), in the
+/// order of `shapes`.
+fn take_tensors<const N: usize>(
     path: &Path,
     mut tensors: Loaded,
     shapes: &[(String, Vec<usize>)],
-) -> Result<Vec<Params>, ModelFileError> {
+) -> Result<[Params; N], ModelFileError> {
     let group = |name: &str| {
         if name.starts_with("ae.") {
             name.splitn(3, '.').take(2).collect::<Vec<_>>().join(".")
@@ -444,5 +441,10 @@ fn take_tensors(
     if let Some(name) = tensors.keys().next() {
         return Err(ModelFileError::Unexpected { path: path.to_owned(), name: name.clone() });
     }
-    Ok(out)
+    let groups = out.len();
+    out.try_into().map_err(|_| ModelFileError::Metadata {
+        path: path.to_owned(),
+        field: "architecture".into(),
+        reason: format!("it describes {groups} parameter groups, this kind of file has {N}"),
+    })
 }

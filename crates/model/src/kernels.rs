@@ -9,7 +9,10 @@
 //! The activations use a polynomial `exp` (Cephes' `expf`, within 2 ulp of the library's over
 //! the range used) because the library call does not vectorise: with it, the 400 gate
 //! activations were a third of an online step.
-#![allow(unsafe_code)]
+#![allow(
+    unsafe_code,
+    reason = "the only unsafe code: the sgemm call and the target-feature kernels, each checked against the plain loop"
+)]
 
 /// Whether an operand is used as stored or transposed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,7 +25,7 @@ pub enum Op {
 
 /// `c = alpha * op(a) * op(b) + beta * c`, all row-major: `op(a)` is `m x k`, `op(b)` is
 /// `k x n`, `c` is `m x n`. `a` is stored `m x k` (Op::N) or `k x m` (Op::T); same for `b`.
-#[allow(clippy::too_many_arguments)]
+#[allow(clippy::too_many_arguments, reason = "the BLAS gemm signature, kept so it reads like one")]
 pub fn gemm(
     m: usize,
     k: usize,

@@ -1,5 +1,5 @@
 //! The hand-written backward passes against central finite differences of the loss.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_inputs::Modality;
 use blindswitch_model::ae::{AeArch, Autoencoder};

@@ -1,6 +1,6 @@
 //! The model file: saved and loaded it gives the same outputs bit for bit; a file whose
 //! tensors or description do not fit is refused with the tensor or field named.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::collections::HashMap;
 

@@ -202,7 +202,7 @@ impl Skin {
 
     fn write_patch(&mut self, patch: usize, forces: &[[f64; 3]]) {
         let p = &SKIN[patch];
-        #[allow(clippy::needless_range_loop)] // t indexes forces, baselines and values alike
+        #[allow(clippy::needless_range_loop, reason = "t indexes forces, baselines and values alike")]
         for t in p.first_taxel..p.first_taxel + p.taxels {
             let f = forces[t];
             let scale = [COUNTS_PER_N_SHEAR, COUNTS_PER_N_SHEAR, COUNTS_PER_N_NORMAL];

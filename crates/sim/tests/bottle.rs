@@ -1,6 +1,6 @@
 //! The bottle task is physical: the lid opens only when a flick meets its lip inside the
 //! window, stays open, and the finger base joints slide the bottle both ways.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::layout::JOINTS;

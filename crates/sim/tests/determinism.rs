@@ -1,6 +1,6 @@
 //! Same seed, same streams: 10 s of sim time with the same scripted commands give the same
 //! hand states and tactile frames, bit for bit, as world-sim would publish them.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::{HandDriverConfig, TactileDriver};
 use blindswitch_schemas::{HandState, TactileFrame};

@@ -1,6 +1,6 @@
 //! The simulated hand under the real driver: it tracks commanded targets, clamps them to the
 //! joint limits, holds still when commands stop (in sim time), and runs the same every time.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_allegro::JOINT_SPECS;
 use blindswitch_drivers::HandDriverConfig;

@@ -1,5 +1,5 @@
 //! The simulated skin reads touch where there is touch, and only there.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::layout::{PATCHES, SKIN, TACTILE_VALUES};

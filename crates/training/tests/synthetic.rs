@@ -1,7 +1,7 @@
 //! Training on a small synthetic switching task: the loss goes down, and the loop constraint
 //! pulls the hidden state back to where each sub-task started, measurably more than the same
 //! model trained without it.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_inputs::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};

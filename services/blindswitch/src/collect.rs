@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, services as live, Hub, Node, RigProfile};
-use blindswitch_schemas::control::{ResetReply, ResetRequest, TeacherAck, TeacherStart};
-use blindswitch_schemas::keys::{Query, ServiceName, Topic};
+use blindswitch_schemas::control::{ResetRequest, TeacherStart, TEACHER_ARM, TEACHER_START, WORLD_RESET};
+use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{SubTask, TeacherState, WorldState};
 use blindswitch_sim::Catalog;
 use serde::Serialize;
@@ -140,7 +140,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     let node = Node::start(&profile, "collect").await?;
     let mut labels = node.subscribe_queue::<TeacherState>(Topic::TeacherState, 8192).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
-    for name in ["world", "teacher"] {
+    for name in [blindswitch_world_sim::SERVICE, blindswitch_teacher::SERVICE] {
         wait_alive(&node, &profile, name).await?;
     }
 
@@ -254,7 +254,7 @@ async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Re
     bail!("{name} did not come up")
 }
 
-#[allow(clippy::too_many_arguments)] // one demonstration's coordinates, each named at the call
+#[allow(clippy::too_many_arguments, reason = "one demonstration's coordinates, each named at the call")]
 async fn demonstrate(
     profile: &RigProfile,
     node: &Node,
@@ -280,22 +280,18 @@ async fn demonstrate(
     let rec_task = tokio::spawn(async move { blindswitch_recorder::run(recorder, &p, Some(out), c).await });
     tokio::time::sleep(Duration::from_millis(300)).await;
 
-    let _: TeacherAck = control::call(session, &rig.query_key(Query::TeacherArm), &(), timeout).await?;
-    let reset: ResetReply = control::call(
+    control::ask(session, rig, TEACHER_ARM, &(), timeout).await?;
+    let reset = control::ask(
         session,
-        &rig.query_key(Query::WorldReset),
+        rig,
+        WORLD_RESET,
         &ResetRequest { object: object.to_owned(), slide_offset_m: offset, seed },
         timeout,
     )
     .await?;
     let start_ns = reset.start_ns;
-    let _: TeacherAck = control::call(
-        session,
-        &rig.query_key(Query::TeacherStart),
-        &TeacherStart { start_ns, object: object.to_owned() },
-        timeout,
-    )
-    .await?;
+    control::ask(session, rig, TEACHER_START, &TeacherStart { start_ns, object: object.to_owned() }, timeout)
+        .await?;
 
     let limit_ns = start_ns + (args.limit_s * 1e9) as u64;
     let mut timeline: Vec<Segment> = Vec::new();
@@ -339,7 +335,7 @@ async fn demonstrate(
     }
     // Arm the teacher for the next one: it stops answering, so world-sim waits at the next
     // tick and the recording ends there, not after seconds of holding.
-    let _: TeacherAck = control::call(session, &rig.query_key(Query::TeacherArm), &(), timeout).await?;
+    control::ask(session, rig, TEACHER_ARM, &(), timeout).await?;
     tokio::time::sleep(Duration::from_millis(100)).await;
     rec_cancel.cancel();
     let report = rec_task.await.context("recorder task")??;

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, services, shutdown, Hub};
-use blindswitch_schemas::control::{RunReply, RunRequest, TrialRecord};
+use blindswitch_schemas::control::{Outcome, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
 use blindswitch_supervisor::table;
@@ -83,6 +83,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let mut bus = bus.clone();
     bus.sets.push(format!("supervisor.db={:?}", args.db.display().to_string()));
     let profile = bus.profile()?;
+    crate::registry::check_settings(&profile)?;
     let cancel = shutdown::on_signals();
 
     let mut hub = None;
@@ -186,9 +187,10 @@ async fn run_model(
     cancel: &tokio_util::sync::CancellationToken,
 ) -> anyhow::Result<()> {
     while events.try_recv().is_ok() {}
-    let reply: RunReply = control::call(
+    let reply = control::ask(
         session,
-        &rig.query_key(Query::SupervisorRun),
+        rig,
+        SUPERVISOR_RUN,
         &RunRequest {
             protocol_toml: protocol_toml.to_owned(),
             protocol_origin: protocol_path.display().to_string(),
@@ -228,9 +230,9 @@ async fn run_model(
             continue;
         }
         let record: Option<TrialRecord> = serde_json::from_str(&e.detail).ok();
-        let outcome = record.as_ref().map_or("?", |r| r.outcome.as_str()).to_owned();
+        let outcome = record.as_ref().map_or("?", |r| r.outcome.name()).to_owned();
         *counts.entry(outcome.clone()).or_default() += 1;
-        if let Some(r) = record.as_ref().filter(|r| r.outcome == "aborted") {
+        if let Some(r) = record.as_ref().filter(|r| r.outcome == Outcome::Aborted) {
             pb.suspend(|| println!("{}: aborted: {}", r.trial_id, r.reason));
         }
         pb.inc(1);
@@ -373,7 +375,7 @@ pub struct ResultsArgs {
     set: Option<String>,
     /// Only this outcome (complete, partial, failure, aborted).
     #[arg(long)]
-    outcome: Option<String>,
+    outcome: Option<Outcome>,
     /// List the trials instead of the table.
     #[arg(long)]
     list: bool,
@@ -391,7 +393,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         model: args.model.clone(),
         variant: args.variant.clone(),
         set: args.set.clone(),
-        outcome: args.outcome.clone(),
+        outcome: args.outcome,
     };
     let rows = match &args.db {
         Some(db) => {
@@ -407,7 +409,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
                 ("model", &args.model),
                 ("variant", &args.variant),
                 ("set", &args.set),
-                ("outcome", &args.outcome),
+                ("outcome", &args.outcome.map(|o| o.name().to_owned())),
             ]
             .iter()
             .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))

@@ -26,6 +26,17 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
             );
         }
     }
+    check_settings(profile)
+}
+
+/// Checks every service section of a profile against its service's settings, so a bad key or
+/// value is reported before anything starts (not by a child process seconds later).
+pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
+    profile.section::<blindswitch_world_sim::WorldSettings>(blindswitch_world_sim::SERVICE)?;
+    profile.section::<blindswitch_capture::RecorderSettings>(blindswitch_capture::SECTION)?;
+    profile.section::<blindswitch_encoder::EncoderSettings>(blindswitch_encoder::SERVICE)?;
+    profile.section::<blindswitch_policy::PolicySettings>(blindswitch_policy::SERVICE)?;
+    profile.section::<blindswitch_supervisor::SupervisorSettings>(blindswitch_supervisor::SERVICE)?;
     Ok(())
 }
 
@@ -51,4 +62,25 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
     }
     .instrument(span)
     .await
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_built_in_profile_has_settings_its_services_accept() {
+        for name in ["sim", "real"] {
+            let profile = RigProfile::load(name).expect("a built-in profile loads");
+            check_settings(&profile).unwrap_or_else(|e| panic!("profile {name}: {e:#}"));
+        }
+    }
+
+    #[test]
+    fn a_setting_no_service_has_is_refused_by_section_and_key() {
+        let mut profile = RigProfile::load("sim").expect("the sim profile loads");
+        profile.set("encoder.targets=\"force\"").expect("--set takes any key");
+        let e = check_settings(&profile).expect_err("encoder has no `targets`");
+        assert!(format!("{e:#}").contains("[encoder]: unknown field `targets`"), "{e:#}");
+    }
 }

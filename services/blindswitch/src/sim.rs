@@ -7,8 +7,7 @@ use anyhow::Context;
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, open_session};
 use blindswitch_drivers::HandDriverConfig;
-use blindswitch_schemas::control::{ResetReply, ResetRequest};
-use blindswitch_schemas::keys::Query;
+use blindswitch_schemas::control::{ResetRequest, WORLD_RESET};
 use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
 /// The simulated rig.
@@ -75,8 +74,8 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             let profile = bus.profile()?;
             let session = open_session(&profile, "sim reset").await?;
             let request = ResetRequest { object, slide_offset_m: offset, seed };
-            let key = profile.rig.query_key(Query::WorldReset);
-            let reply: ResetReply = control::call(&session, &key, &request, Duration::from_secs(10)).await?;
+            let reply =
+                control::ask(&session, &profile.rig, WORLD_RESET, &request, Duration::from_secs(10)).await?;
             println!("{}", serde_json::to_string(&reply)?);
             let _ = session.close().await;
             Ok(())

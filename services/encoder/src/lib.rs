@@ -12,13 +12,13 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use blindswitch_bus::control::ControlServer;
+use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_inputs::scale_tactile;
 use blindswitch_inputs::Baseline;
 use blindswitch_model::Model;
-use blindswitch_schemas::control::{TrialAck, TrialStart};
-use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::control::{TrialAck, ENCODER_START};
+use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::layout::thumb_values;
 use blindswitch_schemas::{TactileFeatures, TactileFrame};
 use serde::Deserialize;
@@ -28,7 +28,7 @@ use tokio_util::sync::CancellationToken;
 pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 
 /// The service's name on the bus.
-pub const SERVICE: &str = "encoder";
+pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
 
 /// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).
 const RECENT_FRAMES: usize = 10;
@@ -125,7 +125,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut recent: VecDeque<TactileFrame> = VecDeque::with_capacity(RECENT_FRAMES);
     let mut frames = node.subscribe_queue::<TactileFrame>(Topic::TactileRaw, 256).await?;
     let features = node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?;
-    let start = ControlServer::declare(&node, Query::EncoderStart).await?;
+    let start = Server::declare(&node, ENCODER_START).await?;
     tracing::info!(model = %ack.model_id, "encoder is ready");
     loop {
         tokio::select! {
@@ -141,21 +141,17 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
             call = start.next() => {
                 let call = call?;
-                match call.parse::<TrialStart>() {
-                    Ok(req) => {
-                        tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "new baseline");
-                        encoder.start(req.start_ns);
-                        // Frames of the trial that came before its start feed the new
-                        // baseline now, in order, as if they had come after it.
-                        for frame in recent.iter().filter(|f| f.stamp_ns >= req.start_ns) {
-                            if let Some(mut msg) = encoder.features(frame, &ack.model_id) {
-                                features.publish(frame.stamp_ns, &mut msg).await?;
-                            }
-                        }
-                        call.reply(&ack).await;
+                let req = &call.body;
+                tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "new baseline");
+                encoder.start(req.start_ns);
+                // Frames of the trial that came before its start feed the new baseline now,
+                // in order, as if they had come after it.
+                for frame in recent.iter().filter(|f| f.stamp_ns >= req.start_ns) {
+                    if let Some(mut msg) = encoder.features(frame, &ack.model_id) {
+                        features.publish(frame.stamp_ns, &mut msg).await?;
                     }
-                    Err(e) => call.fail(e).await,
                 }
+                call.reply(&ack).await;
             }
             _ = cancel.cancelled() => break,
         }

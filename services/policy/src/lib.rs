@@ -19,12 +19,12 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use blindswitch_allegro::{KP, PWM_PER_TORQUE};
-use blindswitch_bus::control::ControlServer;
+use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};
-use blindswitch_schemas::control::{TrialAck, TrialStart};
-use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::control::{TrialAck, POLICY_START, POLICY_STOP};
+use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::{is_tick, TICK_NS};
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, PolicyOutput, TactileFeatures};
@@ -35,7 +35,7 @@ use tokio_util::sync::CancellationToken;
 pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 
 /// The service's name on the bus.
-pub const SERVICE: &str = "policy";
+pub const SERVICE: &str = blindswitch_schemas::keys::services::POLICY;
 
 /// The `[policy]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
@@ -189,8 +189,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut features = node.subscribe_queue::<TactileFeatures>(Topic::TactileFeatures, 256).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
     let outputs = node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?;
-    let start = ControlServer::declare(&node, Query::PolicyStart).await?;
-    let stop = ControlServer::declare(&node, Query::PolicyStop).await?;
+    let start = Server::declare(&node, POLICY_START).await?;
+    let stop = Server::declare(&node, POLICY_STOP).await?;
     tracing::info!(model = %model_id, inputs = policy.model().meta.lstm.inputs(), "policy is ready");
     let mut mode = Mode::Idle;
     let mut tick_state: Option<HandState> = None;
@@ -216,16 +216,12 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
             call = start.next() => {
                 let call = call?;
-                match call.parse::<TrialStart>() {
-                    Ok(req) => {
-                        tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
-                        policy.reset();
-                        mode = Mode::Running { start_ns: req.start_ns };
-                        tick_features.retain(|f| f.stamp_ns >= req.start_ns);
-                        call.reply(&ack).await;
-                    }
-                    Err(e) => call.fail(e).await,
-                }
+                let req = &call.body;
+                tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
+                policy.reset();
+                mode = Mode::Running { start_ns: req.start_ns };
+                tick_features.retain(|f| f.stamp_ns >= req.start_ns);
+                call.reply(&ack).await;
             }
             call = stop.next() => {
                 let call = call?;

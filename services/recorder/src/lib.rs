@@ -5,4 +5,4 @@
 pub use blindswitch_capture::{output_path, run, run_with, RecorderReport, RecorderSettings};
 
 /// The service's name on the bus.
-pub const SERVICE: &str = "recorder";
+pub const SERVICE: &str = blindswitch_capture::SECTION;

@@ -5,30 +5,7 @@
 
 use crate::protocol::Thresholds;
 
-/// How a trial ended.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Outcome {
-    /// Opened, recognised, motion stopped.
-    Complete,
-    /// Opened, motion went on.
-    Partial,
-    /// Not opened in time.
-    Failure,
-    /// Could not run to an outcome.
-    Aborted,
-}
-
-impl Outcome {
-    /// Name as stored.
-    pub fn name(self) -> &'static str {
-        match self {
-            Outcome::Complete => "complete",
-            Outcome::Partial => "partial",
-            Outcome::Failure => "failure",
-            Outcome::Aborted => "aborted",
-        }
-    }
-}
+pub use blindswitch_schemas::control::Outcome;
 
 /// The decision, once there is one.
 #[derive(Debug, Clone, PartialEq)]

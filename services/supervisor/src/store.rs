@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use blindswitch_schemas::control::TrialRecord;
+use blindswitch_schemas::control::{Outcome, TrialRecord};
 use rusqlite::{params, Connection, OptionalExtension};
 
 /// Filters of a results query (all optional, all must match).
@@ -15,7 +15,7 @@ pub struct Filter {
     /// Object set (`trained`, `untrained`).
     pub set: Option<String>,
     /// Outcome.
-    pub outcome: Option<String>,
+    pub outcome: Option<Outcome>,
 }
 
 /// The store could not be used.
@@ -94,7 +94,7 @@ impl Store {
                 "INSERT INTO trials VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16,?17,?18,?19)",
                 params![
                     r.trial_id, trial_key, r.protocol, r.model_id, r.model_name, r.variant, r.object, r.object_set,
-                    r.position_m, r.repetition, r.seed as i64, r.outcome, r.opened_s, r.rest_s, r.duration_s,
+                    r.position_m, r.repetition, r.seed as i64, r.outcome.name(), r.opened_s, r.rest_s, r.duration_s,
                     r.reason, r.recording, r.software, r.finished_at
                 ],
             )
@@ -132,7 +132,7 @@ impl Store {
             )
             .map_err(|e| self.err(e))?;
         let rows = stmt
-            .query_map(params![f.model, f.variant, f.set, f.outcome], |r| {
+            .query_map(params![f.model, f.variant, f.set, f.outcome.map(Outcome::name)], |r| {
                 Ok(TrialRecord {
                     trial_id: r.get(0)?,
                     protocol: r.get(1)?,
@@ -144,7 +144,15 @@ impl Store {
                     position_m: r.get(7)?,
                     repetition: r.get(8)?,
                     seed: r.get::<_, i64>(9)? as u64,
-                    outcome: r.get(10)?,
+                    outcome: r.get::<_, String>(10)?.parse().map_err(
+                        |e: blindswitch_schemas::control::UnknownOutcome| {
+                            rusqlite::Error::FromSqlConversionFailure(
+                                10,
+                                rusqlite::types::Type::Text,
+                                Box::new(e),
+                            )
+                        },
+                    )?,
                     opened_s: r.get(11)?,
                     rest_s: r.get(12)?,
                     duration_s: r.get(13)?,

@@ -3,7 +3,7 @@
 
 use std::collections::BTreeMap;
 
-use blindswitch_schemas::control::TrialRecord;
+use blindswitch_schemas::control::{Outcome, TrialRecord};
 
 /// Counts of one model on one object set.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -48,7 +48,7 @@ pub fn table(records: &[TrialRecord]) -> Vec<Row> {
     let mut latest: BTreeMap<(String, String, String, String, i64, u32), &TrialRecord> = BTreeMap::new();
     let mut aborted: BTreeMap<(String, String), usize> = BTreeMap::new();
     for r in records {
-        if r.outcome == "aborted" {
+        if r.outcome == Outcome::Aborted {
             *aborted.entry((r.model_id.clone(), r.object_set.clone())).or_default() += 1;
             continue;
         }
@@ -72,8 +72,8 @@ pub fn table(records: &[TrialRecord]) -> Vec<Row> {
         });
         let cell = row.sets.entry(r.object_set.clone()).or_default();
         cell.trials += 1;
-        cell.complete += usize::from(r.outcome == "complete");
-        cell.opened += usize::from(r.outcome == "complete" || r.outcome == "partial");
+        cell.complete += usize::from(r.outcome == Outcome::Complete);
+        cell.opened += usize::from(r.outcome.opened());
     }
     for ((model, set), n) in aborted {
         if let Some(row) = rows.get_mut(&model) {
@@ -220,7 +220,7 @@ mod tests {
             position_m: 0.0075,
             repetition: rep,
             seed: 1,
-            outcome: outcome.into(),
+            outcome: outcome.parse().expect("a test outcome"),
             opened_s: None,
             rest_s: None,
             duration_s: 90.0,
@@ -249,7 +249,7 @@ mod tests {
         assert!(!store.has_outcome("paper", "variant-i@abc", "trained/trained-c/0").unwrap());
         let all = store.query(&Filter::default()).unwrap();
         assert_eq!(all, rows.to_vec(), "stored and read back field for field");
-        let only = store.query(&Filter { outcome: Some("complete".into()), ..Default::default() }).unwrap();
+        let only = store.query(&Filter { outcome: Some(Outcome::Complete), ..Default::default() }).unwrap();
         assert_eq!(only.len(), 2);
         let t = table(&all);
         assert_eq!(t.len(), 1);

@@ -12,17 +12,17 @@ pub mod plan;
 pub use plan::{Observation, Step, Teacher, TeacherConfig};
 
 /// The service's name on the bus.
-pub const SERVICE: &str = "teacher";
+pub const SERVICE: &str = blindswitch_schemas::keys::services::TEACHER;
 
 use std::collections::HashMap;
 
-use blindswitch_bus::control::ControlServer;
+use blindswitch_bus::control::Server;
 use blindswitch_bus::Node;
-use blindswitch_schemas::control::{TeacherAck, TeacherStart};
-use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::control::{TeacherAck, TEACHER_ARM, TEACHER_START};
+use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::is_tick;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
-use blindswitch_sim::{Catalog, Placement, Scene};
+use blindswitch_sim::{Catalog, Placement, Scene, SimError};
 use tokio_util::sync::CancellationToken;
 
 enum Mode {
@@ -36,14 +36,48 @@ enum Mode {
     Finished { attempt: u32 },
 }
 
+/// Why a demonstration cannot start.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum StartError {
+    /// The request names a bottle the catalog does not have.
+    #[error("object {0:?} is not in the catalog")]
+    UnknownObject(String),
+    /// The bottle's scene could not be fitted.
+    #[error("object {object:?}: {cause}")]
+    Scene {
+        /// The bottle.
+        object: String,
+        /// What the simulator said.
+        #[source]
+        cause: SimError,
+    },
+}
+
+/// The placement of a bottle, fitted once per bottle (fitting tries flicks: 1-2 s).
+fn placement_of(
+    catalog: &Catalog,
+    placements: &mut HashMap<String, Placement>,
+    object: &str,
+) -> Result<Placement, StartError> {
+    if let Some(p) = placements.get(object) {
+        return Ok(p.clone());
+    }
+    let bottle = catalog.get(object).ok_or_else(|| StartError::UnknownObject(object.to_owned()))?;
+    let p =
+        Scene::new(bottle).map_err(|cause| StartError::Scene { object: object.to_owned(), cause })?.placement;
+    placements.insert(object.to_owned(), p.clone());
+    Ok(p)
+}
+
 /// Runs the teacher until `cancel` fires.
 pub async fn run(node: Node, cancel: CancellationToken) -> anyhow::Result<()> {
     let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
     let labels = node.publisher::<TeacherState>(Topic::TeacherState).await?;
-    let arm = ControlServer::declare(&node, Query::TeacherArm).await?;
-    let start = ControlServer::declare(&node, Query::TeacherStart).await?;
+    let arm = Server::declare(&node, TEACHER_ARM).await?;
+    let start = Server::declare(&node, TEACHER_START).await?;
     let catalog = Catalog::embedded();
     let mut placements: HashMap<String, Placement> = HashMap::new();
     let mut mode = Mode::Idle;
@@ -72,24 +106,14 @@ pub async fn run(node: Node, cancel: CancellationToken) -> anyhow::Result<()> {
             }
             call = start.next() => {
                 let call = call?;
-                match call.parse::<TeacherStart>().and_then(|req| {
-                    let placement = match placements.get(&req.object) {
-                        Some(p) => p.clone(),
-                        None => {
-                            let bottle = catalog.get(&req.object).ok_or_else(|| format!("object {:?} is not in the catalog", req.object))?;
-                            let p = Scene::new(bottle).map_err(|e| e.to_string())?.placement;
-                            placements.insert(req.object.clone(), p.clone());
-                            p
-                        }
-                    };
-                    Ok((req, placement))
-                }) {
-                    Ok((req, placement)) => {
+                match placement_of(&catalog, &mut placements, &call.body.object) {
+                    Ok(placement) => {
+                        let req = &call.body;
                         tracing::info!(object = %req.object, start_ns = req.start_ns, "demonstration starts");
                         mode = Mode::Running { teacher: Box::new(Teacher::new(placement, TeacherConfig::default())), start_ns: req.start_ns };
                         call.reply(&TeacherAck { ok: true }).await;
                     }
-                    Err(e) => call.fail(e).await,
+                    Err(e) => call.fail(&e).await,
                 }
             }
             _ = cancel.cancelled() => break,

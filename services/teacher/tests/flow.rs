@@ -1,6 +1,6 @@
 //! The motion flow on the simulated rig: from every start position of a small set it opens the
 //! cap, sliding the bottle both ways where it must, and its sub-task labels match the motion.
-#![allow(clippy::unwrap_used)] // test helpers: a panic is the failure report
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::SubTask;

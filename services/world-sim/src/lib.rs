@@ -13,19 +13,19 @@
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use blindswitch_bus::control::{ControlCall, ControlServer};
+use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_drivers::{HandDriverConfig, TactileDriver};
-use blindswitch_schemas::control::{ResetReply, ResetRequest};
-use blindswitch_schemas::keys::{Query, Topic};
+use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
+use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
-use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
+use blindswitch_sim::{Catalog, Rig, Scene, SimError, World, WorldConfig};
 use serde::Deserialize;
 use tokio::sync::{mpsc, oneshot};
 use tokio_util::sync::CancellationToken;
 
 /// The service's name on the bus.
-pub const SERVICE: &str = "world";
+pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 
 use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
 /// Missed deadlines in a row after which world-sim stops waiting for a command source.
@@ -89,7 +89,36 @@ pub struct WorldReport {
     pub resets: u64,
 }
 
-type ResetJob = (ResetRequest, oneshot::Sender<Result<ResetReply, String>>);
+type ResetJob = (ResetRequest, oneshot::Sender<Result<ResetReply, ResetError>>);
+
+/// Why a reset was refused. The caller gets the message as the query's error reply.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ResetError {
+    /// The request names a bottle the catalog does not have.
+    #[error("object {object:?} is not in the catalog (known: {known})")]
+    UnknownObject {
+        /// The name asked for.
+        object: String,
+        /// The catalog's names, comma-separated.
+        known: String,
+    },
+    /// The bottle cannot be placed at the requested slide offset.
+    #[error("slide_offset_m {offset_m}: {cause}")]
+    Offset {
+        /// The offset asked for, in metres.
+        offset_m: f64,
+        /// What the simulator said.
+        #[source]
+        cause: SimError,
+    },
+    /// The simulator failed to build or reset the world.
+    #[error(transparent)]
+    Sim(#[from] SimError),
+    /// world-sim is stopping and takes no more resets.
+    #[error("world-sim is stopping")]
+    Stopping,
+}
 
 /// The world and everything about it that a reset replaces.
 struct Sim {
@@ -114,7 +143,7 @@ impl Sim {
             command_timeout_ns: settings.command_timeout_ms * 1_000_000,
             ..HandDriverConfig::default()
         };
-        let rig = build_rig(&catalog, &request, driver).map_err(|e| anyhow::anyhow!("world: {e}"))?;
+        let rig = build_rig(&catalog, &request, driver).context("world")?;
         Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver })
     }
 
@@ -122,14 +151,14 @@ impl Sim {
         self.epoch_ns + self.rig.time_ns()
     }
 
-    fn reset(&mut self, request: ResetRequest) -> Result<ResetReply, String> {
+    fn reset(&mut self, request: ResetRequest) -> Result<ResetReply, ResetError> {
         // The new world starts on the next tick boundary after now.
         let start_ns = (self.now_ns() / TICK_NS + 1) * TICK_NS;
         if request.object == self.request.object {
-            self.rig.reset(request.slide_offset_m, request.seed).map_err(|e| e.to_string())?;
+            self.rig.reset(request.slide_offset_m, request.seed)?;
         } else {
             self.rig = build_rig(&self.catalog, &request, self.driver)?;
-            self.rig.prime().map_err(|e| e.to_string())?;
+            self.rig.prime()?;
         }
         self.epoch_ns = start_ns;
         self.request = request.clone();
@@ -137,14 +166,14 @@ impl Sim {
     }
 }
 
-fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig) -> Result<Rig, String> {
-    let bottle = catalog.get(&request.object).ok_or_else(|| {
-        let known: Vec<_> = catalog.bottles.iter().map(|b| b.name.as_str()).collect();
-        format!("object {:?} is not in the catalog (known: {})", request.object, known.join(", "))
+fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig) -> Result<Rig, ResetError> {
+    let bottle = catalog.get(&request.object).ok_or_else(|| ResetError::UnknownObject {
+        object: request.object.clone(),
+        known: catalog.bottles.iter().map(|b| b.name.as_str()).collect::<Vec<_>>().join(", "),
     })?;
-    let scene = Scene::new(bottle).map_err(|e| e.to_string())?;
+    let scene = Scene::new(bottle)?;
     let world = World::with_scene(scene, request.slide_offset_m, request.seed)
-        .map_err(|e| format!("slide_offset_m: {e}"))?;
+        .map_err(|cause| ResetError::Offset { offset_m: request.slide_offset_m, cause })?;
     Ok(Rig::new(world, WorldConfig::default(), driver))
 }
 
@@ -159,7 +188,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     };
     let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
     let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
-    let server = ControlServer::declare(&node, Query::WorldReset).await?;
+    let server = Server::declare(&node, WORLD_RESET).await?;
     let serve_cancel = cancel.clone();
     let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
 
@@ -264,7 +293,7 @@ struct Outputs {
 async fn apply_reset(
     sim: &mut Sim,
     request: ResetRequest,
-    reply: oneshot::Sender<Result<ResetReply, String>>,
+    reply: oneshot::Sender<Result<ResetReply, ResetError>>,
     report: &mut WorldReport,
     newest_command_ns: &mut Option<u64>,
     out: &Outputs,
@@ -317,28 +346,25 @@ async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn serve_resets(server: ControlServer, jobs: mpsc::Sender<ResetJob>, cancel: CancellationToken) {
+async fn serve_resets(
+    server: Server<ResetRequest, ResetReply>,
+    jobs: mpsc::Sender<ResetJob>,
+    cancel: CancellationToken,
+) {
     loop {
-        let call: ControlCall = tokio::select! {
+        let call = tokio::select! {
             c = server.next() => match c { Ok(c) => c, Err(_) => return },
             _ = cancel.cancelled() => return,
         };
-        let request = match call.parse::<ResetRequest>() {
-            Ok(r) => r,
-            Err(e) => {
-                call.fail(e).await;
-                continue;
-            }
-        };
         let (tx, rx) = oneshot::channel();
-        if jobs.send((request, tx)).await.is_err() {
-            call.fail("world-sim is stopping".into()).await;
+        if jobs.send((call.body.clone(), tx)).await.is_err() {
+            call.fail(&ResetError::Stopping).await;
             return;
         }
         match rx.await {
             Ok(Ok(reply)) => call.reply(&reply).await,
-            Ok(Err(e)) => call.fail(e).await,
-            Err(_) => call.fail("world-sim stopped".into()).await,
+            Ok(Err(e)) => call.fail(&e).await,
+            Err(_) => call.fail(&ResetError::Stopping).await,
         }
     }
 }

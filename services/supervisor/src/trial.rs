@@ -1,0 +1,281 @@
+//! One trial, start to end: reset the world, start its recording, start the encoder and the
+//! policy at the trial's first stamp, follow `WorldState` and `HandState` with the
+//! [`Judge`] until it decides, stop the policy, store the record and announce it. What cannot
+//! run to an outcome is stored as aborted with its reason.
+
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use blindswitch_bus::control;
+use blindswitch_bus::{Node, RigProfile};
+use blindswitch_schemas::control::{
+    ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START, POLICY_START, POLICY_STOP, WORLD_RESET,
+};
+use blindswitch_schemas::{HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
+use tokio_util::sync::CancellationToken;
+
+use crate::classify::{Judge, Outcome, Verdict};
+use crate::liveliness::Liveliness;
+use crate::protocol::{PlannedTrial, Protocol};
+use crate::store::Store;
+use crate::{software, SupervisorSettings};
+
+pub(crate) fn trial_id(run_id: &str, t: &PlannedTrial) -> String {
+    format!("{run_id}-{:03}", t.index)
+}
+
+pub(crate) struct Supervisor {
+    pub(crate) node: Node,
+    pub(crate) profile: RigProfile,
+    pub(crate) settings: SupervisorSettings,
+    pub(crate) store: Store,
+    pub(crate) events: blindswitch_bus::Publisher<TrialEvent>,
+    pub(crate) worlds: blindswitch_bus::Subscriber<WorldState>,
+    pub(crate) hands: blindswitch_bus::Subscriber<HandState>,
+    /// The policy's liveliness token.
+    pub(crate) policy: Liveliness,
+    pub(crate) cancel: CancellationToken,
+}
+
+/// What a trial could not do, as stored.
+struct Abort(String);
+
+impl Supervisor {
+    fn timeout(&self) -> Duration {
+        Duration::from_secs_f64(self.settings.query_timeout_s.max(0.1))
+    }
+
+    fn policy_alive(&self) -> bool {
+        self.policy.alive()
+    }
+
+    /// Which model the policy on the bus runs (`policy/stop` answers with it and leaves the
+    /// policy idle).
+    pub(crate) async fn identify_policy(&self) -> anyhow::Result<TrialAck> {
+        Ok(control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), self.timeout()).await?)
+    }
+
+    async fn event(
+        &self,
+        stamp_ns: u64,
+        trial: &str,
+        kind: TrialEventKind,
+        outcome: TrialOutcome,
+        detail: String,
+    ) -> anyhow::Result<()> {
+        let mut e = TrialEvent { trial_id: trial.to_owned(), kind, outcome, detail, ..Default::default() };
+        self.events.publish(stamp_ns, &mut e).await?;
+        Ok(())
+    }
+
+    pub(crate) async fn trial(
+        &mut self,
+        protocol: &Protocol,
+        t: &PlannedTrial,
+        id: &str,
+    ) -> anyhow::Result<()> {
+        // A policy that died in the last trial may be restarting: wait until it is on the bus
+        // and answers (its liveliness token comes before its queries are served).
+        let waited = Instant::now();
+        let ack = loop {
+            if self.policy_alive() {
+                if let Ok(ack) = self.identify_policy().await {
+                    break ack;
+                }
+            }
+            if waited.elapsed().as_secs_f64() > self.settings.policy_wait_s || self.cancel.is_cancelled() {
+                anyhow::bail!("no policy answered for {} s: the run stops here", self.settings.policy_wait_s);
+            }
+            tokio::time::sleep(Duration::from_millis(250)).await;
+        };
+        let recording = self.settings.recordings.join(format!("{id}.mcap"));
+        let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
+        let started_wall = Instant::now();
+        let (start_ns, verdict) = match self.follow(protocol, t, id).await {
+            Ok((start_ns, v)) => (start_ns, v),
+            Err((start_ns, Abort(reason))) => {
+                tracing::warn!(%reason, "trial aborted");
+                (
+                    start_ns,
+                    Verdict {
+                        outcome: Outcome::Aborted,
+                        opened_s: None,
+                        rest_s: None,
+                        duration_s: 0.0,
+                        reason,
+                    },
+                )
+            }
+        };
+        // Whatever happened, the policy stops answering (if it is still there).
+        let _ = control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), Duration::from_secs(1))
+            .await;
+        if let Some((cancel, task)) = rec {
+            cancel.cancel();
+            match task.await {
+                Ok(Ok(_)) => {}
+                Ok(Err(e)) => tracing::warn!(error = %e, "trial recording failed"),
+                Err(e) => tracing::warn!(error = %e, "trial recording task lost"),
+            }
+        }
+        let recorded = self.settings.record.then_some(recording.as_path());
+        self.conclude(protocol, t, id, &ack, start_ns, &verdict, recorded).await?;
+        tracing::info!(
+            object = %t.object, position_m = t.position_m, outcome = verdict.outcome.name(),
+            opened_s = ?verdict.opened_s, wall_s = started_wall.elapsed().as_secs_f64(), "trial stored"
+        );
+        Ok(())
+    }
+
+    /// Stores a trial's outcome and announces it (a `finished` or `aborted` event carrying
+    /// the record as JSON).
+    #[allow(
+        clippy::too_many_arguments,
+        reason = "a trial's coordinates and its verdict, each named at the call"
+    )]
+    pub(crate) async fn conclude(
+        &self,
+        protocol: &Protocol,
+        t: &PlannedTrial,
+        id: &str,
+        ack: &TrialAck,
+        start_ns: u64,
+        verdict: &Verdict,
+        recording: Option<&std::path::Path>,
+    ) -> anyhow::Result<()> {
+        let record = TrialRecord {
+            trial_id: id.to_owned(),
+            protocol: protocol.name.clone(),
+            model_id: ack.model_id.clone(),
+            model_name: ack.model_name.clone(),
+            variant: ack.variant.clone(),
+            object: t.object.clone(),
+            object_set: t.set.clone(),
+            position_m: t.position_m,
+            repetition: t.repetition,
+            seed: t.seed,
+            outcome: verdict.outcome,
+            opened_s: verdict.opened_s,
+            rest_s: verdict.rest_s,
+            duration_s: verdict.duration_s,
+            reason: verdict.reason.clone(),
+            recording: recording.map(|p| p.display().to_string()).unwrap_or_default(),
+            software: software(),
+            finished_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+        };
+        self.store.insert(&t.key(), &record)?;
+        let kind = match verdict.outcome {
+            Outcome::Aborted => TrialEventKind::Aborted,
+            _ => TrialEventKind::Finished,
+        };
+        let outcome = verdict.outcome.as_event();
+        let end_ns = start_ns + (verdict.duration_s * 1e9).round() as u64;
+        self.event(end_ns, id, kind, outcome, serde_json::to_string(&record)?).await
+    }
+
+    async fn start_recording(
+        &self,
+        path: &std::path::Path,
+    ) -> anyhow::Result<(
+        CancellationToken,
+        tokio::task::JoinHandle<anyhow::Result<blindswitch_capture::RecorderReport>>,
+    )> {
+        let mut settings: blindswitch_capture::RecorderSettings =
+            self.profile.section(blindswitch_capture::SECTION).unwrap_or_default();
+        settings.exclude = self.settings.record_exclude.clone();
+        let node = Node::start(&self.profile, "supervisor-recorder").await.context("trial recorder")?;
+        let cancel = CancellationToken::new();
+        let (c, p, out) = (cancel.clone(), self.profile.clone(), path.to_owned());
+        let task =
+            tokio::spawn(
+                async move { blindswitch_capture::run_with(node, &p, settings, Some(out), c).await },
+            );
+        // The recorder's subscription needs a moment to reach the publishers; without it the
+        // trial's first messages (its reset and start events) were missing from the file.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        Ok((cancel, task))
+    }
+
+    /// Runs one trial to a verdict, or to an abort with the reason. Returns the start stamp.
+    async fn follow(
+        &mut self,
+        protocol: &Protocol,
+        t: &PlannedTrial,
+        id: &str,
+    ) -> Result<(u64, Verdict), (u64, Abort)> {
+        let session = self.node.session().clone();
+        let rig = self.node.rig().clone();
+        let timeout = self.timeout();
+        let reset = control::ask(
+            &session,
+            &rig,
+            WORLD_RESET,
+            &ResetRequest { object: t.object.clone(), slide_offset_m: t.position_m, seed: t.seed },
+            timeout,
+        )
+        .await
+        .map_err(|e| (0, Abort(format!("world reset failed: {e}"))))?;
+        let start_ns = reset.start_ns;
+        let fail = |what: &str, e: blindswitch_bus::BusError| {
+            (start_ns, Abort(format!("{what} did not start the trial: {e}")))
+        };
+        let _ = self
+            .event(
+                start_ns,
+                id,
+                TrialEventKind::Reset,
+                TrialOutcome::None,
+                serde_json::to_string(&reset.request).unwrap_or_default(),
+            )
+            .await;
+        // Messages of the previous world are of no use now.
+        while self.worlds.try_recv().is_some() {}
+        while self.hands.try_recv().is_some() {}
+        let start = TrialStart { start_ns, trial_id: id.to_owned() };
+        control::ask(&session, &rig, ENCODER_START, &start, timeout)
+            .await
+            .map_err(|e| fail("the encoder", e))?;
+        control::ask(&session, &rig, POLICY_START, &start, timeout)
+            .await
+            .map_err(|e| fail("the policy", e))?;
+        let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
+
+        let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
+        let trial_s = |stamp: u64| (stamp.saturating_sub(start_ns)) as f64 * 1e-9;
+        let mut last_state = Instant::now();
+        let mut opened_said = false;
+        let mut liveness = tokio::time::interval(Duration::from_millis(500));
+        loop {
+            tokio::select! {
+                w = self.worlds.recv() => {
+                    let Ok(w) = w else { return Err((start_ns, Abort("the bus closed".into()))) };
+                    if w.stamp_ns < start_ns { continue; }
+                    last_state = Instant::now();
+                    judge.world(trial_s(w.stamp_ns), w.opened);
+                    if w.opened && !opened_said {
+                        opened_said = true;
+                        let _ = self.event(w.stamp_ns, id, TrialEventKind::Opened, TrialOutcome::None, String::new()).await;
+                    }
+                }
+                h = self.hands.recv() => {
+                    let Ok(h) = h else { return Err((start_ns, Abort("the bus closed".into()))) };
+                    if h.stamp_ns < start_ns { continue; }
+                    let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    judge.hand(trial_s(h.stamp_ns), speed);
+                }
+                _ = liveness.tick() => {
+                    if !self.policy_alive() {
+                        return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge.now()))));
+                    }
+                    if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
+                        return Err((start_ns, Abort(format!("world-sim sent no state for {} s", self.settings.stall_s))));
+                    }
+                }
+                _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
+            }
+            if let Some(v) = judge.verdict() {
+                return Ok((start_ns, v));
+            }
+        }
+    }
+}
