@@ -165,9 +165,9 @@ fn a_killed_service_disappears_from_services_within_2_s() {
 #[test]
 fn a_sigkilled_recorder_leaves_every_flushed_message_readable() {
     let rig = TestRig::new("it-sigkill", 200);
-    let _router = {
-        let r = rig.spawn(&["router"]);
-        r.line_where(10 * SECOND, |l| l.starts_with("router:")).expect("router did not start");
+    let _hub = {
+        let r = rig.spawn(&["hub"]);
+        r.line_where(10 * SECOND, |l| l.starts_with("hub:")).expect("hub did not start");
         r
     };
     let path = rig.dir.path().join("killed.mcap");

@@ -35,7 +35,7 @@ struct Services {
 
 impl Services {
     fn start(rig: &TestRig, policy_model: &Path) -> Self {
-        let mut s = Services { procs: vec![("hub".into(), rig.spawn(&["router"]))] };
+        let mut s = Services { procs: vec![("hub".into(), rig.spawn(&["hub"]))] };
         for name in ["world", "supervisor", "encoder"] {
             s.procs.push((name.into(), rig.spawn(&["service", name])));
         }
@@ -105,7 +105,7 @@ fn a_full_trial_ends_stored_recorded_and_queryable() {
 /// in, so the hand never moves and the cap never opens.
 fn still_model(rig: &TestRig) -> PathBuf {
     let mut world =
-        vec![("hub".to_owned(), rig.spawn(&["router"])), ("world".into(), rig.spawn(&["service", "world"]))];
+        vec![("hub".to_owned(), rig.spawn(&["hub"])), ("world".into(), rig.spawn(&["service", "world"]))];
     rig.wait_live("world");
     rig.run(&["sim", "reset", "--object", "trained-a", "--offset", "0.0"]);
     let line = rig.run(&["topic", "echo", "hand/state", "--count", "1"]);

@@ -206,7 +206,7 @@ impl Node {
 pub async fn open_session(profile: &RigProfile, purpose: &str) -> Result<Session, BusError> {
     let config = session_config(&profile.zenoh, Role::Tool)?;
     zenoh::open(config).await.map_err(BusError::zenoh(format!(
-        "open a session for {purpose} on rig {}: no hub answered at {} (is `blindswitch up` or `blindswitch router` running?)",
+        "open a session for {purpose} on rig {}: no hub answered at {} (is `blindswitch up` or `blindswitch hub` running?)",
         profile.rig,
         profile.zenoh.connect.join(",")
     )))

@@ -51,7 +51,8 @@ struct Cli {
 enum Command {
     Up(up::UpArgs),
     Service(up::ServiceArgs),
-    Router(up::RouterArgs),
+    #[command(alias = "router")]
+    Hub(up::HubArgs),
     Services(tools::ServicesArgs),
     Topic(tools::TopicArgs),
     Record(tools::RecordArgs),
@@ -80,7 +81,7 @@ fn main() -> ExitCode {
         match cli.command {
             Command::Up(args) => up::up(&cli.bus, args).await,
             Command::Service(args) => up::service(&cli.bus, args).await,
-            Command::Router(args) => up::router(&cli.bus, args).await,
+            Command::Hub(args) => up::hub(&cli.bus, args).await,
             Command::Services(args) => tools::services(&cli.bus, args).await,
             Command::Topic(args) => tools::topic(&cli.bus, args).await,
             Command::Record(args) => tools::record(&cli.bus, args).await,

@@ -1,4 +1,4 @@
-//! `up`, `service` and `router`: running a rig's hub and services.
+//! `up`, `service` and `hub`: running a rig's hub and services.
 
 use std::process::Stdio;
 use std::time::Duration;
@@ -159,18 +159,19 @@ pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
 }
 
 /// Run the rig's hub alone (a Zenoh router), e.g. on the rig machine for remote services.
+/// (`router` is an alias.)
 ///
 /// Example:
-///   blindswitch router --hub-listen tcp/0.0.0.0:7447
+///   blindswitch hub --hub-listen tcp/0.0.0.0:7447
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
-pub struct RouterArgs {}
+pub struct HubArgs {}
 
-pub async fn router(bus: &BusArgs, _args: RouterArgs) -> anyhow::Result<()> {
+pub async fn hub(bus: &BusArgs, _args: HubArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let cancel = shutdown::on_signals();
     let hub = Hub::start(&profile.hub).await?;
-    println!("router: listening on {}", profile.hub.listen.join(","));
+    println!("hub: listening on {}", profile.hub.listen.join(","));
     cancel.cancelled().await;
     hub.close().await;
     Ok(())
