@@ -66,6 +66,31 @@ CREATE TABLE IF NOT EXISTS trials (
 CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
 ";
 
+/// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)
+/// and then the fields of a `TrialRecord`, under their names. `insert` binds them in this
+/// order and `query` reads them back by name.
+const COLUMNS: [&str; 19] = [
+    "trial_id",
+    "trial_key",
+    "protocol",
+    "model_id",
+    "model_name",
+    "variant",
+    "object",
+    "object_set",
+    "position_m",
+    "repetition",
+    "seed",
+    "outcome",
+    "opened_s",
+    "rest_s",
+    "duration_s",
+    "reason",
+    "recording",
+    "software",
+    "finished_at",
+];
+
 impl Store {
     /// Opens (or creates) the database.
     pub fn open(path: &Path) -> Result<Self, StoreError> {
@@ -91,11 +116,31 @@ impl Store {
     pub fn insert(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
         self.conn()
             .execute(
-                "INSERT INTO trials VALUES (?1,?2,?3,?4,?5,?6,?7,?8,?9,?10,?11,?12,?13,?14,?15,?16,?17,?18,?19)",
+                &format!(
+                    "INSERT INTO trials ({}) VALUES ({})",
+                    COLUMNS.join(", "),
+                    (1..=COLUMNS.len()).map(|i| format!("?{i}")).collect::<Vec<_>>().join(", ")
+                ),
                 params![
-                    r.trial_id, trial_key, r.protocol, r.model_id, r.model_name, r.variant, r.object, r.object_set,
-                    r.position_m, r.repetition, r.seed as i64, r.outcome.name(), r.opened_s, r.rest_s, r.duration_s,
-                    r.reason, r.recording, r.software, r.finished_at
+                    r.trial_id,
+                    trial_key,
+                    r.protocol,
+                    r.model_id,
+                    r.model_name,
+                    r.variant,
+                    r.object,
+                    r.object_set,
+                    r.position_m,
+                    r.repetition,
+                    r.seed as i64,
+                    r.outcome.name(),
+                    r.opened_s,
+                    r.rest_s,
+                    r.duration_s,
+                    r.reason,
+                    r.recording,
+                    r.software,
+                    r.finished_at
                 ],
             )
             .map(|_| ())
@@ -120,46 +165,44 @@ impl Store {
     pub fn query(&self, f: &Filter) -> Result<Vec<TrialRecord>, StoreError> {
         let conn = self.conn();
         let mut stmt = conn
-            .prepare(
-                "SELECT trial_id, protocol, model_id, model_name, variant, object, object_set, position_m, repetition,
-                        seed, outcome, opened_s, rest_s, duration_s, reason, recording, software, finished_at
-                 FROM trials
-                 WHERE (?1 IS NULL OR model_name = ?1 OR model_id = ?1)
-                   AND (?2 IS NULL OR variant = ?2)
-                   AND (?3 IS NULL OR object_set = ?3)
-                   AND (?4 IS NULL OR outcome = ?4)
-                 ORDER BY rowid",
-            )
+            .prepare(&format!(
+                "SELECT {} FROM trials
+                     WHERE (?1 IS NULL OR model_name = ?1 OR model_id = ?1)
+                       AND (?2 IS NULL OR variant = ?2)
+                       AND (?3 IS NULL OR object_set = ?3)
+                       AND (?4 IS NULL OR outcome = ?4)
+                     ORDER BY rowid",
+                COLUMNS.join(", ")
+            ))
             .map_err(|e| self.err(e))?;
         let rows = stmt
             .query_map(params![f.model, f.variant, f.set, f.outcome.map(Outcome::name)], |r| {
+                let outcome: String = r.get("outcome")?;
                 Ok(TrialRecord {
-                    trial_id: r.get(0)?,
-                    protocol: r.get(1)?,
-                    model_id: r.get(2)?,
-                    model_name: r.get(3)?,
-                    variant: r.get(4)?,
-                    object: r.get(5)?,
-                    object_set: r.get(6)?,
-                    position_m: r.get(7)?,
-                    repetition: r.get(8)?,
-                    seed: r.get::<_, i64>(9)? as u64,
-                    outcome: r.get::<_, String>(10)?.parse().map_err(
-                        |e: blindswitch_schemas::control::UnknownOutcome| {
-                            rusqlite::Error::FromSqlConversionFailure(
-                                10,
-                                rusqlite::types::Type::Text,
-                                Box::new(e),
-                            )
-                        },
-                    )?,
-                    opened_s: r.get(11)?,
-                    rest_s: r.get(12)?,
-                    duration_s: r.get(13)?,
-                    reason: r.get(14)?,
-                    recording: r.get(15)?,
-                    software: r.get(16)?,
-                    finished_at: r.get(17)?,
+                    trial_id: r.get("trial_id")?,
+                    protocol: r.get("protocol")?,
+                    model_id: r.get("model_id")?,
+                    model_name: r.get("model_name")?,
+                    variant: r.get("variant")?,
+                    object: r.get("object")?,
+                    object_set: r.get("object_set")?,
+                    position_m: r.get("position_m")?,
+                    repetition: r.get("repetition")?,
+                    seed: r.get::<_, i64>("seed")? as u64,
+                    outcome: outcome.parse().map_err(|e: blindswitch_schemas::control::UnknownOutcome| {
+                        rusqlite::Error::FromSqlConversionFailure(
+                            11,
+                            rusqlite::types::Type::Text,
+                            Box::new(e),
+                        )
+                    })?,
+                    opened_s: r.get("opened_s")?,
+                    rest_s: r.get("rest_s")?,
+                    duration_s: r.get("duration_s")?,
+                    reason: r.get("reason")?,
+                    recording: r.get("recording")?,
+                    software: r.get("software")?,
+                    finished_at: r.get("finished_at")?,
                 })
             })
             .map_err(|e| self.err(e))?;
