@@ -15,13 +15,18 @@ fn the_reset_query_puts_the_world_in_the_requested_state() {
     let mut up = rig.spawn(&["up", "--only", "world"]);
     rig.wait_live("world");
 
+    // Listen first: after a reset world-sim publishes the new world's first state and then,
+    // with no command source, waits for its first tick's command (up to first_deadline_ms,
+    // 10 s), so a subscriber that comes after the reset could see nothing for 10 s.
+    let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "100000"]);
+    echo.line_where(10 * SECOND, |_| true).expect("world-sim publishes before any reset");
+
     let reply = rig.run(&["sim", "reset", "--object", "untrained-f", "--offset", "0.012", "--seed", "5"]);
     let reply: serde_json::Value = serde_json::from_str(reply.trim()).unwrap();
     assert_eq!(reply["request"]["object"], "untrained-f");
     let start_ns = reply["start_ns"].as_u64().unwrap();
     assert_eq!(start_ns % TICK_NS, 0, "a reset world starts on a tick");
 
-    let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "200"]);
     let line = echo
         .line_where(10 * SECOND, |l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap();
