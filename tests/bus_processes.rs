@@ -111,6 +111,19 @@ fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
         .map(|m| decode::<HandState>(&m.data).unwrap().seq)
         .collect();
     assert_eq!(state_seqs, (0..40).collect::<Vec<_>>());
+
+    // `inspect --echo` prints one topic of the file as JSON lines, decoded through its schema.
+    let out = rig.run(&["inspect", path.to_str().unwrap(), "--echo", "hand/command"]);
+    let lines: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 5, "{out}");
+    for l in &lines {
+        assert_eq!(l["msg"]["target_rad"], serde_json::json!(vec![0.5; 16]));
+        assert_eq!(l["log_time_ns"], l["msg"]["stamp_ns"]);
+    }
+    let missing = rig.command(&["inspect", path.to_str().unwrap(), "--echo", "no/such"]).output().unwrap();
+    assert!(!missing.status.success());
+    let err = String::from_utf8_lossy(&missing.stderr);
+    assert!(err.contains("no topic") && err.contains(state_topic), "the error lists the topics: {err}");
 }
 
 #[test]

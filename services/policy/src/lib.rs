@@ -6,8 +6,9 @@
 //! steps the LSTM (its state carried across ticks, reset by `policy/start`), and publishes a
 //! `HandCommand` stamped for the tick whose targets are the predicted joints plus the PD
 //! error that gives the predicted torques ([`Targets`]: the hand is driven to the state *and*
-//! the effort of the demonstrations), and a `PolicyOutput` with the prediction, attention weights and hidden state. It talks to
-//! the rig only through the bus, so it can run on another machine (`--connect`).
+//! the effort of the demonstrations), and a `PolicyOutput` with the prediction, attention
+//! weights and hidden state. It talks to the rig only through the bus, so it can run on
+//! another machine (`--connect`).
 //!
 //! The first `warmup_ticks` ticks of a trial (the encoder needs one frame cycle for its
 //! baseline) the policy answers with Hold; every later tick waits for the features stamped
