@@ -3,6 +3,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::keys::Query;
+
 /// Body of a query on `bs/<rig>/world/reset` ([`crate::keys::Query::WorldReset`]): put the
 /// simulated world in a known state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -205,13 +207,13 @@ pub struct TrialRecord {
 /// compile. The bus serves and calls these (`blindswitch_bus::control`).
 pub struct Endpoint<Req, Rep> {
     /// Which query.
-    pub query: crate::keys::Query,
+    pub query: Query,
     types: std::marker::PhantomData<fn(Req) -> Rep>,
 }
 
 impl<Req, Rep> Endpoint<Req, Rep> {
     /// The endpoint of `query`, whose bodies are `Req` and `Rep`.
-    pub const fn new(query: crate::keys::Query) -> Self {
+    pub const fn new(query: Query) -> Self {
         Self { query, types: std::marker::PhantomData }
     }
 }
@@ -229,8 +231,6 @@ impl<Req, Rep> std::fmt::Debug for Endpoint<Req, Rep> {
         write!(f, "Endpoint({})", self.query.path())
     }
 }
-
-use crate::keys::Query;
 
 /// `world/reset`: put the simulated world in a known state.
 pub const WORLD_RESET: Endpoint<ResetRequest, ResetReply> = Endpoint::new(Query::WorldReset);
