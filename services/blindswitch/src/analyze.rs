@@ -290,43 +290,26 @@ fn plot_attention(
     Ok(())
 }
 
-/// The first two principal components of the rows of `x` (`n` rows of `d`), by power
-/// iteration with deflation on the covariance.
+/// The first two principal components of the rows of `x` (`n` rows of `d`): the mean and
+/// the eigenvectors of the covariance with the two largest eigenvalues (nalgebra's symmetric
+/// eigendecomposition), each with its largest component positive so the plot's orientation
+/// does not flip between runs.
 fn principal_components(x: &[f32], d: usize) -> (Vec<f64>, [Vec<f64>; 2]) {
     let n = (x.len() / d).max(1);
-    let mut mean = vec![0.0f64; d];
-    for row in x.chunks_exact(d) {
-        for (m, v) in mean.iter_mut().zip(row) {
-            *m += f64::from(*v) / n as f64;
-        }
-    }
-    let mut cov = vec![0.0f64; d * d];
-    for row in x.chunks_exact(d) {
-        for i in 0..d {
-            let a = f64::from(row[i]) - mean[i];
-            for j in 0..d {
-                cov[i * d + j] += a * (f64::from(row[j]) - mean[j]) / n as f64;
-            }
-        }
-    }
-    let mut comps: [Vec<f64>; 2] = [vec![0.0; d], vec![0.0; d]];
-    for comp in &mut comps {
-        let mut v: Vec<f64> = (0..d).map(|i| 1.0 + (i as f64 * 0.37).sin()).collect();
-        for _ in 0..500 {
-            let mut w: Vec<f64> = (0..d).map(|i| (0..d).map(|j| cov[i * d + j] * v[j]).sum()).collect();
-            let norm = w.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-            w.iter_mut().for_each(|x| *x /= norm);
-            v = w;
-        }
-        let lambda: f64 = (0..d).map(|i| v[i] * (0..d).map(|j| cov[i * d + j] * v[j]).sum::<f64>()).sum();
-        for i in 0..d {
-            for j in 0..d {
-                cov[i * d + j] -= lambda * v[i] * v[j];
-            }
-        }
-        *comp = v;
-    }
-    (mean, comps)
+    let rows = nalgebra::DMatrix::from_row_iterator(n, d, x.iter().take(n * d).map(|v| f64::from(*v)));
+    let mean = rows.row_mean();
+    let centred = nalgebra::DMatrix::from_fn(n, d, |r, c| rows[(r, c)] - mean[c]);
+    let cov = centred.transpose() * &centred / n as f64;
+    let eigen = nalgebra::SymmetricEigen::new(cov);
+    let mut order: Vec<usize> = (0..d).collect();
+    order.sort_by(|&a, &b| eigen.eigenvalues[b].total_cmp(&eigen.eigenvalues[a]));
+    let component = |k: usize| -> Vec<f64> {
+        let v: Vec<f64> =
+            order.get(k).map_or(vec![0.0; d], |&c| eigen.eigenvectors.column(c).iter().copied().collect());
+        let largest = v.iter().copied().fold(0.0f64, |m, x| if x.abs() > m.abs() { x } else { m });
+        v.into_iter().map(|x| if largest < 0.0 { -x } else { x }).collect()
+    };
+    (mean.iter().copied().collect(), [component(0), component(1)])
 }
 
 fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
@@ -393,5 +376,28 @@ mod tests {
         let thumb: Vec<(u64, f64)> = j0.iter().enumerate().map(|(t, v)| (t as u64 * 100, *v)).collect();
         assert_eq!(flick_ends(&thumb), vec![800, 1500]);
         assert!(flick_ends(&thumb[..4]).is_empty(), "a sweep that has not come back is no attempt yet");
+    }
+
+    #[test]
+    fn principal_components_are_the_covariance_axes_of_largest_spread() {
+        // Points along (1, 1, 0) with a smaller spread along (1, -1, 0) and a little along z.
+        let mut x = Vec::new();
+        for k in 0..200 {
+            let t = (k as f32 * 0.37).sin() * 3.0;
+            let u = (k as f32 * 1.13).cos();
+            let w = (k as f32 * 2.71).sin() * 0.1;
+            x.extend_from_slice(&[5.0 + t + u, -2.0 + t - u, 1.0 + w]);
+        }
+        let (mean, [pc1, pc2]) = principal_components(&x, 3);
+        let expect_mean = [5.0, -2.0, 1.0];
+        for (m, e) in mean.iter().zip(expect_mean) {
+            assert!((m - e).abs() < 0.1, "mean {mean:?}");
+        }
+        let s = std::f64::consts::FRAC_1_SQRT_2;
+        let close = |v: &[f64], e: [f64; 3]| v.iter().zip(e).all(|(a, b)| (a - b).abs() < 0.05);
+        assert!(close(&pc1, [s, s, 0.0]), "PC1 {pc1:?}");
+        assert!(close(&pc2, [s, -s, 0.0]) || close(&pc2, [-s, s, 0.0]), "PC2 {pc2:?}");
+        let dot: f64 = pc1.iter().zip(&pc2).map(|(a, b)| a * b).sum();
+        assert!(dot.abs() < 1e-9, "orthogonal");
     }
 }
