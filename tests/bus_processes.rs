@@ -1,5 +1,6 @@
 //! Services and tools as separate OS processes on one rig, talking over Zenoh TCP loopback.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
+#![allow(clippy::disallowed_methods, reason = "tests wait for real processes in wall time")]
 
 use std::time::{Duration, Instant};
 

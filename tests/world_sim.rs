@@ -1,6 +1,7 @@
 //! world-sim as a service: resets over the control plane, and lockstep sim time with a command
 //! source in another process.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
+#![allow(clippy::disallowed_methods, reason = "tests wait for real processes in wall time")]
 
 use std::time::{Duration, Instant};
 

@@ -2,6 +2,7 @@
 //! own rig id and hub port), read their output, stop them.
 
 #![allow(clippy::expect_used, reason = "test support: a panic is the failure report")]
+#![allow(clippy::disallowed_methods, reason = "tests wait for real processes in wall time")]
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};

@@ -1,12 +1,16 @@
 //! Where a service reads the time.
 //!
-//! Logic never reads the wall directly: it asks its node's [`Clock`]. On the simulated rig
-//! the clock is the newest stamp seen on the bus (world-sim is the clock master), so timeouts
-//! run in sim time and a 90 s trial can take a few wall seconds; on the real rig it is Unix time.
+//! Decisions about a trial or a demonstration run on sim time: the stamps of the messages
+//! themselves, or a node's [`Clock`] (on the simulated rig the newest stamp seen on the bus,
+//! world-sim being the clock master; on the real rig Unix time). The wall clock is read only
+//! through this module ([`wall_instant`], [`wall_time`], [`wall_ns`]), for questions about the
+//! machine: deadlines, timeouts, stalls, flush intervals, progress and dates. Everywhere else
+//! `Instant::now` and `SystemTime::now` are refused by clippy (clippy.toml).
+#![allow(clippy::disallowed_methods, reason = "the one module that reads the wall clock")]
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::{SystemTime, UNIX_EPOCH};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
 use crate::profile::ClockMode;
 
@@ -47,6 +51,16 @@ impl Clock {
 /// Unix time in nanoseconds. Only for wall-clock rigs, logs and benchmarks, never for sim logic.
 pub fn wall_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
+}
+
+/// The machine's monotonic clock now: for deadlines, timeouts and elapsed wall time.
+pub fn wall_instant() -> Instant {
+    Instant::now()
+}
+
+/// The date and time now: for file names, run ids and `finished_at`.
+pub fn wall_time() -> SystemTime {
+    SystemTime::now()
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 //! [`Server`], and a body of the wrong shape is a compile error on either side.
 
 use std::marker::PhantomData;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use blindswitch_schemas::control::{ControlError, Endpoint};
 use blindswitch_schemas::keys::{Query, RigId};
@@ -49,9 +49,9 @@ pub async fn call<Req: Serialize, Rep: DeserializeOwned>(
     })?;
     // A query that no queryable matched ends at once with no reply: the service may still be
     // starting (world-sim builds its scene first), so ask again until the timeout is spent.
-    let deadline = Instant::now() + timeout;
+    let deadline = crate::clock::wall_instant() + timeout;
     let reply = loop {
-        let left = deadline.saturating_duration_since(Instant::now());
+        let left = deadline.saturating_duration_since(crate::clock::wall_instant());
         let replies = session
             .get(key.to_owned())
             .payload(body.clone())
@@ -61,7 +61,7 @@ pub async fn call<Req: Serialize, Rep: DeserializeOwned>(
         if let Ok(reply) = replies.recv_async().await {
             break reply;
         }
-        if Instant::now() + RETRY_PAUSE >= deadline {
+        if crate::clock::wall_instant() + RETRY_PAUSE >= deadline {
             return Err(BusError::NoReply { key: key.to_owned(), timeout });
         }
         tokio::time::sleep(RETRY_PAUSE).await;

@@ -11,7 +11,7 @@ use std::collections::{BTreeMap, HashSet};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::{declared_type, wall_ns, Node, RawQueue, RawSample, RigProfile};
@@ -71,7 +71,7 @@ pub struct RecorderReport {
 /// Where this run writes: `out` if given, else a new file in the profile's folder.
 pub fn output_path(profile: &RigProfile, settings: &RecorderSettings, out: Option<PathBuf>) -> PathBuf {
     out.unwrap_or_else(|| {
-        let time = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
+        let time = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
         settings.dir.join(format!("{}-{}.mcap", profile.rig, time.replace(':', "-")))
     })
 }
@@ -150,7 +150,7 @@ fn write_loop(
 ) -> anyhow::Result<RecorderReport> {
     let mut report = RecorderReport { path: writer.path().to_owned(), ..Default::default() };
     let mut warned_keys = HashSet::new();
-    let mut last_flush = Instant::now();
+    let mut last_flush = blindswitch_bus::clock::wall_instant();
     loop {
         let stopping = stop.load(Ordering::Acquire);
         // On stop, drain what is queued without waiting, then close.
@@ -163,7 +163,7 @@ fn write_loop(
         }
         if last_flush.elapsed() >= flush_every {
             writer.flush()?;
-            last_flush = Instant::now();
+            last_flush = blindswitch_bus::clock::wall_instant();
         }
     }
     writer.finish()?;

@@ -1,5 +1,6 @@
 //! `bench bus`: round-trip latency between two processes over TCP loopback, through the
 //! typed runtime and through raw Zenoh, so the runtime's overhead is visible.
+#![allow(clippy::disallowed_methods, reason = "benchmarks measure wall time")]
 
 use std::process::Stdio;
 use std::time::{Duration, Instant};

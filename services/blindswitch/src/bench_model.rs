@@ -1,6 +1,7 @@
 //! `bench train` and `bench infer`: the hand-written AE-LSTM kernels against the reference
 //! figures (PyTorch 2.15 eager, 2 threads: 0.63 s per epoch at 40 x 600, 87 us per online
 //! step).
+#![allow(clippy::disallowed_methods, reason = "benchmarks measure wall time")]
 
 use std::time::Instant;
 

@@ -3,7 +3,7 @@
 //! teacher in lockstep and recorded to its own MCAP file with a JSON sidecar.
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
@@ -145,7 +145,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     }
 
     let bar = crate::progress::bar(plan.len(), "collect");
-    let wall = Instant::now();
+    let wall = blindswitch_bus::clock::wall_instant();
     let mut demos = Vec::new();
     for (i, (object, trained, offset, rep)) in plan.iter().enumerate() {
         if cancel.is_cancelled() {
@@ -244,8 +244,8 @@ async fn start_services(
 
 async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Result<()> {
     let service = ServiceName::new(name)?;
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while Instant::now() < deadline {
+    let deadline = blindswitch_bus::clock::wall_instant() + Duration::from_secs(20);
+    while blindswitch_bus::clock::wall_instant() < deadline {
         if live::alive(node.session(), &profile.rig, Duration::from_secs(1)).await?.contains(&service) {
             return Ok(());
         }

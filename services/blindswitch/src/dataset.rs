@@ -57,7 +57,7 @@ enum DatasetCommand {
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     match args.command {
         DatasetCommand::Build { demos, out, val_fraction, seed } => {
-            let started = std::time::Instant::now();
+            let started = blindswitch_bus::clock::wall_instant();
             let report = build(&BuildOptions { demos_dir: demos, out_dir: out.clone(), val_fraction, seed })?;
             for (path, why) in &report.skipped {
                 eprintln!("skipped {}: {why}", path.display());

@@ -62,7 +62,7 @@ struct Latency {
 }
 
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
-    let started = Instant::now();
+    let started = blindswitch_bus::clock::wall_instant();
     let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
         SHIPPED.iter().map(PathBuf::from).collect()
     } else {
@@ -250,7 +250,7 @@ async fn wait_for(
     names: &[&str],
     limit: Duration,
 ) -> anyhow::Result<()> {
-    let t0 = Instant::now();
+    let t0 = blindswitch_bus::clock::wall_instant();
     loop {
         let alive = services::alive(session, rig, Duration::from_millis(500)).await?;
         let missing: Vec<&str> = names
@@ -292,7 +292,7 @@ async fn latency_probes(
         let sub = session
             .declare_subscriber(rig.topic_key(topic))
             .callback(move |s| {
-                let now = Instant::now();
+                let now = blindswitch_bus::clock::wall_instant();
                 let Ok(message) = AnyMessage::decode(topic.message_type().name, &s.payload().to_bytes())
                 else {
                     return;
@@ -441,7 +441,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
             );
         }
     } else if args.markdown {
-        let now = humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string();
+        let now = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
         print!("{}", table::render_markdown(&table::table(&rows), &now[..10]));
     } else {
         print!("{}", table::render(&table::table(&rows)));

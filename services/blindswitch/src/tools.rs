@@ -2,7 +2,7 @@
 
 use std::io::Write;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
@@ -235,7 +235,7 @@ pub async fn topic(bus: &BusArgs, args: TopicArgs) -> anyhow::Result<()> {
             tokio::time::sleep(settle).await;
             let source = format!("{}/cli", profile.rig);
             let period = Duration::from_secs_f64(1.0 / rate);
-            let start = Instant::now();
+            let start = blindswitch_bus::clock::wall_instant();
             for seq in 0..count {
                 let bytes = match (&mut message, &raw) {
                     (Some(m), _) => {

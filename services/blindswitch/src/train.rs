@@ -74,7 +74,7 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
     }
     for path in &args.configs {
         let mut config = TrainConfig::load(path)?;
-        let started = std::time::Instant::now();
+        let started = blindswitch_bus::clock::wall_instant();
         match &mut config {
             TrainConfig::Autoencoders(cfg) => {
                 if let Some(d) = &args.dataset {

@@ -114,7 +114,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                     Ok(a) => a,
                     Err(e) => { call.fail(&format!("no policy to evaluate: {e:#}")).await; continue; }
                 };
-                let run_id = format!("{}-{}", ack.model_name, humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string().replace(':', ""));
+                let run_id = format!("{}-{}", ack.model_name, humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string().replace(':', ""));
                 let mut todo = Vec::new();
                 for t in protocol.plan() {
                     if !sup.store.has_outcome(&protocol.name, &ack.model_id, &t.key())? {

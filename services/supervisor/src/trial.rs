@@ -3,7 +3,7 @@
 //! [`Judge`] until it decides, stop the policy, store the record and announce it. What cannot
 //! run to an outcome is stored as aborted with its reason.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::control;
@@ -76,7 +76,7 @@ impl Supervisor {
     ) -> anyhow::Result<()> {
         // A policy that died in the last trial may be restarting: wait until it is on the bus
         // and answers (its liveliness token comes before its queries are served).
-        let waited = Instant::now();
+        let waited = blindswitch_bus::clock::wall_instant();
         let ack = loop {
             if self.policy_alive() {
                 if let Ok(ack) = self.identify_policy().await {
@@ -90,7 +90,7 @@ impl Supervisor {
         };
         let recording = self.settings.recordings.join(format!("{id}.mcap"));
         let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
-        let started_wall = Instant::now();
+        let started_wall = blindswitch_bus::clock::wall_instant();
         let (start_ns, verdict) = match self.follow(protocol, t, id).await {
             Ok((start_ns, v)) => (start_ns, v),
             Err((start_ns, Abort(reason))) => {
@@ -161,7 +161,7 @@ impl Supervisor {
             reason: verdict.reason.clone(),
             recording: recording.map(|p| p.display().to_string()).unwrap_or_default(),
             software: software(),
-            finished_at: humantime::format_rfc3339_seconds(std::time::SystemTime::now()).to_string(),
+            finished_at: humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string(),
         };
         self.store.insert(&t.key(), &record)?;
         let kind = match verdict.outcome {
@@ -242,7 +242,7 @@ impl Supervisor {
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
         let trial_s = |stamp: u64| (stamp.saturating_sub(start_ns)) as f64 * 1e-9;
-        let mut last_state = Instant::now();
+        let mut last_state = blindswitch_bus::clock::wall_instant();
         let mut opened_said = false;
         let mut liveness = tokio::time::interval(Duration::from_millis(500));
         loop {
@@ -250,7 +250,7 @@ impl Supervisor {
                 w = self.worlds.recv() => {
                     let Ok(w) = w else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if w.stamp_ns < start_ns { continue; }
-                    last_state = Instant::now();
+                    last_state = blindswitch_bus::clock::wall_instant();
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
                         opened_said = true;

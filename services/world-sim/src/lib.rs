@@ -10,7 +10,7 @@
 //! first one included; before the first command or reset, or after several missed deadlines
 //! in a row, nobody is driving and it runs free. With `pace = "wall"` it runs at real time instead, as the real rig does.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
@@ -202,7 +202,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // So the state at the very start goes out before anything else.
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
     publish_frame(&mut sim, &out).await?;
-    let wall_start = Instant::now();
+    let wall_start = blindswitch_bus::clock::wall_instant();
     let sim_start = sim.now_ns();
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
     'run: while !cancel.is_cancelled() {
