@@ -240,8 +240,6 @@ pub mod services {
     pub const POLICY: &str = "policy";
     /// The experiment supervisor.
     pub const SUPERVISOR: &str = "supervisor";
-    /// Every service, in the order a rig starts them.
-    pub const ALL: [&str; 6] = [WORLD, TEACHER, RECORDER, ENCODER, POLICY, SUPERVISOR];
 }
 
 /// Control-plane queries (JSON bodies, see [`crate::control`]).

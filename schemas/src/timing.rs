@@ -7,8 +7,6 @@
 pub const TICK_NS: u64 = 100_000_000;
 /// Time between `HandState` and `TactileFrame` messages (100 Hz), in nanoseconds.
 pub const FRAME_NS: u64 = 10_000_000;
-/// Frames per policy tick.
-pub const FRAMES_PER_TICK: u64 = TICK_NS / FRAME_NS;
 
 /// True if `stamp_ns` is a policy tick.
 pub const fn is_tick(stamp_ns: u64) -> bool {

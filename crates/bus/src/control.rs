@@ -137,22 +137,20 @@ impl<Req, Rep: Serialize> Request<Req, Rep> {
     }
 }
 
-/// Incoming control requests on one query key, unparsed (the results query, whose selector
-/// parameters are not a JSON body, uses it directly).
-pub struct ControlServer {
+/// Incoming control requests on one query key, unparsed: what a [`Server`] parses.
+struct ControlServer {
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     key: String,
 }
 
-/// One request, to be answered once.
-pub struct ControlCall {
+/// One unparsed request, to be answered once.
+struct ControlCall {
     query: zenoh::query::Query,
     key: String,
 }
 
 impl ControlServer {
-    /// Serves `query` for this node's rig.
-    pub async fn declare(node: &Node, query: Query) -> Result<Self, BusError> {
+    async fn declare(node: &Node, query: Query) -> Result<Self, BusError> {
         let key = node.rig().query_key(query);
         let queryable = node
             .session()
@@ -162,31 +160,28 @@ impl ControlServer {
         Ok(Self { queryable, key })
     }
 
-    /// The next request.
-    pub async fn next(&self) -> Result<ControlCall, BusError> {
+    async fn next(&self) -> Result<ControlCall, BusError> {
         let query = self.queryable.recv_async().await.map_err(|_| BusError::Closed(self.key.clone()))?;
         Ok(ControlCall { query, key: self.key.clone() })
     }
 }
 
 impl ControlCall {
-    /// The request body parsed as `Req`; the error names the key and what is wrong.
-    pub fn parse<Req: DeserializeOwned>(&self) -> Result<Req, BusError> {
+    fn parse<Req: DeserializeOwned>(&self) -> Result<Req, BusError> {
         let bytes = self.query.payload().map(|p| p.to_bytes().into_owned()).unwrap_or_default();
         parse_body(&self.key, "request", &bytes)
     }
 
-    /// Answers with a reply body.
-    pub async fn reply<Rep: Serialize>(self, reply: &Rep) {
+    async fn reply<Rep: Serialize>(self, reply: &Rep) {
         let body = serde_json::to_vec(reply).unwrap_or_default();
         if let Err(e) = self.query.reply(self.key.clone(), body).await {
             tracing::warn!(key = %self.key, error = %e, "could not send a control reply");
         }
     }
 
-    /// Answers with an error. The message is taken at once, so the future does not hold
-    /// the error (which need not be `Send`).
-    pub fn fail(self, error: &dyn std::fmt::Display) -> impl std::future::Future<Output = ()> + Send {
+    /// The message is taken at once, so the future does not hold the error (which need not
+    /// be `Send`).
+    fn fail(self, error: &dyn std::fmt::Display) -> impl std::future::Future<Output = ()> + Send {
         let body = serde_json::to_vec(&ControlError { error: error.to_string() }).unwrap_or_default();
         async move {
             if let Err(e) = self.query.reply_err(body).await {

@@ -105,13 +105,8 @@ pub struct StepOut {
 }
 
 impl Policy {
-    /// A policy with a fresh state.
-    pub fn new(model: Model) -> Self {
-        Self::with_targets(model, Targets::default())
-    }
-
     /// A policy with a fresh state that turns predictions into targets as `targets` says.
-    pub fn with_targets(model: Model, targets: Targets) -> Self {
+    pub fn new(model: Model, targets: Targets) -> Self {
         let state = model.lstm.online();
         Self { model, state, x: Vec::new(), targets }
     }
@@ -185,7 +180,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         model_name: model.meta.name.clone(),
         variant: model.meta.variant.clone(),
     };
-    let mut policy = Policy::with_targets(model, settings.targets);
+    let mut policy = Policy::new(model, settings.targets);
     let mut states = node.subscribe_queue::<HandState>(Topic::HandState, 256).await?;
     let mut features = node.subscribe_queue::<TactileFeatures>(Topic::TactileFeatures, 256).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
@@ -290,8 +285,8 @@ mod tests {
     #[test]
     fn force_targets_make_the_pd_law_give_the_predicted_torque_at_the_predicted_joints() {
         let (hand, features) = inputs();
-        let mut force = Policy::with_targets(shipped_model(), Targets::Force);
-        let mut position = Policy::with_targets(shipped_model(), Targets::Position);
+        let mut force = Policy::new(shipped_model(), Targets::Force);
+        let mut position = Policy::new(shipped_model(), Targets::Position);
         let f = force.step(&hand, &features);
         let p = position.step(&hand, &features);
         assert_eq!(f.predicted, p.predicted, "the targets setting does not touch the model");
