@@ -1,4 +1,4 @@
-//! `blindswitch collect` end to end: world-sim, the teacher and the recorder on one rig, one
+//! `blindswitch collect` end to end: world, the teacher and the recorder on one rig, one
 //! MCAP file and sidecar per demonstration, reproducible for a seed.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 

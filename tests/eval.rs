@@ -1,4 +1,4 @@
-//! Closed-loop evaluation through separate processes: hub, world-sim, encoder, policy and
+//! Closed-loop evaluation through separate processes: hub, world, encoder, policy and
 //! supervisor each run as their own `blindswitch service` process, and `eval --external`
 //! asks the supervisor to run a protocol.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
@@ -12,20 +12,8 @@ const SECOND: Duration = Duration::from_secs(1);
 const STARTED: u64 = 1;
 const ABORTED: u64 = 5;
 
-/// A protocol of one set: `trials` as (bottle, offset) pairs, one repetition each.
 fn protocol(rig: &TestRig, name: &str, trials: &[(&str, f64)]) -> PathBuf {
-    let mut text = format!(
-        "name = \"{name}\"\nseed = 7\n[limits]\ntrial_s = 90.0\n[classify]\nrest_speed_rad_s = 0.15\n\
-         rest_hold_s = 1.0\nrest_window_s = 3.0\nobserve_s = 5.0\n"
-    );
-    for (object, offset) in trials {
-        text.push_str(&format!(
-            "[[set]]\nname = \"trained\"\nobjects = [\"{object}\"]\npositions_m = [{offset}]\nrepetitions = 1\n"
-        ));
-    }
-    let path = rig.dir.path().join(format!("{name}.toml"));
-    std::fs::write(&path, text).unwrap();
-    path
+    rig.protocol(name, trials, 90.0)
 }
 
 /// Hub, world, supervisor, encoder and policy, each in its own process.

@@ -21,6 +21,8 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("blindswitch-inputs", &["blindswitch-schemas"]),
     ("blindswitch-recording", &["blindswitch-schemas"]),
     ("blindswitch-drivers", &["blindswitch-schemas", "blindswitch-allegro"]),
+    ("blindswitch-can", &[]),
+    ("blindswitch-allegro-can", &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-can"]),
     ("blindswitch-dataset", &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-recording"]),
     ("blindswitch-model", &["blindswitch-schemas", "blindswitch-inputs"]),
     (
@@ -34,8 +36,25 @@ const ALLOWED: &[(&str, &[&str])] = &[
     // Services: each knows the runtime and the pure crates of its job, never another service.
     ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture"]),
     (
-        "blindswitch-world-sim",
-        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-sim", "blindswitch-drivers"],
+        "blindswitch-world",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-bus",
+            "blindswitch-sim",
+            "blindswitch-drivers",
+            "blindswitch-can",
+            "blindswitch-allegro-can",
+        ],
+    ),
+    (
+        "blindswitch-hand",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-bus",
+            "blindswitch-drivers",
+            "blindswitch-can",
+            "blindswitch-allegro-can",
+        ],
     ),
     (
         "blindswitch-teacher",
@@ -68,6 +87,8 @@ const PURE: &[&str] = &[
     "blindswitch-inputs",
     "blindswitch-recording",
     "blindswitch-drivers",
+    "blindswitch-can",
+    "blindswitch-allegro-can",
     "blindswitch-dataset",
     "blindswitch-model",
     "blindswitch-training",
@@ -82,7 +103,7 @@ const BUS_CRATES: &[&str] = &["zenoh", "tokio"];
 /// service in one process) and the tests. The policy and the encoder build without it.
 const MAY_LINK_MUJOCO: &[&str] = &[
     "blindswitch-sim",
-    "blindswitch-world-sim",
+    "blindswitch-world",
     "blindswitch-teacher",
     "blindswitch",
     "blindswitch-integration",

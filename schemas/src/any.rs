@@ -19,6 +19,7 @@ macro_rules! for_each_message {
         $mac!(TrialEvent);
         $mac!(TeacherState);
         $mac!(Ping);
+        $mac!(DeviceStatus);
     };
 }
 
@@ -59,6 +60,7 @@ pub const ALL_TYPES: &[MessageType] = &[
     MessageType::of::<TrialEvent>(),
     MessageType::of::<TeacherState>(),
     MessageType::of::<Ping>(),
+    MessageType::of::<DeviceStatus>(),
 ];
 
 /// Any message of the contract.
@@ -79,6 +81,7 @@ pub enum AnyMessage {
     TrialEvent(TrialEvent),
     TeacherState(TeacherState),
     Ping(Ping),
+    DeviceStatus(DeviceStatus),
 }
 
 impl AnyMessage {
@@ -131,6 +134,7 @@ impl AnyMessage {
             AnyMessage::TrialEvent(_) => MessageType::of::<TrialEvent>(),
             AnyMessage::TeacherState(_) => MessageType::of::<TeacherState>(),
             AnyMessage::Ping(_) => MessageType::of::<Ping>(),
+            AnyMessage::DeviceStatus(_) => MessageType::of::<DeviceStatus>(),
         }
     }
 
@@ -145,6 +149,7 @@ impl AnyMessage {
             AnyMessage::TrialEvent(m) => m,
             AnyMessage::TeacherState(m) => m,
             AnyMessage::Ping(m) => m,
+            AnyMessage::DeviceStatus(m) => m,
         }
     }
 
@@ -159,6 +164,7 @@ impl AnyMessage {
             AnyMessage::TrialEvent(m) => m,
             AnyMessage::TeacherState(m) => m,
             AnyMessage::Ping(m) => m,
+            AnyMessage::DeviceStatus(m) => m,
         }
     }
 

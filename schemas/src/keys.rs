@@ -129,12 +129,19 @@ pub enum Topic {
     TactileFeatures,
     /// `policy/output`: [`PolicyOutput`] at 10 Hz from the policy.
     PolicyOutput,
-    /// `world/state`: [`WorldState`] ground truth from world-sim.
+    /// `world/state`: [`WorldState`] ground truth from world.
     WorldState,
     /// `supervisor/events`: [`TrialEvent`]s from the supervisor.
     TrialEvents,
     /// `teacher/state`: [`TeacherState`] from the scripted teacher, with each of its commands.
     TeacherState,
+    /// `world/hand`: [`HandState`], the simulated hand's true joints and applied torques, from
+    /// a world whose hand another service drives (the emulated rig), to check that driver.
+    WorldHand,
+    /// `hand/status`: [`DeviceStatus`] of the hand driver, on change and once a second.
+    HandStatus,
+    /// `tactile/status`: [`DeviceStatus`] of the tactile driver, on change and once a second.
+    TactileStatus,
     /// `bench/ping`: [`Ping`] probes of `blindswitch bench bus`.
     BenchPing,
     /// `bench/pong`: [`Ping`] echoes of `blindswitch bench bus`.
@@ -143,7 +150,7 @@ pub enum Topic {
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 10] = [
+    pub const ALL: [Topic; 13] = [
         Topic::HandState,
         Topic::HandCommand,
         Topic::TactileRaw,
@@ -152,6 +159,9 @@ impl Topic {
         Topic::WorldState,
         Topic::TrialEvents,
         Topic::TeacherState,
+        Topic::WorldHand,
+        Topic::HandStatus,
+        Topic::TactileStatus,
         Topic::BenchPing,
         Topic::BenchPong,
     ];
@@ -159,10 +169,10 @@ impl Topic {
     /// The service chunk of the key (the namespace the topic lives under).
     pub const fn service(self) -> &'static str {
         match self {
-            Topic::HandState | Topic::HandCommand => "hand",
-            Topic::TactileRaw | Topic::TactileFeatures => "tactile",
+            Topic::HandState | Topic::HandCommand | Topic::HandStatus => "hand",
+            Topic::TactileRaw | Topic::TactileFeatures | Topic::TactileStatus => "tactile",
             Topic::PolicyOutput => "policy",
-            Topic::WorldState => "world",
+            Topic::WorldState | Topic::WorldHand => "world",
             Topic::TrialEvents => "supervisor",
             Topic::TeacherState => "teacher",
             Topic::BenchPing | Topic::BenchPong => "bench",
@@ -174,6 +184,8 @@ impl Topic {
         match self {
             Topic::HandState | Topic::WorldState | Topic::TeacherState => "state",
             Topic::HandCommand => "command",
+            Topic::HandStatus | Topic::TactileStatus => "status",
+            Topic::WorldHand => "hand",
             Topic::TactileRaw => "raw",
             Topic::TactileFeatures => "features",
             Topic::PolicyOutput => "output",
@@ -191,7 +203,7 @@ impl Topic {
     /// The message type carried on the topic.
     pub const fn message_type(self) -> MessageType {
         match self {
-            Topic::HandState => MessageType::of::<HandState>(),
+            Topic::HandState | Topic::WorldHand => MessageType::of::<HandState>(),
             Topic::HandCommand => MessageType::of::<HandCommand>(),
             Topic::TactileRaw => MessageType::of::<TactileFrame>(),
             Topic::TactileFeatures => MessageType::of::<TactileFeatures>(),
@@ -199,6 +211,7 @@ impl Topic {
             Topic::WorldState => MessageType::of::<WorldState>(),
             Topic::TrialEvents => MessageType::of::<TrialEvent>(),
             Topic::TeacherState => MessageType::of::<TeacherState>(),
+            Topic::HandStatus | Topic::TactileStatus => MessageType::of::<DeviceStatus>(),
             Topic::BenchPing | Topic::BenchPong => MessageType::of::<Ping>(),
         }
     }
@@ -228,8 +241,10 @@ impl Topic {
 /// The services' names on the bus: the third chunk of their keys, their liveliness token, and
 /// the section of a rig profile that configures them.
 pub mod services {
-    /// The simulated world (hand, skin, bottle): `world-sim`.
+    /// The simulated world (hand, skin, bottle): `world`.
     pub const WORLD: &str = "world";
+    /// The hand driver of the real rig (the Allegro Hand on CAN).
+    pub const HAND: &str = "hand";
     /// The scripted teacher of the demonstrations.
     pub const TEACHER: &str = "teacher";
     /// The recorder (the whole rig to MCAP).
@@ -248,7 +263,7 @@ pub enum Query {
     /// `world/reset`: [`crate::control::ResetRequest`] -> [`crate::control::ResetReply`].
     WorldReset,
     /// `teacher/arm`: (empty) -> [`crate::control::TeacherAck`]. The teacher stops answering
-    /// ticks, so that world-sim waits for the next demonstration's first command.
+    /// ticks, so that world waits for the next demonstration's first command.
     TeacherArm,
     /// `teacher/start`: [`crate::control::TeacherStart`] -> [`crate::control::TeacherAck`].
     TeacherStart,
@@ -259,7 +274,7 @@ pub enum Query {
     /// policy resets its recurrent state and answers the ticks from `start_ns` on.
     PolicyStart,
     /// `policy/stop`: (empty) -> [`crate::control::TrialAck`]. The policy stops answering
-    /// ticks (the trial is over), so world-sim waits for the next trial.
+    /// ticks (the trial is over), so world waits for the next trial.
     PolicyStop,
     /// `supervisor/run`: [`crate::control::RunRequest`] -> [`crate::control::RunReply`]. The
     /// supervisor queues the trials of a protocol not yet stored and runs them one by one;

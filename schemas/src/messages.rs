@@ -307,3 +307,40 @@ pub struct Ping {
     pub payload: Vec<u8>,
 }
 message!(Ping, "Ping.msg");
+
+/// The state of a device driver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
+#[repr(u8)]
+pub enum DeviceState {
+    /// Running: data flows both ways.
+    #[default]
+    Ok = 0,
+    /// Bringing the device up.
+    Starting = 1,
+    /// Commands stopped arriving: the hand holds where it is.
+    Holding = 2,
+    /// The device stopped sending: the hand's torques are zero, the skin's data is stale.
+    Stale = 3,
+    /// The device reports a fault, or its link failed.
+    Fault = 4,
+}
+
+/// The health of a device driver, published when it changes and once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct DeviceStatus {
+    /// Time of the status, in nanoseconds.
+    pub stamp_ns: u64,
+    /// Per-publisher sequence number.
+    pub seq: u32,
+    /// Id of the publishing service, e.g. `real0/hand`.
+    pub source: String,
+    /// The driver's state.
+    pub state: DeviceState,
+    /// What the driver knows about its device or the trouble.
+    pub detail: String,
+    /// Readings received from the device so far.
+    pub readings: u64,
+    /// Frames or messages from the device that were malformed and dropped.
+    pub dropped: u64,
+}
+message!(DeviceStatus, "DeviceStatus.msg");

@@ -27,6 +27,7 @@ fn samples() -> Vec<(MessageType, TraceFn)> {
         entry(TrialEvent::default()),
         entry(TeacherState::default()),
         entry(Ping { payload: vec![1], ..Default::default() }),
+        entry(DeviceStatus::default()),
     ]
 }
 
@@ -131,6 +132,16 @@ fn enum_constants_in_msg_files_match_the_rust_enums() {
             ("OUTCOME_PARTIAL", TrialOutcome::Partial as u8),
             ("OUTCOME_FAILURE", TrialOutcome::Failure as u8),
             ("OUTCOME_ABORTED", TrialOutcome::Aborted as u8),
+        ],
+    );
+    assert_constants(
+        DeviceStatus::DEFINITION,
+        &[
+            ("STATE_OK", DeviceState::Ok as u8),
+            ("STATE_STARTING", DeviceState::Starting as u8),
+            ("STATE_HOLDING", DeviceState::Holding as u8),
+            ("STATE_STALE", DeviceState::Stale as u8),
+            ("STATE_FAULT", DeviceState::Fault as u8),
         ],
     );
     assert_constants(

@@ -28,6 +28,10 @@ fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
 }
 
+fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
+}
+
 /// An isolated rig: unique id, own hub port, own folder and profile file.
 pub struct TestRig {
     /// The rig id.
@@ -43,18 +47,44 @@ pub struct TestRig {
 impl TestRig {
     /// A new rig; `flush_interval_ms` is the recorder's.
     pub fn new(name: &str, flush_interval_ms: u64) -> Self {
+        Self::with_profile(name, flush_interval_ms, "sim", &["world", "recorder"], "deadline_ms = 1000\n", "")
+    }
+
+    /// The emulated rig: the world's hand on cannelloni UDP (a free port), driven by the hand
+    /// driver service, in wall time.
+    pub fn emulated(name: &str) -> Self {
+        let port = free_udp_port();
+        Self::with_profile(
+            name,
+            200,
+            "wall",
+            &["world", "hand", "recorder"],
+            &format!("pace = \"wall\"\ndevices = \"emulated\"\ncan_listen = \"127.0.0.1:{port}\"\n"),
+            &format!("[hand]\nbus = \"cannelloni:127.0.0.1:{port}\"\n"),
+        )
+    }
+
+    fn with_profile(
+        name: &str,
+        flush_interval_ms: u64,
+        clock: &str,
+        services: &[&str],
+        world: &str,
+        extra: &str,
+    ) -> Self {
         let dir = tempfile::tempdir().expect("temp dir");
         let port = free_port();
         let hub = format!("tcp/127.0.0.1:{port}");
         let profile = dir.path().join("rig.toml");
+        let services = services.iter().map(|s| format!("{s:?}")).collect::<Vec<_>>().join(", ");
         let text = format!(
-            "rig = \"{name}\"\nclock = \"sim\"\nservices = [\"world\", \"recorder\"]\n\
+            "rig = \"{name}\"\nclock = \"{clock}\"\nservices = [{services}]\n\
              [zenoh]\nmode = \"peer\"\nconnect = [\"{hub}\"]\nlisten = [\"tcp/127.0.0.1:0\"]\n\
              [hub]\nlisten = [\"{hub}\"]\n\
-             [world]\nobject = \"trained-a\"\ndeadline_ms = 1000\n\
+             [world]\nobject = \"trained-a\"\n{world}\
              [recorder]\ndir = \"{}\"\nflush_interval_ms = {flush_interval_ms}\nchunk_bytes = 4194304\ncompression = \"zstd\"\n\
              [encoder]\nmodel = \"{model}\"\n[policy]\nmodel = \"{model}\"\n\
-             [supervisor]\ndb = \"{}\"\nrecordings = \"{}\"\npolicy_wait_s = 60.0\n",
+             [supervisor]\ndb = \"{}\"\nrecordings = \"{}\"\npolicy_wait_s = 60.0\n{extra}",
             dir.path().join("recordings").display(),
             dir.path().join("results.sqlite").display(),
             dir.path().join("trials").display(),
@@ -62,6 +92,23 @@ impl TestRig {
         );
         std::fs::write(&profile, text).expect("write profile");
         Self { id: name.to_owned(), hub, dir, profile }
+    }
+
+    /// A protocol file in the rig's folder: `trials` as (bottle, offset) pairs, one set each,
+    /// one repetition, `trial_s` the trial limit.
+    pub fn protocol(&self, name: &str, trials: &[(&str, f64)], trial_s: f64) -> PathBuf {
+        let mut text = format!(
+            "name = \"{name}\"\nseed = 7\n[limits]\ntrial_s = {trial_s:?}\n[classify]\nrest_speed_rad_s = 0.15\n\
+             rest_hold_s = 1.0\nrest_window_s = 3.0\nobserve_s = 5.0\n"
+        );
+        for (object, offset) in trials {
+            text.push_str(&format!(
+                "[[set]]\nname = \"trained\"\nobjects = [\"{object}\"]\npositions_m = [{offset}]\nrepetitions = 1\n"
+            ));
+        }
+        let path = self.dir.path().join(format!("{name}.toml"));
+        std::fs::write(&path, text).expect("write protocol");
+        path
     }
 
     /// A `blindswitch` command on this rig.

@@ -9,7 +9,7 @@ use crate::profile::{BusOverrides, ProfileError, RigProfile, ZenohMode};
 /// Rig and bus flags.
 #[derive(Debug, Clone, clap::Args)]
 pub struct BusArgs {
-    /// Rig profile: a built-in name (sim, real) or a path to a .toml file.
+    /// Rig profile: a built-in name (sim, emulated, real) or a path to a .toml file.
     #[arg(long, env = "BS_RIG", default_value = "sim", global = true)]
     pub rig: String,
     /// Replace the rig id of the profile (the second chunk of every key).

@@ -2,7 +2,7 @@
 //!
 //! Decisions about a trial or a demonstration run on sim time: the stamps of the messages
 //! themselves, or a node's [`Clock`] (on the simulated rig the newest stamp seen on the bus,
-//! world-sim being the clock master; on the real rig Unix time). The wall clock is read only
+//! world being the clock master; on the real rig Unix time). The wall clock is read only
 //! through this module ([`wall_instant`], [`wall_time`], [`wall_ns`]), for questions about the
 //! machine: deadlines, timeouts, stalls, flush intervals, progress and dates. Everywhere else
 //! `Instant::now` and `SystemTime::now` are refused by clippy (clippy.toml).

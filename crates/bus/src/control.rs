@@ -48,7 +48,7 @@ pub async fn call<Req: Serialize, Rep: DeserializeOwned>(
         cause,
     })?;
     // A query that no queryable matched ends at once with no reply: the service may still be
-    // starting (world-sim builds its scene first), so ask again until the timeout is spent.
+    // starting (world builds its scene first), so ask again until the timeout is spent.
     let deadline = crate::clock::wall_instant() + timeout;
     let reply = loop {
         let left = deadline.saturating_duration_since(crate::clock::wall_instant());

@@ -13,6 +13,7 @@ use serde::Deserialize;
 /// Profiles compiled into the binary, by name.
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("sim", include_str!("../../../deploy/rigs/sim.toml")),
+    ("emulated", include_str!("../../../deploy/rigs/emulated.toml")),
     ("real", include_str!("../../../deploy/rigs/real.toml")),
 ];
 

@@ -2,7 +2,7 @@
 //! firmware PD loop, the hold watchdog, frame assembly.
 //!
 //! A device is the hardware seen from the PC: [`HandDevice`] gives joint positions and takes
-//! motor torques, [`TactileDevice`] gives raw skin frames. The simulated devices (world-sim)
+//! motor torques, [`TactileDevice`] gives raw skin frames. The simulated devices (world)
 //! and the real ones (Allegro over CAN, the XELA server) implement them; the drivers on top
 //! are the same code either way, so the bus cannot tell sim from real.
 //!

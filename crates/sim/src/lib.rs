@@ -7,7 +7,7 @@
 //! rate. Time is sim time only: nothing here reads the wall clock, so a run is a pure
 //! function of its inputs (and seed).
 //!
-//! Only this crate (and world-sim, which hosts it) links MuJoCo. It knows nothing of the bus.
+//! Only this crate (and world, which hosts it) links MuJoCo. It knows nothing of the bus.
 #![warn(missing_docs)]
 
 pub mod catalog;

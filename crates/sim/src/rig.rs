@@ -1,5 +1,5 @@
 //! The simulated rig in one place: the world with the hand driver ticking on it every
-//! `steps_per_control` physics steps, as world-sim hosts it. Tests and world-sim drive the hand through here,
+//! `steps_per_control` physics steps, as world hosts it. Tests and world drive the hand through here,
 //! with the same driver code the real hand uses.
 
 use blindswitch_drivers::{HandDriver, HandDriverConfig, HandOutput};

@@ -10,6 +10,7 @@
 use blindswitch_allegro::FINGER_GEOMETRY;
 use blindswitch_schemas::layout::{PatchSite, AXES, PATCHES, SKIN, TACTILE_VALUES, TAXELS};
 use mujoco_rs::prelude::*;
+use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -37,42 +38,30 @@ pub struct Taxel {
     /// Body (link) id it sits on.
     pub body: usize,
     /// Position in the body frame.
-    pub pos_m: [f64; 3],
+    pub pos_m: Vector3<f64>,
     /// Outward normal (the taxel's z axis) in the body frame.
-    pub normal: [f64; 3],
+    pub normal: Vector3<f64>,
     /// First tangent (the taxel's x axis) in the body frame.
-    pub tangent: [f64; 3],
+    pub tangent: Vector3<f64>,
 }
 
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// `mat` (row-major 3x3) times `v`.
-fn rotate(mat: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [
-        mat[0] * v[0] + mat[1] * v[1] + mat[2] * v[2],
-        mat[3] * v[0] + mat[4] * v[1] + mat[5] * v[2],
-        mat[6] * v[0] + mat[7] * v[1] + mat[8] * v[2],
-    ]
+/// A body's rotation from MuJoCo's `xmat` (row-major 3x3).
+pub(crate) fn rotation(xmat: &[f64; 9]) -> Matrix3<f64> {
+    Matrix3::from_row_slice(xmat)
 }
 
 const FINGER_NAMES: [&str; 4] = ["index", "middle", "ring", "thumb"];
 
 /// A taxel's position, normal and first tangent in its link's frame.
-type TaxelFrame = ([f64; 3], [f64; 3], [f64; 3]);
+type TaxelFrame = (Vector3<f64>, Vector3<f64>, Vector3<f64>);
 
 /// A taxel near a contact: its index, kernel weight, and its axes in the world frame.
 struct Near {
     index: usize,
     weight: f64,
-    normal: [f64; 3],
-    x_axis: [f64; 3],
-    y_axis: [f64; 3],
+    normal: Vector3<f64>,
+    x_axis: Vector3<f64>,
+    y_axis: Vector3<f64>,
 }
 
 /// The link body name and taxel frames of a patch.
@@ -80,7 +69,7 @@ fn patch_taxels(site: PatchSite) -> (String, Vec<TaxelFrame>) {
     match site {
         PatchSite::Fingertip { finger } => {
             let g = &FINGER_GEOMETRY[finger];
-            let centre = g.links_m[3];
+            let centre = Vector3::from(g.links_m[3]);
             let r = g.tip_radius_m;
             let mut taxels = Vec::new();
             // 5 rows of elevation x 6 columns of azimuth on the pad (+x) side of the sphere.
@@ -88,10 +77,9 @@ fn patch_taxels(site: PatchSite) -> (String, Vec<TaxelFrame>) {
                 let el = (-30.0 + 20.0 * f64::from(row)).to_radians();
                 for col in 0..6 {
                     let az = (-62.5 + 25.0 * f64::from(col)).to_radians();
-                    let n = [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()];
-                    let pos = [centre[0] + r * n[0], centre[1] + r * n[1], centre[2] + r * n[2]];
-                    let t = cross([0.0, 0.0, 1.0], n);
-                    taxels.push((pos, n, t));
+                    let n = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                    let t = Vector3::z().cross(&n);
+                    taxels.push((centre + n * r, n, t));
                 }
             }
             (format!("{}_link3", FINGER_NAMES[finger]), taxels)
@@ -106,7 +94,7 @@ fn patch_taxels(site: PatchSite) -> (String, Vec<TaxelFrame>) {
                 for col in 0..4 {
                     let z = mid + (f64::from(row) - 1.5) * PITCH_M;
                     let y = (f64::from(col) - 1.5) * PITCH_M;
-                    taxels.push(([LINK_RADIUS_M, y, z], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+                    taxels.push((Vector3::new(LINK_RADIUS_M, y, z), Vector3::x(), Vector3::y()));
                 }
             }
             (format!("{}_link{link}", FINGER_NAMES[finger]), taxels)
@@ -118,7 +106,7 @@ fn patch_taxels(site: PatchSite) -> (String, Vec<TaxelFrame>) {
                 for col in 0..4 {
                     let z = -0.04 + (f64::from(row) - 2.5) * PITCH_M;
                     let y = y0 + (f64::from(col) - 1.5) * PITCH_M;
-                    taxels.push(([0.0111, y, z], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]));
+                    taxels.push((Vector3::new(0.0111, y, z), Vector3::x(), Vector3::y()));
                 }
             }
             ("palm".to_owned(), taxels)
@@ -229,34 +217,36 @@ impl Skin {
             |t: usize| SKIN.iter().position(|p| (p.first_taxel..p.first_taxel + p.taxels).contains(&t));
         for (c, contact) in data.contact().iter().enumerate() {
             let f = data.contact_force(c);
-            let n = [contact.frame[0], contact.frame[1], contact.frame[2]];
-            let t1 = [contact.frame[3], contact.frame[4], contact.frame[5]];
-            let t2 = [contact.frame[6], contact.frame[7], contact.frame[8]];
+            let frame = &contact.frame;
+            let n = Vector3::new(frame[0], frame[1], frame[2]);
+            let t1 = Vector3::new(frame[3], frame[4], frame[5]);
+            let t2 = Vector3::new(frame[6], frame[7], frame[8]);
+            let at = Vector3::from(contact.pos);
             // Force of geom1 on geom2, in the world frame.
-            let world: [f64; 3] = std::array::from_fn(|i| f[0] * n[i] + f[1] * t1[i] + f[2] * t2[i]);
+            let world = n * f[0] + t1 * f[1] + t2 * f[2];
             for (geom, sign) in [(contact.geom1, -1.0), (contact.geom2, 1.0)] {
                 let Ok(geom) = usize::try_from(geom) else { continue };
                 let body = geom_body[geom] as usize;
-                let on_body = world.map(|v| sign * v);
+                let on_body = world * sign;
+                let rot = rotation(&xmat[body]);
+                let origin = Vector3::from(xpos[body]);
                 let near: Vec<Near> = self
                     .taxels
                     .iter()
                     .enumerate()
                     .filter(|(_, tx)| tx.body == body)
                     .filter_map(|(i, tx)| {
-                        let pos = rotate(&xmat[body], tx.pos_m);
-                        let pos = [pos[0] + xpos[body][0], pos[1] + xpos[body][1], pos[2] + xpos[body][2]];
-                        let d2 = (0..3).map(|k| (pos[k] - contact.pos[k]).powi(2)).sum::<f64>();
+                        let d2 = (rot * tx.pos_m + origin - at).norm_squared();
                         let w = (-d2 / (2.0 * KERNEL_SIGMA_M * KERNEL_SIGMA_M)).exp();
                         (d2 < (3.0 * KERNEL_SIGMA_M).powi(2)).then(|| {
-                            let normal = rotate(&xmat[body], tx.normal);
-                            let tangent = rotate(&xmat[body], tx.tangent);
+                            let normal = rot * tx.normal;
+                            let tangent = rot * tx.tangent;
                             Near {
                                 index: i,
                                 weight: w,
                                 normal,
                                 x_axis: tangent,
-                                y_axis: cross(normal, tangent),
+                                y_axis: normal.cross(&tangent),
                             }
                         })
                     })
@@ -269,10 +259,10 @@ impl Skin {
                     if !patch_of(n.index).is_some_and(|p| fresh[p]) {
                         continue;
                     }
-                    let share = on_body.map(|v| v * n.weight / total);
-                    forces[n.index][0] += dot(share, n.x_axis);
-                    forces[n.index][1] += dot(share, n.y_axis);
-                    forces[n.index][2] += -dot(share, n.normal);
+                    let share = on_body * n.weight / total;
+                    forces[n.index][0] += share.dot(&n.x_axis);
+                    forces[n.index][1] += share.dot(&n.y_axis);
+                    forces[n.index][2] += -share.dot(&n.normal);
                 }
             }
         }
@@ -285,4 +275,38 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The skin's geometry moved from hand-written arithmetic to nalgebra. The recorded
+    /// demonstrations (and so the dataset's content hash and every trained model) depend on
+    /// these values to the bit, so the library must do the same operations in the same order.
+    #[test]
+    fn nalgebra_geometry_is_bit_identical_to_the_arithmetic_it_replaced() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut v = || -> [f64; 3] { std::array::from_fn(|_| rng.random_range(-1.0..1.0)) };
+        for _ in 0..1000 {
+            let (a, b, c) = (v(), v(), v());
+            let (m0, m1, m2) = (v(), v(), v());
+            let mat = [m0[0], m0[1], m0[2], m1[0], m1[1], m1[2], m2[0], m2[1], m2[2]];
+            let rotated = rotation(&mat) * Vector3::from(a) + Vector3::from(b);
+            let by_hand: [f64; 3] = std::array::from_fn(|i| {
+                mat[3 * i] * a[0] + mat[3 * i + 1] * a[1] + mat[3 * i + 2] * a[2] + b[i]
+            });
+            assert_eq!(<[f64; 3]>::from(rotated), by_hand);
+            let cross = Vector3::from(a).cross(&Vector3::from(b));
+            let cross_by_hand =
+                [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]];
+            assert_eq!(<[f64; 3]>::from(cross), cross_by_hand);
+            assert_eq!(Vector3::from(a).dot(&Vector3::from(c)), a[0] * c[0] + a[1] * c[1] + a[2] * c[2]);
+            let d = Vector3::from(a) - Vector3::from(c);
+            assert_eq!(d.norm_squared(), (0..3).map(|k| (a[k] - c[k]).powi(2)).sum::<f64>());
+            let s = Vector3::from(a) * c[0] + Vector3::from(b) * c[1] + Vector3::from(c) * c[2];
+            let s_by_hand: [f64; 3] = std::array::from_fn(|i| c[0] * a[i] + c[1] * b[i] + c[2] * c[i]);
+            assert_eq!(<[f64; 3]>::from(s), s_by_hand);
+        }
+    }
 }

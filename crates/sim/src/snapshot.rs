@@ -5,9 +5,11 @@
 use std::path::Path;
 
 use mujoco_rs::prelude::*;
+use nalgebra::Vector3;
 use plotters::prelude::*;
 
 use crate::mjcf::PALM_HEIGHT_M;
+use crate::skin::rotation;
 use crate::world::World;
 
 /// Pixels per view (each view is square).
@@ -34,14 +36,6 @@ struct Shape {
     color: RGBColor,
 }
 
-fn rotate(m: &[f64; 9], v: [f64; 3]) -> [f64; 3] {
-    [
-        m[0] * v[0] + m[1] * v[1] + m[2] * v[2],
-        m[3] * v[0] + m[4] * v[1] + m[5] * v[2],
-        m[6] * v[0] + m[7] * v[1] + m[8] * v[2],
-    ]
-}
-
 fn shapes(world: &World) -> Vec<Shape> {
     let model = world.model();
     let data = world.data();
@@ -59,10 +53,8 @@ fn shapes(world: &World) -> Vec<Shape> {
         if opened && lid_ids.contains(&g) {
             color = RGBColor(40, 200, 80);
         }
-        let at = |v: [f64; 3]| {
-            let r = rotate(&mat, v);
-            [pos[0] + r[0], pos[1] + r[1], pos[2] + r[2]]
-        };
+        let rot = rotation(&mat);
+        let at = |v: [f64; 3]| (rot * Vector3::from(v) + Vector3::from(pos)).into();
         let (points, radius) = match model.geom_type()[g] {
             MjtGeomBase::mjGEOM_SPHERE => (vec![pos], Some(size[0])),
             MjtGeomBase::mjGEOM_CAPSULE => {

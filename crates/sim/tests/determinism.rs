@@ -1,5 +1,5 @@
 //! Same seed, same streams: 10 s of sim time with the same scripted commands give the same
-//! hand states and tactile frames, bit for bit, as world-sim would publish them.
+//! hand states and tactile frames, bit for bit, as world would publish them.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use blindswitch_drivers::{HandDriverConfig, TactileDriver};

@@ -79,7 +79,7 @@ enum Which {
     /// The echo side of `bench bus` (started by it, in another process).
     #[command(hide = true)]
     BusEcho,
-    /// Sim seconds per wall second of a 90 s trial: the world alone, and world-sim in lockstep
+    /// Sim seconds per wall second of a 90 s trial: the world alone, and world in lockstep
     /// with a command source in another process.
     Sim {
         /// Sim seconds per run.
@@ -89,7 +89,7 @@ enum Which {
         #[arg(long)]
         json: bool,
     },
-    /// A command source for world-sim in lockstep: answers every policy tick's HandState
+    /// A command source for world in lockstep: answers every policy tick's HandState
     /// with a HandCommand stamped for that tick (started by `bench sim`, or by hand).
     #[command(hide = true)]
     SimCommander {
@@ -166,7 +166,7 @@ async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyh
         commands.publish(tick, &mut command).await?;
         answered += 1;
     }
-    // In lockstep every tick is answered in turn (gaps of 1). Until world-sim has seen the first
+    // In lockstep every tick is answered in turn (gaps of 1). Until world has seen the first
     // command it runs free, so the first gaps can be larger.
     println!(
         "{}",
@@ -198,7 +198,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     }
     let alone_s = t0.elapsed().as_secs_f64();
 
-    // (b) world-sim in lockstep on the bus, with the commander in another process.
+    // (b) world in lockstep on the bus, with the commander in another process.
     let mut profile = bus.profile()?;
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -210,13 +210,11 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     })?;
     let hub = blindswitch_bus::Hub::start(&profile.hub).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
-    let world_node = Node::start(&profile, blindswitch_world_sim::SERVICE).await?;
+    let world_node = Node::start(&profile, blindswitch_world::SERVICE).await?;
     let world_profile = profile.clone();
     let world_cancel = cancel.clone();
     let world =
-        tokio::spawn(
-            async move { blindswitch_world_sim::run(world_node, &world_profile, world_cancel).await },
-        );
+        tokio::spawn(async move { blindswitch_world::run(world_node, &world_profile, world_cancel).await });
     let watcher = Node::start(&profile, "bench").await?;
     let mut states = watcher.subscribe_latest::<HandState>(Topic::HandState).await?;
 
@@ -225,7 +223,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
         &["bench", "sim-commander", "--rig", &bus.rig, "--rig-id", "bench-sim", "--connect", &endpoint],
     )
     .await?;
-    // Wait until world-sim is in lockstep (it waits once it has seen a command), then time
+    // Wait until world is in lockstep (it waits once it has seen a command), then time
     // `seconds` of sim time.
     let first = loop {
         let s = states.recv().await?;
@@ -243,7 +241,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let lockstep_s = t0.elapsed().as_secs_f64();
     let _ = child.start_kill();
     cancel.cancel();
-    let report = world.await.context("world-sim task")??;
+    let report = world.await.context("world task")??;
     watcher.close().await;
     hub.close().await;
 

@@ -140,7 +140,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     let node = Node::start(&profile, "collect").await?;
     let mut labels = node.subscribe_queue::<TeacherState>(Topic::TeacherState, 8192).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
-    for name in [blindswitch_world_sim::SERVICE, blindswitch_teacher::SERVICE] {
+    for name in [blindswitch_world::SERVICE, blindswitch_teacher::SERVICE] {
         wait_alive(&node, &profile, name).await?;
     }
 
@@ -225,11 +225,11 @@ async fn start_services(
     cancel: &CancellationToken,
 ) -> anyhow::Result<Vec<tokio::task::JoinHandle<()>>> {
     let mut tasks = Vec::new();
-    let world = Node::start(profile, blindswitch_world_sim::SERVICE).await?;
+    let world = Node::start(profile, blindswitch_world::SERVICE).await?;
     let (p, c) = (profile.clone(), cancel.clone());
     tasks.push(tokio::spawn(async move {
-        if let Err(e) = blindswitch_world_sim::run(world, &p, c).await {
-            tracing::error!("world-sim failed: {e:#}");
+        if let Err(e) = blindswitch_world::run(world, &p, c).await {
+            tracing::error!("world failed: {e:#}");
         }
     }));
     let teacher = Node::start(profile, blindswitch_teacher::SERVICE).await?;
@@ -333,7 +333,7 @@ async fn demonstrate(
             }
         }
     }
-    // Arm the teacher for the next one: it stops answering, so world-sim waits at the next
+    // Arm the teacher for the next one: it stops answering, so world waits at the next
     // tick and the recording ends there, not after seconds of holding.
     control::ask(session, rig, TEACHER_ARM, &(), timeout).await?;
     tokio::time::sleep(Duration::from_millis(100)).await;

@@ -25,7 +25,7 @@ pub const SHIPPED: [&str; 4] = [
 
 /// Evaluate model files in closed loop on a protocol and print Table I.
 ///
-/// Starts the hub, world-sim and the supervisor, then for each model its own encoder and
+/// Starts the hub, world and the supervisor, then for each model its own encoder and
 /// policy processes (every service in its own process), asks the supervisor to run the
 /// protocol, and follows the trials. Resumable: trials already stored for a model (same
 /// protocol, same model file) are not run again, so an interrupted evaluation goes on where it
@@ -88,21 +88,21 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
 
     let mut hub = None;
     let mut rig_children: Vec<(String, Child)> = Vec::new();
+    // The world, the device drivers the profile lists (the emulated rig's hand driver), and
+    // the supervisor.
+    let rig_services: Vec<&str> = std::iter::once(blindswitch_world::SERVICE)
+        .chain(profile.services.iter().map(String::as_str).filter(|s| *s == blindswitch_hand::SERVICE))
+        .chain(std::iter::once(blindswitch_supervisor::SERVICE))
+        .collect();
     if !args.external {
         hub = Some(Hub::start(&profile.hub).await?);
-        for name in [blindswitch_world_sim::SERVICE, blindswitch_supervisor::SERVICE] {
-            rig_children.push((name.to_owned(), crate::up::spawn_service(&bus, name)?));
+        for name in &rig_services {
+            rig_children.push(((*name).to_owned(), crate::up::spawn_service(&bus, name)?));
         }
     }
     let session = blindswitch_bus::open_session(&profile, "eval").await?;
     let rig = profile.rig.clone();
-    wait_for(
-        &session,
-        &rig,
-        &[blindswitch_world_sim::SERVICE, blindswitch_supervisor::SERVICE],
-        Duration::from_secs(30),
-    )
-    .await?;
+    wait_for(&session, &rig, &rig_services, Duration::from_secs(30)).await?;
 
     let latency = Arc::new(Mutex::new(Latency::default()));
     let _probes = latency_probes(&session, &rig, latency.clone()).await?;

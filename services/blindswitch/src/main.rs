@@ -3,6 +3,7 @@
 mod analyze;
 mod bench;
 mod bench_model;
+mod can;
 mod collect;
 mod cues;
 mod dataset;
@@ -31,6 +32,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
+///   blindswitch can decode session.log   # a candump log of the hand's CAN bus, decoded
 ///   blindswitch collect                  # 40 teacher demonstrations, one MCAP file each
 ///   blindswitch dataset build            # demos/ -> dataset/ (safetensors + manifest)
 ///   blindswitch train deploy/train/autoencoders.toml deploy/train/variant-i.toml
@@ -58,6 +60,7 @@ enum Command {
     Record(tools::RecordArgs),
     Inspect(tools::InspectArgs),
     Sim(sim::SimArgs),
+    Can(can::CanArgs),
     Collect(collect::CollectArgs),
     Dataset(dataset::DatasetArgs),
     Train(train::TrainArgs),
@@ -87,6 +90,7 @@ fn main() -> ExitCode {
             Command::Record(args) => tools::record(&cli.bus, args).await,
             Command::Inspect(args) => tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
+            Command::Can(args) => can::can(args),
             Command::Collect(args) => collect::collect(&cli.bus, args).await,
             Command::Dataset(args) => dataset::dataset(args),
             Command::Train(args) => train::train(args).await,

@@ -7,7 +7,8 @@ use tracing::Instrument;
 
 /// Every service this build knows, in the order `up` starts them.
 pub const KNOWN: &[&str] = &[
-    blindswitch_world_sim::SERVICE,
+    blindswitch_world::SERVICE,
+    blindswitch_hand::SERVICE,
     blindswitch_teacher::SERVICE,
     blindswitch_recorder::SERVICE,
     blindswitch_encoder::SERVICE,
@@ -32,7 +33,8 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
-    profile.section::<blindswitch_world_sim::WorldSettings>(blindswitch_world_sim::SERVICE)?;
+    profile.section::<blindswitch_world::WorldSettings>(blindswitch_world::SERVICE)?;
+    profile.section::<blindswitch_hand::HandSettings>(blindswitch_hand::SERVICE)?;
     profile.section::<blindswitch_capture::RecorderSettings>(blindswitch_capture::SECTION)?;
     profile.section::<blindswitch_encoder::EncoderSettings>(blindswitch_encoder::SERVICE)?;
     profile.section::<blindswitch_policy::PolicySettings>(blindswitch_policy::SERVICE)?;
@@ -49,8 +51,11 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
             blindswitch_recorder::SERVICE => {
                 blindswitch_recorder::run(node, profile, None, cancel).await?;
             }
-            blindswitch_world_sim::SERVICE => {
-                blindswitch_world_sim::run(node, profile, cancel).await?;
+            blindswitch_world::SERVICE => {
+                blindswitch_world::run(node, profile, cancel).await?;
+            }
+            blindswitch_hand::SERVICE => {
+                blindswitch_hand::run(node, profile, cancel).await?;
             }
             blindswitch_teacher::SERVICE => blindswitch_teacher::run(node, cancel).await?,
             blindswitch_encoder::SERVICE => blindswitch_encoder::run(node, profile, cancel).await?,
@@ -70,7 +75,7 @@ mod tests {
 
     #[test]
     fn every_built_in_profile_has_settings_its_services_accept() {
-        for name in ["sim", "real"] {
+        for name in ["sim", "emulated", "real"] {
             let profile = RigProfile::load(name).expect("a built-in profile loads");
             check_settings(&profile).unwrap_or_else(|e| panic!("profile {name}: {e:#}"));
         }

@@ -37,7 +37,7 @@ enum Pose {
 
 #[derive(Debug, clap::Subcommand)]
 enum SimCommand {
-    /// Reset the running world-sim to a bottle, slide offset and seed.
+    /// Reset the running world to a bottle, slide offset and seed.
     Reset {
         /// Catalog name of the bottle.
         #[arg(long, default_value = "trained-a")]

@@ -120,7 +120,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         );
     }
     let mut encoder = Encoder::new(model);
-    // The frames of the last frame cycle: a trial's first frame (world-sim publishes it with
+    // The frames of the last frame cycle: a trial's first frame (world publishes it with
     // the reset, before `encoder/start` is called) may arrive before the start does.
     let mut recent: VecDeque<TactileFrame> = VecDeque::with_capacity(RECENT_FRAMES);
     let mut frames = node.subscribe_queue::<TactileFrame>(Topic::TactileRaw, 256).await?;

@@ -13,7 +13,7 @@
 //! The first `warmup_ticks` ticks of a trial (the encoder needs one frame cycle for its
 //! baseline) the policy answers with Hold; every later tick waits for the features stamped
 //! with that tick, so in lockstep a trial is the same whatever order messages arrive in.
-//! Outside a trial it answers nothing, so world-sim waits for the next trial in lockstep.
+//! Outside a trial it answers nothing, so world waits for the next trial in lockstep.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -239,7 +239,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             // The encoder is still taking the trial's baseline: hold (whatever features of
             // this tick exist were made before the encoder heard of the trial).
             _ if warming_up => HandCommand { mode: CommandMode::Hold, ..Default::default() },
-            // This tick's features are still coming: wait for them (world-sim waits too).
+            // This tick's features are still coming: wait for them (world waits too).
             None => continue,
             Some(f) => {
                 let out = policy.step(hand, f);

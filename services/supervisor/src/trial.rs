@@ -268,7 +268,7 @@ impl Supervisor {
                         return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge.now()))));
                     }
                     if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
-                        return Err((start_ns, Abort(format!("world-sim sent no state for {} s", self.settings.stall_s))));
+                        return Err((start_ns, Abort(format!("world sent no state for {} s", self.settings.stall_s))));
                     }
                 }
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),

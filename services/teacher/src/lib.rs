@@ -2,7 +2,7 @@
 //! repeat) that produces demonstrations.
 //!
 //! [`plan::Teacher`] is the flow itself, a pure function of the ticks and of what it sees of
-//! the world; the service runs it on the bus in lockstep with world-sim: at every 10 Hz tick it
+//! the world; the service runs it on the bus in lockstep with world: at every 10 Hz tick it
 //! answers the tick's `HandState` with a `HandCommand` and a `TeacherState` (its sub-task),
 //! stamped for that tick. It is the only service that reads `WorldState`: it decides the
 //! slide direction from the true slide offset, as the paper's programmed motion does.
@@ -26,9 +26,9 @@ use blindswitch_sim::{Catalog, Placement, Scene, SimError};
 use tokio_util::sync::CancellationToken;
 
 enum Mode {
-    /// No demonstration: hold the hand, so world-sim stays in lockstep.
+    /// No demonstration: hold the hand, so world stays in lockstep.
     Idle,
-    /// Waiting for the next demonstration's start: answer nothing, so world-sim waits.
+    /// Waiting for the next demonstration's start: answer nothing, so world waits.
     Armed,
     /// A demonstration under way.
     Running { teacher: Box<Teacher>, start_ns: u64 },

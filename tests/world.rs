@@ -1,4 +1,4 @@
-//! world-sim as a service: resets over the control plane, and lockstep sim time with a command
+//! world as a service: resets over the control plane, and lockstep sim time with a command
 //! source in another process.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 #![allow(clippy::disallowed_methods, reason = "tests wait for real processes in wall time")]
@@ -16,11 +16,11 @@ fn the_reset_query_puts_the_world_in_the_requested_state() {
     let mut up = rig.spawn(&["up", "--only", "world"]);
     rig.wait_live("world");
 
-    // Listen first: after a reset world-sim publishes the new world's first state and then,
+    // Listen first: after a reset world publishes the new world's first state and then,
     // with no command source, waits for its first tick's command (up to first_deadline_ms,
     // 10 s), so a subscriber that comes after the reset could see nothing for 10 s.
     let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "100000"]);
-    echo.line_where(10 * SECOND, |_| true).expect("world-sim publishes before any reset");
+    echo.line_where(10 * SECOND, |_| true).expect("world publishes before any reset");
 
     let reply = rig.run(&["sim", "reset", "--object", "untrained-f", "--offset", "0.012", "--seed", "5"]);
     let reply: serde_json::Value = serde_json::from_str(reply.trim()).unwrap();

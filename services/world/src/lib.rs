@@ -1,4 +1,4 @@
-//! The world-sim service: hosts the MuJoCo world and its simulated hand and skin, publishes
+//! The world service: hosts the MuJoCo world and its simulated hand and skin, publishes
 //! their streams in lockstep sim time, answers resets.
 //!
 //! World-sim is the rig's clock master. It steps the world 2 ms at a time, ticks the hand
@@ -27,11 +27,13 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 
+mod emulated;
+
 use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
-/// Missed deadlines in a row after which world-sim stops waiting for a command source.
+/// Missed deadlines in a row after which world stops waiting for a command source.
 const DETACH_AFTER_MISSES: u32 = 3;
 
-/// How world-sim keeps time.
+/// How world keeps time.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
 pub enum Pace {
@@ -62,6 +64,24 @@ pub struct WorldSettings {
     pub first_deadline_ms: u64,
     /// Sim time without commands after which the hand holds, in milliseconds.
     pub command_timeout_ms: u64,
+    /// Where the simulated hand and skin are driven from.
+    pub devices: Devices,
+    /// With `devices = "emulated"`: the UDP address the emulated Allegro Hand listens on for
+    /// a cannelloni peer (the hand driver's `[hand] bus = "cannelloni:THIS"`).
+    pub can_listen: String,
+}
+
+/// Where the simulated hand is driven from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Devices {
+    /// The world runs the hand driver itself and publishes `hand/state`: the sim rig.
+    #[default]
+    Internal,
+    /// The world exposes its hand as an Allegro Hand v4 on CAN (cannelloni over UDP), in
+    /// wall time, and the real hand driver service (`bs-hand`) drives it and publishes
+    /// `hand/state`: the emulated rig, which tests the real drivers on the simulated bottle.
+    Emulated,
 }
 
 impl Default for WorldSettings {
@@ -74,11 +94,13 @@ impl Default for WorldSettings {
             deadline_ms: 1000,
             first_deadline_ms: 10_000,
             command_timeout_ms: 300,
+            devices: Devices::Internal,
+            can_listen: "127.0.0.1:20000".into(),
         }
     }
 }
 
-/// What a world-sim run did.
+/// What a world run did.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct WorldReport {
     /// Sim time at the end, in nanoseconds.
@@ -115,8 +137,8 @@ pub enum ResetError {
     /// The simulator failed to build or reset the world.
     #[error(transparent)]
     Sim(#[from] SimError),
-    /// world-sim is stopping and takes no more resets.
-    #[error("world-sim is stopping")]
+    /// world is stopping and takes no more resets.
+    #[error("world is stopping")]
     Stopping,
 }
 
@@ -177,12 +199,15 @@ fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig
     Ok(Rig::new(world, WorldConfig::default(), driver))
 }
 
-/// Runs world-sim until `cancel` fires.
+/// Runs world until `cancel` fires.
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<WorldReport> {
     let settings: WorldSettings = profile.section(SERVICE)?;
+    if settings.devices == Devices::Emulated {
+        return emulated::run(node, profile, &settings, cancel).await;
+    }
     let mut sim = Sim::new(&settings).context("cannot build the world")?;
     let out = Outputs {
-        hand: node.publisher::<HandState>(Topic::HandState).await?,
+        hand: Some(node.publisher::<HandState>(Topic::HandState).await?),
         tactile: node.publisher::<TactileFrame>(Topic::TactileRaw).await?,
         world: node.publisher::<WorldState>(Topic::WorldState).await?,
     };
@@ -283,9 +308,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     Ok(report)
 }
 
-/// What world-sim publishes every frame.
+/// What world publishes every frame.
 struct Outputs {
-    hand: blindswitch_bus::Publisher<HandState>,
+    /// None when the hand driver is another service (emulated devices).
+    hand: Option<blindswitch_bus::Publisher<HandState>>,
     tactile: blindswitch_bus::Publisher<TactileFrame>,
     world: blindswitch_bus::Publisher<WorldState>,
 }
@@ -326,9 +352,9 @@ fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64
 
 async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
     let stamp = sim.now_ns();
-    if let Some(hand) = sim.rig.hand() {
+    if let (Some(publisher), Some(hand)) = (&out.hand, sim.rig.hand()) {
         let mut state = hand.to_message();
-        out.hand.publish(stamp, &mut state).await?;
+        publisher.publish(stamp, &mut state).await?;
     }
     let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
     out.tactile.publish(stamp, &mut frame).await?;

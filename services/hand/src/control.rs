@@ -1,0 +1,258 @@
+//! The control thread: the hand's position stream in, the PD law, torque frames out.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::Receiver;
+use std::time::Duration;
+
+use blindswitch_allegro_can::{AllegroHand, HandError, StartConfig};
+use blindswitch_can::BusSpec;
+use blindswitch_drivers::{DeviceError, HandDevice, HandDriver, HandDriverConfig, HandOutput, JointReading};
+use blindswitch_schemas::layout::JOINTS;
+use blindswitch_schemas::HandCommand;
+use tokio::sync::mpsc::Sender;
+
+use crate::{HandSettings, FIRST_POSITIONS};
+
+/// What the control thread tells the service.
+#[derive(Debug, Clone)]
+#[allow(
+    clippy::large_enum_variant,
+    reason = "Output is the common event, 333 a second; boxing it would allocate every cycle to shrink the rare ones"
+)]
+pub enum LoopEvent {
+    /// The hand is up; what it said about itself.
+    Started {
+        /// Versions, handedness, serial.
+        detail: String,
+    },
+    /// One control cycle.
+    Output {
+        /// Positions read, velocities, torques sent.
+        output: HandOutput,
+        /// Position sets received so far.
+        readings: u64,
+        /// Frames dropped so far.
+        dropped: u64,
+    },
+    /// The position stream stopped: torques are zero.
+    Stale {
+        /// What happened.
+        detail: String,
+    },
+    /// The loop's timing, once a second.
+    Figures {
+        /// The figures, as text.
+        detail: String,
+    },
+    /// The hand or its bus failed; the loop has stopped.
+    Failed {
+        /// What happened.
+        detail: String,
+    },
+}
+
+/// Median and 99th percentile of a duration, in microseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Percentiles {
+    /// Median.
+    pub median_us: f64,
+    /// 99th percentile.
+    pub p99_us: f64,
+}
+
+/// The control loop's timing: the period between position sets, and the processing time from
+/// a set complete to its torque frames sent.
+#[derive(Debug, Clone, Default)]
+pub struct LoopStats {
+    /// Control cycles run.
+    pub cycles: u64,
+    /// Period between complete position sets.
+    pub period: Percentiles,
+    /// Positions in to torques out.
+    pub processing: Percentiles,
+    /// Times the position stream went silent for longer than the timeout.
+    pub stalls: u64,
+}
+
+impl std::fmt::Display for LoopStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} cycles; period median {:.0} us, p99 {:.0} us; positions in -> torques out median {:.0} us, p99 {:.0} us; {} stalls",
+            self.cycles, self.period.median_us, self.period.p99_us, self.processing.median_us, self.processing.p99_us, self.stalls
+        )
+    }
+}
+
+/// The newest durations, bounded.
+#[derive(Debug, Default)]
+struct Window(Vec<f64>);
+
+impl Window {
+    const MAX: usize = 1 << 16;
+
+    fn push(&mut self, us: f64) {
+        if self.0.len() == Self::MAX {
+            self.0.drain(..Self::MAX / 2);
+        }
+        self.0.push(us);
+    }
+
+    fn percentiles(&self) -> Percentiles {
+        if self.0.is_empty() {
+            return Percentiles::default();
+        }
+        let mut v = self.0.clone();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Percentiles { median_us: at(0.5), p99_us: at(0.99) }
+    }
+}
+
+/// The hand as the driver law sees it for one cycle: the positions just read, torques to CAN.
+struct CanCycle<'a> {
+    hand: &'a mut AllegroHand,
+    reading: JointReading,
+}
+
+impl HandDevice for CanCycle<'_> {
+    fn read_joints(&mut self) -> Result<JointReading, DeviceError> {
+        Ok(self.reading)
+    }
+
+    fn write_torques(&mut self, torque: &[f64; JOINTS]) -> Result<(), DeviceError> {
+        self.hand
+            .send_torques(torque)
+            .map_err(|e| DeviceError::Io { device: "allegro".into(), reason: e.to_string() })
+    }
+}
+
+/// Runs the loop until `stop` is set or the hand fails; returns its figures.
+pub(crate) fn run(
+    spec: &BusSpec,
+    settings: &HandSettings,
+    commands: &Receiver<HandCommand>,
+    events: &Sender<LoopEvent>,
+    stop: &AtomicBool,
+) -> LoopStats {
+    let mut stats = LoopStats::default();
+    let result = drive(spec, settings, commands, events, stop, &mut stats);
+    if let Err(e) = result {
+        let _ = events.blocking_send(LoopEvent::Failed { detail: format!("hand driver stopped: {e:#}") });
+    }
+    stats
+}
+
+fn drive(
+    spec: &BusSpec,
+    settings: &HandSettings,
+    commands: &Receiver<HandCommand>,
+    events: &Sender<LoopEvent>,
+    stop: &AtomicBool,
+    stats: &mut LoopStats,
+) -> anyhow::Result<()> {
+    let config = StartConfig {
+        device: settings.device,
+        position_period_ms: settings.position_period_ms,
+        reply_timeout: Duration::from_millis(settings.reply_timeout_ms),
+    };
+    // A hand that does not answer may not be powered yet: say so and ask again, with backoff.
+    let mut backoff = Duration::from_millis(200);
+    let mut hand = loop {
+        let bus = blindswitch_can::open(spec)?;
+        match AllegroHand::start(bus, config) {
+            Ok(hand) => break hand,
+            Err(e @ HandError::NoReply { .. }) => {
+                let detail = format!("{e}; asking again in {} ms", backoff.as_millis());
+                tracing::warn!("{detail}");
+                let _ = events.try_send(LoopEvent::Stale { detail });
+                std::thread::sleep(backoff);
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                if stop.load(Ordering::Relaxed) {
+                    return Ok(());
+                }
+            }
+            Err(e) => return Err(e.into()),
+        }
+    };
+    let info = hand.info();
+    let detail = format!(
+        "Allegro v4 on {spec}: serial {}, {}",
+        hand.serial().unwrap_or("?"),
+        info.map(|i| format!(
+            "hardware {:#06x}, firmware {:#06x}, {:?} hand, {} degC{}",
+            i.hardware_version,
+            i.firmware_version,
+            i.handedness,
+            i.temperature_c,
+            if i.faults().is_empty() {
+                String::new()
+            } else {
+                format!(", FAULTS: {}", i.faults().join(", "))
+            }
+        ))
+        .unwrap_or_default()
+    );
+    tracing::info!("{detail}");
+    let _ = events.try_send(LoopEvent::Started { detail });
+
+    let mut driver = HandDriver::new(HandDriverConfig {
+        interpolation_ns: settings.interpolation_ms * 1_000_000,
+        command_timeout_ns: settings.command_timeout_ms * 1_000_000,
+    });
+    let timeout = Duration::from_millis(settings.position_timeout_ms);
+    let (mut periods, mut processing) = (Window::default(), Window::default());
+    let mut last_set: Option<std::time::Instant> = None;
+    let mut stale = false;
+    let mut first = true;
+    let mut next_figures = blindswitch_bus::clock::wall_instant() + Duration::from_secs(1);
+    while !stop.load(Ordering::Relaxed) {
+        let wait = if first { FIRST_POSITIONS.max(timeout) } else { timeout };
+        let Some(positions) = hand.next_positions(wait)? else {
+            if !stale {
+                stale = true;
+                stats.stalls += 1;
+                hand.send_torques(&[0.0; JOINTS])?;
+                // When the stream comes back the driver starts afresh: it holds where it finds
+                // the hand rather than resuming an interpolation from before the gap.
+                driver.reset();
+                let detail = format!(
+                    "no position frames from the hand on {spec} for {} ms: torques set to zero",
+                    settings.position_timeout_ms
+                );
+                tracing::error!("{detail}");
+                let _ = events.try_send(LoopEvent::Stale { detail });
+            }
+            continue;
+        };
+        let arrived = blindswitch_bus::clock::wall_instant();
+        let now_ns = blindswitch_bus::wall_ns();
+        first = false;
+        stale = false;
+        while let Ok(command) = commands.try_recv() {
+            driver.command(&command, now_ns);
+        }
+        let mut cycle =
+            CanCycle { hand: &mut hand, reading: JointReading { stamp_ns: now_ns, position_rad: positions } };
+        let output = driver.tick(&mut cycle)?;
+        let done = blindswitch_bus::clock::wall_instant();
+        processing.push((done - arrived).as_secs_f64() * 1e6);
+        if let Some(last) = last_set {
+            periods.push(arrived.duration_since(last).as_secs_f64() * 1e6);
+        }
+        last_set = Some(arrived);
+        stats.cycles += 1;
+        let _ =
+            events.try_send(LoopEvent::Output { output, readings: hand.cycles(), dropped: hand.dropped() });
+        if done >= next_figures {
+            next_figures = done + Duration::from_secs(1);
+            stats.period = periods.percentiles();
+            stats.processing = processing.percentiles();
+            let _ = events.try_send(LoopEvent::Figures { detail: stats.to_string() });
+        }
+    }
+    stats.period = periods.percentiles();
+    stats.processing = processing.percentiles();
+    hand.stop()?;
+    Ok(())
+}

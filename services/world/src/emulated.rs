@@ -1,0 +1,115 @@
+//! The world with emulated devices: its MuJoCo hand behind an Allegro Hand v4 CAN interface
+//! (cannelloni over UDP), in wall time.
+//!
+//! Every 2 ms physics step it takes the frames the hand driver sent (system on, periods,
+//! torques, requests) through [`blindswitch_allegro_can::Emulator`], streams the joint
+//! positions when their period is up, and applies the torques the driver last sent, as the
+//! motors would. It publishes `world/state` and `tactile/raw` every 10 ms as the sim rig does,
+//! but not `hand/state`: that is the hand driver's. Its own truth of the joints goes out as
+//! `world/hand`, to hold the driver's readings against. Stamps are the wall clock's (Unix
+//! time), so the driver's stamps and the world's agree; resets land on the next 100 ms tick
+//! (the world waits for the wall clock to catch up, so the driver sees a gap in the position
+//! stream there, as it would if the hand were unplugged and plugged back in).
+
+use std::time::Duration;
+
+use anyhow::Context;
+use blindswitch_allegro_can::Emulator;
+use blindswitch_bus::control::Server;
+use blindswitch_bus::{ClockMode, Node, RigProfile};
+use blindswitch_can::{CanBus, Cannelloni};
+use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
+use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::timing::FRAME_NS;
+use blindswitch_schemas::{HandState, TactileFrame, WorldState};
+use blindswitch_sim::mjcf::TIMESTEP_S;
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+
+use crate::{
+    apply_reset, publish_frame, serve_resets, Outputs, Pace, ResetJob, Sim, WorldReport, WorldSettings,
+};
+
+/// Runs the world with its hand on emulated CAN until `cancel` fires.
+pub(crate) async fn run(
+    node: Node,
+    profile: &RigProfile,
+    settings: &WorldSettings,
+    cancel: CancellationToken,
+) -> anyhow::Result<WorldReport> {
+    if settings.pace != Pace::Wall || profile.clock != ClockMode::Wall {
+        anyhow::bail!(
+            "rig profile {}: [world] devices = \"emulated\" runs in wall time, as a real hand does: \
+             set clock = \"wall\" and [world] pace = \"wall\"",
+            profile.origin
+        );
+    }
+    let listen = settings
+        .can_listen
+        .parse()
+        .with_context(|| format!("[world] can_listen = {:?} is not HOST:PORT", settings.can_listen))?;
+    let mut can = Cannelloni::listen(listen).context("the emulated hand's CAN port")?;
+    let mut hand = Emulator::new(0);
+    let mut sim = Sim::new(settings).context("cannot build the world")?;
+    let out = Outputs {
+        hand: None,
+        tactile: node.publisher::<TactileFrame>(Topic::TactileRaw).await?,
+        world: node.publisher::<WorldState>(Topic::WorldState).await?,
+    };
+    let truth = node.publisher::<HandState>(Topic::WorldHand).await?;
+    let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
+    let server: Server<ResetRequest, ResetReply> = Server::declare(&node, WORLD_RESET).await?;
+    let serve_cancel = cancel.clone();
+    let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
+
+    // Sim time 0 on the wall clock's next frame boundary.
+    let wall = blindswitch_bus::wall_ns();
+    sim.epoch_ns = (wall / FRAME_NS + 1) * FRAME_NS;
+    sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let mut report = WorldReport::default();
+    let mut unused = None;
+    let mut previous = None;
+    let steps_per_frame = (FRAME_NS as f64 * 1e-9 / TIMESTEP_S).round() as u64;
+    tracing::info!(object = %sim.request.object, %listen, "world is running; its hand is on emulated CAN");
+    'run: while !cancel.is_cancelled() {
+        while let Ok((request, reply)) = resets.try_recv() {
+            apply_reset(&mut sim, request, reply, &mut report, &mut unused, &out).await?;
+        }
+        for _ in 0..steps_per_frame {
+            let now = sim.now_ns();
+            // Not before its time: the driver must see the hand move in real time.
+            let wall = blindswitch_bus::wall_ns();
+            if now > wall {
+                tokio::select! {
+                    _ = tokio::time::sleep(Duration::from_nanos(now - wall)) => {}
+                    _ = cancel.cancelled() => break 'run,
+                }
+            }
+            while let Some(frame) = can.recv(Duration::ZERO)? {
+                let replies = hand.on_frame(&frame, now);
+                can.send_all(&replies)?;
+            }
+            let world = sim.rig.world_mut();
+            hand.set_positions(&world.positions());
+            let frames = hand.stream(now);
+            can.send_all(&frames)?;
+            world.set_torques(&hand.torques());
+            world.step();
+        }
+        publish_frame(&mut sim, &out).await?;
+        let world = sim.rig.world();
+        let position_rad = world.positions();
+        let dt_s = FRAME_NS as f64 * 1e-9;
+        let velocity_rad_s =
+            std::array::from_fn(|j| previous.map_or(0.0, |p: [f64; 16]| (position_rad[j] - p[j]) / dt_s));
+        previous = Some(position_rad);
+        let mut state =
+            HandState { position_rad, velocity_rad_s, torque: world.torques(), ..Default::default() };
+        truth.publish(sim.now_ns(), &mut state).await?;
+    }
+    serve.abort();
+    report.sim_ns = sim.rig.time_ns();
+    tracing::info!(?report, refused = hand.refused(), malformed = can.malformed(), "world stopped");
+    node.close().await;
+    Ok(report)
+}
