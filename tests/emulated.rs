@@ -1,31 +1,35 @@
-//! The real hand driver on the simulated bottle: the world exposes its MuJoCo hand as an
-//! Allegro Hand v4 on cannelloni UDP, `bs-hand` (the `hand` service) starts it as it would a
-//! real hand and closes the PD loop over CAN, in wall time; encoder, policy and supervisor run
-//! a trial on top, each in its own process.
+//! The real drivers on the simulated bottle: the world exposes its MuJoCo hand as an Allegro
+//! Hand v4 on cannelloni UDP and its skin as a XELA server; the `hand` service starts the hand
+//! as it would a real one and closes the PD loop over CAN, the `tactile` service reads the
+//! server, in wall time; encoder, policy and supervisor run a trial on top, each in its own
+//! process.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
 use std::collections::HashMap;
 use std::path::Path;
 
 use blindswitch_integration::{shipped_model, Proc, TestRig};
-use blindswitch_schemas::{decode, DeviceState, DeviceStatus, HandState};
+use blindswitch_schemas::{decode, DeviceState, DeviceStatus, HandState, TactileFeatures};
 
-/// Joint-angle error that the driver's readings may have against the world's truth, joint by
-/// joint at the same 10 ms stamp: most joints stand still, so the median is the encoder's
-/// quantisation (half a count, 4.4e-5 rad); moving joints add their motion within one position
-/// period (the reading is the newest set, up to 4 ms after the world's frame). Measured: median
-/// 3e-5 rad, p99 0.0026 rad, max 0.0053 rad.
-const MEDIAN_TOLERANCE_RAD: f64 = blindswitch_allegro::RAD_PER_COUNT;
-const P99_TOLERANCE_RAD: f64 = 0.01;
+/// The largest joint-angle error of a driver reading against the world's truth: the encoder's
+/// quantisation (half a count, 4.4e-5 rad) plus, for a moving joint, its motion within one
+/// position period (the reading is the newest set, up to 4 ms after the world's frame).
+/// Measured on an idle machine: median 4e-5 rad, p99 0.004 rad.
+const MEDIAN_TOLERANCE_RAD: f64 = 2.0 * blindswitch_allegro::RAD_PER_COUNT;
+const P99_TOLERANCE_RAD: f64 = 0.02;
+/// How far (in 10 ms frames) the world's stamps may lag the driver's wall-clock stamps when the
+/// machine is loaded (the test suite runs in parallel on 2 cores).
+const LAG_FRAMES: i64 = 20;
 
 #[test]
 fn a_trial_on_the_emulated_hand_runs_through_the_hand_driver_and_is_stored() {
     let rig = TestRig::emulated("it-emulated");
     let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"])];
-    for name in ["world", "hand", "supervisor", "encoder", "policy"] {
+    let services = ["world", "hand", "tactile", "supervisor", "encoder", "policy"];
+    for name in services {
         procs.push(rig.spawn(&["service", name]));
     }
-    for name in ["world", "hand", "supervisor", "encoder", "policy"] {
+    for name in services {
         rig.wait_live(name);
     }
     let p = rig.protocol("emulated", &[("trained-a", 0.0)], 12.0);
@@ -45,28 +49,37 @@ fn a_trial_on_the_emulated_hand_runs_through_the_hand_driver_and_is_stored() {
         of("/world/hand").map(|m| decode::<HandState>(&m.data).unwrap()).map(|s| (s.stamp_ns, s)).collect();
     assert!(readings.len() > 500, "about 100 Hz of hand/state over the trial: {}", readings.len());
     assert!(readings.iter().all(|s| s.source.ends_with("/hand")), "hand/state comes from the hand driver");
+    // The world runs in wall time as well as a loaded machine lets it: its stamps may lag the
+    // wall clock the driver stamps by. So each reading is held against the world's truth at
+    // the best-matching frame within LAG_WINDOW of its stamp, and that lag is reported.
     let mut errors: Vec<f64> = Vec::new();
+    let mut lags_ms: Vec<f64> = Vec::new();
     for r in &readings {
-        if let Some(t) = truth.get(&r.stamp_ns) {
-            errors.extend((0..16).map(|j| (r.position_rad[j] - t.position_rad[j]).abs()));
+        let best = (-LAG_FRAMES..=LAG_FRAMES)
+            .filter_map(|k| {
+                let stamp = r.stamp_ns.checked_add_signed(k * 10_000_000)?;
+                let t = truth.get(&stamp)?;
+                let e = (0..16).map(|j| (r.position_rad[j] - t.position_rad[j]).abs()).fold(0.0, f64::max);
+                Some((e, k))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.abs().cmp(&b.1.abs())));
+        if let Some((e, k)) = best {
+            errors.push(e);
+            lags_ms.push(k as f64 * -10.0);
         }
     }
-    assert!(
-        errors.len() > 16 * 400,
-        "hand/state and world/hand share their 10 ms grid: {} pairs",
-        errors.len() / 16
-    );
+    assert!(errors.len() > 400, "hand/state and world/hand share their 10 ms grid: {} pairs", errors.len());
     errors.sort_by(f64::total_cmp);
+    lags_ms.sort_by(f64::total_cmp);
     let median = errors[errors.len() / 2];
     let p99 = errors[errors.len() * 99 / 100];
-    let span_s = |stamps: Vec<u64>| {
-        eprintln!("  {} .. {}", stamps.iter().min().unwrap(), stamps.iter().max().unwrap());
-        (stamps.iter().max().unwrap() - stamps.iter().min().unwrap()) as f64 * 1e-9
-    };
-    eprintln!("row {}", rows[0]);
+    let span_s =
+        |stamps: Vec<u64>| (stamps.iter().max().unwrap() - stamps.iter().min().unwrap()) as f64 * 1e-9;
     eprintln!(
-        "driver vs world: median {median:.5} rad, p99 {p99:.5} rad, max {:.5} rad; hand/state {} over {:.1} s, world/hand {} over {:.1} s",
+        "driver vs world (largest joint error per reading): median {median:.5} rad, p99 {p99:.5} rad, max {:.5} rad; \
+         world lag median {} ms; hand/state {} over {:.1} s, world/hand {} over {:.1} s",
         errors[errors.len() - 1],
+        lags_ms[lags_ms.len() / 2],
         readings.len(),
         span_s(readings.iter().map(|r| r.stamp_ns).collect()),
         truth.len(),
@@ -83,6 +96,32 @@ fn a_trial_on_the_emulated_hand_runs_through_the_hand_driver_and_is_stored() {
     assert!(matches!(last.state, DeviceState::Ok | DeviceState::Holding), "{last:?}");
     assert!(statuses.iter().any(|s| s.detail.contains("period median")), "{statuses:?}");
     assert!(last.readings > 1000, "{last:?}");
+
+    // The skin came through the XELA server and the tactile driver: its status is good, and
+    // the encoder had a feature vector for every 100 ms tick of the trial.
+    let skin: Vec<DeviceStatus> = of("/tactile/status").map(|m| decode(&m.data).unwrap()).collect();
+    let last = skin.last().expect("tactile/status is published once a second");
+    assert_eq!(last.state, DeviceState::Ok, "{last:?}");
+    assert!(last.detail.contains("server to bus median"), "{last:?}");
+    assert_eq!(last.dropped, 0, "{last:?}");
+    eprintln!("tactile: {}", last.detail);
+    let features: Vec<TactileFeatures> = of("/tactile/features").map(|m| decode(&m.data).unwrap()).collect();
+    let ticks = features.iter().filter(|f| f.stamp_ns % 100_000_000 == 0).count();
+    let span_ticks = (readings.last().unwrap().stamp_ns - readings[0].stamp_ns) / 100_000_000;
+    assert!(ticks as u64 + 2 >= span_ticks, "{ticks} tick features over {span_ticks} ticks");
+
+    // The emulated hand goes dead (the world is killed): within the position timeout the
+    // driver zeroes the torques and says so on the bus.
+    let echo = rig.spawn(&["topic", "echo", "hand/status"]);
+    assert!(
+        echo.line_where(std::time::Duration::from_secs(10), |_| true).is_some(),
+        "hand/status once a second"
+    );
+    let mut world = procs.remove(1);
+    blindswitch_integration::signal(world.child.id(), "KILL");
+    let _ = world.child.wait();
+    let stale = echo.line_where(std::time::Duration::from_secs(10), |l| l.contains("\"state\":3"));
+    assert!(stale.as_ref().is_some_and(|l| l.contains("torques set to zero")), "{stale:?}");
     for mut p in procs {
         p.terminate();
     }
@@ -120,4 +159,59 @@ fn can_replay_puts_a_candump_log_on_a_cannelloni_bus_and_can_dump_writes_one() {
     assert!(done.is_some_and(|s| s.success()), "can dump ends after 3 frames");
     let dumped = candump::parse_log(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(dumped.iter().map(|l| l.frame).collect::<Vec<_>>(), want);
+}
+
+#[test]
+fn an_operator_places_the_bottle_and_judges_the_cap_when_the_supervisor_cannot_see_it() {
+    use std::time::Duration;
+    let rig = TestRig::emulated("it-operator");
+    let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"])];
+    for name in ["world", "hand", "tactile", "encoder", "policy"] {
+        procs.push(rig.spawn(&["service", name]));
+    }
+    procs.push(rig.spawn(&["--set", "supervisor.judge=\"operator\"", "service", "supervisor"]));
+    for name in ["world", "hand", "tactile", "encoder", "policy", "supervisor"] {
+        rig.wait_live(name);
+    }
+    let judge = |verdict: &str| rig.command(&["judge", verdict]).output().unwrap();
+    let said = |out: &std::process::Output| String::from_utf8_lossy(&out.stdout).into_owned();
+    let refused = judge("placed");
+    assert!(!refused.status.success(), "no trial is running yet");
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("no trial is running"));
+
+    let p = rig.protocol("operator", &[("trained-a", 0.0), ("trained-b", 0.0225)], 30.0);
+    let db = rig.dir.path().join("results.sqlite").display().to_string();
+    let eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db]);
+    let prompt = eval.line_where(Duration::from_secs(30), |l| l.contains("place trained-a at +0.0 mm"));
+    assert!(prompt.is_some(), "eval shows the operator's prompt");
+    assert!(!judge("opened").status.success(), "the cap cannot open before the trial started");
+    assert!(said(&judge("placed")).contains("the trial starts"));
+    std::thread::sleep(Duration::from_millis(1500));
+    let opened = said(&judge("opened"));
+    assert!(opened.contains("opened at"), "{opened}");
+    // The hand's rest is judged from hand/state for observe_s after the word; then trial 2.
+    let prompt = eval.line_where(Duration::from_secs(30), |l| l.contains("place trained-b at +22.5 mm"));
+    assert!(prompt.is_some());
+    assert!(said(&judge("placed")).contains("the trial starts"));
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(said(&judge("not-opened")).contains("failure at"));
+    let mut eval = eval;
+    let done = blindswitch_integration::wait_for(Duration::from_secs(30), || eval.child.try_wait().unwrap());
+    assert!(done.is_some_and(|s| s.success()));
+
+    let rows: Vec<serde_json::Value> = serde_json::from_str(rig.run(&["results", "--json"]).trim()).unwrap();
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    let first = rows.iter().find(|r| r["object"] == "trained-a").unwrap();
+    assert!(["complete", "partial"].contains(&first["outcome"].as_str().unwrap()), "{first}");
+    let opened_s = first["opened_s"].as_f64().unwrap();
+    assert!((1.0..4.0).contains(&opened_s), "the operator's word is the opening time: {first}");
+    let second = rows.iter().find(|r| r["object"] == "trained-b").unwrap();
+    assert_eq!(second["outcome"], "failure");
+    assert!(
+        second["reason"].as_str().unwrap().contains("the operator judged the cap not opened"),
+        "{second}"
+    );
+    for mut p in procs {
+        p.terminate();
+    }
 }

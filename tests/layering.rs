@@ -23,6 +23,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("blindswitch-drivers", &["blindswitch-schemas", "blindswitch-allegro"]),
     ("blindswitch-can", &[]),
     ("blindswitch-allegro-can", &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-can"]),
+    ("blindswitch-xela", &["blindswitch-schemas"]),
     ("blindswitch-dataset", &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-recording"]),
     ("blindswitch-model", &["blindswitch-schemas", "blindswitch-inputs"]),
     (
@@ -44,8 +45,10 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-drivers",
             "blindswitch-can",
             "blindswitch-allegro-can",
+            "blindswitch-xela",
         ],
     ),
+    ("blindswitch-tactile", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-xela"]),
     (
         "blindswitch-hand",
         &[
@@ -89,6 +92,7 @@ const PURE: &[&str] = &[
     "blindswitch-drivers",
     "blindswitch-can",
     "blindswitch-allegro-can",
+    "blindswitch-xela",
     "blindswitch-dataset",
     "blindswitch-model",
     "blindswitch-training",

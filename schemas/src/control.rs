@@ -84,6 +84,37 @@ pub struct RunRequest {
     pub protocol_origin: String,
 }
 
+/// What the operator says about the trial now running.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OperatorVerdict {
+    /// The bottle is where the prompt asked: start the trial.
+    Placed,
+    /// The cap is open (now).
+    Opened,
+    /// The cap did not open: end the trial as a failure now.
+    NotOpened,
+    /// Something went wrong on the rig: store the trial as aborted.
+    Abort,
+}
+
+/// Body of `supervisor/judge`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct JudgeRequest {
+    /// The operator's word.
+    pub verdict: OperatorVerdict,
+}
+
+/// Reply to `supervisor/judge`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct JudgeReply {
+    /// The trial it was taken for.
+    pub trial_id: String,
+    /// What the supervisor did with it.
+    pub message: String,
+}
+
 /// Reply to `supervisor/run`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunReply {
@@ -244,5 +275,7 @@ pub const ENCODER_START: Endpoint<TrialStart, TrialAck> = Endpoint::new(Query::E
 pub const POLICY_START: Endpoint<TrialStart, TrialAck> = Endpoint::new(Query::PolicyStart);
 /// `policy/stop`: stop answering ticks.
 pub const POLICY_STOP: Endpoint<(), TrialAck> = Endpoint::new(Query::PolicyStop);
+/// `supervisor/judge`: the operator's word on the trial now running.
+pub const SUPERVISOR_JUDGE: Endpoint<JudgeRequest, JudgeReply> = Endpoint::new(Query::SupervisorJudge);
 /// `supervisor/run`: run a protocol's trials not yet stored.
 pub const SUPERVISOR_RUN: Endpoint<RunRequest, RunReply> = Endpoint::new(Query::SupervisorRun);

@@ -245,6 +245,8 @@ pub mod services {
     pub const WORLD: &str = "world";
     /// The hand driver of the real rig (the Allegro Hand on CAN).
     pub const HAND: &str = "hand";
+    /// The tactile driver of the real rig (uSkin through the XELA server).
+    pub const TACTILE: &str = "tactile";
     /// The scripted teacher of the demonstrations.
     pub const TEACHER: &str = "teacher";
     /// The recorder (the whole rig to MCAP).
@@ -284,6 +286,10 @@ pub enum Query {
     /// optional) -> a JSON array of [`crate::control::TrialRecord`]. The supervisor answers
     /// on `supervisor/results/**`.
     SupervisorResults,
+    /// `supervisor/judge`: [`crate::control::JudgeRequest`] -> [`crate::control::JudgeReply`].
+    /// On a rig where the supervisor cannot see the lid (`judge = "operator"`), the operator
+    /// confirms the bottle is placed and says whether the cap opened.
+    SupervisorJudge,
 }
 
 impl Query {
@@ -298,6 +304,7 @@ impl Query {
             Query::PolicyStop => "policy/stop",
             Query::SupervisorRun => "supervisor/run",
             Query::SupervisorResults => "supervisor/results",
+            Query::SupervisorJudge => "supervisor/judge",
         }
     }
 }
@@ -333,6 +340,7 @@ mod tests {
             (Query::PolicyStop, services::POLICY),
             (Query::SupervisorRun, services::SUPERVISOR),
             (Query::SupervisorResults, services::SUPERVISOR),
+            (Query::SupervisorJudge, services::SUPERVISOR),
         ] {
             assert_eq!(q.path().split('/').next(), Some(service), "{q:?}");
             assert!(ServiceName::new(service).is_ok());

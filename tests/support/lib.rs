@@ -50,17 +50,23 @@ impl TestRig {
         Self::with_profile(name, flush_interval_ms, "sim", &["world", "recorder"], "deadline_ms = 1000\n", "")
     }
 
-    /// The emulated rig: the world's hand on cannelloni UDP (a free port), driven by the hand
-    /// driver service, in wall time.
+    /// The emulated rig: the world's hand on cannelloni UDP and its skin as a XELA server
+    /// (free ports; the server writes the oldest, hex format), read and driven by the driver
+    /// services, in wall time.
     pub fn emulated(name: &str) -> Self {
-        let port = free_udp_port();
+        let (can, xela) = (free_udp_port(), free_port());
         Self::with_profile(
             name,
             200,
             "wall",
-            &["world", "hand", "recorder"],
-            &format!("pace = \"wall\"\ndevices = \"emulated\"\ncan_listen = \"127.0.0.1:{port}\"\n"),
-            &format!("[hand]\nbus = \"cannelloni:127.0.0.1:{port}\"\n"),
+            &["world", "hand", "tactile", "recorder"],
+            &format!(
+                "pace = \"wall\"\ndevices = \"emulated\"\ncan_listen = \"127.0.0.1:{can}\"\n\
+                 xela_listen = \"127.0.0.1:{xela}\"\nxela_format = \"1.7.6\"\n"
+            ),
+            &format!(
+                "[hand]\nbus = \"cannelloni:127.0.0.1:{can}\"\n[tactile]\nurl = \"ws://127.0.0.1:{xela}\"\n"
+            ),
         )
     }
 

@@ -96,6 +96,8 @@ struct ProfileFile {
     clock: ClockMode,
     #[serde(default)]
     services: Vec<String>,
+    #[serde(default)]
+    catalog: Option<PathBuf>,
     zenoh: ZenohSettings,
     hub: HubSettings,
     #[serde(flatten)]
@@ -113,6 +115,9 @@ pub struct RigProfile {
     pub clock: ClockMode,
     /// Services `blindswitch up` starts, in order.
     pub services: Vec<String>,
+    /// The object catalog file (the bottles of this rig); `None` for the built-in one. A
+    /// relative path is taken from the working directory.
+    pub catalog: Option<PathBuf>,
     /// Zenoh settings of every service session.
     pub zenoh: ZenohSettings,
     /// The hub's settings.
@@ -196,7 +201,7 @@ impl RigProfile {
                 origin: origin.to_owned(),
                 field: key.clone(),
                 value: value.to_string(),
-                reason: "not a field of a rig profile (rig, clock, services, [zenoh], [hub], or a [service] section)".into(),
+                reason: "not a field of a rig profile (rig, clock, services, catalog, [zenoh], [hub], or a [service] section)".into(),
             });
         }
         let profile = RigProfile {
@@ -204,6 +209,7 @@ impl RigProfile {
             rig,
             clock: file.clock,
             services: file.services,
+            catalog: file.catalog,
             zenoh: file.zenoh,
             hub: file.hub,
             sections: file.sections,

@@ -59,11 +59,33 @@ impl Catalog {
         Self::parse("embedded", EMBEDDED).unwrap_or_else(|e| unreachable!("{e}"))
     }
 
+    /// Reads a catalog file.
+    pub fn load(path: &std::path::Path) -> Result<Self, CatalogError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| CatalogError { origin: origin.clone(), reason: format!("cannot read it: {e}") })?;
+        Self::parse(&origin, &text)
+    }
+
+    /// The catalog a rig profile names, or the built-in one.
+    pub fn of_rig(path: Option<&std::path::Path>) -> Result<Self, CatalogError> {
+        path.map_or_else(|| Ok(Self::embedded()), Self::load)
+    }
+
     /// Parses catalog text; `origin` names it in errors.
     pub fn parse(origin: &str, text: &str) -> Result<Self, CatalogError> {
         let err = |reason: String| CatalogError { origin: origin.to_owned(), reason };
         let file: CatalogFile = toml::from_str(text).map_err(|e| err(e.to_string()))?;
+        if file.bottle.is_empty() {
+            return Err(err("no [[bottle]]".into()));
+        }
         for (i, b) in file.bottle.iter().enumerate() {
+            if b.name.is_empty() || b.name.contains(char::is_whitespace) {
+                return Err(err(format!("bottle[{i}]: name {:?} must be one word", b.name)));
+            }
+            if let Some(j) = file.bottle[..i].iter().position(|o| o.name == b.name) {
+                return Err(err(format!("bottle[{i}]: name {:?} is bottle[{j}]'s too", b.name)));
+            }
             let checks = [
                 ("radius_m", b.radius_m, 0.01, 0.04),
                 ("length_m", b.length_m, 0.08, 0.30),
@@ -113,5 +135,24 @@ mod tests {
         let text = EMBEDDED.replacen("radius_m = 0.025", "radius_m = 0.5", 1);
         let e = Catalog::parse("x.toml", &text).unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("trained-a") && e.contains("radius_m"), "{e}");
+    }
+
+    #[test]
+    fn a_lab_catalog_file_loads_and_its_mistakes_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("lab.toml");
+        let lab = EMBEDDED.replacen("name = \"trained-a\"", "name = \"lab-shampoo\"", 1);
+        std::fs::write(&path, &lab).unwrap();
+        let c = Catalog::of_rig(Some(&path)).unwrap();
+        assert!(c.get("lab-shampoo").is_some() && c.get("trained-a").is_none());
+        assert_eq!(Catalog::of_rig(None).unwrap(), Catalog::embedded());
+        let twice = EMBEDDED.replacen("name = \"trained-b\"", "name = \"trained-a\"", 1);
+        let e = Catalog::parse("lab.toml", &twice).unwrap_err().to_string();
+        assert_eq!(e, "object catalog lab.toml: bottle[1]: name \"trained-a\" is bottle[0]'s too");
+        let typo = EMBEDDED.replacen("mass_kg", "mass_g", 1);
+        let e = Catalog::parse("lab.toml", &typo).unwrap_err().to_string();
+        assert!(e.contains("lab.toml") && e.contains("mass_g"), "{e}");
+        let e = Catalog::load(&dir.path().join("none.toml")).unwrap_err().to_string();
+        assert!(e.contains("none.toml: cannot read it"), "{e}");
     }
 }

@@ -114,7 +114,7 @@ fn positions(n: usize, range_m: f64) -> Vec<f64> {
 
 pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
-    let catalog = Catalog::embedded();
+    let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
     let bottles = objects(&args.objects, &catalog)?;
     let starts = positions(args.positions, args.range_m);
     if starts.iter().any(|o| o.abs() > blindswitch_sim::mjcf::SLIDE_RANGE_M) {
@@ -233,9 +233,9 @@ async fn start_services(
         }
     }));
     let teacher = Node::start(profile, blindswitch_teacher::SERVICE).await?;
-    let c = cancel.clone();
+    let (p, c) = (profile.clone(), cancel.clone());
     tasks.push(tokio::spawn(async move {
-        if let Err(e) = blindswitch_teacher::run(teacher, c).await {
+        if let Err(e) = blindswitch_teacher::run(teacher, &p, c).await {
             tracing::error!("teacher failed: {e:#}");
         }
     }));

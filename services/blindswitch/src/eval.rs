@@ -25,8 +25,8 @@ pub const SHIPPED: [&str; 4] = [
 
 /// Evaluate model files in closed loop on a protocol and print Table I.
 ///
-/// Starts the hub, world and the supervisor, then for each model its own encoder and
-/// policy processes (every service in its own process), asks the supervisor to run the
+/// Starts the hub, the rig's world and device drivers (as its profile lists them) and the
+/// supervisor, then for each model its own encoder and policy processes (every service in its own process), asks the supervisor to run the
 /// protocol, and follows the trials. Resumable: trials already stored for a model (same
 /// protocol, same model file) are not run again, so an interrupted evaluation goes on where it
 /// stopped. With --external nothing is started: the rig's services (e.g. a policy on another
@@ -88,10 +88,12 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
 
     let mut hub = None;
     let mut rig_children: Vec<(String, Child)> = Vec::new();
-    // The world, the device drivers the profile lists (the emulated rig's hand driver), and
-    // the supervisor.
-    let rig_services: Vec<&str> = std::iter::once(blindswitch_world::SERVICE)
-        .chain(profile.services.iter().map(String::as_str).filter(|s| *s == blindswitch_hand::SERVICE))
+    // The rig's side: the world and the device drivers, as the profile lists them (sim: the
+    // world; emulated: the world and both drivers; real: the drivers), and the supervisor.
+    let rig_side = [blindswitch_world::SERVICE, blindswitch_hand::SERVICE, blindswitch_tactile::SERVICE];
+    let rig_services: Vec<&str> = rig_side
+        .into_iter()
+        .filter(|s| profile.services.iter().any(|p| p == s))
         .chain(std::iter::once(blindswitch_supervisor::SERVICE))
         .collect();
     if !args.external {
@@ -225,6 +227,10 @@ async fn run_model(
                 continue;
             }
         };
+        // An operator-judged trial's reset is a prompt for the operator: show it.
+        if e.kind == TrialEventKind::Reset && e.detail.starts_with("place ") {
+            pb.suspend(|| println!("{}: {}", e.trial_id, e.detail));
+        }
         if !matches!(e.kind, TrialEventKind::Finished | TrialEventKind::Aborted) || !left.remove(&e.trial_id)
         {
             continue;

@@ -8,6 +8,7 @@ mod collect;
 mod cues;
 mod dataset;
 mod eval;
+mod judge;
 mod plot;
 mod progress;
 mod registry;
@@ -65,6 +66,7 @@ enum Command {
     Dataset(dataset::DatasetArgs),
     Train(train::TrainArgs),
     Eval(eval::EvalArgs),
+    Judge(judge::JudgeArgs),
     Analyze(analyze::AnalyzeArgs),
     Results(eval::ResultsArgs),
     Bench(bench::BenchArgs),
@@ -95,6 +97,7 @@ fn main() -> ExitCode {
             Command::Dataset(args) => dataset::dataset(args),
             Command::Train(args) => train::train(args).await,
             Command::Eval(args) => eval::eval(&cli.bus, args).await,
+            Command::Judge(args) => judge::judge(&cli.bus, args).await,
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => eval::results(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,

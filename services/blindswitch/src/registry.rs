@@ -9,6 +9,7 @@ use tracing::Instrument;
 pub const KNOWN: &[&str] = &[
     blindswitch_world::SERVICE,
     blindswitch_hand::SERVICE,
+    blindswitch_tactile::SERVICE,
     blindswitch_teacher::SERVICE,
     blindswitch_recorder::SERVICE,
     blindswitch_encoder::SERVICE,
@@ -35,6 +36,7 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
     profile.section::<blindswitch_world::WorldSettings>(blindswitch_world::SERVICE)?;
     profile.section::<blindswitch_hand::HandSettings>(blindswitch_hand::SERVICE)?;
+    profile.section::<blindswitch_tactile::TactileSettings>(blindswitch_tactile::SERVICE)?;
     profile.section::<blindswitch_capture::RecorderSettings>(blindswitch_capture::SECTION)?;
     profile.section::<blindswitch_encoder::EncoderSettings>(blindswitch_encoder::SERVICE)?;
     profile.section::<blindswitch_policy::PolicySettings>(blindswitch_policy::SERVICE)?;
@@ -57,7 +59,10 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
             blindswitch_hand::SERVICE => {
                 blindswitch_hand::run(node, profile, cancel).await?;
             }
-            blindswitch_teacher::SERVICE => blindswitch_teacher::run(node, cancel).await?,
+            blindswitch_tactile::SERVICE => {
+                blindswitch_tactile::run(node, profile, cancel).await?;
+            }
+            blindswitch_teacher::SERVICE => blindswitch_teacher::run(node, profile, cancel).await?,
             blindswitch_encoder::SERVICE => blindswitch_encoder::run(node, profile, cancel).await?,
             blindswitch_policy::SERVICE => blindswitch_policy::run(node, profile, cancel).await?,
             blindswitch_supervisor::SERVICE => blindswitch_supervisor::run(node, profile, cancel).await?,

@@ -80,13 +80,15 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             let _ = session.close().await;
             Ok(())
         }
-        SimCommand::Snapshot { object, offset, pose, out } => snapshot(&object, offset, pose, &out),
+        SimCommand::Snapshot { object, offset, pose, out } => {
+            snapshot(&Catalog::of_rig(bus.profile()?.catalog.as_deref())?, &object, offset, pose, &out)
+        }
         SimCommand::Objects => {
             println!(
                 "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
                 "NAME", "SET", "RADIUS_M", "LENGTH_M", "MASS_KG", "FRICTION", "LID_N"
             );
-            for b in Catalog::embedded().bottles {
+            for b in Catalog::of_rig(bus.profile()?.catalog.as_deref())?.bottles {
                 let set = if b.trained { "trained" } else { "untrained" };
                 println!(
                     "{:<14} {set:<9} {:>8.3} {:>8.3} {:>7.2} {:>8.2} {:>8.2}",
@@ -98,8 +100,13 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
     }
 }
 
-fn snapshot(object: &str, offset: f64, pose: Pose, out: &std::path::Path) -> anyhow::Result<()> {
-    let catalog = Catalog::embedded();
+fn snapshot(
+    catalog: &Catalog,
+    object: &str,
+    offset: f64,
+    pose: Pose,
+    out: &std::path::Path,
+) -> anyhow::Result<()> {
     let bottle = catalog.get(object).with_context(|| format!("--object {object:?} is not in the catalog"))?;
     let scene = Scene::new(bottle)?;
     let placement = scene.placement.clone();

@@ -11,6 +11,8 @@
 //! A hand that does not answer at start-up (not powered yet, or the world that emulates it
 //! still building) is asked again with backoff, with a `STALE` status saying so.
 //!
+//! A command with a NaN or infinite target is refused and counted, never clamped into a jump.
+//!
 //! Safety: no command for `command_timeout_ms` and the hand holds where it is; no position
 //! frames for `position_timeout_ms` and the torques go to zero, with a `STALE` status on the
 //! bus and an error in the log, until the stream comes back (the driver then holds where it
@@ -81,6 +83,8 @@ pub struct HandReport {
     pub published: u64,
     /// Commands dropped because the control thread's queue was full.
     pub commands_dropped: u64,
+    /// Commands refused because a target was NaN or infinite.
+    pub commands_refused: u64,
 }
 
 /// Runs the hand driver until `cancel` fires (or the hand fails).
@@ -125,6 +129,14 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             _ = cancel.cancelled() => break,
             command = commands.recv() => {
                 let command = command?;
+                // The clamp would turn a NaN target into a joint limit: on a real hand, a jump.
+                if command.target_rad.iter().any(|v| !v.is_finite()) {
+                    report.commands_refused += 1;
+                    if report.commands_refused.is_power_of_two() {
+                        tracing::warn!(refused = report.commands_refused, source = %command.source, "refused a command with a non-finite target");
+                    }
+                    continue;
+                }
                 if command_tx.try_send(command).is_err() {
                     report.commands_dropped += 1;
                 }

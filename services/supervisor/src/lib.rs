@@ -12,6 +12,7 @@
 
 pub mod classify;
 pub mod liveliness;
+mod operator;
 pub mod protocol;
 mod results;
 pub mod store;
@@ -22,7 +23,7 @@ use std::path::PathBuf;
 
 use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
-use blindswitch_schemas::control::{RunReply, SUPERVISOR_RUN};
+use blindswitch_schemas::control::{RunReply, SUPERVISOR_JUDGE, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{services, Query, Topic};
 use blindswitch_schemas::{HandState, TrialEvent, WorldState};
 use serde::Deserialize;
@@ -57,6 +58,20 @@ pub struct SupervisorSettings {
     pub policy_wait_s: f64,
     /// Wall time a start query may take, seconds.
     pub query_timeout_s: f64,
+    /// Who judges the trials: "world" (the simulator's ground truth) or "operator" (a person
+    /// places the bottle and says whether the cap opened, with `blindswitch judge`).
+    pub judge: JudgeMode,
+}
+
+/// Who judges the trials.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum JudgeMode {
+    /// The world resets the bottle and `WorldState` says when the lid opened.
+    #[default]
+    World,
+    /// The operator places the bottle and judges the lid (`blindswitch judge`).
+    Operator,
 }
 
 impl Default for SupervisorSettings {
@@ -69,6 +84,7 @@ impl Default for SupervisorSettings {
             stall_s: 20.0,
             policy_wait_s: 120.0,
             query_timeout_s: 10.0,
+            judge: JudgeMode::World,
         }
     }
 }
@@ -89,11 +105,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         cancel.clone(),
     ));
     let runs = Server::declare(&node, SUPERVISOR_RUN).await?;
+    let judge = Server::declare(&node, SUPERVISOR_JUDGE).await?;
     let mut sup = Supervisor {
         policy: Liveliness::watch(&node, services::POLICY).await?,
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,
         hands: node.subscribe_queue::<HandState>(Topic::HandState, 4096).await?,
+        judge,
         store,
         settings,
         profile: profile.clone(),
@@ -148,6 +166,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                         tracing::error!(trial = %id, "could not store the aborted trial: {e:#}");
                     }
                 }
+            }
+            call = sup.judge.next() => {
+                call?.fail(&"no trial is running: start one with `blindswitch eval`").await;
             }
             _ = cancel.cancelled() => break,
         }

@@ -9,7 +9,8 @@ use anyhow::Context;
 use blindswitch_bus::control;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{
-    ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START, POLICY_START, POLICY_STOP, WORLD_RESET,
+    JudgeReply, JudgeRequest, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START, POLICY_START,
+    POLICY_STOP, WORLD_RESET,
 };
 use blindswitch_schemas::{HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
 use tokio_util::sync::CancellationToken;
@@ -18,7 +19,7 @@ use crate::classify::{Judge, Outcome, Verdict};
 use crate::liveliness::Liveliness;
 use crate::protocol::{PlannedTrial, Protocol};
 use crate::store::Store;
-use crate::{software, SupervisorSettings};
+use crate::{software, JudgeMode, SupervisorSettings};
 
 pub(crate) fn trial_id(run_id: &str, t: &PlannedTrial) -> String {
     format!("{run_id}-{:03}", t.index)
@@ -34,11 +35,13 @@ pub(crate) struct Supervisor {
     pub(crate) hands: blindswitch_bus::Subscriber<HandState>,
     /// The policy's liveliness token.
     pub(crate) policy: Liveliness,
+    /// The operator's word (`supervisor/judge`).
+    pub(crate) judge: control::Server<JudgeRequest, JudgeReply>,
     pub(crate) cancel: CancellationToken,
 }
 
 /// What a trial could not do, as stored.
-struct Abort(String);
+pub(crate) struct Abort(pub(crate) String);
 
 impl Supervisor {
     fn timeout(&self) -> Duration {
@@ -55,7 +58,7 @@ impl Supervisor {
         Ok(control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), self.timeout()).await?)
     }
 
-    async fn event(
+    pub(crate) async fn event(
         &self,
         stamp_ns: u64,
         trial: &str,
@@ -91,7 +94,11 @@ impl Supervisor {
         let recording = self.settings.recordings.join(format!("{id}.mcap"));
         let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
         let started_wall = blindswitch_bus::clock::wall_instant();
-        let (start_ns, verdict) = match self.follow(protocol, t, id).await {
+        let followed = match self.settings.judge {
+            JudgeMode::World => self.follow(protocol, t, id).await,
+            JudgeMode::Operator => self.follow_operator(protocol, t, id).await,
+        };
+        let (start_ns, verdict) = match followed {
             Ok((start_ns, v)) => (start_ns, v),
             Err((start_ns, Abort(reason))) => {
                 tracing::warn!(%reason, "trial aborted");

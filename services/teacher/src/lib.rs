@@ -17,7 +17,7 @@ pub const SERVICE: &str = blindswitch_schemas::keys::services::TEACHER;
 use std::collections::HashMap;
 
 use blindswitch_bus::control::Server;
-use blindswitch_bus::Node;
+use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{TeacherAck, TEACHER_ARM, TEACHER_START};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::is_tick;
@@ -71,14 +71,14 @@ fn placement_of(
 }
 
 /// Runs the teacher until `cancel` fires.
-pub async fn run(node: Node, cancel: CancellationToken) -> anyhow::Result<()> {
+pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
+    let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
     let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
     let labels = node.publisher::<TeacherState>(Topic::TeacherState).await?;
     let arm = Server::declare(&node, TEACHER_ARM).await?;
     let start = Server::declare(&node, TEACHER_START).await?;
-    let catalog = Catalog::embedded();
     let mut placements: HashMap<String, Placement> = HashMap::new();
     let mut mode = Mode::Idle;
     let mut answered: Option<u64> = None;

@@ -10,5 +10,7 @@ const BINARY: ServiceBinary = ServiceBinary {
 };
 
 fn main() -> anyhow::Result<()> {
-    service_main(BINARY, |node, _profile, cancel| blindswitch_teacher::run(node, cancel))
+    service_main(BINARY, |node, profile, cancel| async move {
+        blindswitch_teacher::run(node, &profile, cancel).await
+    })
 }

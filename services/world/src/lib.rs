@@ -69,6 +69,12 @@ pub struct WorldSettings {
     /// With `devices = "emulated"`: the UDP address the emulated Allegro Hand listens on for
     /// a cannelloni peer (the hand driver's `[hand] bus = "cannelloni:THIS"`).
     pub can_listen: String,
+    /// With `devices = "emulated"`: where the emulated XELA server takes WebSocket clients
+    /// (the tactile driver's `[tactile] url = "ws://THIS"`).
+    pub xela_listen: String,
+    /// The data format the emulated XELA server writes: "1.7.6" (hex), "1.7.7" (integers) or
+    /// "1.8" (both).
+    pub xela_format: String,
 }
 
 /// Where the simulated hand is driven from.
@@ -78,9 +84,10 @@ pub enum Devices {
     /// The world runs the hand driver itself and publishes `hand/state`: the sim rig.
     #[default]
     Internal,
-    /// The world exposes its hand as an Allegro Hand v4 on CAN (cannelloni over UDP), in
-    /// wall time, and the real hand driver service (`bs-hand`) drives it and publishes
-    /// `hand/state`: the emulated rig, which tests the real drivers on the simulated bottle.
+    /// The world exposes its hand as an Allegro Hand v4 on CAN (cannelloni over UDP) and its
+    /// skin as a XELA server (WebSocket), in wall time; the real driver services (`bs-hand`,
+    /// `bs-tactile`) drive and read them and publish `hand/state` and `tactile/raw`: the
+    /// emulated rig, which tests the real drivers on the simulated bottle.
     Emulated,
 }
 
@@ -96,6 +103,8 @@ impl Default for WorldSettings {
             command_timeout_ms: 300,
             devices: Devices::Internal,
             can_listen: "127.0.0.1:20000".into(),
+            xela_listen: "127.0.0.1:5000".into(),
+            xela_format: "1.7.7".into(),
         }
     }
 }
@@ -154,8 +163,7 @@ struct Sim {
 }
 
 impl Sim {
-    fn new(settings: &WorldSettings) -> anyhow::Result<Self> {
-        let catalog = Catalog::embedded();
+    fn new(settings: &WorldSettings, catalog: Catalog) -> anyhow::Result<Self> {
         let request = ResetRequest {
             object: settings.object.clone(),
             slide_offset_m: settings.slide_offset_m,
@@ -205,10 +213,11 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     if settings.devices == Devices::Emulated {
         return emulated::run(node, profile, &settings, cancel).await;
     }
-    let mut sim = Sim::new(&settings).context("cannot build the world")?;
+    let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
+    let mut sim = Sim::new(&settings, catalog).context("cannot build the world")?;
     let out = Outputs {
         hand: Some(node.publisher::<HandState>(Topic::HandState).await?),
-        tactile: node.publisher::<TactileFrame>(Topic::TactileRaw).await?,
+        tactile: Some(node.publisher::<TactileFrame>(Topic::TactileRaw).await?),
         world: node.publisher::<WorldState>(Topic::WorldState).await?,
     };
     let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
@@ -312,7 +321,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
 struct Outputs {
     /// None when the hand driver is another service (emulated devices).
     hand: Option<blindswitch_bus::Publisher<HandState>>,
-    tactile: blindswitch_bus::Publisher<TactileFrame>,
+    /// None when the skin is read through its own driver (emulated devices).
+    tactile: Option<blindswitch_bus::Publisher<TactileFrame>>,
     world: blindswitch_bus::Publisher<WorldState>,
 }
 
@@ -356,8 +366,10 @@ async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
         let mut state = hand.to_message();
         publisher.publish(stamp, &mut state).await?;
     }
-    let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
-    out.tactile.publish(stamp, &mut frame).await?;
+    if let Some(tactile) = &out.tactile {
+        let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        tactile.publish(stamp, &mut frame).await?;
+    }
     if let Some(b) = sim.rig.world().bottle() {
         let mut state = WorldState {
             object: sim.request.object.clone(),

@@ -1,0 +1,316 @@
+//! The tactile driver service: uSkin through the XELA server.
+//!
+//! A WebSocket client of the XELA server (`ws://127.0.0.1:5000` by default). Every server
+//! version's message format is read (`blindswitch-xela`), the welcome skipped, and each
+//! sensor's taxels placed in the 368-taxel layout by the mapping file. A `TactileFrame` goes
+//! out on every 10 ms of the wall clock's grid, whatever the server's pace, so every 100 ms
+//! policy tick has its frame; a patch is `fresh` when its counts changed since the last frame.
+//!
+//! Bad input never stops it: a non-JSON message, a sensor with the wrong taxel count, a sensor
+//! missing or one the map does not know is logged (the first and then every 2^n-th time) and
+//! counted in `tactile/status`. No message for `stale_ms` and the status says `STALE` (the
+//! frames go on, with nothing fresh); a lost connection is retried with backoff.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use blindswitch_bus::{ClockMode, Node, RigProfile};
+use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::timing::FRAME_NS;
+use blindswitch_schemas::{DeviceState, DeviceStatus, TactileFrame};
+use blindswitch_xela::{Assembler, ServerMessage, TaxelMap};
+use futures_util::StreamExt;
+use serde::Deserialize;
+use tokio_tungstenite::tungstenite::Message as WsMessage;
+use tokio_util::sync::CancellationToken;
+
+/// The service's name on the bus.
+pub const SERVICE: &str = blindswitch_schemas::keys::services::TACTILE;
+
+/// The `[tactile]` section of a rig profile.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TactileSettings {
+    /// The XELA server's WebSocket.
+    pub url: String,
+    /// The taxel map file; empty for the built-in one (one 368-taxel Allegro sensor).
+    pub map: String,
+    /// No message for this long and the data are stale, in milliseconds.
+    pub stale_ms: u64,
+}
+
+impl Default for TactileSettings {
+    fn default() -> Self {
+        Self { url: "ws://127.0.0.1:5000".into(), map: String::new(), stale_ms: 100 }
+    }
+}
+
+/// Median and 99th percentile, in milliseconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Spread {
+    /// Median.
+    pub median_ms: f64,
+    /// 99th percentile.
+    pub p99_ms: f64,
+}
+
+/// What a run of the tactile driver did.
+#[derive(Debug, Clone, Default)]
+pub struct TactileReport {
+    /// Server messages taken.
+    pub messages: u64,
+    /// Messages or sensors dropped as malformed.
+    pub dropped: u64,
+    /// Frames published.
+    pub frames: u64,
+    /// Connections made.
+    pub connections: u64,
+    /// From the server's time stamp of the newest data to its frame on the bus.
+    pub latency: Spread,
+}
+
+/// The newest latencies, bounded.
+#[derive(Debug, Default)]
+struct Window(Vec<f64>);
+
+impl Window {
+    fn push(&mut self, ms: f64) {
+        if self.0.len() == 1 << 16 {
+            self.0.drain(..1 << 15);
+        }
+        self.0.push(ms);
+    }
+
+    fn spread(&self) -> Spread {
+        if self.0.is_empty() {
+            return Spread::default();
+        }
+        let mut v = self.0.clone();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Spread { median_ms: at(0.5), p99_ms: at(0.99) }
+    }
+}
+
+/// Runs the tactile driver until `cancel` fires.
+pub async fn run(
+    node: Node,
+    profile: &RigProfile,
+    cancel: CancellationToken,
+) -> anyhow::Result<TactileReport> {
+    let settings: TactileSettings = profile.section(SERVICE)?;
+    if profile.clock != ClockMode::Wall {
+        anyhow::bail!(
+            "rig profile {}: the tactile driver reads a real server, in wall time; set clock = \"wall\"",
+            profile.origin
+        );
+    }
+    let map = if settings.map.is_empty() {
+        TaxelMap::embedded()
+    } else {
+        TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?
+    };
+    let uncovered = map.uncovered_patches();
+    if !uncovered.is_empty() {
+        tracing::warn!(?uncovered, "the taxel map leaves patches without a sensor: they are never fresh");
+    }
+    let frames_out = node.publisher::<TactileFrame>(Topic::TactileRaw).await?;
+    let status_out = node.publisher::<DeviceStatus>(Topic::TactileStatus).await?;
+    let mut driver = Driver {
+        skin: Assembler::new(map),
+        status: DeviceStatus {
+            state: DeviceState::Starting,
+            detail: format!("connecting to {}", settings.url),
+            ..Default::default()
+        },
+        report: TactileReport::default(),
+        latency: Window::default(),
+        newest_server_ns: None,
+        last_message: None,
+        stale: std::time::Duration::from_millis(settings.stale_ms),
+        next_status_ns: 0,
+    };
+    let mut backoff = Duration::from_millis(200);
+    // Frames on the 10 ms grid, one for every grid stamp (a late tick is caught up, not skipped).
+    let first_grid = (blindswitch_bus::wall_ns() / FRAME_NS + 1) * FRAME_NS;
+    let mut grid_ns = first_grid;
+    let mut ticks = tokio::time::interval_at(
+        tokio::time::Instant::now()
+            + Duration::from_nanos(first_grid.saturating_sub(blindswitch_bus::wall_ns())),
+        Duration::from_nanos(FRAME_NS),
+    );
+    ticks.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Burst);
+    'connect: while !cancel.is_cancelled() {
+        let connect = tokio::time::timeout(
+            Duration::from_secs(2),
+            tokio_tungstenite::connect_async(settings.url.as_str()),
+        );
+        let socket = tokio::select! {
+            r = connect => r,
+            _ = cancel.cancelled() => break,
+        };
+        let mut socket = match socket {
+            Ok(Ok((socket, _))) => socket,
+            Ok(Err(e)) => {
+                driver
+                    .trouble(
+                        &status_out,
+                        DeviceState::Fault,
+                        format!(
+                            "cannot reach the XELA server at {}: {e}; retrying in {} ms",
+                            settings.url,
+                            backoff.as_millis()
+                        ),
+                    )
+                    .await?;
+                wait(&cancel, backoff).await;
+                backoff = (backoff * 2).min(Duration::from_secs(5));
+                continue;
+            }
+            Err(_) => {
+                driver
+                    .trouble(
+                        &status_out,
+                        DeviceState::Fault,
+                        format!("the XELA server at {} did not answer in 2 s; retrying", settings.url),
+                    )
+                    .await?;
+                continue;
+            }
+        };
+        backoff = Duration::from_millis(200);
+        driver.report.connections += 1;
+        tracing::info!(url = %settings.url, "connected to the XELA server");
+        loop {
+            tokio::select! {
+                message = socket.next() => match message {
+                    Some(Ok(WsMessage::Text(text))) => driver.take(text.as_str()),
+                    Some(Ok(WsMessage::Close(_))) | None => {
+                        driver.trouble(&status_out, DeviceState::Stale, format!("the XELA server at {} closed the connection; reconnecting", settings.url)).await?;
+                        continue 'connect;
+                    }
+                    Some(Ok(_)) => {}
+                    Some(Err(e)) => {
+                        driver.trouble(&status_out, DeviceState::Stale, format!("the XELA server connection failed: {e}; reconnecting")).await?;
+                        continue 'connect;
+                    }
+                },
+                _ = ticks.tick() => {
+                    driver.publish(grid_ns, &frames_out, &status_out).await?;
+                    grid_ns += FRAME_NS;
+                }
+                _ = cancel.cancelled() => break 'connect,
+            }
+        }
+    }
+    driver.report.latency = driver.latency.spread();
+    let report = driver.report;
+    tracing::info!(?report, "tactile driver stopped");
+    node.close().await;
+    Ok(report)
+}
+
+async fn wait(cancel: &CancellationToken, d: Duration) {
+    tokio::select! {
+        _ = tokio::time::sleep(d) => {}
+        _ = cancel.cancelled() => {}
+    }
+}
+
+struct Driver {
+    skin: Assembler,
+    status: DeviceStatus,
+    report: TactileReport,
+    latency: Window,
+    /// Server time of the newest data, in Unix nanoseconds.
+    newest_server_ns: Option<u64>,
+    last_message: Option<std::time::Instant>,
+    stale: Duration,
+    next_status_ns: u64,
+}
+
+impl Driver {
+    fn drop_one(&mut self, what: std::fmt::Arguments<'_>) {
+        self.report.dropped += 1;
+        if self.report.dropped.is_power_of_two() {
+            tracing::warn!(dropped = self.report.dropped, "{what}");
+        }
+    }
+
+    fn take(&mut self, text: &str) {
+        match blindswitch_xela::parse(text) {
+            Ok(ServerMessage::Welcome) => {}
+            Ok(ServerMessage::Data { time_s, sensors, .. }) => {
+                let mapped = self.skin.take(&sensors);
+                if !mapped.is_clean() {
+                    self.drop_one(format_args!(
+                        "XELA message: sensors missing {:?}, unknown {:?}, of the wrong size or model {:?}",
+                        mapped.missing, mapped.unknown, mapped.mismatched
+                    ));
+                }
+                self.report.messages += 1;
+                self.newest_server_ns = Some((time_s * 1e9) as u64);
+                self.last_message = Some(blindswitch_bus::clock::wall_instant());
+            }
+            Err(e) => self.drop_one(format_args!("dropped a XELA message: {e}")),
+        }
+    }
+
+    async fn trouble(
+        &mut self,
+        status_out: &blindswitch_bus::Publisher<DeviceStatus>,
+        state: DeviceState,
+        detail: String,
+    ) -> anyhow::Result<()> {
+        if self.status.state != state || self.status.detail != detail {
+            tracing::warn!("{detail}");
+        }
+        self.status.state = state;
+        self.status.detail = detail;
+        status_out.publish(blindswitch_bus::wall_ns(), &mut self.status).await?;
+        Ok(())
+    }
+
+    async fn publish(
+        &mut self,
+        grid_ns: u64,
+        frames_out: &blindswitch_bus::Publisher<TactileFrame>,
+        status_out: &blindswitch_bus::Publisher<DeviceStatus>,
+    ) -> anyhow::Result<()> {
+        let Some(last) = self.last_message else { return Ok(()) };
+        let (raw, fresh) = self.skin.frame();
+        let mut frame = TactileFrame { raw, fresh, ..Default::default() };
+        frames_out.publish(grid_ns, &mut frame).await?;
+        self.report.frames += 1;
+        let now = blindswitch_bus::wall_ns();
+        if let Some(server_ns) = self.newest_server_ns {
+            self.latency.push(now.saturating_sub(server_ns) as f64 * 1e-6);
+        }
+        let state = if last.elapsed() > self.stale { DeviceState::Stale } else { DeviceState::Ok };
+        let changed = state != self.status.state;
+        if changed && state == DeviceState::Stale {
+            self.status.detail =
+                format!("no XELA message for {} ms: the skin's data are stale", self.stale.as_millis());
+            tracing::error!("{}", self.status.detail);
+        }
+        self.status.state = state;
+        self.status.readings = self.report.messages;
+        self.status.dropped = self.report.dropped;
+        if changed || now >= self.next_status_ns {
+            self.next_status_ns = now + 1_000_000_000;
+            if state == DeviceState::Ok {
+                let l = self.latency.spread();
+                self.status.detail = format!(
+                    "{} messages, {} frames; server to bus median {:.2} ms, p99 {:.2} ms{}",
+                    self.report.messages,
+                    self.report.frames,
+                    l.median_ms,
+                    l.p99_ms,
+                    if self.skin.complete() { "" } else { "; some patches not reported yet" }
+                );
+            }
+            status_out.publish(now, &mut self.status).await?;
+        }
+        Ok(())
+    }
+}
