@@ -53,3 +53,61 @@ impl Counters {
         }
     }
 }
+
+/// The newest samples of a figure a service reports about itself (a loop period, a latency),
+/// bounded, for their median and 99th percentile.
+#[derive(Debug, Clone, Default)]
+pub struct Samples(Vec<f64>);
+
+/// Median and 99th percentile of [`Samples`], in their unit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// 99th percentile.
+    pub p99: f64,
+}
+
+impl Samples {
+    /// Samples kept; beyond it the oldest half is forgotten.
+    pub const MAX: usize = 1 << 16;
+
+    /// Adds a sample.
+    pub fn push(&mut self, value: f64) {
+        if self.0.len() == Self::MAX {
+            self.0.drain(..Self::MAX / 2);
+        }
+        self.0.push(value);
+    }
+
+    /// Median and 99th percentile (zeros before the first sample).
+    pub fn spread(&self) -> Spread {
+        if self.0.is_empty() {
+            return Spread::default();
+        }
+        let mut v = self.0.clone();
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        Spread { median: at(0.5), p99: at(0.99) }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn samples_give_median_and_p99_and_stay_bounded() {
+        let mut s = Samples::default();
+        assert_eq!(s.spread(), Spread::default());
+        for i in 1..=100 {
+            s.push(f64::from(i));
+        }
+        assert_eq!(s.spread(), Spread { median: 51.0, p99: 99.0 });
+        for _ in 0..Samples::MAX {
+            s.push(1.0);
+        }
+        assert!(s.0.len() <= Samples::MAX);
+        assert_eq!(s.spread().median, 1.0);
+    }
+}

@@ -21,7 +21,7 @@ pub mod services;
 pub mod shutdown;
 
 pub use clock::{wall_ns, Clock};
-pub use counters::{CounterSnapshot, Counters};
+pub use counters::{CounterSnapshot, Counters, Samples, Spread};
 pub use error::BusError;
 pub use hub::Hub;
 pub use node::{

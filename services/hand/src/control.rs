@@ -5,6 +5,7 @@ use std::sync::mpsc::Receiver;
 use std::time::Duration;
 
 use blindswitch_allegro_can::{AllegroHand, HandError, StartConfig};
+use blindswitch_bus::{Samples, Spread};
 use blindswitch_can::BusSpec;
 use blindswitch_drivers::{DeviceError, HandDevice, HandDriver, HandDriverConfig, HandOutput, JointReading};
 use blindswitch_schemas::layout::JOINTS;
@@ -51,25 +52,16 @@ pub enum LoopEvent {
     },
 }
 
-/// Median and 99th percentile of a duration, in microseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Percentiles {
-    /// Median.
-    pub median_us: f64,
-    /// 99th percentile.
-    pub p99_us: f64,
-}
-
 /// The control loop's timing: the period between position sets, and the processing time from
 /// a set complete to its torque frames sent.
 #[derive(Debug, Clone, Default)]
 pub struct LoopStats {
     /// Control cycles run.
     pub cycles: u64,
-    /// Period between complete position sets.
-    pub period: Percentiles,
-    /// Positions in to torques out.
-    pub processing: Percentiles,
+    /// Period between complete position sets, in microseconds.
+    pub period_us: Spread,
+    /// Positions in to torques out, in microseconds.
+    pub processing_us: Spread,
     /// Times the position stream went silent for longer than the timeout.
     pub stalls: u64,
 }
@@ -79,33 +71,13 @@ impl std::fmt::Display for LoopStats {
         write!(
             f,
             "{} cycles; period median {:.0} us, p99 {:.0} us; positions in -> torques out median {:.0} us, p99 {:.0} us; {} stalls",
-            self.cycles, self.period.median_us, self.period.p99_us, self.processing.median_us, self.processing.p99_us, self.stalls
+            self.cycles,
+            self.period_us.median,
+            self.period_us.p99,
+            self.processing_us.median,
+            self.processing_us.p99,
+            self.stalls
         )
-    }
-}
-
-/// The newest durations, bounded.
-#[derive(Debug, Default)]
-struct Window(Vec<f64>);
-
-impl Window {
-    const MAX: usize = 1 << 16;
-
-    fn push(&mut self, us: f64) {
-        if self.0.len() == Self::MAX {
-            self.0.drain(..Self::MAX / 2);
-        }
-        self.0.push(us);
-    }
-
-    fn percentiles(&self) -> Percentiles {
-        if self.0.is_empty() {
-            return Percentiles::default();
-        }
-        let mut v = self.0.clone();
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-        Percentiles { median_us: at(0.5), p99_us: at(0.99) }
     }
 }
 
@@ -166,11 +138,14 @@ fn drive(
                 let detail = format!("{e}; asking again in {} ms", backoff.as_millis());
                 tracing::warn!("{detail}");
                 let _ = events.try_send(LoopEvent::Stale { detail });
-                std::thread::sleep(backoff);
-                backoff = (backoff * 2).min(Duration::from_secs(5));
-                if stop.load(Ordering::Relaxed) {
-                    return Ok(());
+                // In short naps, so a shutdown does not wait out a long backoff.
+                for _ in 0..backoff.as_millis() / 50 {
+                    if stop.load(Ordering::Relaxed) {
+                        return Ok(());
+                    }
+                    std::thread::sleep(Duration::from_millis(50));
                 }
+                backoff = (backoff * 2).min(Duration::from_secs(5));
             }
             Err(e) => return Err(e.into()),
         }
@@ -201,7 +176,7 @@ fn drive(
         command_timeout_ns: settings.command_timeout_ms * 1_000_000,
     });
     let timeout = Duration::from_millis(settings.position_timeout_ms);
-    let (mut periods, mut processing) = (Window::default(), Window::default());
+    let (mut periods, mut processing) = (Samples::default(), Samples::default());
     let mut last_set: Option<std::time::Instant> = None;
     let mut stale = false;
     let mut first = true;
@@ -246,13 +221,13 @@ fn drive(
             events.try_send(LoopEvent::Output { output, readings: hand.cycles(), dropped: hand.dropped() });
         if done >= next_figures {
             next_figures = done + Duration::from_secs(1);
-            stats.period = periods.percentiles();
-            stats.processing = processing.percentiles();
+            stats.period_us = periods.spread();
+            stats.processing_us = processing.spread();
             let _ = events.try_send(LoopEvent::Figures { detail: stats.to_string() });
         }
     }
-    stats.period = periods.percentiles();
-    stats.processing = processing.percentiles();
+    stats.period_us = periods.spread();
+    stats.processing_us = processing.spread();
     hand.stop()?;
     Ok(())
 }

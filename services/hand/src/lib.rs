@@ -35,7 +35,7 @@ use serde::Deserialize;
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-pub use control::{LoopEvent, LoopStats, Percentiles};
+pub use control::{LoopEvent, LoopStats};
 
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::HAND;
@@ -124,9 +124,18 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut next_grid_ns = 0u64;
     let mut next_status_ns = 0u64;
     let mut ended: Option<anyhow::Error> = None;
+    // The status goes out once a second even while the hand sends nothing.
+    let mut heartbeat = tokio::time::interval(std::time::Duration::from_secs(1));
     loop {
         tokio::select! {
             _ = cancel.cancelled() => break,
+            _ = heartbeat.tick() => {
+                let now = blindswitch_bus::wall_ns();
+                if now >= next_status_ns {
+                    next_status_ns = now + 1_000_000_000;
+                    status_out.publish(now, &mut status).await?;
+                }
+            }
             command = commands.recv() => {
                 let command = command?;
                 // The clamp would turn a NaN target into a joint limit: on a real hand, a jump.

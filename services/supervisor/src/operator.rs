@@ -122,14 +122,7 @@ impl Supervisor {
                         OperatorVerdict::Placed => call.fail(&format!("trial {id} is already running")).await,
                     }
                 }
-                _ = liveness.tick() => {
-                    if !self.policy.alive() {
-                        return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge.now()))));
-                    }
-                    if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
-                        return Err((start_ns, Abort(format!("the hand driver sent no state for {} s", self.settings.stall_s))));
-                    }
-                }
+                _ = liveness.tick() => self.still_running(&judge, last_state, "the hand driver").map_err(|a| (start_ns, a))?,
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
             if let Some(v) = judge.verdict() {

@@ -52,6 +52,23 @@ impl Supervisor {
         self.policy.alive()
     }
 
+    /// Whether a running trial can go on: its policy is alive and `source` (whoever sends the
+    /// state it is judged on) spoke within `stall_s`.
+    pub(crate) fn still_running(
+        &self,
+        judge: &Judge,
+        last_state: std::time::Instant,
+        source: &str,
+    ) -> Result<(), Abort> {
+        if !self.policy_alive() {
+            return Err(Abort(format!("the policy died at {:.1} s of trial time", judge.now())));
+        }
+        if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
+            return Err(Abort(format!("{source} sent no state for {} s", self.settings.stall_s)));
+        }
+        Ok(())
+    }
+
     /// Which model the policy on the bus runs (`policy/stop` answers with it and leaves the
     /// policy idle).
     pub(crate) async fn identify_policy(&self) -> anyhow::Result<TrialAck> {
@@ -270,14 +287,7 @@ impl Supervisor {
                     let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     judge.hand(trial_s(h.stamp_ns), speed);
                 }
-                _ = liveness.tick() => {
-                    if !self.policy_alive() {
-                        return Err((start_ns, Abort(format!("the policy died at {:.1} s of trial time", judge.now()))));
-                    }
-                    if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
-                        return Err((start_ns, Abort(format!("world sent no state for {} s", self.settings.stall_s))));
-                    }
-                }
+                _ = liveness.tick() => self.still_running(&judge, last_state, "world").map_err(|a| (start_ns, a))?,
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
             if let Some(v) = judge.verdict() {

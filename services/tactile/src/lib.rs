@@ -14,7 +14,7 @@
 use std::time::Duration;
 
 use anyhow::Context;
-use blindswitch_bus::{ClockMode, Node, RigProfile};
+use blindswitch_bus::{ClockMode, Node, RigProfile, Samples, Spread};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::FRAME_NS;
 use blindswitch_schemas::{DeviceState, DeviceStatus, TactileFrame};
@@ -45,15 +45,6 @@ impl Default for TactileSettings {
     }
 }
 
-/// Median and 99th percentile, in milliseconds.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct Spread {
-    /// Median.
-    pub median_ms: f64,
-    /// 99th percentile.
-    pub p99_ms: f64,
-}
-
 /// What a run of the tactile driver did.
 #[derive(Debug, Clone, Default)]
 pub struct TactileReport {
@@ -65,31 +56,8 @@ pub struct TactileReport {
     pub frames: u64,
     /// Connections made.
     pub connections: u64,
-    /// From the server's time stamp of the newest data to its frame on the bus.
-    pub latency: Spread,
-}
-
-/// The newest latencies, bounded.
-#[derive(Debug, Default)]
-struct Window(Vec<f64>);
-
-impl Window {
-    fn push(&mut self, ms: f64) {
-        if self.0.len() == 1 << 16 {
-            self.0.drain(..1 << 15);
-        }
-        self.0.push(ms);
-    }
-
-    fn spread(&self) -> Spread {
-        if self.0.is_empty() {
-            return Spread::default();
-        }
-        let mut v = self.0.clone();
-        v.sort_by(f64::total_cmp);
-        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
-        Spread { median_ms: at(0.5), p99_ms: at(0.99) }
-    }
+    /// From the server's time stamp of the newest data to its frame on the bus, in ms.
+    pub latency_ms: Spread,
 }
 
 /// Runs the tactile driver until `cancel` fires.
@@ -124,7 +92,7 @@ pub async fn run(
             ..Default::default()
         },
         report: TactileReport::default(),
-        latency: Window::default(),
+        latency: Samples::default(),
         newest_server_ns: None,
         last_message: None,
         stale: std::time::Duration::from_millis(settings.stale_ms),
@@ -203,7 +171,7 @@ pub async fn run(
             }
         }
     }
-    driver.report.latency = driver.latency.spread();
+    driver.report.latency_ms = driver.latency.spread();
     let report = driver.report;
     tracing::info!(?report, "tactile driver stopped");
     node.close().await;
@@ -221,7 +189,7 @@ struct Driver {
     skin: Assembler,
     status: DeviceStatus,
     report: TactileReport,
-    latency: Window,
+    latency: Samples,
     /// Server time of the newest data, in Unix nanoseconds.
     newest_server_ns: Option<u64>,
     last_message: Option<std::time::Instant>,
@@ -304,8 +272,8 @@ impl Driver {
                     "{} messages, {} frames; server to bus median {:.2} ms, p99 {:.2} ms{}",
                     self.report.messages,
                     self.report.frames,
-                    l.median_ms,
-                    l.p99_ms,
+                    l.median,
+                    l.p99,
                     if self.skin.complete() { "" } else { "; some patches not reported yet" }
                 );
             }

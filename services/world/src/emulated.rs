@@ -33,7 +33,8 @@ use crate::{
     apply_reset, publish_frame, serve_resets, Outputs, Pace, ResetJob, Sim, WorldReport, WorldSettings,
 };
 
-/// Runs the world with its hand on emulated CAN until `cancel` fires.
+/// Runs the world with its hand on emulated CAN and its skin behind an emulated XELA server
+/// until `cancel` fires.
 pub(crate) async fn run(
     node: Node,
     profile: &RigProfile,
