@@ -7,8 +7,7 @@
 
 use std::time::Duration;
 
-use blindswitch_bus::control;
-use blindswitch_schemas::control::{JudgeReply, OperatorVerdict, TrialStart, ENCODER_START, POLICY_START};
+use blindswitch_schemas::control::{JudgeReply, OperatorVerdict};
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{TrialEventKind, TrialOutcome};
 
@@ -68,19 +67,7 @@ impl Supervisor {
         // and the policy are started before its first frame.
         let start_ns = (blindswitch_bus::wall_ns() / TICK_NS + 2) * TICK_NS;
         while self.hands.try_recv().is_some() {}
-        let timeout = Duration::from_secs_f64(self.settings.query_timeout_s.max(0.1));
-        let start = TrialStart { start_ns, trial_id: id.to_owned() };
-        let (session, rig) = (self.node.session().clone(), self.node.rig().clone());
-        let fail = |what: &str, e: blindswitch_bus::BusError| {
-            (start_ns, Abort(format!("{what} did not start the trial: {e}")))
-        };
-        control::ask(&session, &rig, ENCODER_START, &start, timeout)
-            .await
-            .map_err(|e| fail("the encoder", e))?;
-        control::ask(&session, &rig, POLICY_START, &start, timeout)
-            .await
-            .map_err(|e| fail("the policy", e))?;
-        let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
+        self.start_learners(start_ns, id).await?;
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
         let trial_s = |stamp: u64| stamp.saturating_sub(start_ns) as f64 * 1e-9;

@@ -52,6 +52,24 @@ impl Supervisor {
         self.policy.alive()
     }
 
+    /// Starts the encoder (a new baseline) and the policy (a new recurrent state) at the
+    /// trial's first stamp, and announces the start.
+    pub(crate) async fn start_learners(&self, start_ns: u64, id: &str) -> Result<(), (u64, Abort)> {
+        let (session, rig) = (self.node.session(), self.node.rig());
+        let fail = |what: &str, e: blindswitch_bus::BusError| {
+            (start_ns, Abort(format!("{what} did not start the trial: {e}")))
+        };
+        let start = TrialStart { start_ns, trial_id: id.to_owned() };
+        control::ask(session, rig, ENCODER_START, &start, self.timeout())
+            .await
+            .map_err(|e| fail("the encoder", e))?;
+        control::ask(session, rig, POLICY_START, &start, self.timeout())
+            .await
+            .map_err(|e| fail("the policy", e))?;
+        let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
+        Ok(())
+    }
+
     /// Whether a running trial can go on: its policy is alive and `source` (whoever sends the
     /// state it is judged on) spoke within `stall_s`.
     pub(crate) fn still_running(
@@ -240,9 +258,6 @@ impl Supervisor {
         .await
         .map_err(|e| (0, Abort(format!("world reset failed: {e}"))))?;
         let start_ns = reset.start_ns;
-        let fail = |what: &str, e: blindswitch_bus::BusError| {
-            (start_ns, Abort(format!("{what} did not start the trial: {e}")))
-        };
         let _ = self
             .event(
                 start_ns,
@@ -255,14 +270,7 @@ impl Supervisor {
         // Messages of the previous world are of no use now.
         while self.worlds.try_recv().is_some() {}
         while self.hands.try_recv().is_some() {}
-        let start = TrialStart { start_ns, trial_id: id.to_owned() };
-        control::ask(&session, &rig, ENCODER_START, &start, timeout)
-            .await
-            .map_err(|e| fail("the encoder", e))?;
-        control::ask(&session, &rig, POLICY_START, &start, timeout)
-            .await
-            .map_err(|e| fail("the policy", e))?;
-        let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
+        self.start_learners(start_ns, id).await?;
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
         let trial_s = |stamp: u64| (stamp.saturating_sub(start_ns)) as f64 * 1e-9;
