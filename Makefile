@@ -22,6 +22,7 @@ bench: mujoco
 	target/release/blindswitch bench sim
 	target/release/blindswitch bench train
 	target/release/blindswitch bench infer
+	target/release/blindswitch bench hand
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

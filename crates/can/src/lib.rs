@@ -216,7 +216,8 @@ pub trait CanBus: Send {
     }
 
     /// The next frame, waiting at most `timeout`; `None` when none came. A zero timeout only
-    /// takes what has arrived already.
+    /// takes what has arrived already. The kernel rounds a socket timeout up to its tick (4 ms
+    /// at 250 Hz): a loop that must wake more often sleeps and polls with a zero timeout.
     fn recv(&mut self, timeout: Duration) -> Result<Option<Frame>, CanError>;
 
     /// Packets or frames that arrived malformed and were dropped.

@@ -24,6 +24,7 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 ///   blindswitch bench sim
 ///   blindswitch bench train              # s/epoch, batch 40 x 600 steps
 ///   blindswitch bench infer              # us per online step
+///   blindswitch bench hand               # the hand driver's 333 Hz loop over cannelloni
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -76,6 +77,17 @@ enum Which {
         #[arg(long)]
         json: bool,
     },
+    /// The hand driver service's control loop against an emulated Allegro Hand streaming
+    /// every 3 ms over cannelloni on loopback: cycles per second, the period between
+    /// position sets, and positions in -> torques out.
+    Hand {
+        /// Seconds measured.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The echo side of `bench bus` (started by it, in another process).
     #[command(hide = true)]
     BusEcho,
@@ -111,6 +123,7 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
         Which::Infer { steps, json } => crate::bench_model::infer_bench(steps, json),
         Which::BusEcho => bus_echo(bus).await,
         Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
+        Which::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
         Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,
     }
 }
@@ -461,6 +474,94 @@ async fn bus_bench(
                 s.path, s.size, s.median_us, s.p99_us, s.mean_us, s.lost
             );
         }
+    }
+    Ok(())
+}
+
+/// An emulated Allegro Hand on its own thread, streaming a slow sine on every joint every
+/// 3 ms of wall time, until `stop`.
+fn emulated_hand(
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> anyhow::Result<(std::net::SocketAddr, std::thread::JoinHandle<anyhow::Result<()>>)> {
+    use blindswitch_can::CanBus;
+    let mut can = blindswitch_can::Cannelloni::listen("127.0.0.1:0".parse()?)?;
+    let at = can.local_addr()?;
+    let thread = std::thread::spawn(move || -> anyhow::Result<()> {
+        let mut hand = blindswitch_allegro_can::Emulator::new(0);
+        let t0 = Instant::now();
+        let mut next = t0;
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            // A socket timeout is rounded up to the kernel's tick (4 ms at 250 Hz): sleep to
+            // the next millisecond instead, then take what came without waiting.
+            std::thread::sleep(next.saturating_duration_since(Instant::now()));
+            while let Some(frame) = can.recv(Duration::ZERO)? {
+                let now_ns = t0.elapsed().as_nanos() as u64;
+                let replies = hand.on_frame(&frame, now_ns);
+                can.send_all(&replies)?;
+            }
+            let now_ns = t0.elapsed().as_nanos() as u64;
+            let t = now_ns as f64 * 1e-9;
+            hand.set_positions(&std::array::from_fn(|j| 0.3 + 0.1 * (t + j as f64).sin()));
+            let frames = hand.stream(now_ns);
+            can.send_all(&frames)?;
+            next += Duration::from_millis(1);
+        }
+        Ok(())
+    });
+    Ok((at, thread))
+}
+
+async fn hand_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (at, emulator) = emulated_hand(stop.clone())?;
+    let mut profile = RigProfile::load("emulated")?;
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    profile.apply(&blindswitch_bus::BusOverrides {
+        rig_id: Some("bench-hand".into()),
+        connect: vec![endpoint.clone()],
+        hub_listen: vec![endpoint],
+        zenoh_config: bus.zenoh_config.clone(),
+        ..Default::default()
+    })?;
+    profile.set(&format!("hand.bus=\"cannelloni:{at}\""))?;
+    let hub = blindswitch_bus::Hub::start(&profile.hub).await?;
+    let cancel = tokio_util::sync::CancellationToken::new();
+    let node = Node::start(&profile, blindswitch_hand::SERVICE).await?;
+    let (p, c) = (profile.clone(), cancel.clone());
+    let driver = tokio::spawn(async move { blindswitch_hand::run(node, &p, c).await });
+    tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    cancel.cancel();
+    let report = driver.await.context("hand driver task")??;
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    emulator.join().map_err(|_| anyhow::anyhow!("the emulated hand panicked"))??;
+    hub.close().await;
+    let s = &report.stats;
+    let rate = s.cycles as f64 / seconds;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "seconds": seconds, "cycles": s.cycles, "cycles_per_s": rate,
+                "period_us": {"median": s.period_us.median, "p99": s.period_us.p99},
+                "processing_us": {"median": s.processing_us.median, "p99": s.processing_us.p99},
+                "stalls": s.stalls, "published": report.published,
+            })
+        );
+    } else {
+        println!("hand driver loop, emulated Allegro v4 over cannelloni on loopback, {seconds} s:");
+        println!(
+            "  {:.0} cycles/s ({} cycles, {} stalls, {} HandState published)",
+            rate, s.cycles, s.stalls, report.published
+        );
+        println!(
+            "  period between position sets: median {:.0} us, p99 {:.0} us (the hand streams every 3000 us)",
+            s.period_us.median, s.period_us.p99
+        );
+        println!(
+            "  positions in -> torques out:  median {:.1} us, p99 {:.1} us",
+            s.processing_us.median, s.processing_us.p99
+        );
     }
     Ok(())
 }
