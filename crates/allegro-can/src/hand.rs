@@ -101,7 +101,8 @@ impl AllegroHand {
     }
 
     fn send(&mut self, message: &Message) -> Result<(), HandError> {
-        Ok(self.bus.send(&message.encode(self.config.device))?)
+        let frame = message.encode(self.config.device).map_err(CanError::from)?;
+        Ok(self.bus.send(&frame)?)
     }
 
     fn await_reply(&mut self, what: &'static str, got: impl Fn(&Self) -> bool) -> Result<(), HandError> {
@@ -185,7 +186,7 @@ impl AllegroHand {
     /// Sends the four torque frames, in finger order: normalised torques to PWM (x 1200),
     /// clamped to each joint's PWM limit.
     pub fn send_torques(&mut self, torque: &[f64; JOINTS]) -> Result<(), HandError> {
-        let frames: Vec<_> = (0..4u8)
+        let frames: Vec<blindswitch_can::Frame> = (0..4u8)
             .map(|finger| {
                 let pwm: [i16; 4] = std::array::from_fn(|i| {
                     let j = 4 * usize::from(finger) + i;
@@ -195,7 +196,8 @@ impl AllegroHand {
                 });
                 Message::Torque { finger, pwm }.encode(self.config.device)
             })
-            .collect();
+            .collect::<Result<_, _>>()
+            .map_err(CanError::from)?;
         Ok(self.bus.send_all(&frames)?)
     }
 

@@ -8,7 +8,7 @@
 //! u16 ms: position, IMU, temperature; all zero stops the streams); and remote requests (RTR)
 //! with the ids of the replies they ask for.
 
-use blindswitch_can::Frame;
+use blindswitch_can::{Frame, FrameError};
 
 /// Command: servo on.
 pub const SYSTEM_ON: u8 = 0x40;
@@ -184,8 +184,9 @@ pub enum DecodeError {
 }
 
 impl Message {
-    /// This message as a frame for `device`.
-    pub fn encode(&self, device: u8) -> Frame {
+    /// This message as a frame for `device`. Every v4 command fits an 11-bit id; the one
+    /// failure is a `Config` or `Imu` payload longer than 8 bytes.
+    pub fn encode(&self, device: u8) -> Result<Frame, FrameError> {
         let id = |command: u8| wire_id(command, device);
         let quad = |v: [i16; 4]| {
             let mut out = [0u8; 8];
@@ -204,7 +205,7 @@ impl Message {
                 Frame::data(id(SET_PERIOD), &[a, b, c, d, e, f])
             }
             Self::Torque { finger, pwm } => Frame::data(id(TORQUE + (finger & 0x03)), &quad(*pwm)),
-            Self::Config(bytes) => Frame::data(id(CONFIG), &bytes[..bytes.len().min(8)]),
+            Self::Config(bytes) => Frame::data(id(CONFIG), bytes),
             Self::Request { command } => Frame::remote(id(*command), 0),
             Self::Position { finger, counts } => Frame::data(id(POSITION + (finger & 0x03)), &quad(*counts)),
             Self::Info(info) => Frame::data(id(INFO), &info.encode()),
@@ -219,10 +220,9 @@ impl Message {
                 let [a, b, c, d] = celsius.to_le_bytes();
                 Frame::data(id(TEMPERATURE + (finger & 0x03)), &[a, b, c, d])
             }
-            Self::Imu(bytes) => Frame::data(id(IMU), &bytes[..bytes.len().min(8)]),
+            Self::Imu(bytes) => Frame::data(id(IMU), bytes),
         };
-        // Every id above is under 0x800 and every payload at most 8 bytes.
-        frame.unwrap_or_else(|_| unreachable!("v4 frames fit a classic CAN frame"))
+        frame
     }
 
     /// Reads a frame addressed to or from `device`.
@@ -313,7 +313,7 @@ mod tests {
         assert_eq!(info.handedness, Handedness::Left);
         assert_eq!(info.temperature_c, 41);
         assert_eq!(info.faults(), vec!["high temperature"]);
-        assert_eq!(Message::Info(info).encode(0), f);
+        assert_eq!(Message::Info(info).encode(0).unwrap(), f);
     }
 
     #[test]
@@ -332,15 +332,15 @@ mod tests {
 
     #[test]
     fn commands_encode_as_the_reference_driver_sends_them() {
-        assert_eq!(Message::SystemOn.encode(0), frame(0x100, &[]));
-        assert_eq!(Message::SystemOff.encode(0), frame(0x104, &[]));
+        assert_eq!(Message::SystemOn.encode(0).unwrap(), frame(0x100, &[]));
+        assert_eq!(Message::SystemOff.encode(0).unwrap(), frame(0x104, &[]));
         let p = Periods { position_ms: 3, imu_ms: 0, temperature_ms: 0 };
-        assert_eq!(Message::SetPeriod(p).encode(0), frame(0x204, &[3, 0, 0, 0, 0, 0]));
+        assert_eq!(Message::SetPeriod(p).encode(0).unwrap(), frame(0x204, &[3, 0, 0, 0, 0, 0]));
         // thumb torques: (0x63 << 2) = 0x18C; PWM 525, -525, 0, 1
         let t = Message::Torque { finger: 3, pwm: [525, -525, 0, 1] };
-        assert_eq!(t.encode(0), frame(0x18C, &[0x0D, 0x02, 0xF3, 0xFD, 0, 0, 1, 0]));
+        assert_eq!(t.encode(0).unwrap(), frame(0x18C, &[0x0D, 0x02, 0xF3, 0xFD, 0, 0, 1, 0]));
         for m in [Message::SystemOn, Message::SetPeriod(p), t, Message::Request { command: SERIAL }] {
-            assert_eq!(Message::decode(&m.encode(0), 0), Ok(m));
+            assert_eq!(Message::decode(&m.encode(0).unwrap(), 0), Ok(m));
         }
     }
 

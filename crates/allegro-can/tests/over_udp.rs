@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use blindswitch_allegro::{counts_to_rad, rad_to_counts};
 use blindswitch_allegro_can::{AllegroHand, Emulator, HandError, StartConfig};
-use blindswitch_can::{CanBus, Cannelloni};
+use blindswitch_can::Cannelloni;
 
 /// Runs an emulated hand on its own thread: every millisecond it takes what came, and streams.
 fn emulated_hand(
@@ -19,16 +19,11 @@ fn emulated_hand(
     let stop2 = stop.clone();
     let thread = std::thread::spawn(move || {
         let mut hand = Emulator::new(0);
-        hand.set_positions(&positions);
         let mut now_ns = 0u64;
         while !stop2.load(Ordering::Relaxed) {
-            while let Some(frame) = bus.recv(Duration::from_millis(1)).unwrap() {
-                let replies = hand.on_frame(&frame, now_ns);
-                bus.send_all(&replies).unwrap();
-            }
+            std::thread::sleep(Duration::from_millis(1));
             now_ns += 1_000_000;
-            let frames = hand.stream(now_ns);
-            bus.send_all(&frames).unwrap();
+            hand.serve(&mut bus, now_ns, &positions).unwrap();
         }
         hand
     });

@@ -127,11 +127,7 @@ impl Cannelloni {
             Some(l) => format!("cannelloni:{remote}@{l}"),
             None => format!("cannelloni:{remote}"),
         };
-        let any: SocketAddr = if remote.is_ipv4() {
-            ([0, 0, 0, 0], 0).into()
-        } else {
-            "[::]:0".parse().map_err(|_| spec_error(&name))?
-        };
+        let any: SocketAddr = if remote.is_ipv4() { ([0u8; 4], 0).into() } else { ([0u16; 8], 0).into() };
         let socket = UdpSocket::bind(local.unwrap_or(any))
             .map_err(|source| CanError::Io { bus: name.clone(), source })?;
         Ok(Self::with_socket(socket, name, Some(remote), false))
@@ -206,10 +202,6 @@ impl Cannelloni {
         }
         Ok(true)
     }
-}
-
-fn spec_error(name: &str) -> CanError {
-    CanError::Spec { spec: name.to_owned(), reason: "cannot form a local address".into() }
 }
 
 impl CanBus for Cannelloni {

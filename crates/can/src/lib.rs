@@ -128,6 +128,9 @@ pub enum CanError {
         #[source]
         source: std::io::Error,
     },
+    /// A frame that cannot be sent (an id over 11 bits, more than 8 data bytes).
+    #[error(transparent)]
+    Frame(#[from] FrameError),
     /// A bus spec that is not one of the forms.
     #[error("CAN bus spec {spec:?}: {reason}")]
     Spec {

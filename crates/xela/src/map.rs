@@ -75,9 +75,8 @@ impl TaxelMap {
     }
 
     /// The built-in map.
-    pub fn embedded() -> Self {
-        // The embedded file is checked by a test; a parse failure here is a build mistake.
-        Self::parse(Self::EMBEDDED, "embedded").unwrap_or_else(|e| unreachable!("{e}"))
+    pub fn embedded() -> Result<Self, MapError> {
+        Self::parse(Self::EMBEDDED, "embedded")
     }
 
     /// Parses and checks a mapping file's text.
@@ -210,7 +209,7 @@ mod tests {
 
     #[test]
     fn the_embedded_map_covers_the_whole_skin_with_one_sensor() {
-        let map = TaxelMap::embedded();
+        let map = TaxelMap::embedded().unwrap();
         assert!(map.uncovered_patches().is_empty());
         assert_eq!(map.sensor.iter().map(|s| s.taxels).sum::<usize>(), TAXELS);
     }

@@ -483,7 +483,6 @@ async fn bus_bench(
 fn emulated_hand(
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> anyhow::Result<(std::net::SocketAddr, std::thread::JoinHandle<anyhow::Result<()>>)> {
-    use blindswitch_can::CanBus;
     let mut can = blindswitch_can::Cannelloni::listen("127.0.0.1:0".parse()?)?;
     let at = can.local_addr()?;
     let thread = std::thread::spawn(move || -> anyhow::Result<()> {
@@ -494,16 +493,9 @@ fn emulated_hand(
             // A socket timeout is rounded up to the kernel's tick (4 ms at 250 Hz): sleep to
             // the next millisecond instead, then take what came without waiting.
             std::thread::sleep(next.saturating_duration_since(Instant::now()));
-            while let Some(frame) = can.recv(Duration::ZERO)? {
-                let now_ns = t0.elapsed().as_nanos() as u64;
-                let replies = hand.on_frame(&frame, now_ns);
-                can.send_all(&replies)?;
-            }
             let now_ns = t0.elapsed().as_nanos() as u64;
             let t = now_ns as f64 * 1e-9;
-            hand.set_positions(&std::array::from_fn(|j| 0.3 + 0.1 * (t + j as f64).sin()));
-            let frames = hand.stream(now_ns);
-            can.send_all(&frames)?;
+            hand.serve(&mut can, now_ns, &std::array::from_fn(|j| 0.3 + 0.1 * (t + j as f64).sin()))?;
             next += Duration::from_millis(1);
         }
         Ok(())

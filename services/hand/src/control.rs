@@ -12,7 +12,10 @@ use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::HandCommand;
 use tokio::sync::mpsc::Sender;
 
-use crate::{HandSettings, FIRST_POSITIONS};
+use crate::HandSettings;
+
+/// How long the driver waits for the first position frames after start-up.
+const FIRST_POSITIONS: Duration = Duration::from_secs(1);
 
 /// What the control thread tells the service.
 #[derive(Debug, Clone)]

@@ -125,7 +125,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut next_status_ns = 0u64;
     let mut ended: Option<anyhow::Error> = None;
     // The status goes out once a second even while the hand sends nothing.
-    let mut heartbeat = tokio::time::interval(std::time::Duration::from_secs(1));
+    let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
     loop {
         tokio::select! {
             _ = cancel.cancelled() => break,
@@ -214,6 +214,3 @@ fn set_state(status: &mut DeviceStatus, state: DeviceState, detail: Option<Strin
     }
     changed
 }
-
-/// How long the driver waits for the first position frames after start-up.
-pub const FIRST_POSITIONS: Duration = Duration::from_secs(1);

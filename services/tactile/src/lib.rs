@@ -74,7 +74,7 @@ pub async fn run(
         );
     }
     let map = if settings.map.is_empty() {
-        TaxelMap::embedded()
+        TaxelMap::embedded()?
     } else {
         TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?
     };

@@ -95,14 +95,8 @@ pub(crate) async fn run(
                     _ = cancel.cancelled() => break 'run,
                 }
             }
-            while let Some(frame) = can.recv(Duration::ZERO)? {
-                let replies = hand.on_frame(&frame, now);
-                can.send_all(&replies)?;
-            }
             let world = sim.rig.world_mut();
-            hand.set_positions(&world.positions());
-            let frames = hand.stream(now);
-            can.send_all(&frames)?;
+            hand.serve(&mut can, now, &world.positions())?;
             world.set_torques(&hand.torques());
             world.step();
         }
