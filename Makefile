@@ -1,5 +1,5 @@
 # The two commands of the README, and the heavier ones that do not belong in CI.
-.PHONY: demo test bench lint fmt mujoco
+.PHONY: demo test test-deploy bench lint fmt mujoco
 
 CARGO ?= cargo
 
@@ -14,6 +14,12 @@ test: mujoco
 	scripts/install-test-tools.sh
 	$(CARGO) build --workspace --locked
 	$(CARGO) test --workspace --locked
+
+# The compose file for real (podman): image from the release binary, up, a smoke evaluation
+# through eval --external, results, down, the results kept on their volume.
+test-deploy: mujoco
+	$(CARGO) build --release --locked -p blindswitch
+	scripts/test-deploy.sh target/release/blindswitch
 
 # Benchmarks with their reference figures (docs/reference.md). Release build.
 bench: mujoco

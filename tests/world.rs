@@ -20,7 +20,9 @@ fn the_reset_query_puts_the_world_in_the_requested_state() {
     // with no command source, waits for its first tick's command (up to first_deadline_ms,
     // 10 s), so a subscriber that comes after the reset could see nothing for 10 s.
     let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "100000"]);
-    echo.line_where(10 * SECOND, |_| true).expect("world publishes before any reset");
+    // A wait, not a timing check: on a loaded machine the world's first state can take a
+    // while (its MuJoCo model compiles in the debug build).
+    echo.line_where(30 * SECOND, |_| true).expect("world publishes before any reset");
 
     let reply = rig.run(&["sim", "reset", "--object", "untrained-f", "--offset", "0.012", "--seed", "5"]);
     let reply: serde_json::Value = serde_json::from_str(reply.trim()).unwrap();

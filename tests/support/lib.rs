@@ -70,6 +70,34 @@ impl TestRig {
         )
     }
 
+    /// The sim rig on a secured bus: a CA and every identity's certificate made by
+    /// `blindswitch certs init` in `<dir>/tls`, TLS endpoints, the hub's access control on.
+    /// Tools present the operator's certificate unless `--identity` says otherwise.
+    pub fn secure(name: &str) -> Self {
+        let mut rig = Self::new(name, 200);
+        let tls = rig.tls_dir();
+        let out = Command::new(blindswitch_bin())
+            .args(["certs", "init", "--dir"])
+            .arg(&tls)
+            .stdin(Stdio::null())
+            .output()
+            .expect("run blindswitch certs init");
+        assert!(out.status.success(), "certs init failed: {}", String::from_utf8_lossy(&out.stderr));
+        let text = std::fs::read_to_string(&rig.profile).expect("read profile");
+        let text = text
+            .replace("tcp/", "tls/")
+            .replace("mode = \"peer\"", "mode = \"client\"")
+            .replace("[hub]\n", &format!("[zenoh.tls]\ndir = {:?}\n[hub]\n", tls.display().to_string()));
+        std::fs::write(&rig.profile, text).expect("write profile");
+        rig.hub = rig.hub.replace("tcp/", "tls/");
+        rig
+    }
+
+    /// Where [`TestRig::secure`] keeps the rig's certificates.
+    pub fn tls_dir(&self) -> PathBuf {
+        self.dir.path().join("tls")
+    }
+
     fn with_profile(
         name: &str,
         flush_interval_ms: u64,
@@ -125,6 +153,8 @@ impl TestRig {
             .env_remove("BS_RIG_ID")
             .env_remove("BS_ZENOH_CONNECT")
             .env_remove("BS_HUB_LISTEN")
+            .env_remove("BS_TLS_DIR")
+            .env_remove("BS_IDENTITY")
             .env("BS_LOG", "info,zenoh=error")
             .stdin(Stdio::null());
         cmd

@@ -30,6 +30,14 @@ pub struct BusArgs {
     /// Endpoints the hub listens on, comma-separated.
     #[arg(long, env = "BS_HUB_LISTEN", value_delimiter = ',', global = true)]
     pub hub_listen: Vec<String>,
+    /// Secure the bus with the certificates in this folder (`blindswitch certs init`): mutual
+    /// TLS, every session a client of the hub, the hub's access control on.
+    #[arg(long, env = "BS_TLS_DIR", global = true)]
+    pub tls_dir: Option<PathBuf>,
+    /// The certificate a tool presents on a secured bus: operator (default), viewer,
+    /// supervisor, ... (services always present their own).
+    #[arg(long, env = "BS_IDENTITY", global = true)]
+    pub identity: Option<String>,
     /// Override a service setting of the profile, e.g. `--set world.pace=wall` (repeatable;
     /// the value is TOML, or else taken as a string).
     #[arg(
@@ -53,6 +61,8 @@ impl BusArgs {
             listen: self.listen.clone(),
             hub_listen: self.hub_listen.clone(),
             zenoh_config: self.zenoh_config.clone(),
+            tls_dir: self.tls_dir.clone(),
+            identity: self.identity.clone(),
         })?;
         for set in &self.sets {
             profile.set(set)?;
@@ -81,6 +91,12 @@ impl BusArgs {
         if !self.hub_listen.is_empty() {
             env.push(("BS_HUB_LISTEN", self.hub_listen.join(",")));
         }
+        if let Some(dir) = &self.tls_dir {
+            env.push(("BS_TLS_DIR", dir.display().to_string()));
+        }
+        if let Some(identity) = &self.identity {
+            env.push(("BS_IDENTITY", identity.clone()));
+        }
         if !self.sets.is_empty() {
             env.push(("BS_SET", self.sets.join(";")));
         }
@@ -96,7 +112,7 @@ pub async fn start_service(
 ) -> Result<(RigProfile, crate::Node, tokio_util::sync::CancellationToken), crate::BusError> {
     let profile = bus.profile()?;
     let cancel = crate::shutdown::on_signals();
-    let node = crate::Node::start(&profile, service).await?;
+    let node = crate::Node::start_cancellable(&profile, service, &cancel).await?;
     Ok((profile, node, cancel))
 }
 

@@ -2,8 +2,9 @@
 
 use zenoh::Config;
 
+use crate::access;
 use crate::error::BusError;
-use crate::profile::{HubSettings, ZenohMode, ZenohSettings};
+use crate::profile::{HubSettings, ProfileError, TlsSettings, ZenohMode, ZenohSettings};
 
 fn insert(config: &mut Config, key: &str, value: &serde_json::Value) -> Result<(), BusError> {
     config
@@ -35,14 +36,92 @@ pub enum Role {
     Tool,
 }
 
-/// The Zenoh config of a session on the rig's bus.
-pub fn session_config(settings: &ZenohSettings, role: Role) -> Result<Config, BusError> {
+/// The certificate files of one identity in a TLS folder, checked to exist.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct CertFiles {
+    /// The CA every certificate of the rig is signed by.
+    pub ca: std::path::PathBuf,
+    /// The identity's certificate (its common name is the identity).
+    pub cert: std::path::PathBuf,
+    /// The identity's private key.
+    pub key: std::path::PathBuf,
+}
+
+impl CertFiles {
+    /// The files of `identity` in `tls.dir`; an error names the missing file.
+    pub fn of(tls: &TlsSettings, identity: &str) -> Result<CertFiles, ProfileError> {
+        let files = CertFiles {
+            ca: tls.dir.join("ca.pem"),
+            cert: tls.dir.join(format!("{identity}.pem")),
+            key: tls.dir.join(format!("{identity}.key")),
+        };
+        for file in [&files.ca, &files.cert, &files.key] {
+            if !file.is_file() {
+                return Err(ProfileError::Invalid {
+                    origin: "the TLS folder".into(),
+                    field: "zenoh.tls.dir".into(),
+                    value: tls.dir.display().to_string(),
+                    reason: format!(
+                        "{} is missing: the certificates of identity `{identity}` (make them with `blindswitch certs init --dir {}`)",
+                        file.display(),
+                        tls.dir.display()
+                    ),
+                });
+            }
+        }
+        Ok(files)
+    }
+}
+
+/// The identity a session presents on a secured bus: a service node its own (see
+/// [`access::identity_of_node`]), anything else the profile's `zenoh.tls.identity`, and a tool
+/// without one the operator.
+pub fn identity_for(tls: &TlsSettings, role: Role, node: &str) -> Result<String, ProfileError> {
+    if role == Role::Service {
+        if let Some(identity) = access::identity_of_node(node) {
+            return Ok(identity.name.to_owned());
+        }
+    }
+    match (&tls.identity, role) {
+        (Some(identity), _) => Ok(identity.clone()),
+        (None, Role::Tool) => Ok(access::OPERATOR.to_owned()),
+        (None, Role::Service) => Err(ProfileError::Invalid {
+            origin: "the secured bus".into(),
+            field: "zenoh.tls.identity".into(),
+            value: node.to_owned(),
+            reason: format!(
+                "node `{node}` is no identity of the access table ({}): pass --identity",
+                access::IDENTITIES.iter().map(|i| i.name).collect::<Vec<_>>().join(", ")
+            ),
+        }),
+    }
+}
+
+fn insert_tls(config: &mut Config, files: &CertFiles, side: &str) -> Result<(), BusError> {
+    let path = |p: &std::path::Path| serde_json::Value::from(p.display().to_string());
+    insert(config, "transport/link/tls/root_ca_certificate", &path(&files.ca))?;
+    insert(config, &format!("transport/link/tls/{side}_private_key"), &path(&files.key))?;
+    insert(config, &format!("transport/link/tls/{side}_certificate"), &path(&files.cert))?;
+    insert(config, "transport/link/tls/enable_mtls", &true.into())?;
+    Ok(())
+}
+
+/// The Zenoh config of a session on the rig's bus, for the node (service) or purpose (tool)
+/// `node`.
+pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Result<Config, BusError> {
     let mut config = base(settings.config.as_deref())?;
-    let mode = match role {
-        Role::Service => settings.mode.unwrap_or(ZenohMode::Peer),
-        Role::Tool => ZenohMode::Client,
+    // On a secured bus everyone is a client of the hub: it is where the access control is.
+    let mode = match (role, &settings.tls) {
+        (Role::Tool, _) | (Role::Service, Some(_)) => ZenohMode::Client,
+        (Role::Service, None) => settings.mode.unwrap_or(ZenohMode::Peer),
     };
-    if role == Role::Tool || settings.mode.is_some() || settings.config.is_none() {
+    if let Some(tls) = &settings.tls {
+        let identity = identity_for(tls, role, node)?;
+        insert_tls(&mut config, &CertFiles::of(tls, &identity)?, "connect")?;
+        // The hub's certificate must name the host a session dials.
+        insert(&mut config, "transport/link/tls/verify_name_on_connect", &true.into())?;
+    }
+    if role == Role::Tool || settings.mode.is_some() || settings.config.is_none() || settings.tls.is_some() {
         insert(&mut config, "mode", &mode.as_str().into())?;
     }
     if !settings.connect.is_empty() {
@@ -61,6 +140,19 @@ pub fn session_config(settings: &ZenohSettings, role: Role) -> Result<Config, Bu
         // Services connect in the background and must not wait for peers at start (Zenoh
         // would wait out its scouting delay and warn every time a service starts).
         insert(&mut config, "open/return_conditions/connect_scouted", &false.into())?;
+        if mode == ZenohMode::Client {
+            // A client cannot connect in the background: its open waits for the hub. A
+            // service may start before its hub (compose starts them together), so it waits
+            // as long as it takes, retrying every 0.2-2 s; SIGTERM still stops it
+            // (`cli::start_service`).
+            insert(&mut config, "connect/timeout_ms", &serde_json::json!(-1))?;
+            insert(&mut config, "connect/exit_on_failure", &false.into())?;
+            insert(
+                &mut config,
+                "connect/retry",
+                &serde_json::json!({"period_init_ms": 200, "period_max_ms": 2000, "period_increase_factor": 2}),
+            )?;
+        }
     }
     // Our messages carry their own stamps; Zenoh's HLC timestamps are not needed.
     insert(
@@ -71,8 +163,9 @@ pub fn session_config(settings: &ZenohSettings, role: Role) -> Result<Config, Bu
     Ok(config)
 }
 
-/// The Zenoh config of the rig's hub (a router).
-pub fn hub_config(settings: &HubSettings) -> Result<Config, BusError> {
+/// The Zenoh config of the rig's hub (a router); with `tls`, it presents the hub's certificate,
+/// requires one from every session and enforces [`access::access_control`].
+pub fn hub_config(settings: &HubSettings, tls: Option<&TlsSettings>) -> Result<Config, BusError> {
     let mut config = Config::default();
     insert(&mut config, "mode", &"router".into())?;
     insert(&mut config, "listen/endpoints", &settings.listen.clone().into())?;
@@ -80,5 +173,55 @@ pub fn hub_config(settings: &HubSettings) -> Result<Config, BusError> {
         insert(&mut config, "connect/endpoints", &settings.connect.clone().into())?;
     }
     insert(&mut config, "scouting/multicast/enabled", &false.into())?;
+    if let Some(tls) = tls {
+        let files = CertFiles::of(tls, access::HUB)?;
+        insert_tls(&mut config, &files, "listen")?;
+        insert_tls(&mut config, &files, "connect")?;
+        insert(&mut config, "access_control", &access::access_control())?;
+    }
     Ok(config)
+}
+
+/// Whether an endpoint listens beyond this machine (not on a loopback address).
+pub fn listens_beyond_loopback(endpoint: &str) -> bool {
+    let address = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let address = address.split('#').next().unwrap_or(address);
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    match host.parse::<std::net::IpAddr>() {
+        Ok(ip) => !ip.is_loopback(),
+        Err(_) => host != "localhost",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn loopback_endpoints_are_told_from_the_others() {
+        assert!(!listens_beyond_loopback("tcp/127.0.0.1:7447"));
+        assert!(!listens_beyond_loopback("tcp/[::1]:7447"));
+        assert!(!listens_beyond_loopback("tcp/localhost:7447"));
+        assert!(listens_beyond_loopback("tcp/0.0.0.0:7447"));
+        assert!(listens_beyond_loopback("tcp/198.18.0.1:7447"));
+    }
+
+    #[test]
+    fn a_missing_certificate_is_named_with_its_identity() {
+        let tls = TlsSettings { dir: "/nonexistent/tls".into(), identity: None };
+        let e = CertFiles::of(&tls, "policy").unwrap_err().to_string();
+        assert!(e.contains("/nonexistent/tls/ca.pem") && e.contains("`policy`"), "{e}");
+    }
+
+    #[test]
+    fn services_present_their_own_identity_and_tools_the_operator() {
+        let tls = TlsSettings { dir: "tls".into(), identity: Some("viewer".into()) };
+        assert_eq!(identity_for(&tls, Role::Service, "policy").unwrap(), "policy");
+        assert_eq!(identity_for(&tls, Role::Service, "collect").unwrap(), "viewer");
+        assert_eq!(identity_for(&tls, Role::Tool, "results").unwrap(), "viewer");
+        let tls = TlsSettings { dir: "tls".into(), identity: None };
+        assert_eq!(identity_for(&tls, Role::Tool, "results").unwrap(), "operator");
+        assert!(identity_for(&tls, Role::Service, "collect").is_err());
+    }
 }

@@ -4,9 +4,9 @@
 
 use zenoh::Session;
 
-use crate::config::hub_config;
+use crate::config::{hub_config, listens_beyond_loopback};
 use crate::error::BusError;
-use crate::profile::HubSettings;
+use crate::profile::RigProfile;
 
 /// A running hub. Dropping it stops it.
 pub struct Hub {
@@ -20,16 +20,34 @@ impl std::fmt::Debug for Hub {
 }
 
 impl Hub {
-    /// Starts a hub listening on the settings' endpoints. Fails if one is taken (another hub
-    /// already runs there: join it instead).
-    pub async fn start(settings: &HubSettings) -> Result<Hub, BusError> {
-        let config = hub_config(settings)?;
+    /// Starts the profile's hub on its endpoints: mutual TLS and access control when the
+    /// profile sets `zenoh.tls`. Fails if an endpoint is taken (another hub already runs
+    /// there: join it instead).
+    pub async fn start(profile: &RigProfile) -> Result<Hub, BusError> {
+        let settings = &profile.hub;
+        let config = hub_config(settings, profile.zenoh.tls.as_ref())?;
+        if let Some(open) = Self::open_warning(profile) {
+            tracing::warn!("{open}");
+        }
         let session = zenoh::open(config).await.map_err(BusError::zenoh(format!(
             "start the hub on {} (is another hub already listening there? then join it)",
             settings.listen.join(", ")
         )))?;
-        tracing::info!(listen = ?settings.listen, "hub is up");
+        tracing::info!(listen = ?settings.listen, secured = profile.secured(), "hub is up");
         Ok(Hub { session })
+    }
+
+    /// A warning when the hub would listen beyond this machine without TLS: anyone who
+    /// reaches the port could then command the hand.
+    pub fn open_warning(profile: &RigProfile) -> Option<String> {
+        let open: Vec<&String> = profile.hub.listen.iter().filter(|e| listens_beyond_loopback(e)).collect();
+        if profile.secured() || open.is_empty() {
+            return None;
+        }
+        Some(format!(
+            "warning: the hub listens on {} without TLS: anyone who reaches that port can command the hand, reset the world and read results. Secure the bus: `blindswitch certs init --dir tls` and a profile with [zenoh.tls] (see deploy/rigs/sim-secure.toml)",
+            open.iter().map(|e| e.as_str()).collect::<Vec<_>>().join(", ")
+        ))
     }
 
     /// Stops the hub.

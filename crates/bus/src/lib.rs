@@ -8,6 +8,7 @@
 //! This crate knows nothing of MuJoCo, models or files.
 #![warn(missing_docs)]
 
+pub mod access;
 pub mod cli;
 pub mod clock;
 pub mod config;

@@ -46,7 +46,7 @@ impl Node {
         let service = ServiceName::new(service)
             .map_err(|e| BusError::Zenoh { what: "name a service".into(), cause: Box::new(e) })?;
         let rig = profile.rig.clone();
-        let config = session_config(&profile.zenoh, Role::Service)?;
+        let config = session_config(&profile.zenoh, Role::Service, service.as_str())?;
         let session = zenoh::open(config)
             .await
             .map_err(BusError::zenoh(format!("open a session for {service} on rig {rig}")))?;
@@ -68,6 +68,19 @@ impl Node {
             _token: token,
             stats_task,
         })
+    }
+
+    /// [`Node::start`], unless `cancel` fires first: a client service waits for its hub as
+    /// long as it takes, and a stop request must end that wait.
+    pub async fn start_cancellable(
+        profile: &RigProfile,
+        service: &str,
+        cancel: &tokio_util::sync::CancellationToken,
+    ) -> Result<Node, BusError> {
+        tokio::select! {
+            node = Node::start(profile, service) => node,
+            _ = cancel.cancelled() => Err(BusError::StoppedBeforeHub { service: service.to_owned() }),
+        }
     }
 
     /// The rig this node is on.
@@ -204,7 +217,7 @@ impl Node {
 /// Opens a plain Zenoh session on the profile's bus for a tool that is not a service (no
 /// liveliness token, no counters): a client of the hub. Fails if no hub answers.
 pub async fn open_session(profile: &RigProfile, purpose: &str) -> Result<Session, BusError> {
-    let config = session_config(&profile.zenoh, Role::Tool)?;
+    let config = session_config(&profile.zenoh, Role::Tool, purpose)?;
     zenoh::open(config).await.map_err(BusError::zenoh(format!(
         "open a session for {purpose} on rig {}: no hub answered at {} (is `blindswitch up` or `blindswitch hub` running?)",
         profile.rig,

@@ -15,6 +15,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("sim", include_str!("../../../deploy/rigs/sim.toml")),
     ("emulated", include_str!("../../../deploy/rigs/emulated.toml")),
     ("real", include_str!("../../../deploy/rigs/real.toml")),
+    ("sim-secure", include_str!("../../../deploy/rigs/sim-secure.toml")),
 ];
 
 /// Where a rig's time comes from.
@@ -77,6 +78,23 @@ pub struct ZenohSettings {
     /// Multicast scouting; off by default because it does not work in containers.
     #[serde(default)]
     pub multicast: bool,
+    /// Mutual TLS: every session presents its own certificate, and the hub enforces the
+    /// access-control table of [`crate::access`]. Absent: plain TCP, no access control.
+    #[serde(default)]
+    pub tls: Option<TlsSettings>,
+}
+
+/// Where a secured rig's certificates are and which one this process presents.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsSettings {
+    /// The folder `blindswitch certs init` made: `ca.pem`, and `<identity>.pem` with
+    /// `<identity>.key` for each identity. A relative path is taken from the working directory.
+    pub dir: PathBuf,
+    /// The identity a tool presents (`operator` when absent). A service presents its own
+    /// name, whatever this says.
+    #[serde(default)]
+    pub identity: Option<String>,
 }
 
 /// The rig's hub: a Zenoh router that services connect to.
@@ -218,6 +236,11 @@ impl RigProfile {
         Ok(profile)
     }
 
+    /// Whether the bus is secured (mutual TLS and the hub's access control).
+    pub fn secured(&self) -> bool {
+        self.zenoh.tls.is_some()
+    }
+
     fn check_endpoints(&self) -> Result<(), ProfileError> {
         let lists = [
             ("zenoh.connect", &self.zenoh.connect),
@@ -227,7 +250,7 @@ impl RigProfile {
         ];
         for (field, list) in lists {
             for (i, endpoint) in list.iter().enumerate() {
-                if let Err(reason) = check_endpoint(endpoint) {
+                if let Err(reason) = check_endpoint(endpoint, self.secured()) {
                     return Err(ProfileError::Invalid {
                         origin: self.origin.clone(),
                         field: format!("{field}[{i}]"),
@@ -264,6 +287,24 @@ impl RigProfile {
         }
         if let Some(path) = &overrides.zenoh_config {
             self.zenoh.config = Some(path.clone());
+        }
+        if let Some(dir) = &overrides.tls_dir {
+            let identity = self.zenoh.tls.take().and_then(|t| t.identity);
+            self.zenoh.tls = Some(TlsSettings { dir: dir.clone(), identity });
+        }
+        if let Some(identity) = &overrides.identity {
+            match &mut self.zenoh.tls {
+                Some(tls) => tls.identity = Some(identity.clone()),
+                None => {
+                    return Err(ProfileError::Invalid {
+                        origin: "--identity".into(),
+                        field: "zenoh.tls.identity".into(),
+                        value: identity.clone(),
+                        reason: "an identity needs a TLS folder (zenoh.tls.dir, --tls-dir or BS_TLS_DIR)"
+                            .into(),
+                    })
+                }
+            }
         }
         self.origin = format!("{} (with overrides)", self.origin);
         self.check_endpoints()
@@ -309,13 +350,21 @@ impl RigProfile {
     }
 }
 
-/// Checks the shape `<proto>/<host>:<port>` of a Zenoh endpoint.
-fn check_endpoint(endpoint: &str) -> Result<(), String> {
+/// Checks the shape `<proto>/<host>:<port>` of a Zenoh endpoint, and that a secured bus
+/// speaks only TLS (a plain TCP endpoint beside it would be a way round the access control).
+fn check_endpoint(endpoint: &str, secured: bool) -> Result<(), String> {
     let Some((proto, address)) = endpoint.split_once('/') else {
         return Err("expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447".into());
     };
-    if proto != "tcp" {
-        return Err(format!("protocol `{proto}` is not built in (this build speaks tcp only)"));
+    match (proto, secured) {
+        ("tls", true) | ("tcp", false) => {}
+        ("tcp", true) => {
+            return Err("the profile sets zenoh.tls: use tls/<host>:<port> (plain TCP would bypass the hub's access control)".into())
+        }
+        ("tls", false) => {
+            return Err("a tls/ endpoint needs certificates: set zenoh.tls.dir (made by `blindswitch certs init`)".into())
+        }
+        _ => return Err(format!("protocol `{proto}` is not built in (this build speaks tcp and tls)")),
     }
     let address = address.split('#').next().unwrap_or(address);
     let Some((host, port)) = address.rsplit_once(':') else {
@@ -343,6 +392,10 @@ pub struct BusOverrides {
     pub hub_listen: Vec<String>,
     /// A full Zenoh config file (`BS_ZENOH_CONFIG`).
     pub zenoh_config: Option<PathBuf>,
+    /// Replaces the TLS folder, securing the bus (`BS_TLS_DIR`).
+    pub tls_dir: Option<PathBuf>,
+    /// The identity a tool presents on a secured bus (`BS_IDENTITY`).
+    pub identity: Option<String>,
 }
 
 #[cfg(test)]

@@ -40,7 +40,7 @@ async fn until_received<T>(mut publish: impl AsyncFnMut(), mut poll: impl FnMut(
 async fn typed_messages_travel_with_their_header_and_values() {
     let port = free_port();
     let p = profile("t-typed", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
@@ -65,7 +65,7 @@ async fn typed_messages_travel_with_their_header_and_values() {
 async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
     let port = free_port();
     let p = profile("t-bad", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let key = p.rig.topic_key(Topic::HandState);
@@ -102,7 +102,7 @@ async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
 async fn a_latest_value_subscriber_skips_stale_messages() {
     let port = free_port();
     let p = profile("t-latest", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
@@ -125,7 +125,7 @@ async fn a_latest_value_subscriber_skips_stale_messages() {
 async fn a_publisher_of_the_wrong_type_for_a_topic_is_refused() {
     let port = free_port();
     let p = profile("t-type", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let err = a.publisher::<HandCommand>(Topic::HandState).await.err().unwrap();
     assert!(err.to_string().contains("hand/state carries blindswitch_msgs/msg/HandState"), "{err}");
@@ -137,7 +137,7 @@ async fn a_publisher_of_the_wrong_type_for_a_topic_is_refused() {
 async fn services_are_listed_while_alive_with_their_counters() {
     let port = free_port();
     let p = profile("t-alive", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let tool = blindswitch_bus::open_session(&p, "test").await.unwrap();
     let mut names = vec![];
@@ -179,7 +179,7 @@ async fn a_typed_endpoint_answers_refuses_a_malformed_body_by_field_and_keeps_se
 
     let port = free_port();
     let p = profile("t-endpoint", port);
-    let hub = Hub::start(&p.hub).await.unwrap();
+    let hub = Hub::start(&p).await.unwrap();
     let server_node = Node::start(&p, "world").await.unwrap();
     let client = Node::start(&p, "caller").await.unwrap();
     let server = Server::declare(&server_node, WORLD_RESET).await.unwrap();

@@ -45,6 +45,11 @@ enum Which {
         /// Message sizes on the wire, in bytes (4500 is about one tactile frame).
         #[arg(long, value_delimiter = ',', default_values_t = [64usize, 4500])]
         sizes: Vec<usize>,
+        /// How the two processes meet: `peer` (directly, as services on the rig machine),
+        /// `hub` (both clients of a hub, plain TCP) or `tls` (both clients of a secured hub:
+        /// mutual TLS, access control, certificates made for the run).
+        #[arg(long, value_enum, default_value_t = BusTransport::Peer)]
+        transport: BusTransport,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -116,7 +121,9 @@ enum Which {
 
 pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
-        Which::Bus { count, warmup, sizes, json } => bus_bench(bus, count, warmup, &sizes, json).await,
+        Which::Bus { count, warmup, sizes, transport, json } => {
+            bus_bench(bus, count, warmup, &sizes, transport, json).await
+        }
         Which::Train { batch, steps, epochs, shards, json } => {
             crate::bench_model::train_bench(batch, steps, epochs, shards, json)
         }
@@ -221,7 +228,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
         hub_listen: vec![endpoint.clone()],
         ..Default::default()
     })?;
-    let hub = blindswitch_bus::Hub::start(&profile.hub).await?;
+    let hub = blindswitch_bus::Hub::start(&profile).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let world_node = Node::start(&profile, blindswitch_world::SERVICE).await?;
     let world_profile = profile.clone();
@@ -362,26 +369,68 @@ fn free_port() -> anyhow::Result<u16> {
     Ok(listener.local_addr()?.port())
 }
 
+/// How the two processes of `bench bus` meet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BusTransport {
+    /// Directly, peer to peer over TCP.
+    Peer,
+    /// Through a hub, both clients, TCP.
+    Hub,
+    /// Through a secured hub, both clients, mutual TLS and access control.
+    Tls,
+}
+
 async fn bus_bench(
     bus: &BusArgs,
     count: usize,
     warmup: usize,
     sizes: &[usize],
+    transport: BusTransport,
     json: bool,
 ) -> anyhow::Result<()> {
     let mut profile = bus.profile()?;
     let port = free_port()?;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    // Two peers talking directly, as services do once the hub has introduced them.
-    profile.zenoh.connect = vec![];
-    profile.zenoh.listen = vec![endpoint.clone()];
-    let node = Node::start(&profile, "bench").await?;
-
-    let mut args =
-        vec!["bench", "bus-echo", "--rig", &bus.rig, "--connect", &endpoint, "--listen", "tcp/127.0.0.1:0"];
+    let proto = if transport == BusTransport::Tls { "tls" } else { "tcp" };
+    let endpoint = format!("{proto}/127.0.0.1:{port}");
+    let certs = tempfile::tempdir().context("a folder for the run's certificates")?;
+    let mut args = vec!["bench".to_owned(), "bus-echo".into(), "--rig".into(), bus.rig.clone()];
     if let Some(id) = &bus.rig_id {
-        args.extend(["--rig-id", id]);
+        args.extend(["--rig-id".into(), id.clone()]);
     }
+    let _hub = match transport {
+        BusTransport::Peer => {
+            // Two peers talking directly, as services do once the hub has introduced them.
+            profile.zenoh.connect = vec![];
+            profile.zenoh.listen = vec![endpoint.clone()];
+            args.extend(["--connect".into(), endpoint.clone(), "--listen".into(), "tcp/127.0.0.1:0".into()]);
+            None
+        }
+        BusTransport::Hub | BusTransport::Tls => {
+            if transport == BusTransport::Tls {
+                crate::certs::init(certs.path(), &[], false)?;
+                profile.zenoh.tls =
+                    Some(blindswitch_bus::profile::TlsSettings { dir: certs.path().into(), identity: None });
+                args.extend(["--tls-dir".into(), certs.path().display().to_string()]);
+            }
+            profile.zenoh.mode = Some(blindswitch_bus::ZenohMode::Client);
+            profile.zenoh.connect = vec![endpoint.clone()];
+            profile.zenoh.listen = vec![];
+            profile.hub.listen = vec![endpoint.clone()];
+            args.extend([
+                "--mode".into(),
+                "client".into(),
+                "--connect".into(),
+                endpoint.clone(),
+                "--hub-listen".into(),
+                endpoint.clone(),
+                "--listen".into(),
+                format!("{proto}/127.0.0.1:0"),
+            ]);
+            Some(blindswitch_bus::Hub::start(&profile).await?)
+        }
+    };
+    let node = Node::start(&profile, "bench").await?;
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let mut child = spawn_helper("echo process", &args).await?;
 
     let pings = node.publisher::<Ping>(Topic::BenchPing).await?;
@@ -463,7 +512,12 @@ async fn bus_bench(
             .collect();
         println!("{}", serde_json::Value::Array(rows));
     } else {
-        println!("bus round trip: 2 processes, TCP loopback, {count} round trips per row");
+        let how = match transport {
+            BusTransport::Peer => "peer to peer, TCP",
+            BusTransport::Hub => "both clients of a hub, TCP",
+            BusTransport::Tls => "both clients of a secured hub, mutual TLS + access control",
+        };
+        println!("bus round trip: 2 processes on loopback, {how}, {count} round trips per row");
         println!(
             "{:<10} {:>7} {:>10} {:>10} {:>10} {:>6}",
             "path", "bytes", "median_us", "p99_us", "mean_us", "lost"
@@ -517,7 +571,7 @@ async fn hand_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<(
         ..Default::default()
     })?;
     profile.set(&format!("hand.bus=\"cannelloni:{at}\""))?;
-    let hub = blindswitch_bus::Hub::start(&profile.hub).await?;
+    let hub = blindswitch_bus::Hub::start(&profile).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let node = Node::start(&profile, blindswitch_hand::SERVICE).await?;
     let (p, c) = (profile.clone(), cancel.clone());

@@ -97,7 +97,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         .chain(std::iter::once(blindswitch_supervisor::SERVICE))
         .collect();
     if !args.external {
-        hub = Some(Hub::start(&profile.hub).await?);
+        hub = Some(Hub::start(&profile).await?);
         for name in &rig_services {
             rig_children.push(((*name).to_owned(), crate::up::spawn_service(&bus, name)?));
         }
@@ -169,8 +169,10 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     if !l.is_empty() {
         l.sort_by(f64::total_cmp);
         let p = |q: f64| l[((l.len() - 1) as f64 * q) as usize];
+        // A command later than one tick acts on the hand after the next frame: a missed deadline.
+        let late = l.iter().filter(|us| **us > blindswitch_schemas::timing::TICK_NS as f64 / 1e3).count();
         println!(
-            "TactileFrame -> HandCommand latency (seen from another process, {} ticks): median {:.2} ms, p99 {:.2} ms",
+            "TactileFrame -> HandCommand latency (seen from another process, {} ticks): median {:.2} ms, p99 {:.2} ms, later than one tick: {late}",
             l.len(),
             p(0.5) / 1e3,
             p(0.99) / 1e3

@@ -4,6 +4,7 @@ mod analyze;
 mod bench;
 mod bench_model;
 mod can;
+mod certs;
 mod collect;
 mod cues;
 mod dataset;
@@ -41,6 +42,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch results                  # Table I from the stored trials
 ///   blindswitch analyze pca --model models/variant-i.safetensors --png pca.png
 ///   blindswitch bench bus                # round-trip latency over the bus
+///   blindswitch certs init --dir tls     # a CA and one certificate per identity (secured bus)
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
 struct Cli {
@@ -62,6 +64,7 @@ enum Command {
     Inspect(tools::InspectArgs),
     Sim(sim::SimArgs),
     Can(can::CanArgs),
+    Certs(certs::CertsArgs),
     Collect(collect::CollectArgs),
     Dataset(dataset::DatasetArgs),
     Train(train::TrainArgs),
@@ -93,6 +96,7 @@ fn main() -> ExitCode {
             Command::Inspect(args) => tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Can(args) => can::can(args),
+            Command::Certs(args) => certs::certs(args),
             Command::Collect(args) => collect::collect(&cli.bus, args).await,
             Command::Dataset(args) => dataset::dataset(args),
             Command::Train(args) => train::train(args).await,

@@ -46,7 +46,9 @@ pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
 
 /// Runs one service until `cancel` fires.
 pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
-    let node = Node::start(profile, name).await.with_context(|| format!("{name} cannot join the bus"))?;
+    let node = Node::start_cancellable(profile, name, &cancel)
+        .await
+        .with_context(|| format!("{name} cannot join the bus"))?;
     let span = tracing::info_span!("service", rig = %profile.rig, service = name);
     async move {
         match name {

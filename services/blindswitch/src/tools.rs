@@ -20,6 +20,7 @@ const QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 ///   blindswitch services
 ///   blindswitch services --json
 ///   blindswitch services --watch        # print services as they come and go
+///   blindswitch services --require world # exit 1 unless world is alive (a health check)
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct ServicesArgs {
@@ -29,6 +30,10 @@ pub struct ServicesArgs {
     /// Keep running and print each service as it appears (+) or disappears (-).
     #[arg(long)]
     watch: bool,
+    /// Exit with an error unless these services are alive (repeatable; a container's health
+    /// check). Prints nothing when they are.
+    #[arg(long, value_name = "SERVICE")]
+    require: Vec<String>,
 }
 
 pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
@@ -63,6 +68,18 @@ pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let names = live::alive(&session, &rig, QUERY_TIMEOUT).await?;
+    if !args.require.is_empty() {
+        let missing: Vec<&str> = args
+            .require
+            .iter()
+            .map(String::as_str)
+            .filter(|r| !names.iter().any(|n| n.as_str() == *r))
+            .collect();
+        if missing.is_empty() {
+            return Ok(());
+        }
+        bail!("not alive on rig {rig}: {}", missing.join(", "));
+    }
     let mut rows = Vec::new();
     for name in &names {
         rows.push((name.clone(), live::stats(&session, &rig, name, QUERY_TIMEOUT).await?));

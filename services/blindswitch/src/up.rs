@@ -51,7 +51,7 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     if let Some(limit) = args.run_for {
         shutdown::cancel_after(&cancel, limit);
     }
-    let hub = if args.no_hub { None } else { Some(Hub::start(&profile.hub).await?) };
+    let hub = if args.no_hub { None } else { Some(Hub::start(&profile).await?) };
     let hub_text = if args.no_hub { "joined".to_owned() } else { profile.hub.listen.join(",") };
 
     if args.process_per_service {
@@ -170,7 +170,7 @@ pub struct HubArgs {}
 pub async fn hub(bus: &BusArgs, _args: HubArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let cancel = shutdown::on_signals();
-    let hub = Hub::start(&profile.hub).await?;
+    let hub = Hub::start(&profile).await?;
     println!("hub: listening on {}", profile.hub.listen.join(","));
     cancel.cancelled().await;
     hub.close().await;

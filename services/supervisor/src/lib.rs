@@ -25,7 +25,7 @@ use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{RunReply, SUPERVISOR_JUDGE, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{services, Query, Topic};
-use blindswitch_schemas::{HandState, TrialEvent, WorldState};
+use blindswitch_schemas::{HandCommand, HandState, TrialEvent, WorldState};
 use serde::Deserialize;
 use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
@@ -54,6 +54,10 @@ pub struct SupervisorSettings {
     pub record_exclude: Vec<String>,
     /// Wall time without any world state after which a trial is aborted, seconds.
     pub stall_s: f64,
+    /// Trial time without a `HandCommand` after which a running trial is aborted, seconds: the
+    /// policy is gone or cut off (a dropped link) before its liveliness token expires. The
+    /// hand holds still meanwhile (its driver's command timeout).
+    pub command_gap_s: f64,
     /// Wall time to wait for a policy before a trial, seconds.
     pub policy_wait_s: f64,
     /// Wall time a start query may take, seconds.
@@ -82,6 +86,7 @@ impl Default for SupervisorSettings {
             record: true,
             record_exclude: vec!["tactile/raw".into()],
             stall_s: 20.0,
+            command_gap_s: 1.0,
             policy_wait_s: 120.0,
             query_timeout_s: 10.0,
             judge: JudgeMode::World,
@@ -111,6 +116,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,
         hands: node.subscribe_queue::<HandState>(Topic::HandState, 4096).await?,
+        commands: node.subscribe_latest::<HandCommand>(Topic::HandCommand).await?,
         judge,
         store,
         settings,

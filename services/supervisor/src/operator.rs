@@ -13,7 +13,7 @@ use blindswitch_schemas::{TrialEventKind, TrialOutcome};
 
 use crate::classify::{Judge, Outcome, Verdict};
 use crate::protocol::{PlannedTrial, Protocol};
-use crate::trial::{Abort, Supervisor};
+use crate::trial::{Abort, CommandWatch, Supervisor};
 
 /// What the operator is asked before a trial.
 pub(crate) fn prompt(t: &PlannedTrial) -> String {
@@ -67,7 +67,9 @@ impl Supervisor {
         // and the policy are started before its first frame.
         let start_ns = (blindswitch_bus::wall_ns() / TICK_NS + 2) * TICK_NS;
         while self.hands.try_recv().is_some() {}
+        while self.commands.try_recv().is_some() {}
         self.start_learners(start_ns, id).await?;
+        let mut commands = CommandWatch::new(start_ns, self.settings.command_gap_s);
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
         let trial_s = |stamp: u64| stamp.saturating_sub(start_ns) as f64 * 1e-9;
@@ -79,8 +81,13 @@ impl Supervisor {
                     let Ok(h) = h else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if h.stamp_ns < start_ns { continue; }
                     last_state = blindswitch_bus::clock::wall_instant();
+                    commands.check(h.stamp_ns).map_err(|a| (start_ns, a))?;
                     let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     judge.hand(trial_s(h.stamp_ns), speed);
+                }
+                c = self.commands.recv() => {
+                    let Ok(c) = c else { return Err((start_ns, Abort("the bus closed".into()))) };
+                    commands.command(c.stamp_ns);
                 }
                 c = self.judge.next() => {
                     let Ok(call) = c else { return Err((start_ns, Abort("the bus closed".into()))) };

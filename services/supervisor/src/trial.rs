@@ -12,7 +12,7 @@ use blindswitch_schemas::control::{
     JudgeReply, JudgeRequest, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START, POLICY_START,
     POLICY_STOP, WORLD_RESET,
 };
-use blindswitch_schemas::{HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
+use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
 use tokio_util::sync::CancellationToken;
 
 use crate::classify::{Judge, Outcome, Verdict};
@@ -33,6 +33,8 @@ pub(crate) struct Supervisor {
     pub(crate) events: blindswitch_bus::Publisher<TrialEvent>,
     pub(crate) worlds: blindswitch_bus::Subscriber<WorldState>,
     pub(crate) hands: blindswitch_bus::Subscriber<HandState>,
+    /// The newest command to the hand (for [`CommandWatch`]).
+    pub(crate) commands: blindswitch_bus::Subscriber<HandCommand>,
     /// The policy's liveliness token.
     pub(crate) policy: Liveliness,
     /// The operator's word (`supervisor/judge`).
@@ -42,6 +44,50 @@ pub(crate) struct Supervisor {
 
 /// What a trial could not do, as stored.
 pub(crate) struct Abort(pub(crate) String);
+
+/// When a trial's policy last commanded the hand, on the trial's clock: a trial whose policy
+/// has gone silent for `gap` is aborted. Liveliness alone notices a dead process, not one cut
+/// off by its link, whose token lives on until Zenoh's lease (10 s) expires.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct CommandWatch {
+    start_ns: u64,
+    newest_ns: Option<u64>,
+    gap_ns: u64,
+}
+
+impl CommandWatch {
+    pub(crate) fn new(start_ns: u64, gap_s: f64) -> Self {
+        Self { start_ns, newest_ns: None, gap_ns: (gap_s.max(0.0) * 1e9) as u64 }
+    }
+
+    /// A command stamped `stamp_ns` was seen (older ones belong to another trial).
+    pub(crate) fn command(&mut self, stamp_ns: u64) {
+        if stamp_ns >= self.start_ns {
+            self.newest_ns = Some(self.newest_ns.map_or(stamp_ns, |n| n.max(stamp_ns)));
+        }
+    }
+
+    /// Whether the trial, now at `now_ns`, has had a command recently enough.
+    pub(crate) fn check(&self, now_ns: u64) -> Result<(), Abort> {
+        let since = self.newest_ns.unwrap_or(self.start_ns);
+        if now_ns.saturating_sub(since) <= self.gap_ns {
+            return Ok(());
+        }
+        let at = |ns: u64| ns.saturating_sub(self.start_ns) as f64 * 1e-9;
+        Err(Abort(match self.newest_ns {
+            Some(last) => format!(
+                "no command from the policy for {:.1} s (the last at {:.1} s, now {:.1} s of trial time): the policy or its link is gone",
+                self.gap_ns as f64 * 1e-9,
+                at(last),
+                at(now_ns)
+            ),
+            None => format!(
+                "no command from the policy in the first {:.1} s of the trial",
+                self.gap_ns as f64 * 1e-9
+            ),
+        }))
+    }
+}
 
 impl Supervisor {
     fn timeout(&self) -> Duration {
@@ -270,9 +316,11 @@ impl Supervisor {
         // Messages of the previous world are of no use now.
         while self.worlds.try_recv().is_some() {}
         while self.hands.try_recv().is_some() {}
+        while self.commands.try_recv().is_some() {}
         self.start_learners(start_ns, id).await?;
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
+        let mut commands = CommandWatch::new(start_ns, self.settings.command_gap_s);
         let trial_s = |stamp: u64| (stamp.saturating_sub(start_ns)) as f64 * 1e-9;
         let mut last_state = blindswitch_bus::clock::wall_instant();
         let mut opened_said = false;
@@ -283,6 +331,7 @@ impl Supervisor {
                     let Ok(w) = w else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if w.stamp_ns < start_ns { continue; }
                     last_state = blindswitch_bus::clock::wall_instant();
+                    commands.check(w.stamp_ns).map_err(|a| (start_ns, a))?;
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
                         opened_said = true;
@@ -295,6 +344,10 @@ impl Supervisor {
                     let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     judge.hand(trial_s(h.stamp_ns), speed);
                 }
+                c = self.commands.recv() => {
+                    let Ok(c) = c else { return Err((start_ns, Abort("the bus closed".into()))) };
+                    commands.command(c.stamp_ns);
+                }
                 _ = liveness.tick() => self.still_running(&judge, last_state, "world").map_err(|a| (start_ns, a))?,
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
@@ -302,5 +355,25 @@ impl Supervisor {
                 return Ok((start_ns, v));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn a_policy_that_goes_silent_aborts_the_trial_with_when() {
+        let mut watch = CommandWatch::new(10 * S, 1.0);
+        assert!(watch.check(10 * S + S).is_ok(), "the first second is the policy's");
+        let Err(Abort(first)) = watch.check(10 * S + S + 1) else { panic!("no command at all must abort") };
+        assert!(first.contains("first 1.0 s"), "{first}");
+        watch.command(9 * S); // the previous trial's
+        watch.command(12 * S);
+        assert!(watch.check(13 * S).is_ok());
+        let Err(Abort(reason)) = watch.check(13 * S + S / 2) else { panic!("1.5 s of silence must abort") };
+        assert!(reason.contains("the last at 2.0 s") && reason.contains("now 3.5 s"), "{reason}");
     }
 }

@@ -1,0 +1,324 @@
+//! Who may do what on a secured bus: the identities (one certificate each, its common name the
+//! identity's name) and the Zenoh access-control policy the hub enforces for them.
+//!
+//! The table is the one place that says which process may actuate the hand, reset the world
+//! or start a policy. Deny by default: an identity may publish only the topics it owns, serve
+//! only its own queries and ask only the queries listed for it. Every identity may subscribe to
+//! every topic of the rig (the recorder, the judge and a viewer need all of them; the bus
+//! carries no secrets, the harm is in what is written), watch liveliness and ask any service's
+//! counters. A client whose certificate names no identity of the table gets nothing.
+//!
+//! The hub is the only enforcement point, so on a secured bus every session is a client of the
+//! hub ([`crate::config::session_config`]): a peer-to-peer link would bypass the policy.
+
+use blindswitch_schemas::keys::{services, Query, Topic, ROOT};
+
+/// One identity of a secured rig and what it may do.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Identity {
+    /// Its name: the common name of its certificate, and the file stem of `<name>.pem` /
+    /// `<name>.key` in the TLS folder.
+    pub name: &'static str,
+    /// What it is, for `blindswitch certs init`'s listing.
+    pub role: &'static str,
+    /// Topics it may publish.
+    pub publishes: &'static [Topic],
+    /// Control queries it serves (declares the queryable, answers).
+    pub serves: &'static [Query],
+    /// Control queries it may ask.
+    pub asks: &'static [Query],
+    /// Whether it is a service (announces a liveliness token and serves its counters).
+    pub service: bool,
+}
+
+/// The identity of the hub (a router: it enforces the policy and is not subject to it).
+pub const HUB: &str = "hub";
+/// The identity a tool presents unless told otherwise: a person at the rig who runs
+/// protocols, judges trials and reads results, and moves nothing directly.
+pub const OPERATOR: &str = "operator";
+/// A read-only identity: subscribes, watches and queries results, nothing else.
+pub const VIEWER: &str = "viewer";
+/// The identity of `blindswitch bench bus` (its probes and echoes only).
+pub const BENCH: &str = "bench";
+
+/// Every identity of a secured rig. `blindswitch certs init` makes one certificate each.
+pub const IDENTITIES: &[Identity] = &[
+    Identity {
+        name: HUB,
+        role: "the hub (Zenoh router); enforces this table",
+        publishes: &[],
+        serves: &[],
+        asks: &[],
+        service: false,
+    },
+    Identity {
+        name: services::WORLD,
+        role: "the simulated rig: hand state, skin frames, ground truth",
+        publishes: &[Topic::HandState, Topic::TactileRaw, Topic::WorldState, Topic::WorldHand],
+        serves: &[Query::WorldReset],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::HAND,
+        role: "the Allegro Hand driver",
+        publishes: &[Topic::HandState, Topic::HandStatus],
+        serves: &[],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::TACTILE,
+        role: "the uSkin driver",
+        publishes: &[Topic::TactileRaw, Topic::TactileStatus],
+        serves: &[],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::ENCODER,
+        role: "the tactile feature encoder",
+        publishes: &[Topic::TactileFeatures],
+        serves: &[Query::EncoderStart],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::POLICY,
+        role: "the attention-LSTM policy: the one that commands the hand in a trial",
+        publishes: &[Topic::HandCommand, Topic::PolicyOutput],
+        serves: &[Query::PolicyStart, Query::PolicyStop],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        // The teacher commands the hand too: it is the scripted policy of the demonstrations,
+        // started and stopped by the supervisor's side (`collect`) as the policy is.
+        name: services::TEACHER,
+        role: "the scripted teacher of the demonstrations (commands the hand when armed)",
+        publishes: &[Topic::HandCommand, Topic::TeacherState],
+        serves: &[Query::TeacherArm, Query::TeacherStart],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::RECORDER,
+        role: "the recorder (reads everything)",
+        publishes: &[],
+        serves: &[],
+        asks: &[],
+        service: true,
+    },
+    Identity {
+        name: services::SUPERVISOR,
+        role: "the supervisor: resets the world, starts and stops encoder and policy, stores trials",
+        publishes: &[Topic::TrialEvents],
+        serves: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
+        asks: &[
+            Query::WorldReset,
+            Query::EncoderStart,
+            Query::PolicyStart,
+            Query::PolicyStop,
+            Query::TeacherArm,
+            Query::TeacherStart,
+        ],
+        service: true,
+    },
+    Identity {
+        name: OPERATOR,
+        role: "a person's tools: run protocols, judge trials, read results",
+        publishes: &[],
+        serves: &[],
+        asks: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
+        service: false,
+    },
+    Identity {
+        name: VIEWER,
+        role: "read-only: subscribe, watch, query results",
+        publishes: &[],
+        serves: &[],
+        asks: &[Query::SupervisorResults],
+        service: false,
+    },
+    Identity {
+        name: BENCH,
+        role: "blindswitch bench bus",
+        publishes: &[Topic::BenchPing, Topic::BenchPong],
+        serves: &[],
+        asks: &[],
+        service: true,
+    },
+];
+
+/// The identity of this name, if the table has one.
+pub fn identity(name: &str) -> Option<&'static Identity> {
+    IDENTITIES.iter().find(|i| i.name == name)
+}
+
+/// The identity a bus node named `node` presents: the node's own name, or the part before its
+/// first `-` (`supervisor-recorder` is the supervisor's, `bench-echo` the bench's); `None`
+/// when neither is in the table (then the process must be told one).
+pub fn identity_of_node(node: &str) -> Option<&'static Identity> {
+    identity(node).or_else(|| node.split_once('-').and_then(|(head, _)| identity(head)))
+}
+
+/// A key expression for every rig: `bs/*/<path>`.
+fn any_rig(path: &str) -> String {
+    format!("{ROOT}/*/{path}")
+}
+
+/// The keys of a query: its own, and everything under it (the results query answers on
+/// `supervisor/results/**`).
+fn query_keys(query: Query) -> [String; 2] {
+    [any_rig(query.path()), any_rig(&format!("{}/**", query.path()))]
+}
+
+fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> serde_json::Value {
+    serde_json::json!({
+        "id": id,
+        "permission": "allow",
+        "flows": flows,
+        "messages": messages,
+        "key_exprs": keys,
+    })
+}
+
+/// Zenoh's `access_control` section for the hub: deny by default, the table above allowed.
+pub fn access_control() -> serde_json::Value {
+    let everything = format!("{ROOT}/**");
+    let mut rules = vec![
+        // What the hub forwards to a member: data it subscribed to, queries for queryables it
+        // was allowed to declare, replies to its queries, others' declarations. The checks that
+        // matter are on what a member sends (ingress).
+        rule(
+            "deliver".into(),
+            &["egress"],
+            &[
+                "put",
+                "delete",
+                "query",
+                "reply",
+                "declare_subscriber",
+                "declare_queryable",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            vec![everything.clone()],
+        ),
+        rule("read".into(), &["ingress"], &["declare_subscriber"], vec![everything]),
+        rule(
+            "watch".into(),
+            &["ingress"],
+            &["declare_liveliness_subscriber", "liveliness_query"],
+            vec![any_rig("*/alive")],
+        ),
+        rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
+    ];
+    let mut policies = Vec::new();
+    let mut subjects = Vec::new();
+    for id in IDENTITIES.iter().filter(|i| i.name != HUB) {
+        let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
+        let mut publishes: Vec<String> = id.publishes.iter().map(|t| any_rig(&t.path())).collect();
+        if id.name == BENCH {
+            // `bench bus` also sends raw bytes under its topics (`bench/ping/raw`).
+            publishes.push(any_rig("bench/**"));
+        }
+        if !publishes.is_empty() {
+            rules.push(rule(format!("{}-publish", id.name), &["ingress"], &["put"], publishes));
+            own.push(format!("{}-publish", id.name));
+        }
+        let mut serves: Vec<String> = id.serves.iter().flat_map(|q| query_keys(*q)).collect();
+        if id.service {
+            // `supervisor-recorder`, `recorder-demo`: the nodes a service opens beside its own.
+            serves.push(any_rig(&format!("{}$*/stats", id.name)));
+            rules.push(rule(
+                format!("{}-alive", id.name),
+                &["ingress"],
+                &["liveliness_token"],
+                vec![any_rig(&format!("{}$*/alive", id.name))],
+            ));
+            own.push(format!("{}-alive", id.name));
+        }
+        if !serves.is_empty() {
+            rules.push(rule(
+                format!("{}-serve", id.name),
+                &["ingress"],
+                &["declare_queryable", "reply"],
+                serves,
+            ));
+            own.push(format!("{}-serve", id.name));
+        }
+        let asks: Vec<String> = id.asks.iter().flat_map(|q| query_keys(*q)).collect();
+        if !asks.is_empty() {
+            rules.push(rule(format!("{}-ask", id.name), &["ingress"], &["query"], asks));
+            own.push(format!("{}-ask", id.name));
+        }
+        subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [id.name] }));
+        policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
+    }
+    serde_json::json!({
+        "enabled": true,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_topic_has_a_publisher_and_every_query_a_server_and_a_caller() {
+        for topic in Topic::ALL {
+            assert!(IDENTITIES.iter().any(|i| i.publishes.contains(&topic)), "nobody publishes {topic:?}");
+        }
+        for query in [
+            Query::WorldReset,
+            Query::TeacherArm,
+            Query::TeacherStart,
+            Query::EncoderStart,
+            Query::PolicyStart,
+            Query::PolicyStop,
+            Query::SupervisorRun,
+            Query::SupervisorResults,
+            Query::SupervisorJudge,
+        ] {
+            let servers: Vec<_> = IDENTITIES.iter().filter(|i| i.serves.contains(&query)).collect();
+            assert_eq!(servers.len(), 1, "{query:?} has {} servers", servers.len());
+            assert!(IDENTITIES.iter().any(|i| i.asks.contains(&query)), "nobody may ask {query:?}");
+        }
+    }
+
+    #[test]
+    fn only_the_policy_and_the_teacher_command_the_hand_and_only_the_supervisor_resets() {
+        let commanders: Vec<_> =
+            IDENTITIES.iter().filter(|i| i.publishes.contains(&Topic::HandCommand)).map(|i| i.name).collect();
+        assert_eq!(commanders, [services::POLICY, services::TEACHER]);
+        let resetters: Vec<_> =
+            IDENTITIES.iter().filter(|i| i.asks.contains(&Query::WorldReset)).map(|i| i.name).collect();
+        assert_eq!(resetters, [services::SUPERVISOR]);
+        let viewer = identity(VIEWER).unwrap();
+        assert!(viewer.publishes.is_empty() && viewer.serves.is_empty());
+        assert_eq!(viewer.asks, [Query::SupervisorResults]);
+    }
+
+    #[test]
+    fn nodes_present_their_service_identity() {
+        assert_eq!(identity_of_node("supervisor-recorder").map(|i| i.name), Some(services::SUPERVISOR));
+        assert_eq!(identity_of_node("bench-echo").map(|i| i.name), Some(BENCH));
+        assert_eq!(identity_of_node("policy").map(|i| i.name), Some(services::POLICY));
+        assert!(identity_of_node("collect").is_none());
+    }
+
+    #[test]
+    fn the_policy_is_a_zenoh_access_control_section() {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("access_control", &access_control().to_string()).unwrap();
+        let acl = access_control();
+        assert_eq!(acl["default_permission"], "deny");
+        assert_eq!(acl["subjects"].as_array().unwrap().len(), IDENTITIES.len() - 1);
+    }
+}

@@ -1,0 +1,153 @@
+#!/usr/bin/env bash
+# The policy on another host across a real network link. Two network namespaces joined by a
+# veth pair (198.18.0.1 rig, 198.18.0.2 policy host: the benchmarking range), tc netem delay
+# and loss on both ends of the link; the rig side runs hub, world (wall-clock pace) and
+# supervisor, the policy side runs encoder and policy as clients of the rig's hub. For each
+# setting a short protocol runs through `eval --external` from the rig side; the table gives
+# TactileFrame -> HandCommand latency (seen on the rig), ticks answered later than one tick,
+# and the outcomes. Then the link drops for 2 s in the middle of a trial: the hand must hold
+# and the trial end aborted with the reason.
+#
+#   sudo scripts/bench-remote.sh [BINARY]      (default target/release/blindswitch)
+#   SETTINGS="2:0 10:0 30:0 2:1 10:1 30:1"     delay ms : loss % per setting (one way, each end)
+#
+# Needs root (ip netns, tc). Every namespace, link and process it makes, it removes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin="$(realpath "${1:-target/release/blindswitch}")"
+[ -x "$bin" ] || { echo "bench-remote: $bin is not built (cargo build --release -p blindswitch)" >&2; exit 1; }
+[ "$(id -u)" -eq 0 ] || { echo "bench-remote: needs root for ip netns and tc" >&2; exit 1; }
+settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
+rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
+work="$(mktemp -d)"
+hub=tcp/198.18.0.1:7447
+
+cleanup() {
+  for ns in "$rig" "$pol"; do
+    ip netns pids "$ns" 2>/dev/null | xargs -r kill 2>/dev/null || true
+  done
+  sleep 0.5
+  for ns in "$rig" "$pol"; do
+    ip netns pids "$ns" 2>/dev/null | xargs -r kill -9 2>/dev/null || true
+    ip netns del "$ns" 2>/dev/null || true
+  done
+  rm -rf "$work"
+}
+trap cleanup EXIT
+
+ip netns add "$rig"
+ip netns add "$pol"
+ip link add "$vr" type veth peer name "$vp"
+ip link set "$vr" netns "$rig"
+ip link set "$vp" netns "$pol"
+ip -n "$rig" addr add 198.18.0.1/30 dev "$vr"
+ip -n "$pol" addr add 198.18.0.2/30 dev "$vp"
+for ns in "$rig" "$pol"; do ip -n "$ns" link set lo up; done
+ip -n "$rig" link set "$vr" up
+ip -n "$pol" link set "$vp" up
+
+# The rig's profile: the sim rig in wall-clock pace, its hub on the link.
+sed -e "s#tcp/127.0.0.1:7447#$hub#g" -e 's/^pace = "lockstep"/pace = "wall"/' \
+    -e "s#\"models/#\"$PWD/models/#" -e "s#\"results/#\"$work/results/#" -e "s#\"recordings#\"$work/recordings#" \
+    deploy/rigs/sim.toml > "$work/rig.toml"
+grep -q 'pace = "wall"' "$work/rig.toml" || { echo "bench-remote: could not set the wall pace" >&2; exit 1; }
+cat > "$work/protocol.toml" <<'P'
+name = "remote"
+seed = 3000
+[limits]
+trial_s = 30.0
+[classify]
+rest_speed_rad_s = 0.15
+rest_hold_s = 1.0
+rest_window_s = 3.0
+observe_s = 5.0
+[[set]]
+name = "trained"
+objects = ["trained-a"]
+positions_m = [0.0]
+repetitions = 2
+P
+export BS_RIG="$work/rig.toml" BS_LOG=warn,zenoh=error
+
+start_rig() {
+  local i=$1
+  ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" hub > "$work/hub-$i.log" 2>&1 &
+  for s in world supervisor; do
+    ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" service "$s" > "$work/$s-$i.log" 2>&1 &
+  done
+  for s in encoder policy; do
+    ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$hub" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
+  done
+  for s in world supervisor encoder policy; do
+    local tries=0
+    until ip netns exec "$rig" "$bin" services --require "$s" >/dev/null 2>&1; do
+      tries=$((tries + 1)); [ $tries -lt 60 ] || { echo "bench-remote: $s did not come up" >&2; cat "$work/$s-$i.log" >&2; exit 1; }
+      sleep 0.5
+    done
+  done
+}
+
+stop_rig() {
+  for ns in "$rig" "$pol"; do ip netns pids "$ns" | xargs -r kill 2>/dev/null || true; done
+  sleep 1
+}
+
+netem() {
+  local delay=$1 loss=$2
+  ip netns exec "$rig" tc qdisc replace dev "$vr" root netem delay "${delay}ms" loss "${loss}%"
+  ip netns exec "$pol" tc qdisc replace dev "$vp" root netem delay "${delay}ms" loss "${loss}%"
+}
+
+outcomes() {
+  ip netns exec "$rig" "$bin" results --json | python3 -c '
+import json, sys
+rows = json.load(sys.stdin)
+print(" ".join(sorted(r["outcome"] + (" (" + r["reason"] + ")" if r["outcome"] == "aborted" else "") for r in rows)))'
+}
+
+mkdir -p "$work/results"
+printf '%-9s %-6s %10s %10s %12s  %s\n' "delay_ms" "loss" "median_ms" "p99_ms" "late_ticks" "outcomes"
+i=0
+for setting in $settings; do
+  i=$((i + 1))
+  delay=${setting%%:*} loss=${setting##*:}
+  netem "$delay" "$loss"
+  start_rig "$i"
+  out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
+  line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
+  median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+  p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+  late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
+  printf '%-9s %-6s %10s %10s %12s  %s\n' "$delay" "$loss%" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
+  stop_rig
+done
+
+# The link drops for 2 s in the middle of a trial.
+i=$((i + 1))
+netem 2 0
+start_rig "$i"
+sed -e 's/^repetitions = 2/repetitions = 1/' "$work/protocol.toml" > "$work/drop.toml"
+ip netns exec "$rig" "$bin" eval --external --protocol "$work/drop.toml" > "$work/drop.out" 2>&1 &
+eval_pid=$!
+ip netns exec "$rig" "$bin" topic echo hand/state --header-only > /dev/null 2>&1 &
+# Wait for the trial to start, then cut the link for 2 s and watch the hand.
+ip netns exec "$rig" timeout 20 "$bin" topic echo supervisor/events --count 2 > /dev/null 2>&1 || true
+sleep 1
+ip netns exec "$rig" timeout 3 "$bin" topic echo hand/state > "$work/during.jsonl" 2>/dev/null &
+watch_pid=$!
+ip -n "$pol" link set "$vp" down
+sleep 2
+ip -n "$pol" link set "$vp" up
+wait "$watch_pid" || true
+wait "$eval_pid" || true
+python3 - "$work/during.jsonl" <<'P'
+import json, sys
+states = [json.loads(l) for l in open(sys.argv[1]) if l.startswith("{")]
+if len(states) < 2:
+    print("link drop: no hand states seen during the drop"); sys.exit(0)
+first, last = states[0]["position_rad"], states[-1]["position_rad"]
+moved = max(abs(a - b) for a, b in zip(first, last))
+speed = max(max(abs(v) for v in s["velocity_rad_s"]) for s in states[len(states) // 2:])
+print(f"link drop (2 s): {len(states)} hand states in 3 s, the hand moved {moved:.4f} rad over them, top joint speed in the second half {speed:.3f} rad/s")
+P
+echo "link drop: the trial's outcome: $(outcomes)"

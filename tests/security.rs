@@ -1,0 +1,151 @@
+//! A secured bus: mutual TLS with one certificate per identity, and the hub's access control
+//! (crates/bus/src/access.rs). Real processes, real TLS handshakes, the real Zenoh ACL.
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
+#![allow(clippy::disallowed_methods, reason = "tests wait for real processes in wall time")]
+
+use std::path::Path;
+use std::time::Duration;
+
+use blindswitch_integration::{shipped_model, wait_for, Proc, TestRig};
+
+const SECOND: Duration = Duration::from_secs(1);
+
+/// The counters of one live service.
+fn stats(rig: &TestRig, service: &str) -> serde_json::Value {
+    rig.live_services().into_iter().find(|(n, _)| n == service).map(|(_, s)| s).expect("service is live")
+}
+
+/// The hand's joint positions, from one `hand/state` message read as `identity`.
+fn hand_positions(rig: &TestRig, identity: &str) -> Vec<f64> {
+    let out = rig.run(&["--identity", identity, "topic", "echo", "hand/state", "--count", "1"]);
+    let line = out.lines().find(|l| l.starts_with('{')).expect("a HandState line");
+    let state: serde_json::Value = serde_json::from_str(line).unwrap();
+    state["position_rad"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
+}
+
+fn publish_commands(rig: &TestRig, identity: &str, target: f64) -> std::process::Output {
+    let command =
+        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![target; 16]});
+    rig.command(&[
+        "--identity",
+        identity,
+        "topic",
+        "pub",
+        "hand/command",
+        "--json",
+        &command.to_string(),
+        "--count",
+        "20",
+        "--rate",
+        "50",
+    ])
+    .output()
+    .expect("run topic pub")
+}
+
+/// A Zenoh client of the rig's hub with the given TLS files (or none): whether it connects.
+fn connects(hub: &str, ca: &Path, identity: Option<(&Path, &Path)>) -> bool {
+    let mut config = zenoh::Config::default();
+    let set = |config: &mut zenoh::Config, key: &str, value: serde_json::Value| {
+        config.insert_json5(key, &value.to_string()).unwrap();
+    };
+    set(&mut config, "mode", "client".into());
+    set(&mut config, "connect/endpoints", serde_json::json!([hub]));
+    set(&mut config, "connect/timeout_ms", 3000.into());
+    set(&mut config, "connect/exit_on_failure", true.into());
+    set(&mut config, "scouting/multicast/enabled", false.into());
+    set(&mut config, "transport/link/tls/root_ca_certificate", ca.display().to_string().into());
+    set(&mut config, "transport/link/tls/enable_mtls", identity.is_some().into());
+    if let Some((cert, key)) = identity {
+        set(&mut config, "transport/link/tls/connect_certificate", cert.display().to_string().into());
+        set(&mut config, "transport/link/tls/connect_private_key", key.display().to_string().into());
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    runtime.block_on(async {
+        match zenoh::open(config).await {
+            Ok(session) => {
+                let _ = session.close().await;
+                true
+            }
+            Err(_) => false,
+        }
+    })
+}
+
+#[test]
+fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
+    let rig = TestRig::secure("it-sec-acl");
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["service", "world"]);
+    rig.wait_live("world");
+    let tls = rig.tls_dir();
+
+    // The handshake: our CA's certificate gets in; no certificate, another CA's, or plain TCP
+    // do not.
+    let (ca, cert, key) = (tls.join("ca.pem"), tls.join("viewer.pem"), tls.join("viewer.key"));
+    assert!(connects(&rig.hub, &ca, Some((&cert, &key))), "the viewer's certificate must connect");
+    assert!(!connects(&rig.hub, &ca, None), "a client without a certificate connected");
+    let stranger = rig.dir.path().join("stranger");
+    let out = rig.command(&["certs", "init", "--dir", stranger.to_str().unwrap()]).output().unwrap();
+    assert!(out.status.success());
+    assert!(
+        !connects(&rig.hub, &ca, Some((&stranger.join("policy.pem"), &stranger.join("policy.key")))),
+        "a certificate of another CA connected"
+    );
+    assert!(!connects(&rig.hub.replace("tls/", "tcp/"), &ca, None), "plain TCP reached the secured hub");
+
+    // The viewer reads the hand, but its commands never reach the world and the hand stays.
+    let before = hand_positions(&rig, "viewer");
+    let received_before = stats(&rig, "world")["received"].as_u64().unwrap();
+    let out = publish_commands(&rig, "viewer", 0.8);
+    assert!(out.status.success(), "topic pub: {}", String::from_utf8_lossy(&out.stderr));
+    std::thread::sleep(SECOND);
+    let after = hand_positions(&rig, "viewer");
+    assert_eq!(
+        stats(&rig, "world")["received"].as_u64().unwrap(),
+        received_before,
+        "a viewer's command arrived"
+    );
+    let moved = before.iter().zip(&after).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved < 1e-3, "the hand moved {moved} rad on a viewer's command");
+
+    // The same command from the policy's certificate is delivered: the refusal above was the
+    // access control, not a broken publisher.
+    let out = publish_commands(&rig, "policy", 0.8);
+    assert!(out.status.success());
+    let arrived = wait_for(5 * SECOND, || {
+        (stats(&rig, "world")["received"].as_u64().unwrap() > received_before).then_some(())
+    });
+    assert!(arrived.is_some(), "the policy's commands did not reach the world");
+    let moved =
+        hand_positions(&rig, "viewer").iter().zip(&before).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(moved > 0.05, "the policy's command did not move the hand ({moved} rad)");
+}
+
+#[test]
+fn every_service_does_its_job_under_the_access_control() {
+    let rig = TestRig::secure("it-sec-trial");
+    let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"])];
+    for name in ["world", "supervisor", "encoder"] {
+        procs.push(rig.spawn(&["service", name]));
+    }
+    let set = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
+    procs.push(rig.spawn(&["--set", &set, "service", "policy"]));
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+    let protocol = rig.protocol("one", &[("trained-a", 0.0)], 90.0);
+    let out = rig.run(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
+    assert!(out.contains("Table I"), "{out}");
+
+    // The trial ran: the supervisor reset the world and started encoder and policy, the
+    // policy's commands drove the hand (the lid opened), the supervisor stored it.
+    for identity in ["operator", "viewer"] {
+        let out = rig.run(&["--identity", identity, "results", "--json"]);
+        let rows: Vec<serde_json::Value> = serde_json::from_str(out.trim()).unwrap();
+        assert_eq!(rows.len(), 1, "{identity}: {rows:?}");
+        assert!(["complete", "partial"].contains(&rows[0]["outcome"].as_str().unwrap()), "{}", rows[0]);
+    }
+    assert!(stats(&rig, "policy")["published"].as_u64().unwrap() > 10);
+    assert!(stats(&rig, "encoder")["published"].as_u64().unwrap() > 10);
+}
