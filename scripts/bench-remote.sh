@@ -1,8 +1,11 @@
 #!/usr/bin/env bash
 # The policy on another host across a real network link. Two network namespaces joined by a
-# veth pair (198.18.0.1 rig, 198.18.0.2 policy host: the benchmarking range), tc netem delay
-# and loss on both ends of the link; the rig side runs hub, world (wall-clock pace) and
-# supervisor, the policy side runs encoder and policy as clients of the rig's hub. For each
+# veth pair (198.18.0.1 rig, 198.18.0.2 policy host: the benchmarking range); the rig side
+# runs hub, world (wall-clock pace) and supervisor, the policy side runs encoder and policy as
+# clients of the rig's hub. The link's impairments: packet loss is the kernel's (iptables
+# statistic, on both ends: real drops, real TCP retransmissions); delay is added by
+# scripts/delay-relay.py on the rig end (DELAY_MS each way), because these machines' kernel
+# has no netem qdisc. Where netem exists, NETEM=1 uses `tc netem delay` instead of the relay. For each
 # setting a short protocol runs through `eval --external` from the rig side; the table gives
 # TactileFrame -> HandCommand latency (seen on the rig), ticks answered later than one tick,
 # and the outcomes. Then the link drops for 2 s in the middle of a trial: the hand must hold
@@ -21,6 +24,9 @@ settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
 rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
 work="$(mktemp -d)"
 hub=tcp/198.18.0.1:7447
+# Where the policy host dials: the relay in front of the hub (or the hub itself with netem).
+dial=tcp/198.18.0.1:7448
+[ "${NETEM:-0}" = 1 ] && dial=$hub
 
 cleanup() {
   for ns in "$rig" "$pol"; do
@@ -76,7 +82,7 @@ start_rig() {
     ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
   for s in encoder policy; do
-    ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$hub" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
+    ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$dial" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
   for s in world supervisor encoder policy; do
     local tries=0
@@ -92,10 +98,26 @@ stop_rig() {
   sleep 1
 }
 
+relay_pid=
 netem() {
   local delay=$1 loss=$2
-  ip netns exec "$rig" tc qdisc replace dev "$vr" root netem delay "${delay}ms" loss "${loss}%"
-  ip netns exec "$pol" tc qdisc replace dev "$vp" root netem delay "${delay}ms" loss "${loss}%"
+  if [ "${NETEM:-0}" = 1 ]; then
+    ip netns exec "$rig" tc qdisc replace dev "$vr" root netem delay "${delay}ms" loss "${loss}%"
+    ip netns exec "$pol" tc qdisc replace dev "$vp" root netem delay "${delay}ms" loss "${loss}%"
+    return
+  fi
+  local probability
+  probability="$(python3 -c "print($loss / 100)")"
+  for ns in "$rig" "$pol"; do
+    ip netns exec "$ns" iptables -F INPUT
+    if [ "$loss" != 0 ]; then
+      ip netns exec "$ns" iptables -A INPUT ! -i lo -m statistic --mode random --probability "$probability" -j DROP
+    fi
+  done
+  [ -n "$relay_pid" ] && kill "$relay_pid" 2>/dev/null && wait "$relay_pid" 2>/dev/null || true
+  ip netns exec "$rig" python3 scripts/delay-relay.py 198.18.0.1:7448 198.18.0.1:7447 "$delay" > "$work/relay.log" 2>&1 &
+  relay_pid=$!
+  sleep 0.5
 }
 
 outcomes() {

@@ -23,6 +23,8 @@ root="$stage/rootfs"
 mkdir -p "$root/usr/bin" "$root/lib" "$root/lib64" "$root/tmp" "$root/data/results" "$root/data/recordings"
 chmod 1777 "$root/tmp"
 cp "$bin" "$root/usr/bin/blindswitch"
+# The release profile keeps debug info (for profiling); the image does not need it.
+if command -v strip >/dev/null; then strip --strip-debug "$root/usr/bin/blindswitch"; fi
 # Every library the loader resolves for the binary, by its soname, into /lib; the loader
 # itself where the binary's interpreter path points.
 ldd "$bin" | while read -r first _ second _; do

@@ -57,3 +57,25 @@ impl Hub {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::profile::BusOverrides;
+
+    #[test]
+    fn a_hub_open_beyond_loopback_without_tls_is_warned_about() {
+        let mut profile = RigProfile::load("sim").unwrap();
+        assert_eq!(Hub::open_warning(&profile), None, "the loopback default is quiet");
+        profile
+            .apply(&BusOverrides { hub_listen: vec!["tcp/0.0.0.0:7447".into()], ..Default::default() })
+            .unwrap();
+        let warning = Hub::open_warning(&profile).expect("an open hub is warned about");
+        assert!(warning.contains("tcp/0.0.0.0:7447") && warning.contains("certs init"), "{warning}");
+        let mut secured = RigProfile::load("sim-secure").unwrap();
+        secured
+            .apply(&BusOverrides { hub_listen: vec!["tls/0.0.0.0:7447".into()], ..Default::default() })
+            .unwrap();
+        assert_eq!(Hub::open_warning(&secured), None, "a secured hub may listen anywhere");
+    }
+}
