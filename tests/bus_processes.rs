@@ -45,19 +45,7 @@ fn typed_messages_cross_processes_and_the_recorder_writes_them_to_mcap() {
         "--rate",
         "50",
     ]);
-    let command =
-        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 1, "target_rad": vec![0.5; 16]});
-    rig.run(&[
-        "topic",
-        "pub",
-        "hand/command",
-        "--json",
-        &command.to_string(),
-        "--count",
-        "5",
-        "--rate",
-        "50",
-    ]);
+    assert!(rig.publish_commands(None, 1, 0.5, 5).status.success(), "topic pub hand/command failed");
 
     // Process 1 (pub) -> process 2 (echo): typed values arrive intact.
     let mut seqs = Vec::new();

@@ -23,26 +23,6 @@ fn hand_positions(rig: &TestRig, identity: &str) -> Vec<f64> {
     state["position_rad"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect()
 }
 
-fn publish_commands(rig: &TestRig, identity: &str, target: f64) -> std::process::Output {
-    let command =
-        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![target; 16]});
-    rig.command(&[
-        "--identity",
-        identity,
-        "topic",
-        "pub",
-        "hand/command",
-        "--json",
-        &command.to_string(),
-        "--count",
-        "20",
-        "--rate",
-        "50",
-    ])
-    .output()
-    .expect("run topic pub")
-}
-
 /// A Zenoh client of the rig's hub with the given TLS files (or none): whether it connects.
 fn connects(hub: &str, ca: &Path, identity: Option<(&Path, &Path)>) -> bool {
     let mut config = zenoh::Config::default();
@@ -97,7 +77,7 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
     // The viewer reads the hand, but its commands never reach the world and the hand stays.
     let before = hand_positions(&rig, "viewer");
     let received_before = stats(&rig, "world")["received"].as_u64().unwrap();
-    let out = publish_commands(&rig, "viewer", 0.8);
+    let out = rig.publish_commands(Some("viewer"), 0, 0.8, 20);
     assert!(out.status.success(), "topic pub: {}", String::from_utf8_lossy(&out.stderr));
     std::thread::sleep(SECOND);
     let after = hand_positions(&rig, "viewer");
@@ -111,7 +91,7 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
 
     // The same command from the policy's certificate is delivered: the refusal above was the
     // access control, not a broken publisher.
-    let out = publish_commands(&rig, "policy", 0.8);
+    let out = rig.publish_commands(Some("policy"), 0, 0.8, 20);
     assert!(out.status.success());
     let arrived = wait_for(5 * SECOND, || {
         (stats(&rig, "world")["received"].as_u64().unwrap() > received_before).then_some(())

@@ -112,6 +112,7 @@ pub fn decode<M: Message>(payload: &[u8]) -> Result<M, DecodeError> {
     if extra > MAX_TRAILING_PADDING || body[body.len() - extra..].iter().any(|&b| b != 0) {
         return Err(DecodeError::TrailingBytes { type_name, extra });
     }
+    message.check().map_err(|e| DecodeError::Invalid { type_name, field: e.field, reason: e.reason })?;
     Ok(message)
 }
 

@@ -26,10 +26,25 @@ pub trait Message: Serialize + for<'de> Deserialize<'de> + Send + Sync + 'static
     fn source(&self) -> &str;
     /// Sets the header fields; publishers call it so that call sites never forget one.
     fn set_header(&mut self, stamp_ns: u64, seq: u32, source: &str);
+    /// What a well-formed CDR body can still get wrong for this type (a NaN joint target);
+    /// [`crate::decode`] refuses such a message as [`crate::DecodeError::Invalid`], so a
+    /// receiver drops and counts it as malformed. Most types have nothing to check.
+    fn check(&self) -> Result<(), FieldError> {
+        Ok(())
+    }
+}
+
+/// A field whose value the type does not allow, found by [`Message::check`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct FieldError {
+    /// The field's path, e.g. `target_rad[3]`.
+    pub field: String,
+    /// What is wrong with its value.
+    pub reason: String,
 }
 
 macro_rules! message {
-    ($ty:ident, $file:literal) => {
+    ($ty:ident, $file:literal $(, check = $check:path)?) => {
         impl Message for $ty {
             const TYPE_NAME: &'static str = concat!("blindswitch_msgs/msg/", stringify!($ty));
             const DEFINITION: &'static str = include_str!(concat!("../msg/", $file));
@@ -49,6 +64,11 @@ macro_rules! message {
                     self.source = source.to_owned();
                 }
             }
+            $(
+                fn check(&self) -> Result<(), FieldError> {
+                    $check(self)
+                }
+            )?
         }
     };
 }
@@ -99,7 +119,22 @@ pub struct HandCommand {
     /// Joint position targets in radians; the driver clamps them to the joint limits.
     pub target_rad: [f64; JOINTS],
 }
-message!(HandCommand, "HandCommand.msg");
+message!(HandCommand, "HandCommand.msg", check = HandCommand::check_targets);
+
+impl HandCommand {
+    /// A NaN target has no place to clamp to (a driver's `clamp(NaN)` is NaN, and the
+    /// simulated hand went to about 0 rad on every joint): refused. Infinite targets are
+    /// clamped to the joint limits like any other out-of-range target.
+    fn check_targets(&self) -> Result<(), FieldError> {
+        match self.target_rad.iter().position(|t| t.is_nan()) {
+            Some(i) => Err(FieldError {
+                field: format!("target_rad[{i}]"),
+                reason: "NaN is not a joint target".into(),
+            }),
+            None => Ok(()),
+        }
+    }
+}
 
 /// One frame of the uSkin skin: 368 taxels x 3 axes of raw 16-bit counts, at 100 Hz.
 /// Values are in the patch order of [`crate::layout::SKIN`].

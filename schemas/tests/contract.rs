@@ -244,6 +244,22 @@ fn bad_header_bad_enum_and_bad_bool_are_invalid() {
 }
 
 #[test]
+fn a_nan_joint_target_is_invalid_and_an_infinite_one_is_left_to_the_clamp() {
+    let mut command = HandCommand::default();
+    command.target_rad[3] = f64::NAN;
+    match decode::<HandCommand>(&encode(&command).unwrap()) {
+        Err(DecodeError::Invalid { field, reason, .. }) => {
+            assert_eq!(field, "target_rad[3]");
+            assert!(reason.contains("NaN"), "{reason}");
+        }
+        other => panic!("expected Invalid target_rad[3], got {other:?}"),
+    }
+    command.target_rad[3] = f64::INFINITY;
+    command.target_rad[5] = -1e300;
+    assert_eq!(decode::<HandCommand>(&encode(&command).unwrap()).unwrap(), command);
+}
+
+#[test]
 fn any_message_decodes_by_name_and_builds_from_json() {
     let bytes = encode(&HandState { seq: 9, ..Default::default() }).unwrap();
     let any = AnyMessage::decode("HandState", &bytes).unwrap();

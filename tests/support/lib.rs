@@ -179,6 +179,28 @@ impl TestRig {
         String::from_utf8(out.stdout).expect("utf-8 output")
     }
 
+    /// `topic pub hand/command`: `count` commands of `mode` (0 position, 1 hold) with every
+    /// target at `target_rad`, at 50 Hz, presenting `identity` on a secured rig.
+    pub fn publish_commands(
+        &self,
+        identity: Option<&str>,
+        mode: u8,
+        target_rad: f64,
+        count: u32,
+    ) -> std::process::Output {
+        let command = serde_json::json!({
+            "stamp_ns": 0, "seq": 0, "source": "", "mode": mode, "target_rad": vec![target_rad; 16],
+        })
+        .to_string();
+        let count = count.to_string();
+        let mut args = Vec::new();
+        if let Some(identity) = identity {
+            args.extend(["--identity", identity]);
+        }
+        args.extend(["topic", "pub", "hand/command", "--json", &command, "--count", &count, "--rate", "50"]);
+        self.command(&args).stderr(Stdio::inherit()).output().expect("run blindswitch topic pub")
+    }
+
     /// Live services of the rig, from `blindswitch services --json`.
     pub fn live_services(&self) -> Vec<(String, serde_json::Value)> {
         let out = self.run(&["services", "--json"]);

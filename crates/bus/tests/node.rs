@@ -62,6 +62,35 @@ async fn typed_messages_travel_with_their_header_and_values() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_command_with_a_nan_target_is_dropped_and_counted_as_malformed() {
+    let port = free_port();
+    let p = profile("t-nan", port);
+    let hub = Hub::start(&p).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let b = Node::start(&p, "beta").await.unwrap();
+    let mut sub = b.subscribe_queue::<HandCommand>(Topic::HandCommand, 64).await.unwrap();
+    let commands = a.publisher::<HandCommand>(Topic::HandCommand).await.unwrap();
+    let mut good = HandCommand::default();
+    until_received(async || commands.publish(1, &mut good).await.unwrap(), || sub.try_recv()).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while sub.try_recv().is_some() {}
+    let before = b.counters().snapshot();
+
+    let mut nan = HandCommand { target_rad: [0.3; 16], ..Default::default() };
+    nan.target_rad[7] = f64::NAN;
+    commands.publish(2, &mut nan).await.unwrap();
+    let mut marker = HandCommand { target_rad: [0.5; 16], ..Default::default() };
+    commands.publish(3, &mut marker).await.unwrap();
+
+    let next = tokio::time::timeout(Duration::from_secs(2), sub.recv()).await.unwrap().unwrap();
+    assert_eq!(next.target_rad, [0.5; 16], "the NaN command never reaches the subscriber");
+    assert_eq!(b.counters().snapshot().malformed - before.malformed, 1);
+    a.close().await;
+    b.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
     let port = free_port();
     let p = profile("t-bad", port);

@@ -178,7 +178,14 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             p(0.99) / 1e3
         );
     }
-    println!("wall time {:.1} s; results in {}", wall, args.db.display());
+    if args.external {
+        // The supervisor on the bus stored them where its own profile says.
+        println!(
+            "wall time {wall:.1} s; results stored by the supervisor on the bus (`blindswitch results`)"
+        );
+    } else {
+        println!("wall time {:.1} s; results in {}", wall, args.db.display());
+    }
     Ok(())
 }
 
@@ -376,10 +383,10 @@ pub struct ResultsArgs {
     #[arg(long)]
     model: Option<String>,
     /// Only this variant (I, II, III, IV).
-    #[arg(long)]
+    #[arg(long, value_parser = parse_variant)]
     variant: Option<String>,
     /// Only this object set (trained, untrained).
-    #[arg(long = "objects", value_name = "SET")]
+    #[arg(long = "objects", value_name = "SET", value_parser = ["trained", "untrained"])]
     set: Option<String>,
     /// Only this outcome (complete, partial, failure, aborted).
     #[arg(long)]
@@ -396,6 +403,15 @@ pub struct ResultsArgs {
     markdown: bool,
 }
 
+/// A variant as the paper names it, in any case.
+fn parse_variant(text: &str) -> Result<String, String> {
+    let upper = text.to_uppercase();
+    match upper.as_str() {
+        "I" | "II" | "III" | "IV" => Ok(upper),
+        _ => Err(format!("`{text}` is not a variant of the paper (I, II, III, IV)")),
+    }
+}
+
 pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
     let filter = blindswitch_supervisor::store::Filter {
         model: args.model.clone(),
@@ -403,28 +419,45 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         set: args.set.clone(),
         outcome: args.outcome,
     };
-    let rows = match &args.db {
-        Some(db) => {
-            if !db.exists() {
-                bail!("{}: no such results database", db.display());
+    let db = args.db.as_ref();
+    let fetch = |filter: blindswitch_supervisor::store::Filter| async move {
+        match db {
+            Some(db) => {
+                if !db.exists() {
+                    bail!("{}: no such results database", db.display());
+                }
+                Ok(blindswitch_supervisor::store::Store::open(db)?.query(&filter)?)
             }
-            blindswitch_supervisor::store::Store::open(db)?.query(&filter)?
-        }
-        None => {
-            let profile = bus.profile()?;
-            let session = blindswitch_bus::open_session(&profile, "results").await?;
-            let params: Vec<String> = [
-                ("model", &args.model),
-                ("variant", &args.variant),
-                ("set", &args.set),
-                ("outcome", &args.outcome.map(|o| o.name().to_owned())),
-            ]
-            .iter()
-            .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
-            .collect();
-            query_results(&session, &profile.rig, &params.join(";")).await?
+            None => {
+                let profile = bus.profile()?;
+                let session = blindswitch_bus::open_session(&profile, "results").await?;
+                let params: Vec<String> = [
+                    ("model", &filter.model),
+                    ("variant", &filter.variant),
+                    ("set", &filter.set),
+                    ("outcome", &filter.outcome.map(|o| o.name().to_owned())),
+                ]
+                .iter()
+                .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
+                .collect();
+                query_results(&session, &profile.rig, &params.join(";")).await
+            }
         }
     };
+    let rows = fetch(filter).await?;
+    if let (true, Some(model)) = (rows.is_empty(), &args.model) {
+        // A model that nothing is stored for is a typo more often than a question.
+        let all = fetch(blindswitch_supervisor::store::Filter::default()).await?;
+        if !all.iter().any(|r| &r.model_name == model || &r.model_id == model) {
+            let mut known: Vec<&str> = all.iter().map(|r| r.model_name.as_str()).collect();
+            known.sort_unstable();
+            known.dedup();
+            bail!(
+                "no trials of model `{model}` are stored (models with trials: {})",
+                if known.is_empty() { "none".to_owned() } else { known.join(", ") }
+            );
+        }
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&rows)?);
     } else if args.list {
