@@ -211,6 +211,46 @@ fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
     assert!(out.contains("already stored"), "{out}");
 }
 
+/// The live (not zombie) children of a process, from /proc.
+fn live_children(pid: u32) -> Vec<u32> {
+    let mut children = Vec::new();
+    for task in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
+        let text = std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
+        children.extend(text.split_whitespace().filter_map(|c| c.parse::<u32>().ok()));
+    }
+    children
+}
+
+fn alive(pid: u32) -> bool {
+    // A child reparented to an init that does not reap stays a zombie: dead all the same.
+    std::fs::read_to_string(format!("/proc/{pid}/stat"))
+        .is_ok_and(|stat| stat.rsplit(')').next().is_some_and(|rest| !rest.trim_start().starts_with('Z')))
+}
+
+#[test]
+fn a_killed_eval_takes_the_services_it_started_with_it() {
+    let rig = TestRig::new("it-eval-orphans", 200);
+    let p = protocol(&rig, "orphans", &[("trained-a", 0.0), ("trained-b", 0.0)]);
+    let model = shipped_model("variant-i").display().to_string();
+    let mut eval =
+        rig.spawn(&["eval", "--models", &model, "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    rig.wait_live("supervisor");
+    let children = live_children(eval.child.id());
+    assert!(children.len() >= 4, "eval started world, encoder, policy and supervisor: {children:?}");
+    signal(eval.child.id(), "KILL");
+    let _ = eval.child.wait();
+    let orphans = wait_for(10 * SECOND, || {
+        let left: Vec<u32> = children.iter().copied().filter(|c| alive(*c)).collect();
+        left.is_empty().then_some(())
+    });
+    let left: Vec<u32> = children.iter().copied().filter(|c| alive(*c)).collect();
+    let what: Vec<String> = left
+        .iter()
+        .map(|p| std::fs::read_to_string(format!("/proc/{p}/cmdline")).unwrap_or_default().replace('\0', " "))
+        .collect();
+    assert!(orphans.is_some(), "services outlived their SIGKILLed eval: {what:?}");
+}
+
 /// What a trial's outcome is made of: everything but ids, paths and wall-clock times.
 fn outcome_fields(rows: &[serde_json::Value]) -> Vec<String> {
     let keys = ["object", "position_m", "seed", "outcome", "opened_s", "rest_s", "duration_s", "reason"];

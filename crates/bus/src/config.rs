@@ -144,7 +144,7 @@ pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Resul
             // A client cannot connect in the background: its open waits for the hub. A
             // service may start before its hub (compose starts them together), so it waits
             // as long as it takes, retrying every 0.2-2 s; SIGTERM still stops it
-            // (`cli::start_service`).
+            // (`Node::start_cancellable`).
             insert(&mut config, "connect/timeout_ms", &serde_json::json!(-1))?;
             insert(&mut config, "connect/exit_on_failure", &false.into())?;
             insert(

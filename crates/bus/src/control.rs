@@ -33,6 +33,22 @@ pub async fn ask<Req: Serialize, Rep: DeserializeOwned>(
     call(session, &rig.query_key(endpoint.query), request, timeout).await
 }
 
+/// [`ask`], unless `cancel` fires first: a service that is told to stop does not wait out the
+/// timeout of a query whose server is gone.
+pub async fn ask_cancellable<Req: Serialize, Rep: DeserializeOwned>(
+    session: &Session,
+    rig: &RigId,
+    endpoint: Endpoint<Req, Rep>,
+    request: &Req,
+    timeout: Duration,
+    cancel: &tokio_util::sync::CancellationToken,
+) -> Result<Rep, BusError> {
+    tokio::select! {
+        reply = ask(session, rig, endpoint, request, timeout) => reply,
+        _ = cancel.cancelled() => Err(BusError::Cancelled { key: rig.query_key(endpoint.query) }),
+    }
+}
+
 /// Sends a control request to a key and waits for its reply (asking again while no service
 /// answers, until `timeout`). Prefer [`ask`], which takes the types from the endpoint.
 pub async fn call<Req: Serialize, Rep: DeserializeOwned>(

@@ -64,6 +64,12 @@ pub enum BusError {
     /// The session or subscription is closed.
     #[error("{0} is closed")]
     Closed(String),
+    /// A stop request came while the caller waited for the reply to a control query.
+    #[error("{key}: the caller was stopped before the reply came")]
+    Cancelled {
+        /// The query key.
+        key: String,
+    },
     /// A stop request (SIGINT/SIGTERM) came while the service still waited for its hub.
     #[error("{service} was stopped before it reached its hub")]
     StoppedBeforeHub {

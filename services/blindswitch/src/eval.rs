@@ -222,15 +222,24 @@ async fn run_model(
     }
     let mut left: HashSet<String> = reply.to_run.iter().cloned().collect();
     let mut counts: HashMap<String, usize> = HashMap::new();
-    let supervisor = ServiceName::new(blindswitch_supervisor::SERVICE)?;
+    // Event-driven, not a liveliness query with a timeout: on a busy machine a slow reply made
+    // a live supervisor look gone.
+    let supervisor = blindswitch_supervisor::liveliness::Liveliness::watch_on(
+        session,
+        rig,
+        blindswitch_supervisor::SERVICE,
+    )
+    .await?;
+    let mut seen = false;
     let mut check = tokio::time::interval(Duration::from_secs(2));
     while !left.is_empty() {
         let e = tokio::select! {
             e = events.recv() => e.context("trial events stopped")?,
             _ = cancel.cancelled() => bail!("stopped; run the same command again to resume"),
             _ = check.tick() => {
-                let alive = services::alive(session, rig, Duration::from_secs(1)).await.unwrap_or_default();
-                if !alive.contains(&supervisor) {
+                // It answered the run request, so it was there; its token going away is news.
+                seen |= supervisor.alive();
+                if seen && !supervisor.alive() {
                     bail!("the supervisor left the bus with {} trials to go; start it and run the same command again to resume", left.len());
                 }
                 continue;

@@ -93,14 +93,24 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
 
 pub(crate) fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("cannot find this program to start services")?;
-    Command::new(exe)
-        .arg("service")
-        .arg(name)
-        .envs(bus.to_env())
-        .stdin(Stdio::null())
-        .kill_on_drop(true)
-        .spawn()
-        .with_context(|| format!("cannot start the {name} process"))
+    let mut command = Command::new(exe);
+    command.arg("service").arg(name).envs(bus.to_env()).stdin(Stdio::null()).kill_on_drop(true);
+    stop_with_parent(&mut command);
+    command.spawn().with_context(|| format!("cannot start the {name} process"))
+}
+
+/// The child gets SIGTERM when this process dies, however it dies: `kill_on_drop` covers a
+/// clean exit, not a SIGKILL, after which orphaned services would join the next rig on the
+/// same hub and answer its trials.
+fn stop_with_parent(command: &mut Command) {
+    #[allow(unsafe_code, reason = "pre_exec runs between fork and exec; prctl is async-signal-safe")]
+    // SAFETY: the closure only calls prctl(PR_SET_PDEATHSIG), which allocates nothing and
+    // touches no lock.
+    unsafe {
+        command.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM).map_err(std::io::Error::from)
+        });
+    }
 }
 
 async fn supervise_children(children: Vec<(String, Child)>, cancel: CancellationToken) {

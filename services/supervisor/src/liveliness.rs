@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
 use blindswitch_bus::Node;
-use blindswitch_schemas::keys::ServiceName;
+use blindswitch_schemas::keys::{RigId, ServiceName};
 
 /// A watch on one service's liveliness token.
 pub struct Liveliness {
@@ -17,11 +17,15 @@ pub struct Liveliness {
 impl Liveliness {
     /// Watches `service` on this node's rig.
     pub async fn watch(node: &Node, service: &str) -> anyhow::Result<Self> {
-        let key = node.rig().alive_key(&ServiceName::new(service)?);
+        Self::watch_on(node.session(), node.rig(), service).await
+    }
+
+    /// Watches `service` of `rig` from any session (a tool's, e.g. `eval --external`).
+    pub async fn watch_on(session: &zenoh::Session, rig: &RigId, service: &str) -> anyhow::Result<Self> {
+        let key = rig.alive_key(&ServiceName::new(service)?);
         let alive = Arc::new(AtomicBool::new(false));
         let flag = alive.clone();
-        let watch = node
-            .session()
+        let watch = session
             .liveliness()
             .declare_subscriber(key.clone())
             .history(true)

@@ -106,10 +106,10 @@ impl Supervisor {
             (start_ns, Abort(format!("{what} did not start the trial: {e}")))
         };
         let start = TrialStart { start_ns, trial_id: id.to_owned() };
-        control::ask(session, rig, ENCODER_START, &start, self.timeout())
+        control::ask_cancellable(session, rig, ENCODER_START, &start, self.timeout(), &self.cancel)
             .await
             .map_err(|e| fail("the encoder", e))?;
-        control::ask(session, rig, POLICY_START, &start, self.timeout())
+        control::ask_cancellable(session, rig, POLICY_START, &start, self.timeout(), &self.cancel)
             .await
             .map_err(|e| fail("the policy", e))?;
         let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
@@ -136,7 +136,15 @@ impl Supervisor {
     /// Which model the policy on the bus runs (`policy/stop` answers with it and leaves the
     /// policy idle).
     pub(crate) async fn identify_policy(&self) -> anyhow::Result<TrialAck> {
-        Ok(control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), self.timeout()).await?)
+        Ok(control::ask_cancellable(
+            self.node.session(),
+            self.node.rig(),
+            POLICY_STOP,
+            &(),
+            self.timeout(),
+            &self.cancel,
+        )
+        .await?)
     }
 
     pub(crate) async fn event(
@@ -294,12 +302,13 @@ impl Supervisor {
         let session = self.node.session().clone();
         let rig = self.node.rig().clone();
         let timeout = self.timeout();
-        let reset = control::ask(
+        let reset = control::ask_cancellable(
             &session,
             &rig,
             WORLD_RESET,
             &ResetRequest { object: t.object.clone(), slide_offset_m: t.position_m, seed: t.seed },
             timeout,
+            &self.cancel,
         )
         .await
         .map_err(|e| (0, Abort(format!("world reset failed: {e}"))))?;
