@@ -251,6 +251,33 @@ fn a_killed_eval_takes_the_services_it_started_with_it() {
     assert!(orphans.is_some(), "services outlived their SIGKILLed eval: {what:?}");
 }
 
+#[test]
+fn eval_stops_and_says_so_when_a_service_it_started_dies() {
+    let rig = TestRig::new("it-eval-dies", 200);
+    let trials: Vec<(&str, f64)> =
+        ["trained-a", "trained-b", "trained-c", "trained-d"].map(|o| (o, 0.0)).to_vec();
+    let p = protocol(&rig, "dies", &trials);
+    let model = shipped_model("variant-i").display().to_string();
+    let mut eval = rig
+        .command(&["eval", "--models", &model, "--protocol", p.to_str().unwrap(), "--db", &db(&rig)])
+        .env("BS_LOG", "error") // read only at the end: a full pipe would stall the rig
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    rig.wait_live("policy");
+    let world = live_children(eval.id())
+        .into_iter()
+        .find(|c| std::fs::read_to_string(format!("/proc/{c}/cmdline")).unwrap_or_default().contains("world"))
+        .expect("eval started a world");
+    signal(world, "KILL");
+    let status = wait_for(20 * SECOND, || eval.try_wait().unwrap()).expect("eval stops when its world dies");
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(eval.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+    assert!(!status.success(), "a run cut short is not a success: {stderr}");
+    assert!(stderr.contains("the world service exited"), "{stderr}");
+}
+
 /// What a trial's outcome is made of: everything but ids, paths and wall-clock times.
 fn outcome_fields(rows: &[serde_json::Value]) -> Vec<String> {
     let keys = ["object", "position_m", "seed", "outcome", "opened_s", "rest_s", "duration_s", "reason"];

@@ -146,7 +146,9 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             )
             .await?;
         }
-        let r = run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel).await;
+        let mut exited = || first_exited(&mut [&mut rig_children, &mut children]);
+        let r =
+            run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel, &mut exited).await;
         stop_children(children).await;
         if let Err(e) = r {
             let what = model.map_or("the policy on the bus".to_owned(), |m| m.display().to_string());
@@ -196,6 +198,7 @@ async fn run_model(
     protocol_path: &Path,
     events: &mut tokio::sync::mpsc::Receiver<TrialEvent>,
     cancel: &tokio_util::sync::CancellationToken,
+    exited: &mut dyn FnMut() -> Option<String>,
 ) -> anyhow::Result<()> {
     while events.try_recv().is_ok() {}
     let reply = control::ask(
@@ -237,6 +240,11 @@ async fn run_model(
             e = events.recv() => e.context("trial events stopped")?,
             _ = cancel.cancelled() => bail!("stopped; run the same command again to resume"),
             _ = check.tick() => {
+                // A service this eval started that died makes every trial after it an abort
+                // (or a long wait for a policy): stop and say which.
+                if let Some(dead) = exited() {
+                    bail!("{dead}, with {} trials to go; run the same command again to resume", left.len());
+                }
                 // It answered the run request, so it was there; its token going away is news.
                 seen |= supervisor.alive();
                 if seen && !supervisor.alive() {
@@ -290,6 +298,15 @@ async fn wait_for(
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+}
+
+/// The first of these child services that has exited, as a sentence.
+fn first_exited(groups: &mut [&mut Vec<(String, Child)>]) -> Option<String> {
+    groups.iter_mut().flat_map(|g| g.iter_mut()).find_map(|(name, child)| match child.try_wait() {
+        Ok(Some(status)) => Some(format!("the {name} service exited ({status})")),
+        Ok(None) => None,
+        Err(e) => Some(format!("the {name} service cannot be watched: {e}")),
+    })
 }
 
 async fn stop_children(children: Vec<(String, Child)>) {
