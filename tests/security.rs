@@ -10,9 +10,17 @@ use blindswitch_integration::{shipped_model, wait_for, Proc, TestRig};
 
 const SECOND: Duration = Duration::from_secs(1);
 
-/// The counters of one live service.
+/// The counters of one live service (asked again while a loaded machine answers late: a
+/// liveliness or stats query that times out lists it without them, or not at all).
 fn stats(rig: &TestRig, service: &str) -> serde_json::Value {
-    rig.live_services().into_iter().find(|(n, _)| n == service).map(|(_, s)| s).expect("service is live")
+    wait_for(20 * SECOND, || {
+        rig.live_services()
+            .into_iter()
+            .find(|(n, _)| n == service)
+            .map(|(_, s)| s)
+            .filter(|s| s["received"].is_u64())
+    })
+    .unwrap_or_else(|| panic!("{service} answered no counters for 20 s"))
 }
 
 /// The hand's joint positions, from one `hand/state` message read as `identity`.
