@@ -321,6 +321,13 @@ impl Drop for Burn {
 fn the_same_protocol_and_model_give_the_same_trials_to_the_tick_on_a_busy_machine_too() {
     let run = |name: &str, busy: bool| {
         let rig = TestRig::new(name, 200);
+        if busy {
+            // And a world deadline no loaded machine can meet: the world must wait for the
+            // policy on the bus, not for the clock on the wall.
+            let text = std::fs::read_to_string(&rig.profile).unwrap();
+            assert!(text.contains("deadline_ms = 1000\n"), "{text}");
+            std::fs::write(&rig.profile, text.replace("deadline_ms = 1000\n", "deadline_ms = 1\n")).unwrap();
+        }
         let _services = Services::start(&rig, &shipped_model("variant-i"));
         // A first trial that needs a slide, then one already in the window; 15 s of trial
         // time each are enough for a grasp, flicks and a slide.

@@ -75,3 +75,30 @@ fn in_lockstep_the_world_waits_for_every_tick_of_a_slow_command_source() {
     assert!(wall >= Duration::from_millis(25 * 40), "took only {wall:?}");
     assert!(up.terminate());
 }
+
+#[test]
+fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
+    let rig = TestRig::new("it-lockstep-live", 200);
+    let mut up = rig.spawn(&["up", "--only", "world"]);
+    rig.wait_live("world");
+
+    // 1.5 s of thinking per tick against the rig's 1 s deadline: a commander with a liveliness
+    // token (the bench's node) is waited for, so no tick passes without its command, however
+    // slow the machine or the link. The deadline was the old rule and made trials depend on
+    // the machine's load.
+    let out = rig.run(&["bench", "sim-commander", "--ticks", "6", "--think-ms", "1500"]);
+    let summary: serde_json::Value =
+        serde_json::from_str(out.lines().find(|l| l.starts_with('{')).unwrap()).unwrap();
+    let gaps: Vec<u64> =
+        summary["tick_gaps"].as_array().unwrap().iter().map(|g| g.as_u64().unwrap()).collect();
+    assert_eq!(gaps.len(), 5);
+    // Until world has taken the first command it runs free: the first gap can be longer.
+    assert!(gaps[1..].iter().all(|g| *g == 1), "a tick passed without its live commander: {gaps:?}");
+
+    // The commander has left: nobody is waited for, world runs free again.
+    let stamp = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["stamp_ns"].as_u64().unwrap();
+    let last = summary["last_tick_ns"].as_u64().unwrap();
+    let echo = rig.spawn(&["topic", "echo", "world/state", "--count", "100000"]);
+    echo.line_where(30 * SECOND, |l| stamp(l) > last + 20 * TICK_NS).expect("world runs free");
+    assert!(up.terminate());
+}

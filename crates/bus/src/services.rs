@@ -49,3 +49,44 @@ pub async fn stats(
     }
     Ok(None)
 }
+
+/// The services of one rig that are on the bus, kept current by Zenoh's liveliness events
+/// (with history, so a token declared before the watch counts). Events, not polling: a busy
+/// machine cannot make a live service look dead, and a service that leaves (or whose lease
+/// runs out behind a broken link) is seen gone at once.
+pub struct AliveWatch {
+    alive: tokio::sync::watch::Receiver<std::collections::BTreeSet<ServiceName>>,
+    _subscriber: zenoh::pubsub::Subscriber<()>,
+}
+
+impl AliveWatch {
+    /// Watches every service of `rig`.
+    pub async fn start(session: &Session, rig: &RigId) -> Result<Self, BusError> {
+        let (tx, alive) = tokio::sync::watch::channel(std::collections::BTreeSet::new());
+        let of = rig.clone();
+        let subscriber = session
+            .liveliness()
+            .declare_subscriber(rig.alive_selector())
+            .history(true)
+            .callback(move |sample| {
+                let Some(name) = of.service_of_alive_key(sample.key_expr().as_str()) else { return };
+                let put = sample.kind() == zenoh::sample::SampleKind::Put;
+                tx.send_if_modified(|set| if put { set.insert(name) } else { set.remove(&name) });
+            })
+            .await
+            .map_err(BusError::zenoh(format!("watch the liveliness of {rig}")))?;
+        Ok(Self { alive, _subscriber: subscriber })
+    }
+
+    /// True while `service`'s token is on the bus.
+    pub fn is_alive(&self, service: &ServiceName) -> bool {
+        self.alive.borrow().contains(service)
+    }
+
+    /// Resolves once `service` is not on the bus (at once if it is not now).
+    pub async fn gone(&self, service: &ServiceName) {
+        let mut alive = self.alive.clone();
+        // An error means the watch itself is gone: nobody can be seen alive any more.
+        let _ = alive.wait_for(|set| !set.contains(service)).await;
+    }
+}

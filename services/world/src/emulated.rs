@@ -76,7 +76,7 @@ pub(crate) async fn run(
     sim.epoch_ns = (wall / FRAME_NS + 1) * FRAME_NS;
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut report = WorldReport::default();
-    let mut unused = None;
+    let mut unused = super::Commanding::default();
     let mut previous = None;
     let mut seq = 0u64;
     let steps_per_frame = (FRAME_NS as f64 * 1e-9 / TIMESTEP_S).round() as u64;

@@ -4,20 +4,28 @@
 //! World-sim is the rig's clock master. It steps the world 2 ms at a time, ticks the hand
 //! driver every 4 ms, and every 10 ms publishes `HandState`, `TactileFrame` and `WorldState`
 //! stamped with sim time. In lockstep it does not step past a policy tick (every 100 ms)
-//! until a `HandCommand` stamped for that tick has arrived, or a wall-clock deadline has
-//! passed (counted as a missed deadline; the driver's watchdog then holds the hand). A reset
-//! starts an episode that someone drives, so from a reset on it waits at every tick, the
-//! first one included; before the first command or reset, or after several missed deadlines
-//! in a row, nobody is driving and it runs free. With `pace = "wall"` it runs at real time instead, as the real rig does.
+//! until a `HandCommand` stamped for that tick has arrived. It waits for the episode's
+//! commander (the service whose commands it has been taking since the reset: the policy, the
+//! teacher) for as long as that service's liveliness token is on the bus, however slow the
+//! machine, so a trial does not depend on wall time. A commander that has left (or whose
+//! lease ran out behind a broken link), a command source it cannot see alive (a tool without
+//! a token), and the first tick after a reset, before any command has named the commander,
+//! get a wall-clock deadline instead; a tick past it counts as a missed
+//! deadline and the driver's watchdog holds the hand. A reset starts an episode that someone
+//! drives, so from a reset on it waits at every tick, the first one included; before the
+//! first command or reset, or after several missed deadlines in a row, nobody is driving and
+//! it runs free. With `pace = "wall"` it runs at real time
+//! instead, as the real rig does.
 
 use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
+use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_drivers::{HandDriverConfig, TactileDriver};
 use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
-use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
 use blindswitch_sim::{Catalog, Rig, Scene, SimError, World, WorldConfig};
 use serde::Deserialize;
@@ -56,10 +64,11 @@ pub struct WorldSettings {
     pub seed: u64,
     /// Lockstep or wall pacing.
     pub pace: Pace,
-    /// Wall time to wait for a tick's command in lockstep, in milliseconds.
+    /// Wall time to wait in lockstep for a tick's command from a source that is not on the
+    /// bus as a service (a live commander is waited for as long as it stays), in milliseconds.
     pub deadline_ms: u64,
-    /// The same for the first tick after a reset, when whoever drives the episode may still
-    /// be preparing it (the teacher fits its bottle's scene, the supervisor starts encoder
+    /// The wait for the first tick after a reset, whoever may command it: the episode's
+    /// commander is not known until its first command, and may still be preparing it (the teacher fits its bottle's scene, the supervisor starts encoder
     /// and policy), in milliseconds.
     pub first_deadline_ms: u64,
     /// Sim time without commands after which the hand holds, in milliseconds.
@@ -231,7 +240,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut report = WorldReport::default();
     let mut attached = false;
     let mut misses_in_a_row = 0;
-    let mut newest_command_ns: Option<u64> = None;
+    let mut commanding = Commanding::default();
+    let alive = AliveWatch::start(node.session(), node.rig()).await?;
     // The protocol at every tick t: the state at t goes out, then the command for t comes in.
     // So the state at the very start goes out before anything else.
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -241,38 +251,60 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
     'run: while !cancel.is_cancelled() {
         while let Ok((request, reply)) = resets.try_recv() {
-            if apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await? {
+            if apply_reset(&mut sim, request, reply, &mut report, &mut commanding, &out).await? {
                 (attached, misses_in_a_row) = (true, 0);
             }
         }
         let now = sim.now_ns();
         // Commands that arrived, in order.
         while let Some(command) = commands.try_recv() {
-            take_command(&mut sim, &command, &mut newest_command_ns);
+            take_command(&mut sim, &command, &mut commanding);
             attached = true;
         }
         if settings.pace == Pace::Lockstep
             && attached
             && now % TICK_NS == 0
-            && newest_command_ns.is_none_or(|t| t < now)
+            && commanding.newest_ns.is_none_or(|t| t < now)
         {
+            // A commander on the bus is waited for as long as it stays there; anyone else
+            // (and everyone at an episode's first tick) until the deadline.
+            let first = now == sim.epoch_ns;
+            let live = commanding.commander.clone().filter(|c| !first && alive.is_alive(c));
+            let limit = if first { first_deadline } else { deadline };
+            let command = async {
+                loop {
+                    let command = commands.recv().await?;
+                    let stamp = command.stamp_ns;
+                    take_command(&mut sim, &command, &mut commanding);
+                    if stamp >= now {
+                        return Ok::<_, blindswitch_bus::BusError>(());
+                    }
+                }
+            };
+            let wait = async {
+                tokio::pin!(command);
+                if let Some(commander) = &live {
+                    tokio::select! {
+                        got = &mut command => return got.map(|()| Waited::Command),
+                        () = alive.gone(commander) => tracing::warn!(
+                            tick_ns = now,
+                            %commander,
+                            "the commander left the bus; waiting for its tick until the deadline"
+                        ),
+                    }
+                }
+                match tokio::time::timeout(limit, command).await {
+                    Ok(got) => got.map(|()| Waited::Command),
+                    Err(_) => Ok(Waited::Deadline),
+                }
+            };
             // A reset may come instead of the command (a new demonstration or trial): take it
             // at once rather than after the deadline.
-            let wait = if now == sim.epoch_ns { first_deadline } else { deadline };
             let waited = tokio::select! {
-                got = tokio::time::timeout(wait, async {
-                    loop {
-                        let command = commands.recv().await?;
-                        let stamp = command.stamp_ns;
-                        take_command(&mut sim, &command, &mut newest_command_ns);
-                        if stamp >= now {
-                            return Ok::<_, blindswitch_bus::BusError>(());
-                        }
-                    }
-                }) => got,
+                waited = wait => waited?,
                 job = resets.recv() => {
                     if let Some((request, reply)) = job {
-                        if apply_reset(&mut sim, request, reply, &mut report, &mut newest_command_ns, &out).await? {
+                        if apply_reset(&mut sim, request, reply, &mut report, &mut commanding, &out).await? {
                             (attached, misses_in_a_row) = (true, 0);
                         }
                     }
@@ -281,9 +313,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 _ = cancel.cancelled() => break 'run,
             };
             match waited {
-                Ok(Ok(())) => misses_in_a_row = 0,
-                Ok(Err(e)) => return Err(e.into()),
-                Err(_) => {
+                Waited::Command => misses_in_a_row = 0,
+                Waited::Deadline => {
                     report.deadline_misses += 1;
                     misses_in_a_row += 1;
                     tracing::warn!(
@@ -317,6 +348,22 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     Ok(report)
 }
 
+/// Who has driven the episode since the last reset, and up to which tick.
+#[derive(Debug, Default)]
+struct Commanding {
+    /// The newest command's stamp.
+    newest_ns: Option<u64>,
+    /// The service that sent it, waited for while it is on the bus.
+    commander: Option<ServiceName>,
+}
+
+/// How a lockstep wait for a tick's command ended.
+enum Waited {
+    Command,
+    /// Nobody seen alive on the bus commanded the tick before the deadline.
+    Deadline,
+}
+
 /// What world publishes every frame.
 struct Outputs {
     /// None when the hand driver is another service (emulated devices).
@@ -331,14 +378,14 @@ async fn apply_reset(
     request: ResetRequest,
     reply: oneshot::Sender<Result<ResetReply, ResetError>>,
     report: &mut WorldReport,
-    newest_command_ns: &mut Option<u64>,
+    commanding: &mut Commanding,
     out: &Outputs,
 ) -> anyhow::Result<bool> {
     let result = sim.reset(request);
     let done = result.is_ok();
     if done {
         report.resets += 1;
-        *newest_command_ns = None;
+        *commanding = Commanding::default();
         // The reset world's first state, for whoever commands its first tick.
         publish_frame(sim, out).await?;
     }
@@ -346,7 +393,7 @@ async fn apply_reset(
     Ok(done)
 }
 
-fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64>) {
+fn take_command(sim: &mut Sim, command: &HandCommand, commanding: &mut Commanding) {
     // A command for a tick before the last reset was meant for the old world.
     if command.stamp_ns < sim.epoch_ns {
         tracing::debug!(stamp_ns = command.stamp_ns, "dropped a command from before the reset");
@@ -357,7 +404,9 @@ fn take_command(sim: &mut Sim, command: &HandCommand, newest_ns: &mut Option<u64
         tracing::debug!(stamp_ns = command.stamp_ns, now_ns = sim.now_ns(), "command applied off its tick");
     }
     sim.rig.command(command);
-    *newest_ns = Some(newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
+    commanding.newest_ns = Some(commanding.newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
+    // The source is `<rig>/<service>`; one that names no service is waited for by deadline.
+    commanding.commander = command.source.rsplit_once('/').and_then(|(_, s)| ServiceName::new(s).ok());
 }
 
 async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
