@@ -343,3 +343,24 @@ fn the_same_protocol_and_model_give_the_same_trials_to_the_tick_on_a_busy_machin
     assert!(quiet.iter().all(|r| !r.contains("outcome=\"aborted\"")), "{quiet:?}");
     assert_eq!(run("it-eval-repeat-busy", true), quiet, "the closed loop repeats itself");
 }
+
+#[test]
+fn a_protocol_that_names_a_bottle_the_world_lacks_is_refused_before_any_trial() {
+    let rig = TestRig::new("it-eval-unknown", 200);
+    let p = protocol(&rig, "unknown", &[("trained-a", 0.0), ("trained-z", 0.0)]);
+    let model = shipped_model("variant-i").display().to_string();
+    let out = rig
+        .command(&["eval", "--models", &model, "--protocol", p.to_str().unwrap(), "--db", &db(&rig)])
+        .env("BS_LOG", "error")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("set[1].objects[0]") && stderr.contains("\"trained-z\" is not a bottle of this world"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("untrained-j"), "the error lists the bottles there are: {stderr}");
+    let stored = if Path::new(&db(&rig)).exists() { results(&rig, &["--db", &db(&rig)]) } else { vec![] };
+    assert!(stored.is_empty(), "no trial runs or is stored: {stored:?}");
+}

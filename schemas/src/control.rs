@@ -28,6 +28,14 @@ pub struct ResetReply {
     pub start_ns: u64,
 }
 
+/// Reply to `world/objects` ([`crate::keys::Query::WorldObjects`]): the bottles a reset may
+/// name. The supervisor checks a protocol against it before its first trial.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct ObjectList {
+    /// Catalog names, in catalog order.
+    pub objects: Vec<String>,
+}
+
 /// Body of a query on `bs/<rig>/teacher/start`: begin a demonstration whose first tick is
 /// `start_ns` (the `start_ns` of the world's reset reply).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -265,6 +273,8 @@ impl<Req, Rep> std::fmt::Debug for Endpoint<Req, Rep> {
 
 /// `world/reset`: put the simulated world in a known state.
 pub const WORLD_RESET: Endpoint<ResetRequest, ResetReply> = Endpoint::new(Query::WorldReset);
+/// `world/objects`: (empty) -> [`ObjectList`].
+pub const WORLD_OBJECTS: Endpoint<(), ObjectList> = Endpoint::new(Query::WorldObjects);
 /// `teacher/arm`: the teacher stops answering ticks until the next start.
 pub const TEACHER_ARM: Endpoint<(), TeacherAck> = Endpoint::new(Query::TeacherArm);
 /// `teacher/start`: begin a demonstration at a reset's tick.

@@ -264,6 +264,9 @@ pub mod services {
 pub enum Query {
     /// `world/reset`: [`crate::control::ResetRequest`] -> [`crate::control::ResetReply`].
     WorldReset,
+    /// `world/objects`: (empty) -> [`crate::control::ObjectList`]: the bottles the world's
+    /// catalog has.
+    WorldObjects,
     /// `teacher/arm`: (empty) -> [`crate::control::TeacherAck`]. The teacher stops answering
     /// ticks, so that world waits for the next demonstration's first command.
     TeacherArm,
@@ -297,6 +300,7 @@ impl Query {
     pub const fn path(self) -> &'static str {
         match self {
             Query::WorldReset => "world/reset",
+            Query::WorldObjects => "world/objects",
             Query::TeacherArm => "teacher/arm",
             Query::TeacherStart => "teacher/start",
             Query::EncoderStart => "encoder/start",

@@ -55,7 +55,7 @@ pub const IDENTITIES: &[Identity] = &[
         name: services::WORLD,
         role: "the simulated rig: hand state, skin frames, ground truth",
         publishes: &[Topic::HandState, Topic::TactileRaw, Topic::WorldState, Topic::WorldHand],
-        serves: &[Query::WorldReset],
+        serves: &[Query::WorldReset, Query::WorldObjects],
         asks: &[],
         service: true,
     },
@@ -116,6 +116,7 @@ pub const IDENTITIES: &[Identity] = &[
         serves: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
         asks: &[
             Query::WorldReset,
+            Query::WorldObjects,
             Query::EncoderStart,
             Query::PolicyStart,
             Query::PolicyStop,
@@ -277,6 +278,7 @@ mod tests {
         }
         for query in [
             Query::WorldReset,
+            Query::WorldObjects,
             Query::TeacherArm,
             Query::TeacherStart,
             Query::EncoderStart,

@@ -134,6 +134,11 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                     Ok(p) => p,
                     Err(e) => { call.fail(&e).await; continue; }
                 };
+                if sup.settings.judge == JudgeMode::World {
+                    let checked = sup.world_objects().await.map_err(|e| format!("no world to run {} on: {e:#}", req.protocol_origin))
+                        .and_then(|known| protocol.check_objects(&known.objects, &req.protocol_origin).map_err(|e| e.to_string()));
+                    if let Err(e) = checked { call.fail(&e).await; continue; }
+                }
                 let ack = match sup.identify_policy().await {
                     Ok(a) => a,
                     Err(e) => { call.fail(&format!("no policy to evaluate: {e:#}")).await; continue; }

@@ -111,6 +111,23 @@ impl Protocol {
         Ok(p)
     }
 
+    /// Refuses a protocol that names a bottle the world cannot be reset to (`known`: the
+    /// world's catalog), before any trial runs, naming the field, the name and the known ones.
+    pub fn check_objects(&self, known: &[String], origin: &str) -> Result<(), ProtocolError> {
+        for (i, s) in self.set.iter().enumerate() {
+            for (j, o) in s.objects.iter().enumerate() {
+                if !known.contains(o) {
+                    return Err(ProtocolError {
+                        origin: origin.to_owned(),
+                        field: format!("set[{i}].objects[{j}]"),
+                        reason: format!("{o:?} is not a bottle of this world (it has: {})", known.join(", ")),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Every trial, in order: set by set, bottle by bottle, position by position, repetition.
     pub fn plan(&self) -> Vec<PlannedTrial> {
         let mut out = Vec::new();
@@ -148,6 +165,17 @@ mod tests {
         let keys: std::collections::HashSet<_> = plan.iter().map(|t| t.key()).collect();
         assert_eq!(keys.len(), 68, "every trial has its own key");
         assert_eq!(p.limits.trial_s, 90.0);
+    }
+
+    #[test]
+    fn a_bottle_the_world_does_not_have_is_named_with_the_ones_it_has() {
+        let p = Protocol::parse(include_str!("../../../deploy/protocols/paper.toml"), "paper.toml").unwrap();
+        let mut known: Vec<String> = p.set.iter().flat_map(|s| s.objects.clone()).collect();
+        assert!(p.check_objects(&known, "paper.toml").is_ok());
+        known.retain(|o| o != "untrained-f");
+        let e = p.check_objects(&known, "paper.toml").unwrap_err().to_string();
+        assert!(e.starts_with("protocol paper.toml: set[1].objects["), "{e}");
+        assert!(e.contains("\"untrained-f\" is not a bottle") && e.contains("trained-a, "), "{e}");
     }
 
     #[test]

@@ -9,8 +9,8 @@ use anyhow::Context;
 use blindswitch_bus::control;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{
-    JudgeReply, JudgeRequest, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START, POLICY_START,
-    POLICY_STOP, WORLD_RESET,
+    JudgeReply, JudgeRequest, ObjectList, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START,
+    POLICY_START, POLICY_STOP, WORLD_OBJECTS, WORLD_RESET,
 };
 use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
 use tokio_util::sync::CancellationToken;
@@ -131,6 +131,19 @@ impl Supervisor {
             return Err(Abort(format!("{source} sent no state for {} s", self.settings.stall_s)));
         }
         Ok(())
+    }
+
+    /// The bottles the world on the bus can be reset to.
+    pub(crate) async fn world_objects(&self) -> anyhow::Result<ObjectList> {
+        Ok(control::ask_cancellable(
+            self.node.session(),
+            self.node.rig(),
+            WORLD_OBJECTS,
+            &(),
+            self.timeout(),
+            &self.cancel,
+        )
+        .await?)
     }
 
     /// Which model the policy on the bus runs (`policy/stop` answers with it and leaves the

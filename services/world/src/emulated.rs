@@ -16,22 +16,17 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_allegro_can::Emulator;
-use blindswitch_bus::control::Server;
 use blindswitch_bus::{ClockMode, Node, RigProfile};
 use blindswitch_can::{CanBus, Cannelloni};
-use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::layout::TAXELS;
 use blindswitch_schemas::timing::FRAME_NS;
 use blindswitch_schemas::{HandState, WorldState};
 use blindswitch_sim::mjcf::TIMESTEP_S;
 use blindswitch_xela::{Format, SensorReading, ALLEGRO_MODEL};
-use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use crate::{
-    apply_reset, publish_frame, serve_resets, Outputs, Pace, ResetJob, Sim, WorldReport, WorldSettings,
-};
+use crate::{apply_reset, publish_frame, serve_control, Outputs, Pace, Sim, WorldReport, WorldSettings};
 
 /// Runs the world with its hand on emulated CAN and its skin behind an emulated XELA server
 /// until `cancel` fires.
@@ -55,6 +50,7 @@ pub(crate) async fn run(
     let mut can = Cannelloni::listen(listen).context("the emulated hand's CAN port")?;
     let mut hand = Emulator::new(0);
     let catalog = blindswitch_sim::Catalog::of_rig(profile.catalog.as_deref())?;
+    let (mut resets, serve) = serve_control(&node, &catalog, cancel.clone()).await?;
     let mut sim = Sim::new(settings, catalog).context("cannot build the world")?;
     let out =
         Outputs { hand: None, tactile: None, world: node.publisher::<WorldState>(Topic::WorldState).await? };
@@ -66,10 +62,6 @@ pub(crate) async fn run(
     };
     let xela = XelaServer::start(&settings.xela_listen, cancel.clone()).await?;
     let truth = node.publisher::<HandState>(Topic::WorldHand).await?;
-    let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
-    let server: Server<ResetRequest, ResetReply> = Server::declare(&node, WORLD_RESET).await?;
-    let serve_cancel = cancel.clone();
-    let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
 
     // Sim time 0 on the wall clock's next frame boundary.
     let wall = blindswitch_bus::wall_ns();

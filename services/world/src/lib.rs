@@ -24,7 +24,7 @@ use blindswitch_bus::control::Server;
 use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_drivers::{HandDriverConfig, TactileDriver};
-use blindswitch_schemas::control::{ResetReply, ResetRequest, WORLD_RESET};
+use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
 use blindswitch_sim::{Catalog, Rig, Scene, SimError, World, WorldConfig};
@@ -223,6 +223,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         return emulated::run(node, profile, &settings, cancel).await;
     }
     let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
+    let (mut resets, serve) = serve_control(&node, &catalog, cancel.clone()).await?;
     let mut sim = Sim::new(&settings, catalog).context("cannot build the world")?;
     let out = Outputs {
         hand: Some(node.publisher::<HandState>(Topic::HandState).await?),
@@ -230,10 +231,6 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         world: node.publisher::<WorldState>(Topic::WorldState).await?,
     };
     let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
-    let (reset_tx, mut resets) = mpsc::channel::<ResetJob>(8);
-    let server = Server::declare(&node, WORLD_RESET).await?;
-    let serve_cancel = cancel.clone();
-    let serve = tokio::spawn(async move { serve_resets(server, reset_tx, serve_cancel).await });
 
     let deadline = Duration::from_millis(settings.deadline_ms);
     let first_deadline = Duration::from_millis(settings.first_deadline_ms.max(settings.deadline_ms));
@@ -433,25 +430,40 @@ async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn serve_resets(
-    server: Server<ResetRequest, ResetReply>,
-    jobs: mpsc::Sender<ResetJob>,
+/// Declares world's control queries (`world/reset`, `world/objects`) and answers them until
+/// `cancel` fires; resets go to the stepping loop, which applies them between frames.
+async fn serve_control(
+    node: &Node,
+    catalog: &Catalog,
     cancel: CancellationToken,
-) {
-    loop {
-        let call = tokio::select! {
-            c = server.next() => match c { Ok(c) => c, Err(_) => return },
-            _ = cancel.cancelled() => return,
-        };
-        let (tx, rx) = oneshot::channel();
-        if jobs.send((call.body.clone(), tx)).await.is_err() {
-            call.fail(&ResetError::Stopping).await;
-            return;
+) -> anyhow::Result<(mpsc::Receiver<ResetJob>, tokio::task::JoinHandle<()>)> {
+    let resets = Server::declare(node, WORLD_RESET).await?;
+    let objects = Server::declare(node, WORLD_OBJECTS).await?;
+    let list = ObjectList { objects: catalog.bottles.iter().map(|b| b.name.clone()).collect() };
+    let (jobs, rx) = mpsc::channel::<ResetJob>(8);
+    let task = tokio::spawn(async move {
+        loop {
+            let call = tokio::select! {
+                c = resets.next() => match c { Ok(c) => c, Err(_) => return },
+                c = objects.next() => {
+                    if let Ok(c) = c {
+                        c.reply(&list).await;
+                    }
+                    continue;
+                }
+                _ = cancel.cancelled() => return,
+            };
+            let (tx, rx) = oneshot::channel();
+            if jobs.send((call.body.clone(), tx)).await.is_err() {
+                call.fail(&ResetError::Stopping).await;
+                return;
+            }
+            match rx.await {
+                Ok(Ok(reply)) => call.reply(&reply).await,
+                Ok(Err(e)) => call.fail(&e).await,
+                Err(_) => call.fail(&ResetError::Stopping).await,
+            }
         }
-        match rx.await {
-            Ok(Ok(reply)) => call.reply(&reply).await,
-            Ok(Err(e)) => call.fail(&e).await,
-            Err(_) => call.fail(&ResetError::Stopping).await,
-        }
-    }
+    });
+    Ok((rx, task))
 }
