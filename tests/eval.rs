@@ -357,10 +357,48 @@ fn a_protocol_that_names_a_bottle_the_world_lacks_is_refused_before_any_trial() 
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     assert!(
-        stderr.contains("set[1].objects[0]") && stderr.contains("\"trained-z\" is not a bottle of this world"),
+        stderr.contains("set[1].objects[0]")
+            && stderr.contains("\"trained-z\" is not a bottle of this world"),
         "{stderr}"
     );
     assert!(stderr.contains("untrained-j"), "the error lists the bottles there are: {stderr}");
     let stored = if Path::new(&db(&rig)).exists() { results(&rig, &["--db", &db(&rig)]) } else { vec![] };
     assert!(stored.is_empty(), "no trial runs or is stored: {stored:?}");
+}
+
+#[test]
+fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_the_tick() {
+    let rig = TestRig::new("it-eval-stall", 200);
+    // The supervisor's wall-clock patience with a silent world, shorter than Zenoh's lease
+    // (10 s), so the stopped policy is still on the bus when the trial is given up.
+    let mut text = std::fs::read_to_string(&rig.profile).unwrap();
+    assert!(text.trim_end().ends_with("policy_wait_s = 60.0"), "[supervisor] is the profile's last section");
+    text.push_str("stall_s = 4.0\n");
+    std::fs::write(&rig.profile, text).unwrap();
+    let services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "stall", &[("trained-a", 0.045), ("trained-b", 0.0)]);
+    let text = std::fs::read_to_string(&p).unwrap().replace("trial_s = 90.0", "trial_s = 15.0");
+    std::fs::write(&p, text).unwrap();
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
+    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(500));
+    // Alive but silent: a policy process that stops answering (SIGSTOP) keeps its token.
+    let policy = services.procs.iter().find(|(n, _)| n == "policy").unwrap().1.child.id();
+    signal(policy, "STOP");
+    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED);
+    signal(policy, "CONT");
+    let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
+    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let reason = detail["reason"].as_str().unwrap();
+    assert!(reason.starts_with("world sent no state for 4 s: it waits for the policy's command of the tick at "), "{reason}");
+
+    // The policy answers again: the next trial runs with it.
+    let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");
+    assert!(done.success());
+    let rows = results(&rig, &["--db", &db(&rig)]);
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert_eq!(rows[0]["outcome"], "aborted");
+    assert_ne!(rows[1]["outcome"], "aborted", "{}", rows[1]);
 }

@@ -12,6 +12,7 @@ use blindswitch_schemas::control::{
     JudgeReply, JudgeRequest, ObjectList, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START,
     POLICY_START, POLICY_STOP, WORLD_OBJECTS, WORLD_RESET,
 };
+use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
 use tokio_util::sync::CancellationToken;
 
@@ -86,6 +87,23 @@ impl CommandWatch {
                 self.gap_ns as f64 * 1e-9
             ),
         }))
+    }
+}
+
+impl CommandWatch {
+    /// A silent world in lockstep is waiting for a tick's command: say so, with the tick, when
+    /// the newest command is older than the newest state (the policy is on the bus, or the
+    /// trial would have ended with "the policy died", but does not answer).
+    pub(crate) fn why_world_waits(&self, abort: Abort, newest_world_ns: u64) -> Abort {
+        let tick = newest_world_ns / TICK_NS * TICK_NS;
+        if tick < self.start_ns || self.newest_ns.is_some_and(|c| c >= tick) {
+            return abort;
+        }
+        Abort(format!(
+            "{}: it waits for the policy's command of the tick at {:.1} s of trial time, which the policy has not sent",
+            abort.0,
+            tick.saturating_sub(self.start_ns) as f64 * 1e-9
+        ))
     }
 }
 
@@ -346,6 +364,7 @@ impl Supervisor {
         let trial_s = |stamp: u64| (stamp.saturating_sub(start_ns)) as f64 * 1e-9;
         let mut last_state = blindswitch_bus::clock::wall_instant();
         let mut opened_said = false;
+        let mut newest_world_ns = start_ns;
         let mut liveness = tokio::time::interval(Duration::from_millis(500));
         loop {
             tokio::select! {
@@ -353,6 +372,7 @@ impl Supervisor {
                     let Ok(w) = w else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if w.stamp_ns < start_ns { continue; }
                     last_state = blindswitch_bus::clock::wall_instant();
+                    newest_world_ns = newest_world_ns.max(w.stamp_ns);
                     commands.check(w.stamp_ns).map_err(|a| (start_ns, a))?;
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
@@ -370,7 +390,9 @@ impl Supervisor {
                     let Ok(c) = c else { return Err((start_ns, Abort("the bus closed".into()))) };
                     commands.command(c.stamp_ns);
                 }
-                _ = liveness.tick() => self.still_running(&judge, last_state, "world").map_err(|a| (start_ns, a))?,
+                _ = liveness.tick() => self
+                    .still_running(&judge, last_state, "world")
+                    .map_err(|a| (start_ns, commands.why_world_waits(a, newest_world_ns)))?,
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
             if let Some(v) = judge.verdict() {
@@ -385,6 +407,28 @@ mod tests {
     use super::*;
 
     const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn a_silent_world_waiting_for_a_tick_the_policy_did_not_command_says_which() {
+        let mut watch = CommandWatch::new(10 * S, 1.0);
+        watch.command(10 * S + S / 10 * 3);
+        let why = |w: &CommandWatch, world_ns| {
+            w.why_world_waits(Abort("world sent no state for 20 s".into()), world_ns).0
+        };
+        let waiting = why(&watch, 10 * S + S / 10 * 4);
+        assert!(
+            waiting.starts_with(
+                "world sent no state for 20 s: it waits for the policy's command of the tick at 0.4 s"
+            ),
+            "{waiting}"
+        );
+        watch.command(10 * S + S / 10 * 4);
+        assert_eq!(
+            why(&watch, 10 * S + S / 10 * 4 + S / 100),
+            "world sent no state for 20 s",
+            "the tick was commanded: world itself is stuck"
+        );
+    }
 
     #[test]
     fn a_policy_that_goes_silent_aborts_the_trial_with_when() {
