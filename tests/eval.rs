@@ -392,7 +392,10 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
     let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
     let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
     let reason = detail["reason"].as_str().unwrap();
-    assert!(reason.starts_with("world sent no state for 4 s: it waits for the policy's command of the tick at "), "{reason}");
+    assert!(
+        reason.starts_with("world sent no state for 4 s: it waits for the policy's command of the tick at "),
+        "{reason}"
+    );
 
     // The policy answers again: the next trial runs with it.
     let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");

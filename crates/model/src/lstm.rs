@@ -35,6 +35,17 @@ pub struct LstmArch {
     /// no gradient at all and stay switched off.
     #[serde(default)]
     pub attention_floor: f32,
+    /// Factor on every attention weight where it multiplies its modality. 1 is the paper's
+    /// attention: the weights sum to 1, so uniform attention scales each modality down by
+    /// 1/M. With M, uniform attention leaves the inputs as they are without attention. The
+    /// model class is the same (the LSTM's input weights absorb a constant); what changes is
+    /// the scale at which the optimiser has to find those weights.
+    #[serde(default = "unit_gain")]
+    pub attention_gain: f32,
+}
+
+fn unit_gain() -> f32 {
+    1.0
 }
 
 impl LstmArch {
@@ -305,7 +316,9 @@ impl AttnLstm {
                     dst[..h_n].copy_from_slice(&src[..h_n]);
                     let arow = &ws.alpha[(r0 + b) * m_n..(r0 + b + 1) * m_n];
                     for (j, (d, x)) in dst[h_n..].iter_mut().zip(&src[h_n..]).enumerate() {
-                        *d = x * self.arch.attention_weight(arow[self.modality_of[j]]);
+                        *d = x
+                            * self.arch.attention_gain
+                            * self.arch.attention_weight(arow[self.modality_of[j]]);
                     }
                 }
             }
@@ -452,7 +465,7 @@ impl AttnLstm {
                     let x = &ws.xa[r * k + h_n..(r + 1) * k];
                     let dxw = &ws.dxl[b * k + h_n..(b + 1) * k];
                     let mut dalpha = [0.0f32; 8];
-                    let keep = 1.0 - self.arch.attention_floor;
+                    let keep = self.arch.attention_gain * (1.0 - self.arch.attention_floor);
                     for j in 0..i_n {
                         dalpha[self.modality_of[j]] += keep * dxw[j] * x[j];
                     }
@@ -544,7 +557,7 @@ impl AttnLstm {
             }
             state.xl[..h_n].copy_from_slice(&state.h);
             for ((d, v), m) in state.xl[h_n..].iter_mut().zip(x).zip(&self.modality_of) {
-                *d = v * state.alpha[*m];
+                *d = v * self.arch.attention_gain * state.alpha[*m];
             }
             &state.xl
         } else {

@@ -25,7 +25,7 @@ fn small_batch(inputs: usize) -> Batch {
     }
 }
 
-fn check_lstm(attention: bool, gamma: f32, floor: f32) {
+fn check_lstm(attention: bool, gamma: f32, floor: f32, gain: f32) {
     let arch = LstmArch {
         modalities: vec![
             (Modality::TactileWhole, 2),
@@ -37,6 +37,7 @@ fn check_lstm(attention: bool, gamma: f32, floor: f32) {
         attention,
         attention_hidden: 4,
         attention_floor: floor,
+        attention_gain: gain,
     };
     let batch = small_batch(arch.inputs());
     let weights: Vec<f32> = (0..arch.inputs()).map(|i| 1.0 + i as f32 * 0.25).collect();
@@ -81,18 +82,19 @@ fn check_lstm(attention: bool, gamma: f32, floor: f32) {
 
 #[test]
 fn attention_lstm_with_constraint_matches_finite_differences() {
-    check_lstm(true, 0.5, 0.0);
-    check_lstm(true, 0.5, 0.3);
+    check_lstm(true, 0.5, 0.0, 1.0);
+    check_lstm(true, 0.5, 0.3, 1.0);
+    check_lstm(true, 0.5, 0.3, 4.0);
 }
 
 #[test]
 fn plain_lstm_matches_finite_differences() {
-    check_lstm(false, 0.0, 0.0);
+    check_lstm(false, 0.0, 0.0, 1.0);
 }
 
 #[test]
 fn constraint_without_attention_matches_finite_differences() {
-    check_lstm(false, 2.0, 0.0);
+    check_lstm(false, 2.0, 0.0, 1.0);
 }
 
 #[test]
@@ -133,6 +135,8 @@ fn online_step_matches_the_batched_forward_pass() {
         attention: true,
         attention_hidden: 64,
         attention_floor: 0.0,
+        // Not the paper's 1, so the online path's gain is checked against the batched one.
+        attention_gain: 4.0,
     };
     let model = AttnLstm::new(arch.clone(), arch.init(1));
     let mut batch = small_batch(arch.inputs());

@@ -23,6 +23,7 @@ fn model() -> Model {
         attention: true,
         attention_hidden: 8,
         attention_floor: 0.0,
+        attention_gain: 1.0,
     };
     let b = |n| Bounds { min: vec![-1.0; n], max: vec![1.0; n] };
     Model {

@@ -123,6 +123,10 @@ pub struct ModelSection {
     /// attention; see `LstmArch::attention_floor`).
     #[serde(default)]
     pub attention_floor: f32,
+    /// Factor on the attention weights where they multiply their modalities (1 = the paper's
+    /// form; 4 = uniform attention leaves the inputs unscaled; see `LstmArch::attention_gain`).
+    #[serde(default = "default_attention_gain")]
+    pub attention_gain: f32,
     /// Tactile features of the variants without attention (42 inputs).
     #[serde(default = "default_tactile")]
     pub tactile: TactileSource,
@@ -181,6 +185,9 @@ fn default_dataset() -> PathBuf {
 }
 fn default_attention_hidden() -> usize {
     64
+}
+fn default_attention_gain() -> f32 {
+    1.0
 }
 fn default_tactile() -> TactileSource {
     TactileSource::Whole

@@ -152,6 +152,7 @@ pub fn train_policy(
         attention: cfg.model.attention,
         attention_hidden: cfg.model.attention_hidden,
         attention_floor: if cfg.model.attention { cfg.model.attention_floor } else { 0.0 },
+        attention_gain: if cfg.model.attention { cfg.model.attention_gain } else { 1.0 },
     };
     let weights = channel_weights(cfg, &layout)?;
     let train = sequences(&data.train, &aes.whole, &aes.thumb, &layout);

@@ -57,6 +57,7 @@ fn train(gamma: f32) -> Run {
         attention: true,
         attention_hidden: 8,
         attention_floor: 0.0,
+        attention_gain: 1.0,
     };
     let data = task(2);
     let cfg = LossConfig::for_shards(vec![1.0; 6], gamma, &data);

@@ -16,7 +16,14 @@ fn default_arch(attention: bool) -> LstmArch {
         modalities.push((Modality::TactileThumb, 10));
     }
     modalities.extend([(Modality::Joints, 16), (Modality::Torques, 16)]);
-    LstmArch { modalities, hidden: 100, attention, attention_hidden: 64, attention_floor: 0.0 }
+    LstmArch {
+        modalities,
+        hidden: 100,
+        attention,
+        attention_hidden: 64,
+        attention_floor: 0.0,
+        attention_gain: 1.0,
+    }
 }
 
 fn synthetic_shards(arch: &LstmArch, batch: usize, steps: usize, shards: usize) -> Vec<Batch> {

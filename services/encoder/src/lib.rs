@@ -177,6 +177,7 @@ mod tests {
             attention: false,
             attention_hidden: 0,
             attention_floor: 0.0,
+            attention_gain: 1.0,
         };
         let b = |n, lo: f32, hi: f32| Bounds { min: vec![lo; n], max: vec![hi; n] };
         Model {

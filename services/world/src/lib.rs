@@ -10,12 +10,11 @@
 //! machine, so a trial does not depend on wall time. A commander that has left (or whose
 //! lease ran out behind a broken link), a command source it cannot see alive (a tool without
 //! a token), and the first tick after a reset, before any command has named the commander,
-//! get a wall-clock deadline instead; a tick past it counts as a missed
-//! deadline and the driver's watchdog holds the hand. A reset starts an episode that someone
-//! drives, so from a reset on it waits at every tick, the first one included; before the
-//! first command or reset, or after several missed deadlines in a row, nobody is driving and
-//! it runs free. With `pace = "wall"` it runs at real time
-//! instead, as the real rig does.
+//! get a wall-clock deadline instead; a tick past it counts as a missed deadline and the
+//! driver's watchdog holds the hand. A reset starts an episode that someone drives, so from a
+//! reset on it waits at every tick, the first one included; before the first command or
+//! reset, or after several missed deadlines in a row, nobody is driving and it runs free.
+//! With `pace = "wall"` it runs at real time instead, as the real rig does.
 
 use std::time::Duration;
 
@@ -68,8 +67,9 @@ pub struct WorldSettings {
     /// bus as a service (a live commander is waited for as long as it stays), in milliseconds.
     pub deadline_ms: u64,
     /// The wait for the first tick after a reset, whoever may command it: the episode's
-    /// commander is not known until its first command, and may still be preparing it (the teacher fits its bottle's scene, the supervisor starts encoder
-    /// and policy), in milliseconds.
+    /// commander is not known until its first command, and may still be preparing it (the
+    /// teacher fits its bottle's scene, the supervisor starts encoder and policy), in
+    /// milliseconds.
     pub first_deadline_ms: u64,
     /// Sim time without commands after which the hand holds, in milliseconds.
     pub command_timeout_ms: u64,
