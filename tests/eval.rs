@@ -172,13 +172,20 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
 
     // The policy comes back; the supervisor runs the next trial with it.
     services.start_policy(&rig, &shipped_model("variant-i"));
+    let rows = first_aborted_then_one_that_ran(&rig, &mut eval);
+    assert_eq!(rows[1]["position_m"].as_f64().unwrap(), 0.0);
+}
+
+/// Waits for a two-trial `eval` to finish and checks its first trial was aborted and its
+/// second was not; returns the stored rows.
+fn first_aborted_then_one_that_ran(rig: &TestRig, eval: &mut Proc) -> Vec<serde_json::Value> {
     let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");
     assert!(done.success());
-    let rows = results(&rig, &["--db", &db(&rig)]);
+    let rows = results(rig, &["--db", &db(rig)]);
     assert_eq!(rows.len(), 2, "{rows:?}");
     assert_eq!(rows[0]["outcome"], "aborted");
     assert_ne!(rows[1]["outcome"], "aborted", "{}", rows[1]);
-    assert_eq!(rows[1]["position_m"].as_f64().unwrap(), 0.0);
+    rows
 }
 
 #[test]
@@ -398,10 +405,5 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
     );
 
     // The policy answers again: the next trial runs with it.
-    let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");
-    assert!(done.success());
-    let rows = results(&rig, &["--db", &db(&rig)]);
-    assert_eq!(rows.len(), 2, "{rows:?}");
-    assert_eq!(rows[0]["outcome"], "aborted");
-    assert_ne!(rows[1]["outcome"], "aborted", "{}", rows[1]);
+    first_aborted_then_one_that_ran(&rig, &mut eval);
 }

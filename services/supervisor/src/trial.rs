@@ -9,8 +9,8 @@ use anyhow::Context;
 use blindswitch_bus::control;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{
-    JudgeReply, JudgeRequest, ObjectList, ResetRequest, TrialAck, TrialRecord, TrialStart, ENCODER_START,
-    POLICY_START, POLICY_STOP, WORLD_OBJECTS, WORLD_RESET,
+    Endpoint, JudgeReply, JudgeRequest, ObjectList, ResetRequest, TrialAck, TrialRecord, TrialStart,
+    ENCODER_START, POLICY_START, POLICY_STOP, WORLD_OBJECTS, WORLD_RESET,
 };
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
@@ -119,17 +119,12 @@ impl Supervisor {
     /// Starts the encoder (a new baseline) and the policy (a new recurrent state) at the
     /// trial's first stamp, and announces the start.
     pub(crate) async fn start_learners(&self, start_ns: u64, id: &str) -> Result<(), (u64, Abort)> {
-        let (session, rig) = (self.node.session(), self.node.rig());
         let fail = |what: &str, e: blindswitch_bus::BusError| {
             (start_ns, Abort(format!("{what} did not start the trial: {e}")))
         };
         let start = TrialStart { start_ns, trial_id: id.to_owned() };
-        control::ask_cancellable(session, rig, ENCODER_START, &start, self.timeout(), &self.cancel)
-            .await
-            .map_err(|e| fail("the encoder", e))?;
-        control::ask_cancellable(session, rig, POLICY_START, &start, self.timeout(), &self.cancel)
-            .await
-            .map_err(|e| fail("the policy", e))?;
+        self.ask(ENCODER_START, &start).await.map_err(|e| fail("the encoder", e))?;
+        self.ask(POLICY_START, &start).await.map_err(|e| fail("the policy", e))?;
         let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
         Ok(())
     }
@@ -151,31 +146,32 @@ impl Supervisor {
         Ok(())
     }
 
-    /// The bottles the world on the bus can be reset to.
-    pub(crate) async fn world_objects(&self) -> anyhow::Result<ObjectList> {
-        Ok(control::ask_cancellable(
+    /// A control query of this rig, given up when the supervisor is stopped.
+    async fn ask<Req: serde::Serialize, Rep: serde::de::DeserializeOwned>(
+        &self,
+        endpoint: Endpoint<Req, Rep>,
+        request: &Req,
+    ) -> Result<Rep, blindswitch_bus::BusError> {
+        control::ask_cancellable(
             self.node.session(),
             self.node.rig(),
-            WORLD_OBJECTS,
-            &(),
+            endpoint,
+            request,
             self.timeout(),
             &self.cancel,
         )
-        .await?)
+        .await
+    }
+
+    /// The bottles the world on the bus can be reset to.
+    pub(crate) async fn world_objects(&self) -> anyhow::Result<ObjectList> {
+        Ok(self.ask(WORLD_OBJECTS, &()).await?)
     }
 
     /// Which model the policy on the bus runs (`policy/stop` answers with it and leaves the
     /// policy idle).
     pub(crate) async fn identify_policy(&self) -> anyhow::Result<TrialAck> {
-        Ok(control::ask_cancellable(
-            self.node.session(),
-            self.node.rig(),
-            POLICY_STOP,
-            &(),
-            self.timeout(),
-            &self.cancel,
-        )
-        .await?)
+        Ok(self.ask(POLICY_STOP, &()).await?)
     }
 
     pub(crate) async fn event(
@@ -330,19 +326,11 @@ impl Supervisor {
         t: &PlannedTrial,
         id: &str,
     ) -> Result<(u64, Verdict), (u64, Abort)> {
-        let session = self.node.session().clone();
-        let rig = self.node.rig().clone();
-        let timeout = self.timeout();
-        let reset = control::ask_cancellable(
-            &session,
-            &rig,
-            WORLD_RESET,
-            &ResetRequest { object: t.object.clone(), slide_offset_m: t.position_m, seed: t.seed },
-            timeout,
-            &self.cancel,
-        )
-        .await
-        .map_err(|e| (0, Abort(format!("world reset failed: {e}"))))?;
+        let request = ResetRequest { object: t.object.clone(), slide_offset_m: t.position_m, seed: t.seed };
+        let reset = self
+            .ask(WORLD_RESET, &request)
+            .await
+            .map_err(|e| (0, Abort(format!("world reset failed: {e}"))))?;
         let start_ns = reset.start_ns;
         let _ = self
             .event(

@@ -6,8 +6,9 @@
 //! stamped with sim time. In lockstep it does not step past a policy tick (every 100 ms)
 //! until a `HandCommand` stamped for that tick has arrived. It waits for the episode's
 //! commander (the service whose commands it has been taking since the reset: the policy, the
-//! teacher) for as long as that service's liveliness token is on the bus, however slow the
-//! machine, so a trial does not depend on wall time. A commander that has left (or whose
+//! teacher) while that service's liveliness token is on the bus for up to `live_deadline_ms`
+//! (5 s), far beyond what load or a slow link takes, so a trial does not depend on wall
+//! time. A commander that has left (or whose
 //! lease ran out behind a broken link), a command source it cannot see alive (a tool without
 //! a token), and the first tick after a reset, before any command has named the commander,
 //! get a wall-clock deadline instead; a tick past it counts as a missed deadline and the
@@ -66,6 +67,10 @@ pub struct WorldSettings {
     /// Wall time to wait in lockstep for a tick's command from a source that is not on the
     /// bus as a service (a live commander is waited for as long as it stays), in milliseconds.
     pub deadline_ms: u64,
+    /// Wall time to wait in lockstep for a tick's command from the episode's commander while
+    /// it is on the bus, in milliseconds: long enough that no load or link delay decides a
+    /// trial, a backstop only against a commander that is alive but lost a message.
+    pub live_deadline_ms: u64,
     /// The wait for the first tick after a reset, whoever may command it: the episode's
     /// commander is not known until its first command, and may still be preparing it (the
     /// teacher fits its bottle's scene, the supervisor starts encoder and policy), in
@@ -108,6 +113,7 @@ impl Default for WorldSettings {
             seed: 0,
             pace: Pace::Lockstep,
             deadline_ms: 1000,
+            live_deadline_ms: 5_000,
             first_deadline_ms: 10_000,
             command_timeout_ms: 300,
             devices: Devices::Internal,
@@ -234,6 +240,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
 
     let deadline = Duration::from_millis(settings.deadline_ms);
     let first_deadline = Duration::from_millis(settings.first_deadline_ms.max(settings.deadline_ms));
+    let live_deadline = Duration::from_millis(settings.live_deadline_ms.max(settings.deadline_ms));
     let mut report = WorldReport::default();
     let mut attached = false;
     let mut misses_in_a_row = 0;
@@ -283,6 +290,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 if let Some(commander) = &live {
                     tokio::select! {
                         got = &mut command => return got.map(|()| Waited::Command),
+                        () = tokio::time::sleep(live_deadline) => {
+                            tracing::warn!(tick_ns = now, %commander, "the commander is on the bus but sent no command for the tick");
+                            return Ok(Waited::Deadline);
+                        }
                         () = alive.gone(commander) => tracing::warn!(
                             tick_ns = now,
                             %commander,
