@@ -303,7 +303,9 @@ mod tests {
             if (tau * PWM_PER_TORQUE).abs() < blindswitch_allegro::JOINT_SPECS[j].pwm_limit {
                 assert!((pd - tau).abs() < 1e-6, "joint {j}: PD gives {pd}, predicted torque {tau}");
             }
-            if tau.abs() > 0.05 {
+            // Not vacuous: some torque well above the 1e-6 of the check (the shipped variant I
+            // predicts up to about 0.03 N m at these inputs).
+            if tau.abs() > 0.02 {
                 pushing += 1;
             }
         }
