@@ -218,3 +218,57 @@ fn a_sigkilled_recorder_leaves_every_flushed_message_readable() {
         }
     }
 }
+
+#[test]
+fn a_long_recording_is_split_into_whole_parts_and_the_oldest_go_once_the_cap_is_reached() {
+    let rig = TestRig::new("it-rotate", 200);
+    let _hub = {
+        let r = rig.spawn(&["hub"]);
+        r.line_where(10 * SECOND, |l| l.starts_with("hub:")).expect("hub did not start");
+        r
+    };
+    let path = rig.dir.path().join("long.mcap");
+    // Uncompressed, 1 MiB parts, 2 MiB kept: about 4.5 MB of tactile frames make five parts.
+    let mut recorder = rig.spawn(&[
+        "--set",
+        "recorder.compression=\"none\"",
+        "--set",
+        "recorder.split_mb=1",
+        "--set",
+        "recorder.keep_mb=2",
+        "record",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    rig.wait_live("recorder");
+    let frame = serde_json::json!({
+        "stamp_ns": 0, "seq": 0, "source": "", "fresh": vec![true; 18], "raw": vec![32000; 1104],
+    })
+    .to_string();
+    rig.run(&["topic", "pub", "tactile/raw", "--json", &frame, "--count", "2000", "--rate", "400"]);
+    wait_for(10 * SECOND, || (rig.wait_live("recorder")["received"] == 2000).then_some(()))
+        .expect("recorder did not receive the 2000 frames");
+    recorder.terminate();
+
+    let mut parts: Vec<std::path::PathBuf> = std::fs::read_dir(rig.dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("long")))
+        .collect();
+    parts.sort();
+    let names: Vec<String> = parts.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert!(!names.contains(&"long.mcap".to_owned()), "the first part is deleted: {names:?}");
+    assert!(names.len() >= 2, "{names:?}");
+    let on_disk: u64 = parts.iter().map(|p| std::fs::metadata(p).unwrap().len()).sum();
+    // The cap holds for the finished parts; the part being written may add up to one more.
+    assert!(on_disk <= 3 << 20, "{on_disk} bytes kept in {names:?}");
+    let mut kept = 0;
+    for p in &parts {
+        let r = blindswitch_recording::read(p).unwrap();
+        assert!(r.complete, "{} is a whole MCAP file", p.display());
+        kept += r.messages.len();
+    }
+    assert!(kept > 400 && kept < 2000, "the newest frames are kept, the oldest gone: {kept}");
+    eprintln!("parts kept {names:?}, {on_disk} bytes, {kept} of 2000 frames");
+}

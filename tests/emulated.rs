@@ -29,7 +29,6 @@ const LAG_FRAMES: i64 = 20;
 static ONE_RIG_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 #[test]
-#[ignore = "flaky on wall-clock rigs (issue 14 note, stop 21): the policy stops answering ticks when the encoder runs behind; run with --ignored"]
 fn a_trial_on_the_emulated_hand_runs_through_the_hand_driver_and_is_stored() {
     let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let rig = TestRig::emulated("it-emulated");
@@ -180,7 +179,6 @@ fn can_replay_puts_a_candump_log_on_a_cannelloni_bus_and_can_dump_writes_one() {
 }
 
 #[test]
-#[ignore = "flaky on wall-clock rigs (issue 14 note, stop 21): the policy stops answering ticks when the encoder runs behind; run with --ignored"]
 fn an_operator_places_the_bottle_and_judges_the_cap_when_the_supervisor_cannot_see_it() {
     let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     use std::time::Duration;
@@ -231,6 +229,57 @@ fn an_operator_places_the_bottle_and_judges_the_cap_when_the_supervisor_cannot_s
         second["reason"].as_str().unwrap().contains("the operator judged the cap not opened"),
         "{second}"
     );
+    for mut p in procs {
+        p.terminate();
+    }
+}
+
+#[test]
+#[allow(clippy::disallowed_methods, reason = "the wait is bounded in wall time")]
+fn a_trial_waits_for_the_rigs_devices_and_is_aborted_naming_the_driver_whose_device_never_came() {
+    let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    // No world: nothing answers on the hand's CAN port or at the XELA server's address, as
+    // on a real rig whose hand is off and whose XELA server was never started.
+    let rig = TestRig::emulated("it-no-devices");
+    let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"])];
+    for name in ["hand", "tactile", "encoder", "policy"] {
+        procs.push(rig.spawn(&["service", name]));
+    }
+    procs.push(rig.spawn(&[
+        "--set",
+        "supervisor.judge=\"operator\"",
+        "--set",
+        "supervisor.device_wait_s=2.0",
+        "service",
+        "supervisor",
+    ]));
+    for name in ["hand", "tactile", "encoder", "policy", "supervisor"] {
+        rig.wait_live(name);
+    }
+    let p = rig.protocol("no-devices", &[("trained-a", 0.0)], 30.0);
+    let db = rig.dir.path().join("results.sqlite").display().to_string();
+    let started = std::time::Instant::now();
+    // The rig as `eval` knows it has no world either (`eval` waits for the profile's services).
+    let text = std::fs::read_to_string(&rig.profile).unwrap();
+    let no_world = rig.dir.path().join("no-world.toml");
+    std::fs::write(&no_world, text.replace("services = [\"world\", ", "services = [")).unwrap();
+    let eval = rig
+        .command(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db])
+        .env("BS_RIG", &no_world)
+        .output()
+        .unwrap();
+    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    let rows: Vec<serde_json::Value> = serde_json::from_str(rig.run(&["results", "--json"]).trim()).unwrap();
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_eq!(rows[0]["outcome"], "aborted", "{}", rows[0]);
+    let reason = rows[0]["reason"].as_str().unwrap();
+    assert!(reason.starts_with("the rig was not ready after 2 s: the "), "{reason}");
+    assert!(
+        reason.contains("hand driver reports") || reason.contains("tactile driver reports"),
+        "names the driver and what it says: {reason}"
+    );
+    assert!(started.elapsed() < std::time::Duration::from_secs(20), "the wait is bounded");
+    eprintln!("stored reason: {reason}");
     for mut p in procs {
         p.terminate();
     }

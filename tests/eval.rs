@@ -218,14 +218,18 @@ fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
     assert!(out.contains("already stored"), "{out}");
 }
 
-/// The live (not zombie) children of a process, from /proc.
+/// The children of a process: every process in /proc whose parent it is. (Its threads'
+/// `task/*/children` lists miss a child whose spawning thread has gone.)
 fn live_children(pid: u32) -> Vec<u32> {
-    let mut children = Vec::new();
-    for task in std::fs::read_dir(format!("/proc/{pid}/task")).into_iter().flatten().flatten() {
-        let text = std::fs::read_to_string(task.path().join("children")).unwrap_or_default();
-        children.extend(text.split_whitespace().filter_map(|c| c.parse::<u32>().ok()));
-    }
-    children
+    let parent = format!("PPid:\t{pid}\n");
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|c| std::fs::read_to_string(format!("/proc/{c}/status")).is_ok_and(|s| s.contains(&parent)))
+        .filter(|c| alive(*c))
+        .collect()
 }
 
 fn alive(pid: u32) -> bool {
@@ -406,4 +410,20 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
 
     // The policy answers again: the next trial runs with it.
     first_aborted_then_one_that_ran(&rig, &mut eval);
+}
+
+#[test]
+fn a_second_supervisor_on_a_rig_is_refused_and_the_first_goes_on_serving() {
+    let rig = TestRig::new("it-two-supervisors", 200);
+    let mut procs = vec![rig.spawn(&["hub"]), rig.spawn(&["service", "supervisor"])];
+    rig.wait_live("supervisor");
+    let second = rig.command(&["service", "supervisor"]).output().expect("run a second supervisor");
+    let said = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success(), "a second supervisor must not start: {said}");
+    assert!(said.contains("another supervisor is already on rig it-two-supervisors"), "{said}");
+    let rows = rig.run(&["results", "--json"]);
+    assert_eq!(rows.trim(), "[]", "the first supervisor still answers");
+    for p in &mut procs {
+        p.terminate();
+    }
 }

@@ -70,6 +70,17 @@ pub enum BusError {
         /// The query key.
         key: String,
     },
+    /// A service a rig has one of is on the bus already.
+    #[error(
+        "another {service} is already on rig {rig}: a rig has one; stop it (`blindswitch services` \
+         lists the rig's services) or give this rig another id"
+    )]
+    AlreadyOnRig {
+        /// The service.
+        service: String,
+        /// The rig.
+        rig: String,
+    },
     /// A stop request (SIGINT/SIGTERM) came while the service still waited for its hub.
     #[error("{service} was stopped before it reached its hub")]
     StoppedBeforeHub {

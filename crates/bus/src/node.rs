@@ -39,10 +39,20 @@ impl std::fmt::Debug for Node {
     }
 }
 
+/// The services a rig has one of: two supervisors would both reset the world, start the policy
+/// and store every trial (seen when an orphaned supervisor joined the next `eval`'s hub).
+pub const SOLE_SERVICES: &[&str] = &[blindswitch_schemas::keys::services::SUPERVISOR];
+
 impl Node {
     /// Opens a session for `service` on the profile's rig, announces it with a liveliness token
     /// and answers its stats query.
+    ///
+    /// A service a rig has one of ([`SOLE_SERVICES`]) fails with [`BusError::AlreadyOnRig`] if
+    /// its liveliness token is on the bus already. The hub answers that liveliness query from
+    /// its table, so a fresh session sees every token; two processes started in the same
+    /// instant may still both pass.
     pub async fn start(profile: &RigProfile, service: &str) -> Result<Node, BusError> {
+        let sole = SOLE_SERVICES.contains(&service);
         let service = ServiceName::new(service)
             .map_err(|e| BusError::Zenoh { what: "name a service".into(), cause: Box::new(e) })?;
         let rig = profile.rig.clone();
@@ -50,6 +60,28 @@ impl Node {
         let session = zenoh::open(config)
             .await
             .map_err(BusError::zenoh(format!("open a session for {service} on rig {rig}")))?;
+        if sole {
+            // A peer connects in the background: ask once the hub is there, or the question
+            // would go nowhere and find nothing.
+            let waited = crate::clock::wall_instant();
+            while session.info().routers_zid().await.next().is_none() {
+                if waited.elapsed() > std::time::Duration::from_secs(5) {
+                    tracing::warn!(%service, "no hub after 5 s: cannot check that no other {service} is on the rig");
+                    break;
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+            }
+            let replies = session
+                .liveliness()
+                .get(rig.alive_key(&service))
+                .timeout(std::time::Duration::from_secs(1))
+                .await
+                .map_err(BusError::zenoh(format!("ask whether {service} is on rig {rig} already")))?;
+            if replies.recv_async().await.is_ok_and(|r| r.result().is_ok()) {
+                let _ = session.close().await;
+                return Err(BusError::AlreadyOnRig { service: service.to_string(), rig: rig.to_string() });
+            }
+        }
         let token = session
             .liveliness()
             .declare_token(rig.alive_key(&service))

@@ -6,9 +6,14 @@
 //! topic are dropped and counted, never written: a file Foxglove cannot decode is worse than a
 //! gap. The open chunk is flushed every `flush_interval_ms`, so a killed recorder loses at most
 //! that much.
+//!
+//! A long session is bounded: the file is split every `split_mb` (parts `<name>-001.mcap`, ...,
+//! each a whole MCAP file), and once this run's parts hold more than `keep_mb` the oldest are
+//! deleted, with a warning, as a rotating log is. At the defaults (1 GiB parts, 20 GiB kept) a
+//! rig recording every topic (about 100 MB a minute) keeps its newest three hours or so.
 
 use std::collections::{BTreeMap, HashSet};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -40,6 +45,11 @@ pub struct RecorderSettings {
     pub queue: usize,
     /// Topics (paths such as `tactile/raw`) not to record.
     pub exclude: Vec<String>,
+    /// Start a new part once the file holds this many MiB (0: never split).
+    pub split_mb: u64,
+    /// Delete this run's oldest parts once they hold more than this many MiB together
+    /// (0: keep everything). The part being written is never deleted.
+    pub keep_mb: u64,
 }
 
 impl Default for RecorderSettings {
@@ -51,6 +61,8 @@ impl Default for RecorderSettings {
             compression: "zstd".into(),
             queue: 65_536,
             exclude: Vec::new(),
+            split_mb: 1024,
+            keep_mb: 20 * 1024,
         }
     }
 }
@@ -58,8 +70,12 @@ impl Default for RecorderSettings {
 /// What a recording run did.
 #[derive(Debug, Clone, Default)]
 pub struct RecorderReport {
-    /// The file written.
+    /// The file written (its first part).
     pub path: PathBuf,
+    /// Every part written, oldest first (one unless the file was split).
+    pub parts: Vec<PathBuf>,
+    /// Parts deleted to stay within `keep_mb`.
+    pub deleted: Vec<PathBuf>,
     /// Messages written per topic key.
     pub written: BTreeMap<String, u64>,
     /// Payloads dropped because they did not decode as their topic's type.
@@ -111,6 +127,7 @@ pub async fn run_with(
         .into(),
     };
     let writer = RecordingWriter::create(&path, &options).context("cannot start the recording")?;
+    let bounds = Bounds { split_bytes: settings.split_mb << 20, keep_bytes: settings.keep_mb << 20, options };
     let queue = node.subscribe_raw(&node.rig().all(), settings.queue).await?;
     tracing::info!(path = %path.display(), "recording {}", node.rig().all());
 
@@ -121,7 +138,7 @@ pub async fn run_with(
         let counters = node.counters().clone();
         std::thread::Builder::new()
             .name("recorder-writer".into())
-            .spawn(move || write_loop(writer, queue, &stop, flush_every, &counters, &settings.exclude))
+            .spawn(move || write_loop(writer, bounds, queue, &stop, flush_every, &counters, &settings.exclude))
             .context("cannot start the writer thread")?
     };
     cancel.cancelled().await;
@@ -140,15 +157,30 @@ pub async fn run_with(
     Ok(report)
 }
 
+/// When a recording is split, and how much of it is kept.
+struct Bounds {
+    split_bytes: u64,
+    keep_bytes: u64,
+    options: WriterOptions,
+}
+
+/// The path of part `n` (1, 2, ...) of a recording whose first part is `first`.
+fn part_path(first: &Path, n: usize) -> PathBuf {
+    let stem = first.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    first.with_file_name(format!("{stem}-{n:03}.mcap"))
+}
+
 fn write_loop(
     mut writer: RecordingWriter,
+    bounds: Bounds,
     queue: RawQueue,
     stop: &AtomicBool,
     flush_every: Duration,
     counters: &blindswitch_bus::Counters,
     exclude: &[String],
 ) -> anyhow::Result<RecorderReport> {
-    let mut report = RecorderReport { path: writer.path().to_owned(), ..Default::default() };
+    let first = writer.path().to_owned();
+    let mut report = RecorderReport { path: first.clone(), parts: vec![first.clone()], ..Default::default() };
     let mut warned_keys = HashSet::new();
     let mut last_flush = blindswitch_bus::clock::wall_instant();
     loop {
@@ -164,10 +196,48 @@ fn write_loop(
         if last_flush.elapsed() >= flush_every {
             writer.flush()?;
             last_flush = blindswitch_bus::clock::wall_instant();
+            let size = std::fs::metadata(writer.path()).map(|m| m.len()).unwrap_or(0);
+            if bounds.split_bytes > 0 && size >= bounds.split_bytes {
+                let next = part_path(&first, report.parts.len());
+                let full = std::mem::replace(
+                    &mut writer,
+                    RecordingWriter::create(&next, &bounds.options).context("cannot start the next part")?,
+                );
+                full.finish()?;
+                tracing::info!(part = %next.display(), "recording split");
+                report.parts.push(next);
+                keep_within(bounds.keep_bytes, &mut report);
+            }
         }
     }
     writer.finish()?;
     Ok(report)
+}
+
+/// Deletes the oldest finished parts while the parts on disk hold more than `keep_bytes`.
+fn keep_within(keep_bytes: u64, report: &mut RecorderReport) {
+    if keep_bytes == 0 {
+        return;
+    }
+    let size = |p: &PathBuf| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    loop {
+        let kept: Vec<&PathBuf> = report.parts.iter().filter(|p| !report.deleted.contains(p)).collect();
+        let total: u64 = kept.iter().map(|p| size(p)).sum();
+        // The newest part is the one being written.
+        let [oldest, _, ..] = kept.as_slice() else { return };
+        if total <= keep_bytes {
+            return;
+        }
+        let oldest = (*oldest).clone();
+        match std::fs::remove_file(&oldest) {
+            Ok(()) => tracing::warn!(
+                part = %oldest.display(), keep_mb = keep_bytes >> 20,
+                "deleted the oldest part of the recording to stay within keep_mb"
+            ),
+            Err(e) => tracing::warn!(part = %oldest.display(), error = %e, "cannot delete an old part"),
+        }
+        report.deleted.push(oldest);
+    }
 }
 
 fn excluded(key: &str, exclude: &[String]) -> bool {

@@ -13,6 +13,9 @@
 //! The first `warmup_ticks` ticks of a trial (the encoder needs one frame cycle for its
 //! baseline) the policy answers with Hold; every later tick waits for the features stamped
 //! with that tick, so in lockstep a trial is the same whatever order messages arrive in.
+//! On a wall-clock rig the next tick's state may come before this tick's features: ticks wait
+//! in order, each answered as soon as its features are in, and a tick still waiting when a
+//! newer one is complete is given up (logged and counted), never stepped out of order.
 //! Outside a trial it answers nothing, so world waits for the next trial in lockstep.
 
 use std::collections::VecDeque;
@@ -78,8 +81,82 @@ pub enum Targets {
     Position,
 }
 
-/// Features kept for ticks whose `HandState` has not come yet.
-const FEATURES_KEPT: usize = 16;
+/// Tick states and tick features kept waiting for their other half (1.6 s of ticks).
+const TICKS_KEPT: usize = 16;
+
+/// The policy ticks of a trial waiting to be answered: their `HandState`s and the
+/// `TactileFeatures` of policy ticks, each oldest first. In lockstep at most one state waits
+/// (world waits for its command); on a wall-clock rig the next tick's state can come before
+/// this tick's features, and the older tick must not then be lost for good.
+#[derive(Debug, Default)]
+struct Pending {
+    states: VecDeque<HandState>,
+    features: VecDeque<TactileFeatures>,
+    answered: Option<u64>,
+    /// Ticks given up since the service started.
+    given_up: u64,
+}
+
+/// A tick to answer now.
+#[derive(Debug)]
+struct Ready {
+    hand: HandState,
+    /// The tick's features; None during the warm-up (the command holds).
+    features: Option<TactileFeatures>,
+    /// Older ticks still waiting that are given up for this one.
+    given_up: usize,
+}
+
+impl Pending {
+    fn state(&mut self, s: HandState) {
+        // A tick is answered once, even if its state comes twice.
+        if is_tick(s.stamp_ns) && self.answered.is_none_or(|a| s.stamp_ns > a) {
+            keep_newest(&mut self.states, s);
+        }
+    }
+
+    fn features(&mut self, f: TactileFeatures) {
+        if is_tick(f.stamp_ns) {
+            keep_newest(&mut self.features, f);
+        }
+    }
+
+    fn start(&mut self, start_ns: u64) {
+        self.answered = None;
+        self.states.retain(|s| s.stamp_ns >= start_ns);
+        self.features.retain(|f| f.stamp_ns >= start_ns);
+    }
+
+    fn stop(&mut self) {
+        self.states.clear();
+    }
+
+    /// The newest tick whose state and features are both in (or that holds, before
+    /// `warmup_end`). Every message completes at most one tick and a complete tick is taken at
+    /// once, so ticks come out in order; older ones still waiting then are late, given up.
+    fn next(&mut self, warmup_end: u64) -> Option<Ready> {
+        let has_features = |s: &HandState| self.features.iter().any(|f| f.stamp_ns == s.stamp_ns);
+        let ready = self.states.iter().rposition(|s| s.stamp_ns < warmup_end || has_features(s))?;
+        let hand = self.states.drain(..=ready).next_back()?;
+        let tick = hand.stamp_ns;
+        let features = match tick < warmup_end {
+            true => None,
+            false => self.features.iter().find(|f| f.stamp_ns == tick).cloned(),
+        };
+        self.features.retain(|f| f.stamp_ns > tick);
+        self.answered = Some(tick);
+        self.given_up += ready as u64;
+        Some(Ready { hand, features, given_up: ready })
+    }
+}
+
+/// Appends `item`, dropping the oldest once [`TICKS_KEPT`] are kept.
+fn keep_newest<T>(queue: &mut VecDeque<T>, item: T) {
+    if queue.len() == TICKS_KEPT {
+        queue.pop_front();
+    }
+    queue.push_back(item);
+}
 
 /// The model in the loop, apart from the bus: inputs in, command and outputs out.
 #[derive(Debug)]
@@ -189,60 +266,46 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let stop = Server::declare(&node, POLICY_STOP).await?;
     tracing::info!(model = %model_id, inputs = policy.model().meta.lstm.inputs(), "policy is ready");
     let mut mode = Mode::Idle;
-    let mut tick_state: Option<HandState> = None;
-    // Features of policy ticks only, oldest first: a tick steps on the features of that tick.
-    let mut tick_features: VecDeque<TactileFeatures> = VecDeque::with_capacity(FEATURES_KEPT);
-    let mut answered: Option<u64> = None;
+    let mut pending = Pending::default();
     loop {
         tokio::select! {
-            s = states.recv() => {
-                let s = s?;
-                if is_tick(s.stamp_ns) {
-                    tick_state = Some(s);
-                }
-            }
-            f = features.recv() => {
-                let f = f?;
-                if is_tick(f.stamp_ns) {
-                    if tick_features.len() == FEATURES_KEPT {
-                        tick_features.pop_front();
-                    }
-                    tick_features.push_back(f);
-                }
-            }
+            s = states.recv() => pending.state(s?),
+            f = features.recv() => pending.features(f?),
             call = start.next() => {
                 let call = call?;
                 let req = &call.body;
                 tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
                 policy.reset();
                 mode = Mode::Running { start_ns: req.start_ns };
-                tick_features.retain(|f| f.stamp_ns >= req.start_ns);
+                pending.start(req.start_ns);
                 call.reply(&ack).await;
             }
             call = stop.next() => {
                 let call = call?;
                 mode = Mode::Idle;
+                pending.stop();
                 call.reply(&ack).await;
             }
             _ = cancel.cancelled() => break,
         }
         let Mode::Running { start_ns } = mode else { continue };
-        let Some(hand) =
-            tick_state.as_ref().filter(|s| s.stamp_ns >= start_ns && answered != Some(s.stamp_ns))
-        else {
-            continue;
-        };
-        let tick = hand.stamp_ns;
-        let warming_up = tick < start_ns + u64::from(settings.warmup_ticks) * TICK_NS;
-        let same_tick = tick_features.iter().find(|f| f.stamp_ns == tick);
-        let mut command = match same_tick {
+        let warmup_end = start_ns + u64::from(settings.warmup_ticks) * TICK_NS;
+        let Some(ready) = pending.next(warmup_end) else { continue };
+        if ready.given_up > 0 {
+            tracing::warn!(
+                given_up = ready.given_up,
+                skipped = pending.given_up,
+                tick_ns = ready.hand.stamp_ns,
+                "ticks whose features never came are given up (the encoder runs behind)"
+            );
+        }
+        let tick = ready.hand.stamp_ns;
+        let mut command = match ready.features {
             // The encoder is still taking the trial's baseline: hold (whatever features of
             // this tick exist were made before the encoder heard of the trial).
-            _ if warming_up => HandCommand { mode: CommandMode::Hold, ..Default::default() },
-            // This tick's features are still coming: wait for them (world waits too).
-            None => continue,
+            None => HandCommand { mode: CommandMode::Hold, ..Default::default() },
             Some(f) => {
-                let out = policy.step(hand, f);
+                let out = policy.step(&ready.hand, &f);
                 let mut o = PolicyOutput {
                     model_id: model_id.clone(),
                     predicted: out.predicted,
@@ -255,8 +318,6 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
         };
         commands.publish(tick, &mut command).await?;
-        answered = Some(tick);
-        tick_features.retain(|f| f.stamp_ns > tick);
     }
     node.close().await;
     Ok(())
@@ -280,6 +341,60 @@ mod tests {
         };
         let features = TactileFeatures { whole: [0.3; 10], thumb: [0.2; 10], ..Default::default() };
         (hand, features)
+    }
+
+    fn at(stamp_ns: u64) -> (HandState, TactileFeatures) {
+        let (mut h, mut f) = inputs();
+        (h.stamp_ns, f.stamp_ns) = (stamp_ns, stamp_ns);
+        (h, f)
+    }
+
+    #[test]
+    fn ticks_are_answered_in_order_when_a_tick_s_features_come_after_the_next_tick_s_state() {
+        let mut p = Pending::default();
+        p.start(0);
+        let ((h1, f1), (h2, f2)) = (at(TICK_NS), at(2 * TICK_NS));
+        p.state(h1);
+        p.state(h2);
+        assert!(p.next(TICK_NS).is_none(), "no features yet");
+        p.features(f1);
+        let first = p.next(TICK_NS).expect("tick 1 is complete");
+        assert_eq!((first.hand.stamp_ns, first.given_up), (TICK_NS, 0));
+        assert_eq!(first.features.map(|f| f.stamp_ns), Some(TICK_NS));
+        p.features(f2);
+        let second = p.next(TICK_NS).expect("tick 2 is complete");
+        assert_eq!((second.hand.stamp_ns, second.given_up), (2 * TICK_NS, 0));
+        assert!(p.next(TICK_NS).is_none(), "each tick once");
+    }
+
+    #[test]
+    fn a_tick_whose_features_never_come_is_given_up_for_a_newer_complete_one_and_never_answered_late() {
+        let mut p = Pending::default();
+        p.start(0);
+        let ((h1, f1), (h2, f2)) = (at(TICK_NS), at(2 * TICK_NS));
+        p.state(h1.clone());
+        p.state(h2);
+        p.features(f2);
+        let r = p.next(TICK_NS).expect("tick 2 is complete");
+        assert_eq!((r.hand.stamp_ns, r.given_up, p.given_up), (2 * TICK_NS, 1, 1));
+        p.features(f1);
+        p.state(h1);
+        assert!(p.next(TICK_NS).is_none(), "tick 1 is past: not stepped out of order");
+    }
+
+    #[test]
+    fn warm_up_ticks_hold_without_features_and_frames_between_ticks_are_not_ticks() {
+        let mut p = Pending::default();
+        p.start(0);
+        let (h0, _) = at(0);
+        let r = p.next(TICK_NS);
+        assert!(r.is_none());
+        p.state(h0);
+        let r = p.next(TICK_NS).expect("the warm-up tick holds at once");
+        assert!(r.features.is_none());
+        let (h, _) = at(TICK_NS + 10_000_000);
+        p.state(h);
+        assert!(p.states.is_empty(), "a 100 Hz state between ticks is not kept");
     }
 
     #[test]

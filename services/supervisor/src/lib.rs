@@ -11,6 +11,7 @@
 //! waits until a policy is back.
 
 pub mod classify;
+mod devices;
 pub mod liveliness;
 mod operator;
 pub mod protocol;
@@ -31,6 +32,7 @@ use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
 use crate::classify::{Outcome, Verdict};
+use crate::devices::Devices;
 use crate::liveliness::Liveliness;
 use crate::protocol::Protocol;
 use crate::store::Store;
@@ -60,6 +62,10 @@ pub struct SupervisorSettings {
     pub command_gap_s: f64,
     /// Wall time to wait for a policy before a trial, seconds.
     pub policy_wait_s: f64,
+    /// Wall time to wait before a trial for the device drivers on the bus (hand, tactile) to
+    /// report their devices running, seconds; past it the trial is aborted with what the
+    /// driver reports. A rig without drivers waits for nothing.
+    pub device_wait_s: f64,
     /// Wall time a start query may take, seconds.
     pub query_timeout_s: f64,
     /// Who judges the trials: "world" (the simulator's ground truth) or "operator" (a person
@@ -88,6 +94,7 @@ impl Default for SupervisorSettings {
             stall_s: 20.0,
             command_gap_s: 1.0,
             policy_wait_s: 120.0,
+            device_wait_s: 30.0,
             query_timeout_s: 10.0,
             judge: JudgeMode::World,
         }
@@ -113,6 +120,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let judge = Server::declare(&node, SUPERVISOR_JUDGE).await?;
     let mut sup = Supervisor {
         policy: Liveliness::watch(&node, services::POLICY).await?,
+        devices: Devices::watch(&node).await?,
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,
         hands: node.subscribe_queue::<HandState>(Topic::HandState, 4096).await?,

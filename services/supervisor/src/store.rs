@@ -64,6 +64,11 @@ CREATE TABLE IF NOT EXISTS trials (
     finished_at TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
+-- One result per trial slot: an aborted trial is run again on resume (its row stays, as the
+-- record of what went wrong), a finished one never is, so a second finished row for a slot
+-- means two supervisors ran one protocol at once.
+CREATE UNIQUE INDEX IF NOT EXISTS one_result_per_slot ON trials (protocol, model_id, trial_key)
+    WHERE outcome != 'aborted';
 ";
 
 /// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)

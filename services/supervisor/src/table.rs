@@ -232,6 +232,19 @@ mod tests {
     }
 
     #[test]
+    fn a_trial_slot_that_finished_takes_no_second_result_and_an_aborted_one_may_be_retried() {
+        let dir = tempfile::tempdir().unwrap();
+        let store = Store::open(&dir.path().join("r.sqlite")).unwrap();
+        let slot = "trained/trained-a/0";
+        store.insert(slot, &rec("a", "trained", "trained-a", 0, "aborted")).unwrap();
+        store.insert(slot, &rec("a2", "trained", "trained-a", 0, "aborted")).unwrap();
+        store.insert(slot, &rec("b", "trained", "trained-a", 0, "complete")).unwrap();
+        let refused = store.insert(slot, &rec("b2", "trained", "trained-a", 0, "failure")).unwrap_err();
+        assert!(refused.to_string().contains("UNIQUE constraint failed"), "{refused}");
+        assert_eq!(store.query(&Filter::default()).unwrap().len(), 3, "nothing half-written");
+    }
+
+    #[test]
     fn the_table_counts_the_newest_outcome_of_each_trial_and_keeps_aborts_apart() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("r.sqlite")).unwrap();

@@ -17,6 +17,7 @@ use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, Tr
 use tokio_util::sync::CancellationToken;
 
 use crate::classify::{Judge, Outcome, Verdict};
+use crate::devices::Devices;
 use crate::liveliness::Liveliness;
 use crate::protocol::{PlannedTrial, Protocol};
 use crate::store::Store;
@@ -38,6 +39,8 @@ pub(crate) struct Supervisor {
     pub(crate) commands: blindswitch_bus::Subscriber<HandCommand>,
     /// The policy's liveliness token.
     pub(crate) policy: Liveliness,
+    /// The device drivers' status.
+    pub(crate) devices: Devices,
     /// The operator's word (`supervisor/judge`).
     pub(crate) judge: control::Server<JudgeRequest, JudgeReply>,
     pub(crate) cancel: CancellationToken,
@@ -207,12 +210,17 @@ impl Supervisor {
             }
             tokio::time::sleep(Duration::from_millis(250)).await;
         };
+        // Before the recording starts, so a recording holds the trial and not the wait.
+        let devices = self.devices.ready(self.settings.device_wait_s, &self.cancel).await;
         let recording = self.settings.recordings.join(format!("{id}.mcap"));
         let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
         let started_wall = blindswitch_bus::clock::wall_instant();
-        let followed = match self.settings.judge {
-            JudgeMode::World => self.follow(protocol, t, id).await,
-            JudgeMode::Operator => self.follow_operator(protocol, t, id).await,
+        let followed = match devices {
+            Err(why) => Err((0, Abort(why))),
+            Ok(()) => match self.settings.judge {
+                JudgeMode::World => self.follow(protocol, t, id).await,
+                JudgeMode::Operator => self.follow_operator(protocol, t, id).await,
+            },
         };
         let (start_ns, verdict) = match followed {
             Ok((start_ns, v)) => (start_ns, v),
