@@ -1,5 +1,5 @@
 # The two commands of the README, and the heavier ones that do not belong in CI.
-.PHONY: demo test test-deploy bench lint fmt mujoco
+.PHONY: demo test test-deploy bench fuzz lint fmt mujoco
 
 CARGO ?= cargo
 
@@ -29,6 +29,12 @@ bench: mujoco
 	target/release/blindswitch bench train
 	target/release/blindswitch bench infer
 	target/release/blindswitch bench hand
+
+# Every decoder of outside input, 1,000,000 random and mutated inputs each (the test suite runs
+# 3,000). Inputs that panic a decoder are saved under fuzz-crashes/.
+fuzz: mujoco
+	$(CARGO) build --release -p blindswitch
+	target/release/blindswitch bench fuzz
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

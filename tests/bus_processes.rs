@@ -257,7 +257,8 @@ fn a_long_recording_is_split_into_whole_parts_and_the_oldest_go_once_the_cap_is_
         .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("long")))
         .collect();
     parts.sort();
-    let names: Vec<String> = parts.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let names: Vec<String> =
+        parts.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
     assert!(!names.contains(&"long.mcap".to_owned()), "the first part is deleted: {names:?}");
     assert!(names.len() >= 2, "{names:?}");
     let on_disk: u64 = parts.iter().map(|p| std::fs::metadata(p).unwrap().len()).sum();

@@ -120,7 +120,10 @@ pub async fn start_service(
 pub fn init_logging() {
     let filter = std::env::var("BS_LOG")
         .or_else(|_| std::env::var("RUST_LOG"))
-        .unwrap_or_else(|_| "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn".to_owned());
+        // cdr_encoding logs every string it cannot read; the subscriber says which message it dropped.
+        .unwrap_or_else(|_| {
+            "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,cdr_encoding=error".to_owned()
+        });
     let _ = tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))

@@ -91,6 +91,10 @@ pub fn parse_frame(body: &str) -> Result<Frame, String> {
         Frame::remote(id, dlc)
     } else {
         let data = data.replace('.', "");
+        // Checked first: slicing by byte pairs needs ASCII, and from_str_radix alone takes "+f".
+        if !data.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(format!("data {data:?} is not hex"));
+        }
         if data.len() % 2 != 0 {
             return Err(format!("data {data:?} has an odd number of hex digits"));
         }
@@ -152,5 +156,8 @@ mod tests {
         assert!(parse_line("1.0 can0 123#00", 1).is_err());
         assert!(parse_line("(1.0) can0 123##0011", 1).unwrap_err().reason.contains("CAN FD"));
         assert!(parse_line("(1.0) can0 123#0", 1).unwrap_err().reason.contains("odd"));
+        // Found by `bench fuzz`: a multi-byte character in the data panicked the byte slicing.
+        assert!(parse_line("(1.0) can0 123#01\u{fffd}0", 1).unwrap_err().reason.contains("not hex"));
+        assert!(parse_line("(1.0) can0 123#+f", 1).unwrap_err().reason.contains("not hex"));
     }
 }

@@ -138,7 +138,9 @@ pub async fn run_with(
         let counters = node.counters().clone();
         std::thread::Builder::new()
             .name("recorder-writer".into())
-            .spawn(move || write_loop(writer, bounds, queue, &stop, flush_every, &counters, &settings.exclude))
+            .spawn(move || {
+                write_loop(writer, bounds, queue, &stop, flush_every, &counters, &settings.exclude)
+            })
             .context("cannot start the writer thread")?
     };
     cancel.cancelled().await;

@@ -206,7 +206,13 @@ impl Model {
 
     /// Reads and checks a model file.
     pub fn load(path: &Path) -> Result<Self, ModelFileError> {
-        let (meta_json, tensors) = load_tensors(path)?;
+        let bytes = std::fs::read(path).map_err(|e| io(path, &e))?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// Checks and reads the bytes of a model file; `path` names it in errors.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, ModelFileError> {
+        let (meta_json, tensors) = load_tensors(path, bytes)?;
         let meta: ModelMeta = parse_meta(path, &meta_json)?;
         if meta.format != FORMAT {
             return Err(ModelFileError::Metadata {
@@ -306,7 +312,8 @@ impl AeFile {
 
     /// Reads and checks it.
     pub fn load(path: &Path) -> Result<Self, ModelFileError> {
-        let (meta_json, tensors) = load_tensors(path)?;
+        let bytes = std::fs::read(path).map_err(|e| io(path, &e))?;
+        let (meta_json, tensors) = load_tensors(path, &bytes)?;
         let meta: AeMeta = parse_meta(path, &meta_json)?;
         let mut shapes = meta.ae_whole.param_shapes(WHOLE, true);
         shapes.extend(meta.ae_thumb.param_shapes(THUMB, true));
@@ -359,9 +366,8 @@ fn save_tensors(path: &Path, meta: &str, sets: &[&Params]) -> Result<(), ModelFi
 
 type Loaded = BTreeMap<String, (Dtype, Vec<usize>, Vec<f32>)>;
 
-fn load_tensors(path: &Path) -> Result<(String, Loaded), ModelFileError> {
-    let bytes = std::fs::read(path).map_err(|e| io(path, &e))?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+fn load_tensors(path: &Path, bytes: &[u8]) -> Result<(String, Loaded), ModelFileError> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(bytes)
         .map_err(|e| ModelFileError::Format { path: path.to_owned(), reason: e.to_string() })?;
     let meta = header.metadata().as_ref().and_then(|m| m.get(METADATA_KEY)).cloned().ok_or_else(|| {
         ModelFileError::Metadata {
@@ -370,7 +376,7 @@ fn load_tensors(path: &Path) -> Result<(String, Loaded), ModelFileError> {
             reason: "missing: not a blindswitch model file".into(),
         }
     })?;
-    let st = safetensors::SafeTensors::deserialize(&bytes)
+    let st = safetensors::SafeTensors::deserialize(bytes)
         .map_err(|e| ModelFileError::Format { path: path.to_owned(), reason: e.to_string() })?;
     let mut out = BTreeMap::new();
     for (name, view) in st.tensors() {

@@ -11,7 +11,7 @@
 mod read;
 mod write;
 
-pub use read::{read, RecordedMessage, Recording, TopicSummary};
+pub use read::{read, read_bytes, RecordedMessage, Recording, TopicSummary};
 pub use write::{Compression, RecordingWriter, WriterOptions, WriterStats};
 
 use std::path::PathBuf;

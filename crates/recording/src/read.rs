@@ -73,22 +73,41 @@ impl Recording {
     }
 }
 
+/// The MCAP reader reserves a record's stated length before it reads the record: a damaged
+/// length field (found by `bench fuzz`: 119 TB stated inside a chunk of a 1 kB file) would abort
+/// the process. No record the recorder writes comes near this (a tactile frame is 2.3 kB, a
+/// chunk 4 MiB).
+const MAX_RECORD_BYTES: usize = 256 << 20;
+
 /// Reads a recording, recovering every message before the point where a killed writer
 /// stopped. A file that is not MCAP at all is an error.
 pub fn read(path: &Path) -> Result<Recording, RecordingError> {
     let bytes = std::fs::read(path).map_err(|cause| RecordingError::Io { path: path.to_owned(), cause })?;
+    read_bytes(path, &bytes)
+}
+
+/// [`read`] of a recording's bytes; `path` names it in errors.
+pub fn read_bytes(path: &Path, bytes: &[u8]) -> Result<Recording, RecordingError> {
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(RecordingError::NotMcap { path: path.to_owned() });
     }
     let complete = bytes.len() >= 2 * mcap::MAGIC.len() && bytes.ends_with(mcap::MAGIC);
-    let options = enumset::EnumSet::only(mcap::read::Options::IgnoreEndMagic);
-    let stream = mcap::MessageStream::new_with_options(&bytes, options)
-        .map_err(|cause| RecordingError::Mcap { path: path.to_owned(), cause })?;
+    let options = mcap::sans_io::LinearReaderOptions::default()
+        .with_skip_end_magic(true)
+        .with_record_length_limit(MAX_RECORD_BYTES);
+    let mut reader = mcap::sans_io::MessageReader::new_with_options(options);
     let mut messages = Vec::new();
     let mut cut_off = None;
-    for item in stream {
-        match item {
-            Ok(m) => messages.push(RecordedMessage {
+    let mut fed = 0;
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(mcap::sans_io::MessageReadEvent::ReadRequest(need)) => {
+                let n = need.min(bytes.len() - fed);
+                reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            Ok(mcap::sans_io::MessageReadEvent::Message(m)) => messages.push(RecordedMessage {
                 topic: m.channel.topic.clone(),
                 schema_name: m.channel.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
                 schema_encoding: m.channel.schema.as_ref().map(|s| s.encoding.clone()).unwrap_or_default(),
@@ -110,7 +129,7 @@ pub fn read(path: &Path) -> Result<Recording, RecordingError> {
         messages,
         complete: complete && cut_off.is_none(),
         cut_off,
-        metadata: read_metadata(&bytes),
+        metadata: read_metadata(bytes),
     })
 }
 

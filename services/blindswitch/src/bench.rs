@@ -25,6 +25,7 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 ///   blindswitch bench train              # s/epoch, batch 40 x 600 steps
 ///   blindswitch bench infer              # us per online step
 ///   blindswitch bench hand               # the hand driver's 333 Hz loop over cannelloni
+///   blindswitch bench fuzz               # every decoder of outside input, 1,000,000 inputs each
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -82,6 +83,9 @@ enum Which {
         #[arg(long)]
         json: bool,
     },
+    /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
+    /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
+    Fuzz(crate::fuzz::FuzzArgs),
     /// The hand driver service's control loop against an emulated Allegro Hand streaming
     /// every 3 ms over cannelloni on loopback: cycles per second, the period between
     /// position sets, and positions in -> torques out.
@@ -131,6 +135,7 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
         Which::BusEcho => bus_echo(bus).await,
         Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
         Which::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
+        Which::Fuzz(args) => crate::fuzz::run(args),
         Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,
     }
 }

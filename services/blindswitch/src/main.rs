@@ -9,6 +9,7 @@ mod collect;
 mod cues;
 mod dataset;
 mod eval;
+mod fuzz;
 mod judge;
 mod plot;
 mod progress;
