@@ -74,6 +74,10 @@ fn a_full_trial_ends_stored_recorded_and_queryable() {
     assert_eq!(r["variant"], "I");
     assert!(["complete", "partial", "failure"].contains(&r["outcome"].as_str().unwrap()), "{r}");
     assert!(r["model_id"].as_str().unwrap().starts_with("variant-i@"));
+    // The judge saw every 10 ms sample of world and hand state (two streams at 100 Hz).
+    assert_eq!(r["samples_lost"], 0, "{r}");
+    let per_s = r["samples"].as_f64().unwrap() / r["duration_s"].as_f64().unwrap();
+    assert!((190.0..=210.0).contains(&per_s), "{per_s} samples a second: {r}");
     assert_eq!(results(&rig, &["--variant", "II"]).len(), 0);
     assert_eq!(results(&rig, &["--objects", "trained", "--model", "variant-i"]).len(), 1);
     // ... and the same from the database file.
@@ -291,7 +295,17 @@ fn eval_stops_and_says_so_when_a_service_it_started_dies() {
 
 /// What a trial's outcome is made of: everything but ids, paths and wall-clock times.
 fn outcome_fields(rows: &[serde_json::Value]) -> Vec<String> {
-    let keys = ["object", "position_m", "seed", "outcome", "opened_s", "rest_s", "duration_s", "reason"];
+    let keys = [
+        "object",
+        "position_m",
+        "seed",
+        "outcome",
+        "opened_s",
+        "rest_s",
+        "duration_s",
+        "reason",
+        "samples_lost",
+    ];
     rows.iter().map(|r| keys.iter().map(|k| format!("{k}={}", r[*k])).collect::<Vec<_>>().join(" ")).collect()
 }
 

@@ -239,6 +239,14 @@ pub struct TrialRecord {
     pub software: String,
     /// Wall-clock time it ended, RFC 3339.
     pub finished_at: String,
+    /// `WorldState` and `HandState` samples of the trial the judge saw.
+    #[serde(default)]
+    pub samples: u64,
+    /// Samples of the trial's 10 ms grid that never reached the judge (lost on the way, or
+    /// dropped by its full queue), counted from the gaps in their stamps. In lockstep a trial
+    /// with any is aborted: its verdict might rest on a sample the judge did not see.
+    #[serde(default)]
+    pub samples_lost: u64,
 }
 
 /// A control query together with its request and reply types: the one description the

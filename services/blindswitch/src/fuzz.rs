@@ -62,11 +62,14 @@ struct TargetReport {
     slowest_ms: f64,
 }
 
-/// One decoder under test: its seeds and its decode (Ok(true) accepted, Ok(false) refused).
+/// A decoder run on one input: true if it accepted it.
+type Decode = Box<dyn Fn(&[u8]) -> bool>;
+
+/// One decoder under test and the valid inputs its mutations start from.
 struct Target {
     name: &'static str,
     seeds: Vec<Vec<u8>>,
-    decode: Box<dyn Fn(&[u8]) -> bool>,
+    decode: Decode,
 }
 
 pub fn run(args: FuzzArgs) -> anyhow::Result<()> {

@@ -121,6 +121,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut sup = Supervisor {
         policy: Liveliness::watch(&node, services::POLICY).await?,
         devices: Devices::watch(&node).await?,
+        seen: Default::default(),
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,
         hands: node.subscribe_queue::<HandState>(Topic::HandState, 4096).await?,

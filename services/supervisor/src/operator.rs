@@ -81,6 +81,7 @@ impl Supervisor {
                     let Ok(h) = h else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if h.stamp_ns < start_ns { continue; }
                     last_state = blindswitch_bus::clock::wall_instant();
+                    self.seen.sample(crate::trial::Seen::HAND, h.stamp_ns);
                     commands.check(h.stamp_ns).map_err(|a| (start_ns, a))?;
                     let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     judge.hand(trial_s(h.stamp_ns), speed);

@@ -61,7 +61,9 @@ CREATE TABLE IF NOT EXISTS trials (
     reason      TEXT NOT NULL,
     recording   TEXT NOT NULL,
     software    TEXT NOT NULL,
-    finished_at TEXT NOT NULL
+    finished_at TEXT NOT NULL,
+    samples     INTEGER NOT NULL DEFAULT 0,
+    samples_lost INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
 -- One result per trial slot: an aborted trial is run again on resume (its row stays, as the
@@ -74,7 +76,7 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_result_per_slot ON trials (protocol, model
 /// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)
 /// and then the fields of a `TrialRecord`, under their names. `insert` binds them in this
 /// order and `query` reads them back by name.
-const COLUMNS: [&str; 19] = [
+const COLUMNS: [&str; 21] = [
     "trial_id",
     "trial_key",
     "protocol",
@@ -94,7 +96,14 @@ const COLUMNS: [&str; 19] = [
     "recording",
     "software",
     "finished_at",
+    "samples",
+    "samples_lost",
 ];
+
+/// Columns added after the first release, with their definitions: a database made before
+/// them gets them (with the default) when it is opened.
+const ADDED: [(&str, &str); 2] =
+    [("samples", "INTEGER NOT NULL DEFAULT 0"), ("samples_lost", "INTEGER NOT NULL DEFAULT 0")];
 
 impl Store {
     /// Opens (or creates) the database.
@@ -106,6 +115,16 @@ impl Store {
         }
         let conn = Connection::open(path).map_err(|e| err(&e))?;
         conn.execute_batch(SCHEMA).map_err(|e| err(&e))?;
+        let have: Vec<String> = conn
+            .prepare("SELECT name FROM pragma_table_info('trials')")
+            .and_then(|mut st| st.query_map([], |r| r.get(0))?.collect())
+            .map_err(|e| err(&e))?;
+        for (column, definition) in ADDED {
+            if !have.iter().any(|c| c == column) {
+                conn.execute_batch(&format!("ALTER TABLE trials ADD COLUMN {column} {definition}"))
+                    .map_err(|e| err(&e))?;
+            }
+        }
         Ok(Self { conn: std::sync::Mutex::new(conn), path: name })
     }
 
@@ -145,7 +164,9 @@ impl Store {
                     r.reason,
                     r.recording,
                     r.software,
-                    r.finished_at
+                    r.finished_at,
+                    r.samples as i64,
+                    r.samples_lost as i64
                 ],
             )
             .map(|_| ())
@@ -208,6 +229,8 @@ impl Store {
                     recording: r.get("recording")?,
                     software: r.get("software")?,
                     finished_at: r.get("finished_at")?,
+                    samples: r.get::<_, i64>("samples")? as u64,
+                    samples_lost: r.get::<_, i64>("samples_lost")? as u64,
                 })
             })
             .map_err(|e| self.err(e))?;

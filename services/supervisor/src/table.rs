@@ -228,7 +228,35 @@ mod tests {
             recording: String::new(),
             software: "test".into(),
             finished_at: String::new(),
+            samples: 0,
+            samples_lost: 0,
         }
+    }
+
+    #[test]
+    fn a_database_from_before_the_sample_counts_gets_them_when_opened() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.sqlite");
+        let old = rusqlite::Connection::open(&path).unwrap();
+        old.execute_batch(
+            "CREATE TABLE trials (trial_id TEXT PRIMARY KEY, trial_key TEXT NOT NULL, protocol TEXT NOT NULL,
+             model_id TEXT NOT NULL, model_name TEXT NOT NULL, variant TEXT NOT NULL, object TEXT NOT NULL,
+             object_set TEXT NOT NULL, position_m REAL NOT NULL, repetition INTEGER NOT NULL,
+             seed INTEGER NOT NULL, outcome TEXT NOT NULL, opened_s REAL, rest_s REAL,
+             duration_s REAL NOT NULL, reason TEXT NOT NULL, recording TEXT NOT NULL,
+             software TEXT NOT NULL, finished_at TEXT NOT NULL);
+             INSERT INTO trials VALUES ('old', 'trained/trained-a/0', 'paper', 'variant-i@abc', 'variant-i',
+             'I', 'trained-a', 'trained', 0.0, 0, 1, 'complete', 3.0, 4.0, 9.0, '', '', 'old', '');",
+        )
+        .unwrap();
+        drop(old);
+        let store = Store::open(&path).unwrap();
+        let rows = store.query(&Filter::default()).unwrap();
+        assert_eq!((rows.len(), rows[0].samples, rows[0].samples_lost), (1, 0, 0), "{rows:?}");
+        let mut new = rec("new", "trained", "trained-b", 0, "failure");
+        new.samples = 1800;
+        store.insert("trained/trained-b/0", &new).unwrap();
+        assert_eq!(store.query(&Filter::default()).unwrap()[1].samples, 1800);
     }
 
     #[test]

@@ -7,12 +7,12 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::control;
-use blindswitch_bus::{Node, RigProfile};
+use blindswitch_bus::{ClockMode, Node, RigProfile};
 use blindswitch_schemas::control::{
     Endpoint, JudgeReply, JudgeRequest, ObjectList, ResetRequest, TrialAck, TrialRecord, TrialStart,
     ENCODER_START, POLICY_START, POLICY_STOP, WORLD_OBJECTS, WORLD_RESET,
 };
-use blindswitch_schemas::timing::TICK_NS;
+use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
 use blindswitch_schemas::{HandCommand, HandState, TrialEvent, TrialEventKind, TrialOutcome, WorldState};
 use tokio_util::sync::CancellationToken;
 
@@ -41,6 +41,8 @@ pub(crate) struct Supervisor {
     pub(crate) policy: Liveliness,
     /// The device drivers' status.
     pub(crate) devices: Devices,
+    /// The samples the judge has seen in this trial.
+    pub(crate) seen: Seen,
     /// The operator's word (`supervisor/judge`).
     pub(crate) judge: control::Server<JudgeRequest, JudgeReply>,
     pub(crate) cancel: CancellationToken,
@@ -48,6 +50,40 @@ pub(crate) struct Supervisor {
 
 /// What a trial could not do, as stored.
 pub(crate) struct Abort(pub(crate) String);
+
+/// The samples of a trial the judge saw, and those of the 10 ms grid it did not (a gap in a
+/// stream's stamps: lost on the way, or dropped by the full queue), per stream.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Seen {
+    pub(crate) samples: u64,
+    pub(crate) lost: u64,
+    newest: [Option<u64>; 2],
+}
+
+impl Seen {
+    pub(crate) const WORLD: usize = 0;
+    pub(crate) const HAND: usize = 1;
+
+    pub(crate) fn sample(&mut self, stream: usize, stamp_ns: u64) {
+        self.samples += 1;
+        if let Some(newest) = self.newest[stream] {
+            self.lost += (stamp_ns.saturating_sub(newest) / FRAME_NS).saturating_sub(1);
+        }
+        self.newest[stream] = Some(self.newest[stream].map_or(stamp_ns, |n| n.max(stamp_ns)));
+    }
+
+    /// In lockstep nothing may be lost: the verdict could rest on the sample the judge missed.
+    pub(crate) fn check(&self, lockstep: bool) -> Result<(), Abort> {
+        match lockstep && self.lost > 0 {
+            true => Err(Abort(format!(
+                "{} samples of the trial's world and hand state never reached the supervisor \
+                 (it saw {}): a verdict without them could be wrong",
+                self.lost, self.samples
+            ))),
+            false => Ok(()),
+        }
+    }
+}
 
 /// When a trial's policy last commanded the hand, on the trial's clock: a trial whose policy
 /// has gone silent for `gap` is aborted. Liveliness alone notices a dead process, not one cut
@@ -215,6 +251,7 @@ impl Supervisor {
         let recording = self.settings.recordings.join(format!("{id}.mcap"));
         let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
         let started_wall = blindswitch_bus::clock::wall_instant();
+        self.seen = Seen::default();
         let followed = match devices {
             Err(why) => Err((0, Abort(why))),
             Ok(()) => match self.settings.judge {
@@ -293,6 +330,8 @@ impl Supervisor {
             recording: recording.map(|p| p.display().to_string()).unwrap_or_default(),
             software: software(),
             finished_at: humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string(),
+            samples: self.seen.samples,
+            samples_lost: self.seen.lost,
         };
         self.store.insert(&t.key(), &record)?;
         let kind = match verdict.outcome {
@@ -369,6 +408,7 @@ impl Supervisor {
                     if w.stamp_ns < start_ns { continue; }
                     last_state = blindswitch_bus::clock::wall_instant();
                     newest_world_ns = newest_world_ns.max(w.stamp_ns);
+                    self.seen.sample(Seen::WORLD, w.stamp_ns);
                     commands.check(w.stamp_ns).map_err(|a| (start_ns, a))?;
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
@@ -379,6 +419,7 @@ impl Supervisor {
                 h = self.hands.recv() => {
                     let Ok(h) = h else { return Err((start_ns, Abort("the bus closed".into()))) };
                     if h.stamp_ns < start_ns { continue; }
+                    self.seen.sample(Seen::HAND, h.stamp_ns);
                     let speed = h.velocity_rad_s.iter().fold(0.0f64, |m, v| m.max(v.abs()));
                     judge.hand(trial_s(h.stamp_ns), speed);
                 }
@@ -392,6 +433,7 @@ impl Supervisor {
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
             if let Some(v) = judge.verdict() {
+                self.seen.check(self.profile.clock != ClockMode::Wall).map_err(|a| (start_ns, a))?;
                 return Ok((start_ns, v));
             }
         }
@@ -403,6 +445,22 @@ mod tests {
     use super::*;
 
     const S: u64 = 1_000_000_000;
+
+    #[test]
+    fn a_gap_in_a_stream_of_samples_counts_what_the_judge_missed_and_aborts_a_lockstep_trial() {
+        let mut seen = Seen::default();
+        for k in [0u64, 1, 2, 5, 6] {
+            seen.sample(Seen::WORLD, k * FRAME_NS);
+        }
+        // The hand stream is its own: interleaving with the world's is not a gap.
+        for k in [0u64, 1, 2, 3] {
+            seen.sample(Seen::HAND, k * FRAME_NS);
+        }
+        assert_eq!((seen.samples, seen.lost), (9, 2), "frames 3 and 4 of the world never came");
+        assert!(seen.check(false).is_ok(), "on a wall-clock rig the count is stored, not judged");
+        let why = seen.check(true).err().map(|a| a.0).unwrap_or_default();
+        assert!(why.starts_with("2 samples of the trial's world and hand state never reached"), "{why}");
+    }
 
     #[test]
     fn a_silent_world_waiting_for_a_tick_the_policy_did_not_command_says_which() {
