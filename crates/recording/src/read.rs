@@ -77,7 +77,7 @@ impl Recording {
 /// length field (found by `bench fuzz`: 119 TB stated inside a chunk of a 1 kB file) would abort
 /// the process. No record the recorder writes comes near this (a tactile frame is 2.3 kB, a
 /// chunk 4 MiB).
-const MAX_RECORD_BYTES: usize = 256 << 20;
+const MAX_RECORD_BYTES: usize = 64 << 20;
 
 /// Reads a recording, recovering every message before the point where a killed writer
 /// stopped. A file that is not MCAP at all is an error.
