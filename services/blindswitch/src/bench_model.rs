@@ -9,6 +9,33 @@ use blindswitch_inputs::Modality;
 use blindswitch_model::{Adam, AttnLstm, Batch, LossConfig, LstmArch};
 use blindswitch_training::batch_gradient;
 
+/// One tactile frame through the encoder service's computation (baseline subtracted, scaled,
+/// both autoencoders' encoders) with the shipped model: median and p99 in microseconds, or
+/// None where the model file is not here.
+fn encoder_step(steps: usize) -> anyhow::Result<Option<(f64, f64)>> {
+    let path = std::path::Path::new("models/variant-i.safetensors");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let (model, _) = blindswitch_encoder::load_model(path)?;
+    let mut encoder = blindswitch_encoder::Encoder::new(model);
+    encoder.start(0);
+    let mut frame = blindswitch_schemas::TactileFrame { fresh: [true; 18], ..Default::default() };
+    frame.raw.iter_mut().enumerate().for_each(|(i, v)| *v = 32_000 + (i % 97) as u16);
+    let mut per_step = Vec::new();
+    for batch in 0..(steps / 100).max(10) {
+        let t0 = Instant::now();
+        for k in 0..100 {
+            frame.stamp_ns = (batch * 100 + k) as u64;
+            std::hint::black_box(encoder.encode(&frame));
+        }
+        per_step.push(t0.elapsed().as_secs_f64() / 100.0 * 1e6);
+    }
+    per_step.sort_by(f64::total_cmp);
+    let p = |q: f64| per_step[((per_step.len() - 1) as f64 * q) as usize];
+    Ok(Some((p(0.5), p(0.99))))
+}
+
 /// The default variant I shape (docs/reference.md, the default model).
 fn default_arch(attention: bool) -> LstmArch {
     let mut modalities = vec![(Modality::TactileWhole, 10)];
@@ -113,17 +140,27 @@ pub fn infer_bench(steps: usize, json: bool) -> anyhow::Result<()> {
         let p = |q: f64| per_step[((per_step.len() - 1) as f64 * q) as usize];
         rows.push((name, arch.inputs(), p(0.5), p(0.99)));
     }
+    let encoder = encoder_step(steps)?;
     if json {
-        let v: Vec<_> = rows
+        let mut v: Vec<_> = rows
             .iter()
             .map(|(n, i, med, p99)| serde_json::json!({"variant": n, "inputs": i, "median_us": med, "p99_us": p99}))
             .collect();
+        if let Some((med, p99)) = encoder {
+            v.push(serde_json::json!({"encoder": "models/variant-i.safetensors", "median_us": med, "p99_us": p99}));
+        }
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("one online step, batch 1 (attention + LSTM + head), {steps} steps");
         println!("variant  inputs  median us  p99 us   (PyTorch 2.15 eager: 87 us; target <= 10 us)");
         for (n, i, med, p99) in rows {
             println!("{n:<8} {i:>6}  {med:>9.2}  {p99:>6.2}");
+        }
+        match encoder {
+            Some((med, p99)) => println!(
+                "encoder  1104+186 {med:>7.2}  {p99:>6.2}   (one tactile frame through both encoders, shipped model)"
+            ),
+            None => println!("encoder: models/variant-i.safetensors not here (run from the repository)"),
         }
     }
     Ok(())
