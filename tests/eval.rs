@@ -39,6 +39,15 @@ impl Services {
         self.procs.push(("policy".into(), rig.spawn(&["--set", &set, "service", "policy"])));
     }
 
+    /// Starts a service again (as `start` did, the policy with its model).
+    fn restart(&mut self, rig: &TestRig, name: &str) {
+        match name {
+            "policy" => self.start_policy(rig, &shipped_model("variant-i")),
+            _ => self.procs.push((name.into(), rig.spawn(&["service", name]))),
+        }
+        rig.wait_live(name);
+    }
+
     fn kill(&mut self, name: &str) {
         let at = self.procs.iter().position(|(n, _)| n == name).unwrap();
         let (_, mut p) = self.procs.remove(at);
@@ -178,6 +187,37 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
     services.start_policy(&rig, &shipped_model("variant-i"));
     let rows = first_aborted_then_one_that_ran(&rig, &mut eval);
     assert_eq!(rows[1]["position_m"].as_f64().unwrap(), 0.0);
+}
+
+/// Kills `name` in the middle of a long first trial: the trial is aborted naming it; once it
+/// is back the second trial runs.
+fn a_killed_service_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back(name: &str) {
+    let rig = TestRig::new(&format!("it-eval-kill-{name}"), 200);
+    let mut services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
+    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(500));
+    services.kill(name);
+    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED).expect("the trial is aborted");
+    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
+    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let reason = detail["reason"].as_str().unwrap();
+    assert!(reason.starts_with(&format!("the {name} died at ")), "{detail}");
+    services.restart(&rig, name);
+    first_aborted_then_one_that_ran(&rig, &mut eval);
+}
+
+#[test]
+fn a_killed_encoder_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back() {
+    a_killed_service_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back("encoder");
+}
+
+#[test]
+fn a_killed_world_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back() {
+    a_killed_service_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back("world");
 }
 
 /// Waits for a two-trial `eval` to finish and checks its first trial was aborted and its

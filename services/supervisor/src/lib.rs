@@ -120,6 +120,8 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let judge = Server::declare(&node, SUPERVISOR_JUDGE).await?;
     let mut sup = Supervisor {
         policy: Liveliness::watch(&node, services::POLICY).await?,
+        encoder: Liveliness::watch(&node, services::ENCODER).await?,
+        world: Liveliness::watch(&node, services::WORLD).await?,
         devices: Devices::watch(&node).await?,
         seen: Default::default(),
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,

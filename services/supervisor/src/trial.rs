@@ -39,6 +39,10 @@ pub(crate) struct Supervisor {
     pub(crate) commands: blindswitch_bus::Subscriber<HandCommand>,
     /// The policy's liveliness token.
     pub(crate) policy: Liveliness,
+    /// The encoder's: a trial without it gets no features, and the policy no input.
+    pub(crate) encoder: Liveliness,
+    /// The world's (judged by the world only: an operator's rig has none).
+    pub(crate) world: Liveliness,
     /// The device drivers' status.
     pub(crate) devices: Devices,
     /// The samples the judge has seen in this trial.
@@ -176,8 +180,15 @@ impl Supervisor {
         last_state: std::time::Instant,
         source: &str,
     ) -> Result<(), Abort> {
-        if !self.policy_alive() {
-            return Err(Abort(format!("the policy died at {:.1} s of trial time", judge.now())));
+        // A dead service is named at once: in lockstep its absence would otherwise show only
+        // as a world that stops (the policy waits for features, the world for the policy).
+        let world = self.settings.judge == JudgeMode::World;
+        let dead =
+            [("policy", &self.policy, true), ("encoder", &self.encoder, true), ("world", &self.world, world)]
+                .into_iter()
+                .find(|(_, watch, watched)| *watched && !watch.alive());
+        if let Some((name, _, _)) = dead {
+            return Err(Abort(format!("the {name} died at {:.1} s of trial time", judge.now())));
         }
         if last_state.elapsed().as_secs_f64() > self.settings.stall_s {
             return Err(Abort(format!("{source} sent no state for {} s", self.settings.stall_s)));
@@ -233,16 +244,21 @@ impl Supervisor {
         id: &str,
     ) -> anyhow::Result<()> {
         // A policy that died in the last trial may be restarting: wait until it is on the bus
-        // and answers (its liveliness token comes before its queries are served).
+        // and answers (its liveliness token comes before its queries are served). So may an
+        // encoder.
         let waited = blindswitch_bus::clock::wall_instant();
         let ack = loop {
-            if self.policy_alive() {
+            if self.policy_alive() && self.encoder.alive() {
                 if let Ok(ack) = self.identify_policy().await {
                     break ack;
                 }
             }
             if waited.elapsed().as_secs_f64() > self.settings.policy_wait_s || self.cancel.is_cancelled() {
-                anyhow::bail!("no policy answered for {} s: the run stops here", self.settings.policy_wait_s);
+                let missing = if self.policy_alive() { "encoder" } else { "policy" };
+                anyhow::bail!(
+                    "no {missing} answered for {} s: the run stops here",
+                    self.settings.policy_wait_s
+                );
             }
             tokio::time::sleep(Duration::from_millis(250)).await;
         };
