@@ -55,6 +55,27 @@ pub struct PolicySettings {
     pub targets: Targets,
 }
 
+impl PolicySettings {
+    /// The id results are stored and resumed under: the model file's id, with the settings
+    /// that change what the policy does appended where they are not the defaults (e.g.
+    /// `variant-i@a8e71c4f2215+targets=position`), so a run with other settings is neither
+    /// taken for the stored one on resume nor counted with it in Table I.
+    pub fn identify(&self, file_id: &str) -> String {
+        let default = Self::default();
+        let mut differs = Vec::new();
+        if self.targets != default.targets {
+            differs.push(format!("targets={}", self.targets.name()));
+        }
+        if self.warmup_ticks != default.warmup_ticks {
+            differs.push(format!("warmup_ticks={}", self.warmup_ticks));
+        }
+        match differs.is_empty() {
+            true => file_id.to_owned(),
+            false => format!("{file_id}+{}", differs.join(",")),
+        }
+    }
+}
+
 impl Default for PolicySettings {
     fn default() -> Self {
         Self { model: PathBuf::from(DEFAULT_MODEL), warmup_ticks: 1, targets: Targets::default() }
@@ -79,6 +100,16 @@ pub enum Targets {
     Force,
     /// The predicted joints as they are.
     Position,
+}
+
+impl Targets {
+    /// The name a profile gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Force => "force",
+            Self::Position => "position",
+        }
+    }
 }
 
 /// Tick states and tick features kept waiting for their other half (1.6 s of ticks).
@@ -250,8 +281,9 @@ enum Mode {
 /// Runs the policy until `cancel` fires.
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
     let settings: PolicySettings = profile.section(SERVICE)?;
-    let (model, model_id) = Model::load_identified(&settings.model)
+    let (model, file_id) = Model::load_identified(&settings.model)
         .with_context(|| format!("cannot load the model {}", settings.model.display()))?;
+    let model_id = settings.identify(&file_id);
     let ack = TrialAck {
         model_id: model_id.clone(),
         model_name: model.meta.name.clone(),
@@ -347,6 +379,18 @@ mod tests {
         let (mut h, mut f) = inputs();
         (h.stamp_ns, f.stamp_ns) = (stamp_ns, stamp_ns);
         (h, f)
+    }
+
+    #[test]
+    fn settings_that_change_the_policy_are_part_of_the_id_results_are_stored_under() {
+        let id = "variant-i@a8e71c4f2215";
+        assert_eq!(PolicySettings::default().identify(id), id, "the defaults keep the file's id");
+        let position = PolicySettings { targets: Targets::Position, ..Default::default() };
+        assert_eq!(position.identify(id), "variant-i@a8e71c4f2215+targets=position");
+        let both = PolicySettings { warmup_ticks: 2, ..position };
+        assert_eq!(both.identify(id), "variant-i@a8e71c4f2215+targets=position,warmup_ticks=2");
+        let model_only = PolicySettings { model: "elsewhere.safetensors".into(), ..Default::default() };
+        assert_eq!(model_only.identify(id), id, "the file is named by its hash, not its path");
     }
 
     #[test]
