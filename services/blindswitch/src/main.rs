@@ -113,9 +113,50 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            eprintln!("error: {}", one_line(&format!("{e:#}")));
+            exit_code(&e)
         }
+    }
+}
+
+/// An error as one line. TOML's parse errors span several (the location, a snippet with a
+/// caret, the message): the location and the message are kept, joined.
+fn one_line(message: &str) -> String {
+    let lines: Vec<&str> = message.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    match lines.as_slice() {
+        [] => String::new(),
+        [only] => (*only).to_owned(),
+        [first, .., last] => format!("{first}: {last}"),
+    }
+}
+
+/// 2 for bad input from the person at the keyboard (a file that is missing, of the wrong kind
+/// or wrong inside; a profile, protocol or request a service refuses), as clap gives for a
+/// bad argument; 1 for anything else.
+fn exit_code(e: &anyhow::Error) -> ExitCode {
+    use blindswitch_bus::BusError;
+    // Errors that are the input's fault, wherever in the chain they were wrapped.
+    let bad_input = e.chain().any(|cause| {
+        cause.is::<blindswitch_bus::profile::ProfileError>()
+            || cause.is::<blindswitch_supervisor::protocol::ProtocolError>()
+            || cause.is::<blindswitch_model::ModelFileError>()
+            || cause.is::<blindswitch_recording::RecordingError>()
+            || cause.is::<blindswitch_training::TrainError>()
+            || cause.is::<blindswitch_dataset::LoadError>()
+            || cause.is::<blindswitch_dataset::DemoError>()
+            || cause.is::<blindswitch_xela::MapError>()
+            || matches!(
+                cause.downcast_ref::<BusError>(),
+                Some(BusError::Profile(_) | BusError::Refused { .. })
+            )
+            || cause
+                .downcast_ref::<std::io::Error>()
+                .is_some_and(|io| io.kind() == std::io::ErrorKind::NotFound)
+    });
+    if bad_input {
+        ExitCode::from(2)
+    } else {
+        ExitCode::FAILURE
     }
 }
 
@@ -125,5 +166,18 @@ mod tests {
     fn the_command_line_is_consistent() {
         use clap::CommandFactory;
         super::Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn a_toml_parse_error_becomes_one_line_with_its_location_and_message() {
+        let e = toml::from_str::<toml::Table>("a = 1\nb = = 2\n").unwrap_err();
+        let text = format!("protocol p.toml: {e}");
+        assert!(text.lines().count() > 1, "{text}");
+        let line = super::one_line(&text);
+        assert!(
+            !line.contains('\n') && line.starts_with("protocol p.toml: TOML parse error at line 2"),
+            "{line}"
+        );
+        assert_eq!(super::one_line("plain"), "plain");
     }
 }

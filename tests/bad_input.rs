@@ -1,0 +1,80 @@
+//! Bad input from the person at the keyboard: each command given a missing file, a file of
+//! the wrong kind, a model of another kind or a profile with a typo says so in one `error:`
+//! line that names the file (and the field where there is one), exits with 2, and writes
+//! nothing.
+#![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use blindswitch_integration::{blindswitch_bin, shipped_model};
+
+/// Runs `blindswitch args` from the repository root; returns its exit code and stderr.
+fn run(args: &[&str]) -> (Option<i32>, String) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let out = Command::new(blindswitch_bin())
+        .args(args)
+        .current_dir(root)
+        .env("BS_LOG", "error")
+        .stdin(Stdio::null())
+        .output()
+        .expect("run blindswitch");
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+#[test]
+fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("results.sqlite");
+    let db = db.to_str().unwrap();
+    let model = shipped_model("variant-i");
+    let model = model.to_str().unwrap();
+    let profile = "deploy/rigs/sim.toml";
+    let smoke = "deploy/protocols/smoke.toml";
+    // (arguments, what the error line must contain)
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["inspect", "missing.mcap"], &["missing.mcap", "No such file"]),
+        (&["inspect", profile], &[profile, "not an MCAP file"]),
+        (&["analyze", "attention", "--model", model, "--recording", profile], &[profile, "not an MCAP file"]),
+        (
+            &["eval", "--models", profile, "--protocol", smoke, "--db", db],
+            &[profile, "not a safetensors model file"],
+        ),
+        (
+            &["eval", "--models", "models/autoencoders.safetensors", "--protocol", smoke, "--db", db],
+            &["models/autoencoders.safetensors", "metadata field"],
+        ),
+        (
+            &["eval", "--models", model, "--protocol", profile, "--db", db],
+            &[profile, "unknown field `clock`"],
+        ),
+        (&["eval", "--models", model, "--protocol", "missing.toml", "--db", db], &["missing.toml"]),
+        (&["train", "missing.toml"], &["missing.toml", "No such file"]),
+        (&["dataset", "inspect", "--dataset", "missing-dataset"], &["missing-dataset"]),
+        (
+            &[
+                "--set",
+                "supervisor.polcy_wait_s=1",
+                "eval",
+                "--models",
+                model,
+                "--protocol",
+                smoke,
+                "--db",
+                db,
+            ],
+            &["[supervisor]", "unknown field `polcy_wait_s`", "policy_wait_s"],
+        ),
+        (&["--rig", "missing-rig.toml", "services"], &["missing-rig.toml"]),
+    ];
+    for (args, says) in cases {
+        let (code, stderr) = run(args);
+        let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(code, Some(2), "{args:?}: exit {code:?}, said {stderr}");
+        assert_eq!(errors.len(), 1, "{args:?}: one error line, got {stderr}");
+        for s in *says {
+            assert!(errors[0].contains(s), "{args:?}: {:?} does not say {s:?}", errors[0]);
+        }
+        assert!(!Path::new(db).exists(), "{args:?} wrote the results database");
+    }
+}
