@@ -481,3 +481,26 @@ fn a_second_supervisor_on_a_rig_is_refused_and_the_first_goes_on_serving() {
         p.terminate();
     }
 }
+
+#[test]
+fn the_hub_restarted_under_a_running_evaluation_and_the_evaluation_goes_on() {
+    let rig = TestRig::new("it-eval-hub", 200);
+    let mut services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "hub", &[("trained-a", 0.0), ("trained-b", 0.0)]);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
+    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(500));
+    services.kill("hub");
+    std::thread::sleep(Duration::from_millis(1000));
+    services.procs.push(("hub".into(), rig.spawn(&["hub"])));
+    let done = wait_for(120 * SECOND, || eval.child.try_wait().unwrap()).expect("eval finishes");
+    assert!(done.success());
+    // The services and `eval`'s own session reconnected: every trial is stored, and the one
+    // after the restart ran (peers that had met go on without the hub, so the first may too).
+    let rows = results(&rig, &["--db", &db(&rig)]);
+    assert_eq!(rows.len(), 2, "{rows:?}");
+    assert_ne!(rows[1]["outcome"], "aborted", "the trial after the restart runs: {}", rows[1]);
+    eprintln!("after a hub restart: {}", outcome_fields(&rows).join(" | "));
+}

@@ -191,6 +191,14 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// How long the supervisor's token may be gone before `eval` gives up on it (a hub restart
+/// takes a few seconds to reconnect through).
+const SUPERVISOR_GRACE: Duration = Duration::from_secs(10);
+
+/// How long without a trial event before `eval` also asks the store which trials are done, at
+/// every check (a long trial is quiet that long too; the query is cheap).
+const EVENTS_QUIET: Duration = Duration::from_secs(10);
+
 async fn run_model(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
@@ -234,6 +242,8 @@ async fn run_model(
     )
     .await?;
     let mut seen = false;
+    let mut gone_since: Option<std::time::Instant> = None;
+    let mut last_event = blindswitch_bus::clock::wall_instant();
     let mut check = tokio::time::interval(Duration::from_secs(2));
     while !left.is_empty() {
         let e = tokio::select! {
@@ -245,14 +255,33 @@ async fn run_model(
                 if let Some(dead) = exited() {
                     bail!("{dead}, with {} trials to go; run the same command again to resume", left.len());
                 }
-                // It answered the run request, so it was there; its token going away is news.
-                seen |= supervisor.alive();
-                if seen && !supervisor.alive() {
+                // It answered the run request, so it was there; its token going away is news,
+                // unless it comes back within SUPERVISOR_GRACE: a restarted hub takes every
+                // token off this (client) session until it has reconnected.
+                let alive = supervisor.alive();
+                seen |= alive;
+                gone_since = if alive { None } else { gone_since.or(Some(blindswitch_bus::clock::wall_instant())) };
+                if seen && gone_since.is_some_and(|t| t.elapsed() > SUPERVISOR_GRACE) {
                     bail!("the supervisor left the bus with {} trials to go; start it and run the same command again to resume", left.len());
+                }
+                // Events can be lost (this session's subscription across a hub restart):
+                // when none has come for a while, ask the store which trials are done.
+                if alive && last_event.elapsed() > EVENTS_QUIET {
+                    let model = format!("model={}", reply.model_id);
+                    if let Ok(stored) = query_results(session, rig, &model).await {
+                        for r in &stored {
+                            if !left.remove(&r.trial_id) {
+                                continue;
+                            }
+                            *counts.entry(r.outcome.name().to_owned()).or_default() += 1;
+                            pb.inc(1);
+                        }
+                    }
                 }
                 continue;
             }
         };
+        last_event = blindswitch_bus::clock::wall_instant();
         // An operator-judged trial's reset is a prompt for the operator: show it.
         if e.kind == TrialEventKind::Reset && e.detail.starts_with("place ") {
             pb.suspend(|| println!("{}: {}", e.trial_id, e.detail));
