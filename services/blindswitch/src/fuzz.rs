@@ -73,7 +73,7 @@ struct Target {
 }
 
 pub fn run(args: FuzzArgs) -> anyhow::Result<()> {
-    let targets = targets()?;
+    let targets = targets(Path::new("."))?;
     let known: Vec<&str> = targets.iter().map(|t| t.name).collect();
     for t in &args.targets {
         if !known.contains(&t.as_str()) {
@@ -256,10 +256,11 @@ fn message_seeds() -> anyhow::Result<Vec<Vec<u8>>> {
     ])
 }
 
-/// Every target, with its seeds (the shipped files are read from the working directory).
-fn targets() -> anyhow::Result<Vec<Target>> {
-    let read =
-        |p: &str| std::fs::read(p).with_context(|| format!("cannot read {p} (run from the repository)"));
+/// Every target, with its seeds (the shipped files are read from the repository at `root`).
+fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
+    let read = |p: &str| {
+        std::fs::read(root.join(p)).with_context(|| format!("cannot read {p} (run from the repository)"))
+    };
     let control = [
         r#"{"object":"trained-a","slide_offset_m":0.0075,"seed":7}"#,
         r#"{"start_ns":100000000,"trial_id":"variant-i-2026-12-17T131635Z-000"}"#,
@@ -310,6 +311,7 @@ fn targets() -> anyhow::Result<Vec<Target>> {
             .collect()
     };
     let recording = small_recording()?;
+    let model = small_model(&root.join("models/variant-i.safetensors"))?;
     Ok(vec![
         Target {
             name: "cdr",
@@ -345,7 +347,7 @@ fn targets() -> anyhow::Result<Vec<Target>> {
         },
         Target {
             name: "model",
-            seeds: vec![small_model()?],
+            seeds: vec![model],
             decode: Box::new(|b| {
                 blindswitch_model::Model::from_bytes(Path::new("fuzz.safetensors"), b).is_ok()
             }),
@@ -386,9 +388,9 @@ fn targets() -> anyhow::Result<Vec<Target>> {
 }
 
 /// A model file of the shipped format with small layers, so a mutated copy is cheap to read.
-fn small_model() -> anyhow::Result<Vec<u8>> {
-    let shipped = blindswitch_model::Model::load(Path::new("models/variant-i.safetensors"))
-        .context("cannot read models/variant-i.safetensors (run from the repository)")?;
+fn small_model(shipped: &Path) -> anyhow::Result<Vec<u8>> {
+    let shipped = blindswitch_model::Model::load(shipped)
+        .with_context(|| format!("cannot read {} (run from the repository)", shipped.display()))?;
     let dir = tempfile::tempdir()?;
     let path = dir.path().join("small.safetensors");
     let mut meta = shipped.meta.clone();
@@ -428,11 +430,10 @@ mod tests {
 
     #[test]
     fn every_decoder_survives_a_short_run_of_random_and_mutated_inputs() {
-        // Run from the crate's folder under `cargo test`: the shipped files are two up.
+        // `cargo test` runs in the crate's folder: the shipped files are two up.
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-        std::env::set_current_dir(&root).unwrap();
         let crashes = tempfile::tempdir().unwrap();
-        for target in targets().unwrap() {
+        for target in targets(&root).unwrap() {
             let seeds_ok = target.seeds.iter().filter(|s| (target.decode)(s)).count();
             assert!(seeds_ok > 0, "{}: no seed decodes, so mutations test nothing", target.name);
             let r = fuzz(&target, 3000, 1, crashes.path(), |_| {}).unwrap();
