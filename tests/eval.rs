@@ -143,21 +143,38 @@ fn a_policy_that_never_opens_fails_at_exactly_the_limit() {
     assert!(rows[0]["opened_s"].is_null());
 }
 
+/// Starts `eval --external` on `trials` and waits until its first trial has started; returns
+/// the trial-event echo and the `eval` process.
+fn eval_until_the_first_trial_starts(rig: &TestRig, name: &str, trials: &[(&str, f64)]) -> (Proc, Proc) {
+    let p = protocol(rig, name, trials);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(rig)]);
+    events.line_where(30 * SECOND, |l| event_kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(500));
+    (events, eval)
+}
+
+/// The `kind` of a trial event echoed as JSON.
+fn event_kind(line: &str) -> u64 {
+    serde_json::from_str::<serde_json::Value>(line).unwrap()["kind"].as_u64().unwrap()
+}
+
+/// The record carried by the next `aborted` event.
+fn next_abort(events: &Proc) -> serde_json::Value {
+    let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED).expect("the trial is aborted");
+    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
+    serde_json::from_str(event["detail"].as_str().unwrap()).unwrap()
+}
+
 #[test]
 fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_it_is_back() {
     let rig = TestRig::new("it-eval-kill", 200);
     let mut services = Services::start(&rig, &shipped_model("variant-i"));
     // Far from the window: the first trial is long, so the policy dies in the middle of it.
-    let p = protocol(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
-    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
-    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
-    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
-    std::thread::sleep(Duration::from_millis(500));
+    let (events, mut eval) =
+        eval_until_the_first_trial_starts(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
     services.kill("policy");
-    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED).expect("the trial is aborted");
-    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
-    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let detail = next_abort(&events);
     assert_eq!(detail["outcome"], "aborted");
     assert!(detail["reason"].as_str().unwrap().contains("policy died"), "{detail}");
 
@@ -194,16 +211,10 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
 fn a_killed_service_aborts_the_trial_naming_it_and_the_next_runs_when_it_is_back(name: &str) {
     let rig = TestRig::new(&format!("it-eval-kill-{name}"), 200);
     let mut services = Services::start(&rig, &shipped_model("variant-i"));
-    let p = protocol(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
-    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
-    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
-    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
-    std::thread::sleep(Duration::from_millis(500));
+    let (events, mut eval) =
+        eval_until_the_first_trial_starts(&rig, "kill", &[("trained-a", 0.045), ("trained-a", 0.0)]);
     services.kill(name);
-    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED).expect("the trial is aborted");
-    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
-    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let detail = next_abort(&events);
     let reason = detail["reason"].as_str().unwrap();
     assert!(reason.starts_with(&format!("the {name} died at ")), "{detail}");
     services.restart(&rig, name);
@@ -239,8 +250,7 @@ fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
     let p = protocol(&rig, "resume", &[("trained-a", 0.0), ("trained-b", 0.0), ("trained-c", 0.0)]);
     let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
     let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
-    events.line_where(60 * SECOND, |l| kind(l) == 4).expect("the first trial finishes");
+    events.line_where(60 * SECOND, |l| event_kind(l) == 4).expect("the first trial finishes");
     services.kill("supervisor");
     let status = wait_for(30 * SECOND, || eval.child.try_wait().unwrap()).expect("eval notices");
     assert!(!status.success(), "an interrupted evaluation says so");
@@ -446,13 +456,12 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
     std::fs::write(&p, text).unwrap();
     let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
     let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
-    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
+    events.line_where(30 * SECOND, |l| event_kind(l) == STARTED).expect("the first trial starts");
     std::thread::sleep(Duration::from_millis(500));
     // Alive but silent: a policy process that stops answering (SIGSTOP) keeps its token.
     let policy = services.procs.iter().find(|(n, _)| n == "policy").unwrap().1.child.id();
     signal(policy, "STOP");
-    let aborted = events.line_where(30 * SECOND, |l| kind(l) == ABORTED);
+    let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED);
     signal(policy, "CONT");
     let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
     let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
@@ -486,12 +495,8 @@ fn a_second_supervisor_on_a_rig_is_refused_and_the_first_goes_on_serving() {
 fn the_hub_restarted_under_a_running_evaluation_and_the_evaluation_goes_on() {
     let rig = TestRig::new("it-eval-hub", 200);
     let mut services = Services::start(&rig, &shipped_model("variant-i"));
-    let p = protocol(&rig, "hub", &[("trained-a", 0.0), ("trained-b", 0.0)]);
-    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
-    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    let kind = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["kind"].as_u64().unwrap();
-    events.line_where(30 * SECOND, |l| kind(l) == STARTED).expect("the first trial starts");
-    std::thread::sleep(Duration::from_millis(500));
+    let (_events, mut eval) =
+        eval_until_the_first_trial_starts(&rig, "hub", &[("trained-a", 0.0), ("trained-b", 0.0)]);
     services.kill("hub");
     std::thread::sleep(Duration::from_millis(1000));
     services.procs.push(("hub".into(), rig.spawn(&["hub"])));
