@@ -299,7 +299,8 @@ fn a_killed_eval_takes_the_services_it_started_with_it() {
     let model = shipped_model("variant-i").display().to_string();
     let mut eval =
         rig.spawn(&["eval", "--models", &model, "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
-    rig.wait_live("supervisor");
+    // eval starts world and supervisor, waits for them, then encoder and policy for the model.
+    rig.wait_live("policy");
     let children = live_children(eval.child.id());
     assert!(children.len() >= 4, "eval started world, encoder, policy and supervisor: {children:?}");
     signal(eval.child.id(), "KILL");
@@ -480,9 +481,20 @@ fn a_second_supervisor_on_a_rig_is_refused_and_the_first_goes_on_serving() {
     let rig = TestRig::new("it-two-supervisors", 200);
     let mut procs = vec![rig.spawn(&["hub"]), rig.spawn(&["service", "supervisor"])];
     rig.wait_live("supervisor");
-    let second = rig.command(&["service", "supervisor"]).output().expect("run a second supervisor");
-    let said = String::from_utf8_lossy(&second.stderr);
-    assert!(!second.status.success(), "a second supervisor must not start: {said}");
+    let mut second = rig
+        .command(&["service", "supervisor"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run a second supervisor");
+    // A second supervisor that is not refused runs for good: give it 20 s, then fail.
+    let status = wait_for(20 * SECOND, || second.try_wait().unwrap());
+    if status.is_none() {
+        let _ = second.kill();
+    }
+    let mut said = String::new();
+    std::io::Read::read_to_string(second.stderr.as_mut().unwrap(), &mut said).unwrap();
+    assert!(status.is_some_and(|s| !s.success()), "a second supervisor must not start: {said}");
     assert!(said.contains("another supervisor is already on rig it-two-supervisors"), "{said}");
     let rows = rig.run(&["results", "--json"]);
     assert_eq!(rows.trim(), "[]", "the first supervisor still answers");

@@ -71,15 +71,24 @@ impl Node {
                 }
                 tokio::time::sleep(std::time::Duration::from_millis(20)).await;
             }
-            let replies = session
-                .liveliness()
-                .get(rig.alive_key(&service))
-                .timeout(std::time::Duration::from_secs(1))
-                .await
-                .map_err(BusError::zenoh(format!("ask whether {service} is on rig {rig} already")))?;
-            if replies.recv_async().await.is_ok_and(|r| r.result().is_ok()) {
-                let _ = session.close().await;
-                return Err(BusError::AlreadyOnRig { service: service.to_string(), rig: rig.to_string() });
+            // Asked again for a second: on a loaded machine the first answers after connecting
+            // came back empty now and then (a second supervisor started beside the first).
+            let asking = crate::clock::wall_instant();
+            while asking.elapsed() < std::time::Duration::from_secs(1) {
+                let replies = session
+                    .liveliness()
+                    .get(rig.alive_key(&service))
+                    .timeout(std::time::Duration::from_millis(250))
+                    .await
+                    .map_err(BusError::zenoh(format!("ask whether {service} is on rig {rig} already")))?;
+                if replies.recv_async().await.is_ok_and(|r| r.result().is_ok()) {
+                    let _ = session.close().await;
+                    return Err(BusError::AlreadyOnRig {
+                        service: service.to_string(),
+                        rig: rig.to_string(),
+                    });
+                }
+                tokio::time::sleep(std::time::Duration::from_millis(50)).await;
             }
         }
         let token = session

@@ -149,6 +149,15 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         let mut exited = || first_exited(&mut [&mut rig_children, &mut children]);
         let r =
             run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel, &mut exited).await;
+        // A query that failed because a service this eval started died (the run request
+        // while the world is gone) is that death, and says so.
+        let r = match r {
+            Err(e) => match exited() {
+                Some(dead) => Err(e.context(format!("{dead}; run the same command again to resume"))),
+                None => Err(e),
+            },
+            ok => ok,
+        };
         stop_children(children).await;
         if let Err(e) = r {
             let what = model.map_or("the policy on the bus".to_owned(), |m| m.display().to_string());
