@@ -10,6 +10,8 @@ use blindswitch_schemas::keys::{RigId, ServiceName};
 pub struct Liveliness {
     service: ServiceName,
     watch: AliveWatch,
+    /// When the token was first seen gone (for [`Liveliness::gone_for`]).
+    gone_since: std::sync::Mutex<Option<std::time::Instant>>,
 }
 
 impl Liveliness {
@@ -20,11 +22,27 @@ impl Liveliness {
 
     /// Watches `service` of `rig` from any session (a tool's, e.g. `eval --external`).
     pub async fn watch_on(session: &zenoh::Session, rig: &RigId, service: &str) -> anyhow::Result<Self> {
-        Ok(Self { service: ServiceName::new(service)?, watch: AliveWatch::start(session, rig).await? })
+        Ok(Self {
+            service: ServiceName::new(service)?,
+            watch: AliveWatch::start(session, rig).await?,
+            gone_since: std::sync::Mutex::new(None),
+        })
     }
 
     /// True while the service's token is on the bus.
     pub fn alive(&self) -> bool {
         self.watch.is_alive(&self.service)
+    }
+
+    /// True once the token has been gone, at every call since, for longer than `grace`. On
+    /// the secured bus a live service's token was seen to drop out for a moment (a trial was
+    /// aborted as "the encoder died" while the encoder ran on); a dead one stays gone.
+    pub fn gone_for(&self, grace: std::time::Duration) -> bool {
+        let mut since = self.gone_since.lock().unwrap_or_else(|e| e.into_inner());
+        if self.alive() {
+            *since = None;
+            return false;
+        }
+        since.get_or_insert_with(blindswitch_bus::clock::wall_instant).elapsed() > grace
     }
 }

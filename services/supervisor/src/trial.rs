@@ -52,6 +52,10 @@ pub(crate) struct Supervisor {
     pub(crate) cancel: CancellationToken,
 }
 
+/// How long a trial's service may be off the bus before it is taken for dead (checked every
+/// 500 ms, so it is named within about a second and a half).
+const GONE_GRACE: Duration = Duration::from_secs(1);
+
 /// What a trial could not do, as stored.
 pub(crate) struct Abort(pub(crate) String);
 
@@ -186,7 +190,7 @@ impl Supervisor {
         let dead =
             [("policy", &self.policy, true), ("encoder", &self.encoder, true), ("world", &self.world, world)]
                 .into_iter()
-                .find(|(_, watch, watched)| *watched && !watch.alive());
+                .find(|(_, watch, watched)| *watched && watch.gone_for(GONE_GRACE));
         if let Some((name, _, _)) = dead {
             return Err(Abort(format!("the {name} died at {:.1} s of trial time", judge.now())));
         }
