@@ -4,6 +4,7 @@
 //! skin, and the trial would be aborted as if the policy had died. A rig without drivers (the
 //! simulated one, where the world publishes the readings) waits for nothing.
 
+use std::sync::Arc;
 use std::time::Duration;
 
 use blindswitch_bus::services::AliveWatch;
@@ -23,14 +24,13 @@ struct Driver {
 
 /// The watch on the hand and tactile drivers.
 pub(crate) struct Devices {
-    alive: AliveWatch,
+    alive: Arc<AliveWatch>,
     drivers: Vec<Driver>,
 }
 
 impl Devices {
-    /// Watches the drivers of this node's rig.
-    pub(crate) async fn watch(node: &Node) -> anyhow::Result<Self> {
-        let alive = AliveWatch::start(node.session(), node.rig()).await?;
+    /// Watches the drivers of this node's rig, through the rig's liveliness watch `alive`.
+    pub(crate) async fn watch(node: &Node, alive: Arc<AliveWatch>) -> anyhow::Result<Self> {
         let driver = |service: &str, what, status, ready| -> anyhow::Result<Driver> {
             Ok(Driver { service: ServiceName::new(service)?, what, status, newest: None, ready })
         };

@@ -118,11 +118,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     ));
     let runs = Server::declare(&node, SUPERVISOR_RUN).await?;
     let judge = Server::declare(&node, SUPERVISOR_JUDGE).await?;
+    let alive =
+        std::sync::Arc::new(blindswitch_bus::services::AliveWatch::start(node.session(), node.rig()).await?);
     let mut sup = Supervisor {
-        policy: Liveliness::watch(&node, services::POLICY).await?,
-        encoder: Liveliness::watch(&node, services::ENCODER).await?,
-        world: Liveliness::watch(&node, services::WORLD).await?,
-        devices: Devices::watch(&node).await?,
+        policy: Liveliness::of(alive.clone(), services::POLICY)?,
+        encoder: Liveliness::of(alive.clone(), services::ENCODER)?,
+        world: Liveliness::of(alive.clone(), services::WORLD)?,
+        devices: Devices::watch(&node, alive).await?,
         seen: Default::default(),
         events: node.publisher::<TrialEvent>(Topic::TrialEvents).await?,
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,

@@ -2,6 +2,8 @@
 //! Zenoh's liveliness events (with history, so a token declared before the watch counts), not
 //! by polling, so a busy machine cannot make a live service look dead.
 
+use std::sync::Arc;
+
 use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::Node;
 use blindswitch_schemas::keys::{RigId, ServiceName};
@@ -9,7 +11,7 @@ use blindswitch_schemas::keys::{RigId, ServiceName};
 /// A watch on one service's liveliness token.
 pub struct Liveliness {
     service: ServiceName,
-    watch: AliveWatch,
+    watch: Arc<AliveWatch>,
     /// When the token was first seen gone (for [`Liveliness::gone_for`]).
     gone_since: std::sync::Mutex<Option<std::time::Instant>>,
 }
@@ -22,11 +24,13 @@ impl Liveliness {
 
     /// Watches `service` of `rig` from any session (a tool's, e.g. `eval --external`).
     pub async fn watch_on(session: &zenoh::Session, rig: &RigId, service: &str) -> anyhow::Result<Self> {
-        Ok(Self {
-            service: ServiceName::new(service)?,
-            watch: AliveWatch::start(session, rig).await?,
-            gone_since: std::sync::Mutex::new(None),
-        })
+        Self::of(Arc::new(AliveWatch::start(session, rig).await?), service)
+    }
+
+    /// Watches `service` through a rig-wide watch that others share (one Zenoh subscriber
+    /// for every service a supervisor follows).
+    pub fn of(watch: Arc<AliveWatch>, service: &str) -> anyhow::Result<Self> {
+        Ok(Self { service: ServiceName::new(service)?, watch, gone_since: std::sync::Mutex::new(None) })
     }
 
     /// True while the service's token is on the bus.
