@@ -66,6 +66,7 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
             &["[supervisor]", "unknown field `polcy_wait_s`", "policy_wait_s"],
         ),
         (&["--rig", "missing-rig.toml", "services"], &["missing-rig.toml"]),
+        (&["results", "--db", db], &[db, "no such results database"]),
     ];
     for (args, says) in cases {
         let (code, stderr) = run(args);
@@ -77,4 +78,15 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
         }
         assert!(!Path::new(db).exists(), "{args:?} wrote the results database");
     }
+}
+
+#[test]
+fn a_model_that_no_trial_is_stored_for_is_refused_with_exit_2_naming_the_stored_models() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("results.sqlite");
+    // An empty results database, made the way the supervisor makes one.
+    drop(blindswitch_supervisor::store::Store::open(&db).unwrap());
+    let (code, stderr) = run(&["results", "--db", db.to_str().unwrap(), "--model", "nope"]);
+    assert_eq!(code, Some(2), "exit {code:?}, said {stderr}");
+    assert!(stderr.contains("--model nope") && stderr.contains("models with trials: none"), "{stderr}");
 }

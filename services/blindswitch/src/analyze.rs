@@ -182,8 +182,20 @@ fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
     let mut rows: Vec<(u64, [f32; 4])> = Vec::new();
     let mut thumb: Vec<(u64, f64)> = Vec::new();
     let mut opened: Option<u64> = None;
+    // The thumb's touch: summed positive z deviation of its taxels from the trial's first frame.
+    let mut touch: Vec<(u64, f64)> = Vec::new();
+    // The simulator's truth (a real rig has no such topic): slide offset and lid angle.
+    let mut world: Vec<(u64, f64, f64)> = Vec::new();
+    let mut first_raw: Option<Box<[u16; blindswitch_schemas::layout::TACTILE_VALUES]>> = None;
     for m in &rec.messages {
-        if m.topic.ends_with("/policy/output") {
+        if m.topic.ends_with("/world/state") {
+            let w: blindswitch_schemas::WorldState = blindswitch_schemas::decode(&m.data)?;
+            world.push((w.stamp_ns, w.slide_offset_m, w.lid_angle_rad));
+        } else if m.topic.ends_with("/tactile/raw") {
+            let f: blindswitch_schemas::TactileFrame = blindswitch_schemas::decode(&m.data)?;
+            let base = first_raw.get_or_insert_with(|| Box::new(f.raw));
+            touch.push((f.stamp_ns, thumb_z_counts(&f.raw, &base[..])));
+        } else if m.topic.ends_with("/policy/output") {
             let o: blindswitch_schemas::PolicyOutput = blindswitch_schemas::decode(&m.data)?;
             rows.push((o.stamp_ns, o.attention));
         } else if m.topic.ends_with("/hand/command") {
@@ -217,16 +229,39 @@ fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
     };
     let ends = flick_ends(&thumb);
     println!("thumb-tactile attention: {:.3} over the trial", mean(0, rows.len()));
+    let mut since = 0;
     for (k, end) in ends.iter().enumerate() {
         let at = rows.iter().position(|r| r.0 >= *end).unwrap_or(rows.len());
+        let during: Vec<&(u64, f64, f64)> = world.iter().filter(|w| w.0 > since && w.0 <= *end).collect();
+        since = *end;
+        let lid = during.iter().map(|w| w.2).fold(f64::NAN, f64::max);
+        let slide = during.last().map_or(f64::NAN, |w| w.1);
+        // What the thumb felt where the attempt ended (the cue the stop/retract decision needs)
+        // and how far back the policy commanded the thumb (the teacher's return is the
+        // placement's `return_rad`).
+        let felt = touch.iter().rev().find(|t| t.0 <= *end).map_or(0.0, |t| t.1);
+        let back = thumb.iter().find(|t| t.0 == *end).map_or(f64::NAN, |t| t.1);
         println!(
-            "  flick {} ends at {:.1} s: {:.3} in the second after it",
+            "  flick {} ends at {:.1} s: {:.3} in the second after it; thumb z counts {}, thumb abduction commanded {back:.3} rad, lid up to {lid:.3} rad, slide {:+.1} mm",
             k + 1,
             (*end - rows[0].0) as f64 * 1e-9,
-            mean(at, at + 10)
+            mean(at, at + 10),
+            if touch.is_empty() { "not recorded".to_string() } else { format!("{felt:.0}") },
+            1e3 * slide
         );
     }
     Ok(())
+}
+
+/// Summed positive z deviation from `base` over the thumb's taxels (as `analyze cues` sums the
+/// baseline-subtracted demonstrations).
+fn thumb_z_counts(raw: &[u16], base: &[u16]) -> f64 {
+    use blindswitch_schemas::layout::{AXES, SKIN};
+    SKIN.iter()
+        .filter(|p| p.is_thumb())
+        .flat_map(|p| p.value_range().step_by(AXES))
+        .map(|v| (f64::from(raw[v + 2]) - f64::from(base[v + 2])).max(0.0))
+        .sum()
 }
 
 /// The stamps where opening attempts end in a series of commanded thumb abductions: the

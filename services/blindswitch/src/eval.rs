@@ -488,7 +488,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         match db {
             Some(db) => {
                 if !db.exists() {
-                    bail!("{}: no such results database", db.display());
+                    return Err(crate::BadArgument(format!("{}: no such results database", db.display())).into());
                 }
                 Ok(blindswitch_supervisor::store::Store::open(db)?.query(&filter)?)
             }
@@ -516,10 +516,11 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
             let mut known: Vec<&str> = all.iter().map(|r| r.model_name.as_str()).collect();
             known.sort_unstable();
             known.dedup();
-            bail!(
-                "no trials of model `{model}` are stored (models with trials: {})",
+            return Err(crate::BadArgument(format!(
+                "--model {model}: no trials of model `{model}` are stored (models with trials: {})",
                 if known.is_empty() { "none".to_owned() } else { known.join(", ") }
-            );
+            ))
+            .into());
         }
     }
     if args.json {

@@ -130,6 +130,12 @@ fn one_line(message: &str) -> String {
     }
 }
 
+/// A command-line argument that names nothing there is (a model no trial is stored for): the
+/// person's mistake, so exit code 2 as for any bad input.
+#[derive(Debug, thiserror::Error)]
+#[error("{0}")]
+pub struct BadArgument(pub String);
+
 /// 2 for bad input from the person at the keyboard (a file that is missing, of the wrong kind
 /// or wrong inside; a profile, protocol or request a service refuses), as clap gives for a
 /// bad argument; 1 for anything else.
@@ -145,6 +151,7 @@ fn exit_code(e: &anyhow::Error) -> ExitCode {
             || cause.is::<blindswitch_dataset::LoadError>()
             || cause.is::<blindswitch_dataset::DemoError>()
             || cause.is::<blindswitch_xela::MapError>()
+            || cause.is::<BadArgument>()
             || matches!(
                 cause.downcast_ref::<BusError>(),
                 Some(BusError::Profile(_) | BusError::Refused { .. })
