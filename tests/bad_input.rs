@@ -67,6 +67,8 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
         ),
         (&["--rig", "missing-rig.toml", "services"], &["missing-rig.toml"]),
         (&["results", "--db", db], &[db, "no such results database"]),
+        (&["--set", "recoder.dir=x", "up", "--for", "1s"], &["`[recoder]`", "not a section"]),
+        (&["--set", "up.restart=sometimes", "up", "--for", "1s"], &["section [up]", "on-failure"]),
     ];
     for (args, says) in cases {
         let (code, stderr) = run(args);

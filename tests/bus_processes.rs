@@ -165,6 +165,37 @@ fn a_killed_service_disappears_from_services_within_2_s() {
 }
 
 #[test]
+fn up_restarts_a_killed_service_after_its_backoff_and_leaves_one_that_was_told_to_stop() {
+    let rig = TestRig::new("it-restart", 200);
+    let mut text = std::fs::read_to_string(&rig.profile).unwrap();
+    text.push_str("[up]\nrestart = \"on-failure\"\nrestart_backoff_s = 0.5\n");
+    std::fs::write(&rig.profile, text).unwrap();
+    let mut up = rig.spawn(&["up", "--process-per-service", "--only", "recorder"]);
+    let pid_of = |line: String| -> u32 { line.rsplit(' ').next().unwrap().parse().unwrap() };
+    let first = pid_of(up.line_where(10 * SECOND, |l| l.starts_with("service recorder pid")).expect("no recorder"));
+    rig.wait_live("recorder");
+
+    // Killed: `up` says so, waits its backoff and starts it again; it is back on the bus.
+    let killed_at = Instant::now();
+    signal(first, "KILL");
+    up.line_where(5 * SECOND, |l| l == "service recorder failed; restart 1 in 0.5 s").expect("no restart notice");
+    let second = pid_of(up.line_where(5 * SECOND, |l| l.starts_with("service recorder pid")).expect("not restarted"));
+    assert_ne!(first, second);
+    rig.wait_live("recorder");
+    eprintln!("recorder back on the bus {:?} after its SIGKILL", killed_at.elapsed());
+
+    // Told to stop (SIGTERM, a clean exit): not a failure, so it stays stopped. The live
+    // recorder leaving the bus with it shows it was the restarted process.
+    signal(second, "TERM");
+    assert!(
+        up.line_where(3 * SECOND, |l| l.starts_with("service recorder")).is_none(),
+        "a recorder that stopped cleanly was restarted"
+    );
+    assert!(!rig.live_services().iter().any(|(n, _)| n == "recorder"), "{:?}", rig.live_services());
+    assert!(up.terminate(), "up should stop cleanly");
+}
+
+#[test]
 fn a_sigkilled_recorder_leaves_every_flushed_message_readable() {
     let rig = TestRig::new("it-sigkill", 200);
     let _hub = {

@@ -338,6 +338,12 @@ impl RigProfile {
         Ok(())
     }
 
+    /// The names of the profile's service sections (every table but `[zenoh]` and `[hub]`), so
+    /// a caller that knows the services can refuse a misspelt one.
+    pub fn section_names(&self) -> impl Iterator<Item = &str> {
+        self.sections.keys().map(String::as_str)
+    }
+
     /// A service's own section of the profile (e.g. `[recorder]`), or its defaults if absent.
     pub fn section<T: DeserializeOwned + Default>(&self, name: &str) -> Result<T, ProfileError> {
         match self.sections.get(name) {

@@ -34,6 +34,17 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
+    let known: Vec<&str> = KNOWN.iter().copied().chain([crate::up::SECTION]).collect();
+    if let Some(unknown) = profile.section_names().find(|s| !known.contains(s)) {
+        return Err(blindswitch_bus::profile::ProfileError::Invalid {
+            origin: profile.origin.clone(),
+            field: format!("[{unknown}]"),
+            value: unknown.to_owned(),
+            reason: format!("not a section of this build (known: zenoh, hub, {})", known.join(", ")),
+        }
+        .into());
+    }
+    crate::up::settings(profile)?;
     profile.section::<blindswitch_world::WorldSettings>(blindswitch_world::SERVICE)?;
     profile.section::<blindswitch_hand::HandSettings>(blindswitch_hand::SERVICE)?;
     profile.section::<blindswitch_tactile::TactileSettings>(blindswitch_tactile::SERVICE)?;

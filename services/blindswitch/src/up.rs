@@ -6,6 +6,7 @@ use std::time::Duration;
 use anyhow::Context;
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{shutdown, Hub};
+use serde::Deserialize;
 use tokio::process::{Child, Command};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
@@ -14,6 +15,104 @@ use crate::registry;
 
 /// How long services get to close their files and sessions before they are killed.
 const GRACE: Duration = Duration::from_secs(5);
+/// A service that ran this long before it failed starts again after the first backoff step:
+/// its failure is taken as a new one, not the next of a crash loop.
+const HEALTHY_RUN: Duration = Duration::from_secs(60);
+
+/// The profile section of `up` itself.
+pub const SECTION: &str = "up";
+
+/// What `up` does when one of its services stops on its own: section `[up]` of a rig profile.
+///
+/// ```toml
+/// [up]
+/// restart = "on-failure"   # or "no" (the default)
+/// restart_backoff_s = 1.0
+/// restart_backoff_max_s = 30.0
+/// ```
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UpSettings {
+    /// Whether a service that failed (an error, a panic, a process killed or exited non-zero)
+    /// is started again.
+    pub restart: Restart,
+    /// Wait before the first restart, in seconds; it doubles with each failure in a row.
+    pub restart_backoff_s: f64,
+    /// The longest wait between restarts, in seconds.
+    pub restart_backoff_max_s: f64,
+}
+
+impl Default for UpSettings {
+    fn default() -> Self {
+        Self { restart: Restart::No, restart_backoff_s: 1.0, restart_backoff_max_s: 30.0 }
+    }
+}
+
+/// Restart policy of a service (docker compose's names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// A service that stopped stays stopped; the rig stays up, and it can be started by hand
+    /// (`blindswitch service NAME`).
+    No,
+    /// A service that failed is started again after a backoff; one that stopped cleanly (it
+    /// was told to) is not.
+    OnFailure,
+}
+
+/// The waits between restarts of one service: `restart_backoff_s` doubling up to
+/// `restart_backoff_max_s`, back to the start after a run of [`HEALTHY_RUN`].
+#[derive(Debug)]
+struct Backoff {
+    settings: UpSettings,
+    next: Duration,
+    restarts: u32,
+}
+
+impl Backoff {
+    fn new(settings: &UpSettings) -> Self {
+        Self { settings: settings.clone(), next: secs(settings.restart_backoff_s), restarts: 0 }
+    }
+
+    /// After a run of `ran` that failed: the wait before starting again, or `None` when the
+    /// policy leaves the service stopped.
+    fn after_failure(&mut self, ran: Duration) -> Option<Duration> {
+        if self.settings.restart == Restart::No {
+            return None;
+        }
+        let first = secs(self.settings.restart_backoff_s);
+        if ran >= HEALTHY_RUN {
+            self.next = first;
+        }
+        let wait = self.next;
+        self.next = (wait * 2).min(secs(self.settings.restart_backoff_max_s)).max(first);
+        self.restarts += 1;
+        Some(wait)
+    }
+}
+
+fn secs(s: f64) -> Duration {
+    Duration::try_from_secs_f64(s).unwrap_or(Duration::ZERO)
+}
+
+/// Checks the `[up]` section: a bad key or value is refused before anything starts.
+pub fn settings(profile: &blindswitch_bus::RigProfile) -> anyhow::Result<UpSettings> {
+    let settings: UpSettings = profile.section(SECTION)?;
+    for (field, value) in
+        [("restart_backoff_s", settings.restart_backoff_s), ("restart_backoff_max_s", settings.restart_backoff_max_s)]
+    {
+        if !(value.is_finite() && value >= 0.0) {
+            return Err(blindswitch_bus::profile::ProfileError::Invalid {
+                origin: profile.origin.clone(),
+                field: format!("up.{field}"),
+                value: value.to_string(),
+                reason: "a wait in seconds, 0 or more".into(),
+            }
+            .into());
+        }
+    }
+    Ok(settings)
+}
 
 /// Start the rig's hub and services.
 ///
@@ -47,6 +146,7 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let names = if args.only.is_empty() { profile.services.clone() } else { args.only.clone() };
     registry::check(&profile, &names)?;
+    let restart = settings(&profile)?;
     let cancel = shutdown::on_signals();
     if let Some(limit) = args.run_for {
         shutdown::cancel_after(&cancel, limit);
@@ -62,28 +162,43 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
             children.push((name.clone(), child));
         }
         println!("up: rig {} hub {hub_text} services {} (one process each)", profile.rig, names.join(","));
-        supervise_children(children, cancel.clone()).await;
+        supervise_children(bus, children, &restart, cancel.clone()).await;
     } else {
         let mut tasks = JoinSet::new();
         for name in names.clone() {
             let profile = profile.clone();
             let cancel = cancel.child_token();
+            let mut backoff = Backoff::new(&restart);
             tasks.spawn(async move {
-                let result = registry::run(&name, &profile, cancel).await;
-                (name, result)
+                loop {
+                    let started = blindswitch_bus::clock::wall_instant();
+                    // Its own task, so that a panic is a failure of this service, not of `up`.
+                    let run = tokio::spawn({
+                        let (name, profile, cancel) = (name.clone(), profile.clone(), cancel.clone());
+                        async move { registry::run(&name, &profile, cancel).await }
+                    });
+                    let failure = match run.await {
+                        Ok(Ok(())) => None,
+                        Ok(Err(e)) => Some(format!("failed: {e:#}")),
+                        Err(e) => Some(format!("panicked: {e}")),
+                    };
+                    let Some(failure) = failure else {
+                        tracing::info!(service = %name, "stopped");
+                        return;
+                    };
+                    tracing::error!(service = %name, "{failure}");
+                    if cancel.is_cancelled() || !wait_to_restart(&name, &mut backoff, started, &cancel).await {
+                        return;
+                    }
+                }
             });
         }
         println!("up: rig {} hub {hub_text} services {} (one process)", profile.rig, names.join(","));
-        while let Some(done) = tasks.join_next().await {
-            match done {
-                Ok((name, Ok(()))) => tracing::info!(service = %name, "stopped"),
-                Ok((name, Err(e))) => tracing::error!(service = %name, "failed: {e:#}"),
-                Err(e) => tracing::error!("a service task panicked: {e}"),
-            }
-        }
+        while tasks.join_next().await.is_some() {}
     }
     // A service that died leaves the hub and the others running: the rig stays up until it is
-    // told to stop, so a crashed service can be started again by hand (`blindswitch service`).
+    // told to stop, so a crashed service can be started again by hand (`blindswitch service`),
+    // or by `up` itself with `[up] restart = "on-failure"`.
     cancel.cancelled().await;
     if let Some(hub) = hub {
         hub.close().await;
@@ -113,28 +228,74 @@ fn stop_with_parent(command: &mut Command) {
     }
 }
 
-async fn supervise_children(children: Vec<(String, Child)>, cancel: CancellationToken) {
+/// Waits out the backoff before a failed service's next start (printing it, as `up` prints
+/// every start); false when the policy leaves it stopped or `up` is told to stop meanwhile.
+async fn wait_to_restart(
+    name: &str,
+    backoff: &mut Backoff,
+    started: std::time::Instant,
+    cancel: &CancellationToken,
+) -> bool {
+    let Some(wait) = backoff.after_failure(started.elapsed()) else {
+        println!("service {name} stopped; not restarted ([up] restart = \"no\")");
+        return false;
+    };
+    println!("service {name} failed; restart {} in {:.1} s", backoff.restarts, wait.as_secs_f64());
+    tokio::select! {
+        () = tokio::time::sleep(wait) => true,
+        () = cancel.cancelled() => false,
+    }
+}
+
+async fn supervise_children(
+    bus: &BusArgs,
+    children: Vec<(String, Child)>,
+    restart: &UpSettings,
+    cancel: CancellationToken,
+) {
     let mut waits = JoinSet::new();
-    for (name, mut child) in children {
+    for (name, child) in children {
         let cancel = cancel.clone();
+        let bus = bus.clone();
+        let mut backoff = Backoff::new(restart);
         waits.spawn(async move {
-            let pid = child.id();
-            tokio::select! {
-                status = child.wait() => {
-                    match status {
-                        Ok(s) if s.success() => tracing::info!(service = %name, "process exited"),
-                        Ok(s) => tracing::error!(service = %name, "process exited: {s}"),
-                        Err(e) => tracing::error!(service = %name, "lost the process: {e}"),
+            let mut child = Some(child);
+            loop {
+                // Just started (or just failed to start): a failure's backoff counts from here.
+                let started = blindswitch_bus::clock::wall_instant();
+                if let Some(mut running) = child.take() {
+                    let pid = running.id();
+                    tokio::select! {
+                        status = running.wait() => match status {
+                            Ok(s) if s.success() => {
+                                tracing::info!(service = %name, "process exited");
+                                return;
+                            }
+                            Ok(s) => tracing::error!(service = %name, "process exited: {s}"),
+                            Err(e) => tracing::error!(service = %name, "lost the process: {e}"),
+                        },
+                        () = cancel.cancelled() => {
+                            if let Some(pid) = pid {
+                                terminate(pid);
+                            }
+                            if tokio::time::timeout(GRACE, running.wait()).await.is_err() {
+                                tracing::warn!(service = %name, "did not stop in {GRACE:?}; killing it");
+                                let _ = running.kill().await;
+                            }
+                            return;
+                        }
                     }
                 }
-                _ = cancel.cancelled() => {
-                    if let Some(pid) = pid {
-                        terminate(pid);
+                if !wait_to_restart(&name, &mut backoff, started, &cancel).await {
+                    return;
+                }
+                // A start that fails is a failed run: the backoff grows and it is tried again.
+                match spawn_service(&bus, &name) {
+                    Ok(next) => {
+                        println!("service {name} pid {}", next.id().unwrap_or(0));
+                        child = Some(next);
                     }
-                    if tokio::time::timeout(GRACE, child.wait()).await.is_err() {
-                        tracing::warn!(service = %name, "did not stop in {GRACE:?}; killing it");
-                        let _ = child.kill().await;
-                    }
+                    Err(e) => tracing::error!(service = %name, "{e:#}"),
                 }
             }
         });
@@ -185,4 +346,22 @@ pub async fn hub(bus: &BusArgs, _args: HubArgs) -> anyhow::Result<()> {
     cancel.cancelled().await;
     hub.close().await;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_backoff_doubles_to_its_cap_and_starts_over_after_a_healthy_run() {
+        let on = UpSettings { restart: Restart::OnFailure, restart_backoff_s: 1.0, restart_backoff_max_s: 5.0 };
+        let mut b = Backoff::new(&on);
+        let quick = Duration::from_millis(100);
+        let waits: Vec<f64> = (0..5).filter_map(|_| b.after_failure(quick)).map(|d| d.as_secs_f64()).collect();
+        assert_eq!(waits, [1.0, 2.0, 4.0, 5.0, 5.0]);
+        assert_eq!(b.after_failure(HEALTHY_RUN).map(|d| d.as_secs_f64()), Some(1.0));
+        assert_eq!(b.restarts, 6);
+        let mut never = Backoff::new(&UpSettings::default());
+        assert_eq!(never.after_failure(quick), None);
+    }
 }
