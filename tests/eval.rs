@@ -244,6 +244,48 @@ fn first_aborted_then_one_that_ran(rig: &TestRig, eval: &mut Proc) -> Vec<serde_
 }
 
 #[test]
+fn a_supervisor_killed_mid_trial_leaves_an_intact_database_a_readable_recording_and_the_trial_stored_aborted() {
+    let rig = TestRig::new("it-eval-kill-supervisor", 200);
+    let mut services = Services::start(&rig, &shipped_model("variant-i"));
+    let trials = [("trained-a", 0.045), ("trained-a", 0.0)];
+    let (_events, mut eval) = eval_until_the_first_trial_starts(&rig, "killsup", &trials);
+    std::thread::sleep(Duration::from_secs(1));
+    services.kill("supervisor");
+    // Within its 10 s grace for a supervisor's token to come back (a hub restart).
+    let status = wait_for(30 * SECOND, || eval.child.try_wait().unwrap()).expect("eval notices");
+    assert!(!status.success(), "an interrupted evaluation says so");
+
+    // The database is whole and holds no result for the cut trial; its recording reads back
+    // to the last chunk the supervisor flushed.
+    let conn = rusqlite::Connection::open(db(&rig)).unwrap();
+    let check: String = conn.query_row("PRAGMA integrity_check", [], |r| r.get(0)).unwrap();
+    assert_eq!(check, "ok");
+    drop(conn);
+    assert!(results(&rig, &["--db", &db(&rig)]).is_empty(), "no result for a trial nobody judged");
+    let cut: Vec<PathBuf> = std::fs::read_dir(rig.dir.path().join("trials"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    assert_eq!(cut.len(), 1, "{cut:?}");
+    let inspected = rig.run(&["inspect", cut[0].to_str().unwrap()]);
+    assert!(inspected.contains("hand/state") && inspected.contains("complete: no"), "{inspected}");
+
+    // Back, the supervisor stores the cut trial as aborted, saying why; the evaluation run
+    // again runs both trials.
+    services.restart(&rig, "supervisor");
+    let p = protocol(&rig, "killsup", &trials);
+    rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    let rows = results(&rig, &["--db", &db(&rig)]);
+    assert_eq!(rows.len(), 3, "{rows:?}");
+    assert_eq!(rows[0]["outcome"], "aborted");
+    assert_eq!(rows[0]["position_m"].as_f64().unwrap(), 0.045);
+    assert!(rows[0]["reason"].as_str().unwrap().contains("the supervisor stopped during this trial"), "{}", rows[0]);
+    assert_eq!(rows[0]["recording"].as_str().unwrap(), cut[0].display().to_string());
+    assert!(rows[1..].iter().all(|r| r["outcome"] != "aborted"), "{rows:?}");
+}
+
+#[test]
 fn rerunning_an_interrupted_evaluation_runs_only_the_missing_trials() {
     let rig = TestRig::new("it-eval-resume", 200);
     let mut services = Services::start(&rig, &shipped_model("variant-i"));

@@ -250,7 +250,6 @@ async fn run_model(
         blindswitch_supervisor::SERVICE,
     )
     .await?;
-    let mut seen = false;
     let mut gone_since: Option<std::time::Instant> = None;
     let mut last_event = blindswitch_bus::clock::wall_instant();
     let mut check = tokio::time::interval(Duration::from_secs(2));
@@ -264,13 +263,14 @@ async fn run_model(
                 if let Some(dead) = exited() {
                     bail!("{dead}, with {} trials to go; run the same command again to resume", left.len());
                 }
-                // It answered the run request, so it was there; its token going away is news,
-                // unless it comes back within SUPERVISOR_GRACE: a restarted hub takes every
-                // token off this (client) session until it has reconnected.
+                // It answered the run request, so it was there (whether or not the watch had
+                // its token yet at this check: one killed within a second of the trial's start
+                // was never seen alive here, and eval waited for it forever); no token for
+                // SUPERVISOR_GRACE is news: a restarted hub takes every token off this
+                // (client) session until it has reconnected, so shorter gaps are not.
                 let alive = supervisor.alive();
-                seen |= alive;
                 gone_since = if alive { None } else { gone_since.or(Some(blindswitch_bus::clock::wall_instant())) };
-                if seen && gone_since.is_some_and(|t| t.elapsed() > SUPERVISOR_GRACE) {
+                if gone_since.is_some_and(|t| t.elapsed() > SUPERVISOR_GRACE) {
                     bail!("the supervisor left the bus with {} trials to go; start it and run the same command again to resume", left.len());
                 }
                 // Events can be lost (this session's subscription across a hub restart):

@@ -110,6 +110,12 @@ pub fn software() -> String {
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
     let settings: SupervisorSettings = profile.section(SERVICE)?;
     let store = Store::open(&settings.db)?;
+    // Node::start has made sure this is the rig's only supervisor: a trial still marked
+    // running was cut short by the last one's death.
+    let now = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
+    for r in store.recover_interrupted(&now)? {
+        tracing::warn!(trial = %r.trial_id, object = %r.object, "stored as aborted: the last supervisor stopped during this trial");
+    }
     let results_task = tokio::spawn(results::serve_results(
         node.session().clone(),
         node.rig().query_key(Query::SupervisorResults),

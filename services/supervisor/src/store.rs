@@ -71,6 +71,14 @@ CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_ke
 -- means two supervisors ran one protocol at once.
 CREATE UNIQUE INDEX IF NOT EXISTS one_result_per_slot ON trials (protocol, model_id, trial_key)
     WHERE outcome != 'aborted';
+-- Trials under way: written when a trial starts (its record as JSON, already marked aborted),
+-- removed in the transaction that stores its result. A row left here means the supervisor
+-- stopped in the middle of that trial; its next start stores it (`Store::recover_interrupted`).
+CREATE TABLE IF NOT EXISTS running (
+    trial_id  TEXT PRIMARY KEY,
+    trial_key TEXT NOT NULL,
+    record    TEXT NOT NULL
+);
 ";
 
 /// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)
@@ -136,41 +144,53 @@ impl Store {
         StoreError { path: self.path.clone(), reason: e.to_string() }
     }
 
-    /// Stores a trial.
+    /// Stores a trial (and forgets that it was under way, in the same transaction).
     pub fn insert(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
+        let mut conn = self.conn();
+        let tx = conn.transaction().map_err(|e| self.err(e))?;
+        insert_into(&tx, trial_key, r).map_err(|e| self.err(e))?;
+        tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id]).map_err(|e| self.err(e))?;
+        tx.commit().map_err(|e| self.err(e))
+    }
+
+    /// Notes that a trial has started: `r` is what is stored for it if the supervisor stops
+    /// before [`Store::insert`] stores its result (an aborted record saying why).
+    pub fn begin(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
+        let json = serde_json::to_string(r).map_err(|e| StoreError { path: self.path.clone(), reason: e.to_string() })?;
         self.conn()
             .execute(
-                &format!(
-                    "INSERT INTO trials ({}) VALUES ({})",
-                    COLUMNS.join(", "),
-                    (1..=COLUMNS.len()).map(|i| format!("?{i}")).collect::<Vec<_>>().join(", ")
-                ),
-                params![
-                    r.trial_id,
-                    trial_key,
-                    r.protocol,
-                    r.model_id,
-                    r.model_name,
-                    r.variant,
-                    r.object,
-                    r.object_set,
-                    r.position_m,
-                    r.repetition,
-                    r.seed as i64,
-                    r.outcome.name(),
-                    r.opened_s,
-                    r.rest_s,
-                    r.duration_s,
-                    r.reason,
-                    r.recording,
-                    r.software,
-                    r.finished_at,
-                    r.samples as i64,
-                    r.samples_lost as i64
-                ],
+                "INSERT OR REPLACE INTO running (trial_id, trial_key, record) VALUES (?1, ?2, ?3)",
+                params![r.trial_id, trial_key, json],
             )
             .map(|_| ())
             .map_err(|e| self.err(e))
+    }
+
+    /// Stores the trials that were under way when the supervisor last stopped (each as the
+    /// record [`Store::begin`] was given, `finished_at` set to `now`) and returns them. Only
+    /// the rig's supervisor may call it, at its start: anyone else could take a trial that is
+    /// running for one that was cut short.
+    pub fn recover_interrupted(&self, now: &str) -> Result<Vec<TrialRecord>, StoreError> {
+        let mut conn = self.conn();
+        let tx = conn.transaction().map_err(|e| self.err(e))?;
+        let rows: Vec<(String, String)> = tx
+            .prepare("SELECT trial_key, record FROM running ORDER BY rowid")
+            .and_then(|mut st| st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect())
+            .map_err(|e| self.err(e))?;
+        let mut recovered = Vec::new();
+        for (key, json) in rows {
+            // A record this build cannot read is left where it is, for a person to look at.
+            let Ok(mut r) = serde_json::from_str::<TrialRecord>(&json) else {
+                tracing::warn!(trial_key = %key, "an interrupted trial's record is unreadable; left in table `running`");
+                continue;
+            };
+            r.finished_at = now.to_owned();
+            insert_into(&tx, &key, &r).map_err(|e| self.err(e))?;
+            tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id]).map_err(|e| self.err(e))?;
+            recovered.push(r);
+        }
+        tx.commit().map_err(|e| self.err(e))?;
+        Ok(recovered)
     }
 
     /// Whether a trial of this protocol, model and key has an outcome (aborted ones do not
@@ -236,4 +256,39 @@ impl Store {
             .map_err(|e| self.err(e))?;
         rows.collect::<Result<Vec<_>, _>>().map_err(|e| self.err(e))
     }
+}
+
+/// One trial row, inside the caller's transaction.
+fn insert_into(conn: &Connection, trial_key: &str, r: &TrialRecord) -> rusqlite::Result<()> {
+    conn.execute(
+        &format!(
+            "INSERT INTO trials ({}) VALUES ({})",
+            COLUMNS.join(", "),
+            (1..=COLUMNS.len()).map(|i| format!("?{i}")).collect::<Vec<_>>().join(", ")
+        ),
+        params![
+            r.trial_id,
+            trial_key,
+            r.protocol,
+            r.model_id,
+            r.model_name,
+            r.variant,
+            r.object,
+            r.object_set,
+            r.position_m,
+            r.repetition,
+            r.seed as i64,
+            r.outcome.name(),
+            r.opened_s,
+            r.rest_s,
+            r.duration_s,
+            r.reason,
+            r.recording,
+            r.software,
+            r.finished_at,
+            r.samples as i64,
+            r.samples_lost as i64
+        ],
+    )
+    .map(|_| ())
 }

@@ -260,6 +260,31 @@ mod tests {
     }
 
     #[test]
+    fn a_trial_the_supervisor_died_in_is_stored_aborted_at_its_next_start_and_a_finished_one_is_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.sqlite");
+        let store = Store::open(&path).unwrap();
+        let mut cut = rec("cut", "trained", "trained-a", 0, "aborted");
+        cut.reason = "the supervisor stopped during this trial".into();
+        store.begin("trained/trained-a/0", &cut).unwrap();
+        let done = rec("done", "trained", "trained-b", 0, "complete");
+        store.begin("trained/trained-b/0", &rec("done", "trained", "trained-b", 0, "aborted")).unwrap();
+        store.insert("trained/trained-b/0", &done).unwrap();
+        assert_eq!(store.query(&Filter::default()).unwrap(), [done.clone()], "a running trial is not a result");
+        drop(store);
+
+        // The supervisor died; the next one opens the database and recovers.
+        let store = Store::open(&path).unwrap();
+        let recovered = store.recover_interrupted("2026-12-17T16:30:00Z").unwrap();
+        let mut want = cut;
+        want.finished_at = "2026-12-17T16:30:00Z".into();
+        assert_eq!(recovered, [want.clone()]);
+        assert_eq!(store.query(&Filter::default()).unwrap(), [done, want]);
+        assert!(!store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap(), "retried on resume");
+        assert!(store.recover_interrupted("later").unwrap().is_empty(), "recovered once");
+    }
+
+    #[test]
     fn a_trial_slot_that_finished_takes_no_second_result_and_an_aborted_one_may_be_retried() {
         let dir = tempfile::tempdir().unwrap();
         let store = Store::open(&dir.path().join("r.sqlite")).unwrap();

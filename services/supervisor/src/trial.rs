@@ -272,6 +272,17 @@ impl Supervisor {
         let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
         let started_wall = blindswitch_bus::clock::wall_instant();
         self.seen = Seen::default();
+        // What the results keep if this supervisor dies before the trial ends: the next one
+        // stores it at its start.
+        let interrupted = Verdict {
+            outcome: Outcome::Aborted,
+            opened_s: None,
+            rest_s: None,
+            duration_s: 0.0,
+            reason: "the supervisor stopped during this trial (stored when it started again)".into(),
+        };
+        let recorded = self.settings.record.then_some(recording.as_path());
+        self.store.begin(&t.key(), &self.record(protocol, t, id, &ack, &interrupted, recorded))?;
         let followed = match devices {
             Err(why) => Err((0, Abort(why))),
             Ok(()) => match self.settings.judge {
@@ -306,7 +317,6 @@ impl Supervisor {
                 Err(e) => tracing::warn!(error = %e, "trial recording task lost"),
             }
         }
-        let recorded = self.settings.record.then_some(recording.as_path());
         self.conclude(protocol, t, id, &ack, start_ns, &verdict, recorded).await?;
         tracing::info!(
             object = %t.object, position_m = t.position_m, outcome = verdict.outcome.name(),
@@ -331,7 +341,28 @@ impl Supervisor {
         verdict: &Verdict,
         recording: Option<&std::path::Path>,
     ) -> anyhow::Result<()> {
-        let record = TrialRecord {
+        let record = self.record(protocol, t, id, ack, verdict, recording);
+        self.store.insert(&t.key(), &record)?;
+        let kind = match verdict.outcome {
+            Outcome::Aborted => TrialEventKind::Aborted,
+            _ => TrialEventKind::Finished,
+        };
+        let outcome = verdict.outcome.as_event();
+        let end_ns = start_ns + (verdict.duration_s * 1e9).round() as u64;
+        self.event(end_ns, id, kind, outcome, serde_json::to_string(&record)?).await
+    }
+
+    /// A trial's record with `verdict`, finished now.
+    fn record(
+        &self,
+        protocol: &Protocol,
+        t: &PlannedTrial,
+        id: &str,
+        ack: &TrialAck,
+        verdict: &Verdict,
+        recording: Option<&std::path::Path>,
+    ) -> TrialRecord {
+        TrialRecord {
             trial_id: id.to_owned(),
             protocol: protocol.name.clone(),
             model_id: ack.model_id.clone(),
@@ -352,15 +383,7 @@ impl Supervisor {
             finished_at: humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string(),
             samples: self.seen.samples,
             samples_lost: self.seen.lost,
-        };
-        self.store.insert(&t.key(), &record)?;
-        let kind = match verdict.outcome {
-            Outcome::Aborted => TrialEventKind::Aborted,
-            _ => TrialEventKind::Finished,
-        };
-        let outcome = verdict.outcome.as_event();
-        let end_ns = start_ns + (verdict.duration_s * 1e9).round() as u64;
-        self.event(end_ns, id, kind, outcome, serde_json::to_string(&record)?).await
+        }
     }
 
     async fn start_recording(
