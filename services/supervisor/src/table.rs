@@ -270,7 +270,7 @@ mod tests {
         let done = rec("done", "trained", "trained-b", 0, "complete");
         store.begin("trained/trained-b/0", &rec("done", "trained", "trained-b", 0, "aborted")).unwrap();
         store.insert("trained/trained-b/0", &done).unwrap();
-        assert_eq!(store.query(&Filter::default()).unwrap(), [done.clone()], "a running trial is not a result");
+        assert_eq!(store.query(&Filter::default()).unwrap(), std::slice::from_ref(&done), "a running trial is not a result");
         drop(store);
 
         // The supervisor died; the next one opens the database and recovers.
