@@ -247,6 +247,11 @@ pub struct TrialRecord {
     /// with any is aborted: its verdict might rest on a sample the judge did not see.
     #[serde(default)]
     pub samples_lost: u64,
+    /// Why the trial's recording is missing or cut short (e.g. `No space left on device`);
+    /// empty when it was written whole or recording was off. The outcome stands either way:
+    /// the judge reads the bus, not the file.
+    #[serde(default)]
+    pub recording_error: String,
 }
 
 /// A control query together with its request and reply types: the one description the

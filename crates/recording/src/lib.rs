@@ -36,7 +36,7 @@ pub enum RecordingError {
         cause: std::io::Error,
     },
     /// The MCAP library refused an operation or the file's contents.
-    #[error("{path}: {cause}")]
+    #[error("{path}: {}", with_source(cause))]
     Mcap {
         /// The file.
         path: PathBuf,
@@ -49,4 +49,13 @@ pub enum RecordingError {
         /// The file.
         path: PathBuf,
     },
+}
+
+/// An MCAP error with what caused it: the library's I/O error says only "I/O error from
+/// writing", the OS error under it ("No space left on device") is what a person can act on.
+fn with_source(e: &mcap::McapError) -> String {
+    match std::error::Error::source(e) {
+        Some(cause) => format!("{e}: {cause}"),
+        None => e.to_string(),
+    }
 }

@@ -80,11 +80,21 @@ impl RecordingWriter {
     /// Creates (or truncates) the file and writes the header.
     pub fn create(path: &Path, options: &WriterOptions) -> Result<Self, RecordingError> {
         let io = |cause| RecordingError::Io { path: path.to_owned(), cause };
-        let mc = |cause| RecordingError::Mcap { path: path.to_owned(), cause };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
         let file = File::create(path).map_err(io)?;
+        // A file that could not even take its header (a full disk) holds nothing: remove it
+        // rather than leave an empty file that is not an MCAP file.
+        let started = Self::start(path, file, options);
+        if started.is_err() {
+            let _ = std::fs::remove_file(path);
+        }
+        started
+    }
+
+    fn start(path: &Path, file: File, options: &WriterOptions) -> Result<Self, RecordingError> {
+        let mc = |cause| RecordingError::Mcap { path: path.to_owned(), cause };
         let compression = match options.compression {
             Compression::None => None,
             Compression::Zstd => Some(mcap::Compression::Zstd),

@@ -241,6 +241,8 @@ async fn run_model(
         pb.suspend(|| println!("{msg}"));
     }
     let mut left: HashSet<String> = reply.to_run.iter().cloned().collect();
+    let mut reasons: HashMap<String, String> = HashMap::new();
+    let mut recording_failed: Vec<String> = Vec::new();
     let mut counts: HashMap<String, usize> = HashMap::new();
     // Event-driven, not a liveliness query with a timeout: on a busy machine a slow reply made
     // a live supervisor look gone.
@@ -300,6 +302,12 @@ async fn run_model(
             continue;
         }
         let record: Option<TrialRecord> = serde_json::from_str(&e.detail).ok();
+        if let Some(r) = &record {
+            reasons.insert(r.trial_id.clone(), r.reason.clone());
+            if !r.recording_error.is_empty() {
+                recording_failed.push(format!("{}: {}", r.trial_id, r.recording_error));
+            }
+        }
         let outcome = record.as_ref().map_or("?", |r| r.outcome.name()).to_owned();
         *counts.entry(outcome.clone()).or_default() += 1;
         if let Some(r) = record.as_ref().filter(|r| r.outcome == Outcome::Aborted) {
@@ -311,6 +319,25 @@ async fn run_model(
         pb.set_message(c.join(", "));
     }
     pb.finish();
+    // Every trial was announced; each must also be in the results (a full disk under the
+    // database lets the supervisor judge a trial but not store it).
+    let stored: HashSet<String> =
+        query_results(session, rig, &format!("model={}", reply.model_id)).await?.into_iter().map(|r| r.trial_id).collect();
+    let unstored: Vec<&String> = reply.to_run.iter().filter(|id| !stored.contains(*id)).collect();
+    if let Some(first) = unstored.first() {
+        bail!(
+            "{} of the {} trials run are not in the results database; {first}: {}",
+            unstored.len(),
+            reply.to_run.len(),
+            reasons.get(*first).map_or("no reason was given", String::as_str)
+        );
+    }
+    if let Some(first) = recording_failed.first() {
+        eprintln!(
+            "warning: the recordings of {} trials failed (their outcomes stand); {first}",
+            recording_failed.len()
+        );
+    }
     Ok(())
 }
 
@@ -543,7 +570,11 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
                 f(r.opened_s),
                 f(r.rest_s),
                 r.duration_s,
-                r.reason
+                if r.recording_error.is_empty() {
+                    r.reason.clone()
+                } else {
+                    format!("{} [recording failed: {}]", r.reason, r.recording_error)
+                }
             );
         }
     } else if args.markdown {

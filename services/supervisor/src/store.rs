@@ -63,7 +63,8 @@ CREATE TABLE IF NOT EXISTS trials (
     software    TEXT NOT NULL,
     finished_at TEXT NOT NULL,
     samples     INTEGER NOT NULL DEFAULT 0,
-    samples_lost INTEGER NOT NULL DEFAULT 0
+    samples_lost INTEGER NOT NULL DEFAULT 0,
+    recording_error TEXT NOT NULL DEFAULT ''
 );
 CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
 -- One result per trial slot: an aborted trial is run again on resume (its row stays, as the
@@ -84,7 +85,7 @@ CREATE TABLE IF NOT EXISTS running (
 /// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)
 /// and then the fields of a `TrialRecord`, under their names. `insert` binds them in this
 /// order and `query` reads them back by name.
-const COLUMNS: [&str; 21] = [
+const COLUMNS: [&str; 22] = [
     "trial_id",
     "trial_key",
     "protocol",
@@ -106,12 +107,16 @@ const COLUMNS: [&str; 21] = [
     "finished_at",
     "samples",
     "samples_lost",
+    "recording_error",
 ];
 
 /// Columns added after the first release, with their definitions: a database made before
 /// them gets them (with the default) when it is opened.
-const ADDED: [(&str, &str); 2] =
-    [("samples", "INTEGER NOT NULL DEFAULT 0"), ("samples_lost", "INTEGER NOT NULL DEFAULT 0")];
+const ADDED: [(&str, &str); 3] = [
+    ("samples", "INTEGER NOT NULL DEFAULT 0"),
+    ("samples_lost", "INTEGER NOT NULL DEFAULT 0"),
+    ("recording_error", "TEXT NOT NULL DEFAULT ''"),
+];
 
 impl Store {
     /// Opens (or creates) the database.
@@ -251,6 +256,7 @@ impl Store {
                     finished_at: r.get("finished_at")?,
                     samples: r.get::<_, i64>("samples")? as u64,
                     samples_lost: r.get::<_, i64>("samples_lost")? as u64,
+                    recording_error: r.get("recording_error")?,
                 })
             })
             .map_err(|e| self.err(e))?;
@@ -287,7 +293,8 @@ fn insert_into(conn: &Connection, trial_key: &str, r: &TrialRecord) -> rusqlite:
             r.software,
             r.finished_at,
             r.samples as i64,
-            r.samples_lost as i64
+            r.samples_lost as i64,
+            r.recording_error
         ],
     )
     .map(|_| ())

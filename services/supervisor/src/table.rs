@@ -230,6 +230,7 @@ mod tests {
             finished_at: String::new(),
             samples: 0,
             samples_lost: 0,
+            recording_error: String::new(),
         }
     }
 

@@ -281,7 +281,7 @@ impl Supervisor {
             duration_s: 0.0,
             reason: "the supervisor stopped during this trial (stored when it started again)".into(),
         };
-        let recorded = self.settings.record.then_some(recording.as_path());
+        let recorded = self.settings.record.then_some((recording.as_path(), ""));
         self.store.begin(&t.key(), &self.record(protocol, t, id, &ack, &interrupted, recorded))?;
         let followed = match devices {
             Err(why) => Err((0, Abort(why))),
@@ -309,14 +309,20 @@ impl Supervisor {
         // Whatever happened, the policy stops answering (if it is still there).
         let _ = control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), Duration::from_secs(1))
             .await;
+        // A recording that failed (a full disk) marks the trial; its outcome stands.
+        let mut recording_error = String::new();
         if let Some((cancel, task)) = rec {
             cancel.cancel();
-            match task.await {
-                Ok(Ok(_)) => {}
-                Ok(Err(e)) => tracing::warn!(error = %e, "trial recording failed"),
-                Err(e) => tracing::warn!(error = %e, "trial recording task lost"),
+            recording_error = match task.await {
+                Ok(Ok(_)) => String::new(),
+                Ok(Err(e)) => format!("{e:#}"),
+                Err(e) => format!("the recording task was lost: {e}"),
+            };
+            if !recording_error.is_empty() {
+                tracing::warn!(error = %recording_error, "trial recording failed");
             }
         }
+        let recorded = self.settings.record.then_some((recording.as_path(), recording_error.as_str()));
         self.conclude(protocol, t, id, &ack, start_ns, &verdict, recorded).await?;
         tracing::info!(
             object = %t.object, position_m = t.position_m, outcome = verdict.outcome.name(),
@@ -339,17 +345,24 @@ impl Supervisor {
         ack: &TrialAck,
         start_ns: u64,
         verdict: &Verdict,
-        recording: Option<&std::path::Path>,
+        recording: Option<(&std::path::Path, &str)>,
     ) -> anyhow::Result<()> {
-        let record = self.record(protocol, t, id, ack, verdict, recording);
-        self.store.insert(&t.key(), &record)?;
+        let mut record = self.record(protocol, t, id, ack, verdict, recording);
+        // Announced even when it cannot be stored (a full disk), so that whoever runs the
+        // evaluation hears of every trial and of why it is not in the results; the error
+        // then stops the run.
+        let stored = self.store.insert(&t.key(), &record);
+        if let Err(e) = &stored {
+            record.reason = format!("{}; not stored: {e}", record.reason);
+        }
         let kind = match verdict.outcome {
             Outcome::Aborted => TrialEventKind::Aborted,
             _ => TrialEventKind::Finished,
         };
         let outcome = verdict.outcome.as_event();
         let end_ns = start_ns + (verdict.duration_s * 1e9).round() as u64;
-        self.event(end_ns, id, kind, outcome, serde_json::to_string(&record)?).await
+        self.event(end_ns, id, kind, outcome, serde_json::to_string(&record)?).await?;
+        Ok(stored?)
     }
 
     /// A trial's record with `verdict`, finished now.
@@ -360,7 +373,7 @@ impl Supervisor {
         id: &str,
         ack: &TrialAck,
         verdict: &Verdict,
-        recording: Option<&std::path::Path>,
+        recording: Option<(&std::path::Path, &str)>,
     ) -> TrialRecord {
         TrialRecord {
             trial_id: id.to_owned(),
@@ -378,11 +391,12 @@ impl Supervisor {
             rest_s: verdict.rest_s,
             duration_s: verdict.duration_s,
             reason: verdict.reason.clone(),
-            recording: recording.map(|p| p.display().to_string()).unwrap_or_default(),
+            recording: recording.map(|(p, _)| p.display().to_string()).unwrap_or_default(),
             software: software(),
             finished_at: humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string(),
             samples: self.seen.samples,
             samples_lost: self.seen.lost,
+            recording_error: recording.map(|(_, e)| e.to_owned()).unwrap_or_default(),
         }
     }
 
