@@ -26,6 +26,7 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 ///   blindswitch bench infer              # us per online step
 ///   blindswitch bench hand               # the hand driver's 333 Hz loop over cannelloni
 ///   blindswitch bench fuzz               # every decoder of outside input, 1,000,000 inputs each
+///   blindswitch bench soak               # 1000 trials, every service's RSS and fds sampled
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -83,6 +84,8 @@ enum Which {
         #[arg(long)]
         json: bool,
     },
+    /// A long evaluation (1000 trials) with every service's memory and open files sampled.
+    Soak(crate::soak::SoakArgs),
     /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
     /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
     Fuzz(crate::fuzz::FuzzArgs),
@@ -136,6 +139,7 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
         Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
         Which::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
         Which::Fuzz(args) => crate::fuzz::run(args),
+        Which::Soak(args) => crate::soak::soak(bus, args).await,
         Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,
     }
 }

@@ -36,7 +36,7 @@ pub struct FuzzArgs {
     #[arg(long, default_value_t = 1_000_000)]
     pub inputs: u64,
     /// Targets to run (default: all): cdr, control-json, protocol-toml, profile-toml, model,
-    /// mcap, can-frame, cannelloni, candump, xela.
+    /// mcap, can-frame, cannelloni, candump, xela, taxel-map-toml, catalog-toml.
     #[arg(long, value_delimiter = ',')]
     pub targets: Vec<String>,
     /// Seed of the input stream.
@@ -383,6 +383,16 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
             name: "xela",
             seeds: xela_seeds,
             decode: Box::new(|b| blindswitch_xela::parse(&text(b)).is_ok()),
+        },
+        Target {
+            name: "taxel-map-toml",
+            seeds: vec![read("deploy/tactile/allegro-uskin.toml")?],
+            decode: Box::new(|b| blindswitch_xela::TaxelMap::parse(&text(b), "fuzz.toml").is_ok()),
+        },
+        Target {
+            name: "catalog-toml",
+            seeds: vec![read("deploy/objects/catalog.toml")?],
+            decode: Box::new(|b| blindswitch_sim::Catalog::parse("fuzz.toml", &text(b)).is_ok()),
         },
     ])
 }

@@ -15,6 +15,7 @@ mod plot;
 mod progress;
 mod registry;
 mod sim;
+mod soak;
 mod tools;
 mod train;
 mod up;

@@ -158,6 +158,11 @@ impl Store {
         tx.commit().map_err(|e| self.err(e))
     }
 
+    /// SQLite's own check of the file: `ok`, or what is wrong.
+    pub fn integrity_check(&self) -> Result<String, StoreError> {
+        self.conn().query_row("PRAGMA integrity_check", [], |r| r.get(0)).map_err(|e| self.err(e))
+    }
+
     /// Notes that a trial has started: `r` is what is stored for it if the supervisor stops
     /// before [`Store::insert`] stores its result (an aborted record saying why).
     pub fn begin(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
