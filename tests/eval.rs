@@ -519,6 +519,41 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
 }
 
 #[test]
+fn a_stalled_policy_in_wall_clock_pace_has_the_hand_held_still_and_its_trial_aborted_naming_the_gap() {
+    let rig = TestRig::new("it-eval-stall-wall", 200);
+    // The world at real time, as on the real rig: it does not wait for the policy.
+    let text = std::fs::read_to_string(&rig.profile).unwrap().replace("[world]\n", "[world]\npace = \"wall\"\n");
+    std::fs::write(&rig.profile, text).unwrap();
+    let services = Services::start(&rig, &shipped_model("variant-i"));
+    let p = protocol(&rig, "stall-wall", &[("trained-a", 0.045), ("trained-b", 0.0)]);
+    let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
+    let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
+    events.line_where(30 * SECOND, |l| event_kind(l) == STARTED).expect("the first trial starts");
+    std::thread::sleep(Duration::from_millis(1500));
+    let policy = services.procs.iter().find(|(n, _)| n == "policy").unwrap().1.child.id();
+    signal(policy, "STOP");
+    // The world goes on at real time without commands: the hand's watchdog holds it.
+    let lines = rig.run(&["topic", "echo", "hand/state", "--count", "150"]);
+    let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED);
+    signal(policy, "CONT");
+    let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let held = &states[50]["position_rad"];
+    for s in &states[50..] {
+        for j in 0..16 {
+            let d = (s["position_rad"][j].as_f64().unwrap() - held[j].as_f64().unwrap()).abs();
+            assert!(d < 2e-3, "joint {j} moved {d} rad while the policy was stalled");
+        }
+    }
+    let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
+    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let reason = detail["reason"].as_str().unwrap();
+    assert!(reason.starts_with("no command from the policy for 1.0 s"), "{reason}");
+
+    // The policy answers again: the next trial runs with it.
+    first_aborted_then_one_that_ran(&rig, &mut eval);
+}
+
+#[test]
 fn a_second_supervisor_on_a_rig_is_refused_and_the_first_goes_on_serving() {
     let rig = TestRig::new("it-two-supervisors", 200);
     let mut procs = vec![rig.spawn(&["hub"]), rig.spawn(&["service", "supervisor"])];
