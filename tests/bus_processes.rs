@@ -172,14 +172,17 @@ fn up_restarts_a_killed_service_after_its_backoff_and_leaves_one_that_was_told_t
     std::fs::write(&rig.profile, text).unwrap();
     let mut up = rig.spawn(&["up", "--process-per-service", "--only", "recorder"]);
     let pid_of = |line: String| -> u32 { line.rsplit(' ').next().unwrap().parse().unwrap() };
-    let first = pid_of(up.line_where(10 * SECOND, |l| l.starts_with("service recorder pid")).expect("no recorder"));
+    let first =
+        pid_of(up.line_where(10 * SECOND, |l| l.starts_with("service recorder pid")).expect("no recorder"));
     rig.wait_live("recorder");
 
     // Killed: `up` says so, waits its backoff and starts it again; it is back on the bus.
     let killed_at = Instant::now();
     signal(first, "KILL");
-    up.line_where(5 * SECOND, |l| l == "service recorder failed; restart 1 in 0.5 s").expect("no restart notice");
-    let second = pid_of(up.line_where(5 * SECOND, |l| l.starts_with("service recorder pid")).expect("not restarted"));
+    up.line_where(5 * SECOND, |l| l == "service recorder failed; restart 1 in 0.5 s")
+        .expect("no restart notice");
+    let second =
+        pid_of(up.line_where(5 * SECOND, |l| l.starts_with("service recorder pid")).expect("not restarted"));
     assert_ne!(first, second);
     rig.wait_live("recorder");
     eprintln!("recorder back on the bus {:?} after its SIGKILL", killed_at.elapsed());

@@ -48,10 +48,18 @@ impl Drop for Tmpfs {
 
 fn eval(rig: &TestRig, protocol: &Path, db: &Path) -> Output {
     let model = shipped_model("variant-i").display().to_string();
-    rig.command(&["eval", "--models", &model, "--protocol", protocol.to_str().unwrap(), "--db", db.to_str().unwrap()])
-        .env("BS_LOG", "warn,zenoh=error")
-        .output()
-        .unwrap()
+    rig.command(&[
+        "eval",
+        "--models",
+        &model,
+        "--protocol",
+        protocol.to_str().unwrap(),
+        "--db",
+        db.to_str().unwrap(),
+    ])
+    .env("BS_LOG", "warn,zenoh=error")
+    .output()
+    .unwrap()
 }
 
 fn results(rig: &TestRig, db: &Path) -> Vec<serde_json::Value> {

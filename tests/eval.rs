@@ -244,7 +244,8 @@ fn first_aborted_then_one_that_ran(rig: &TestRig, eval: &mut Proc) -> Vec<serde_
 }
 
 #[test]
-fn a_supervisor_killed_mid_trial_leaves_an_intact_database_a_readable_recording_and_the_trial_stored_aborted() {
+fn a_supervisor_killed_mid_trial_leaves_an_intact_database_a_readable_recording_and_the_trial_stored_aborted()
+{
     let rig = TestRig::new("it-eval-kill-supervisor", 200);
     let mut services = Services::start(&rig, &shipped_model("variant-i"));
     let trials = [("trained-a", 0.045), ("trained-a", 0.0)];
@@ -280,7 +281,11 @@ fn a_supervisor_killed_mid_trial_leaves_an_intact_database_a_readable_recording_
     assert_eq!(rows.len(), 3, "{rows:?}");
     assert_eq!(rows[0]["outcome"], "aborted");
     assert_eq!(rows[0]["position_m"].as_f64().unwrap(), 0.045);
-    assert!(rows[0]["reason"].as_str().unwrap().contains("the supervisor stopped during this trial"), "{}", rows[0]);
+    assert!(
+        rows[0]["reason"].as_str().unwrap().contains("the supervisor stopped during this trial"),
+        "{}",
+        rows[0]
+    );
     assert_eq!(rows[0]["recording"].as_str().unwrap(), cut[0].display().to_string());
     assert!(rows[1..].iter().all(|r| r["outcome"] != "aborted"), "{rows:?}");
 }
@@ -522,7 +527,8 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
 fn a_stalled_policy_in_wall_clock_pace_has_the_hand_held_still_and_its_trial_aborted_naming_the_gap() {
     let rig = TestRig::new("it-eval-stall-wall", 200);
     // The world at real time, as on the real rig: it does not wait for the policy.
-    let text = std::fs::read_to_string(&rig.profile).unwrap().replace("[world]\n", "[world]\npace = \"wall\"\n");
+    let text =
+        std::fs::read_to_string(&rig.profile).unwrap().replace("[world]\n", "[world]\npace = \"wall\"\n");
     std::fs::write(&rig.profile, text).unwrap();
     let services = Services::start(&rig, &shipped_model("variant-i"));
     let p = protocol(&rig, "stall-wall", &[("trained-a", 0.045), ("trained-b", 0.0)]);

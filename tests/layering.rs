@@ -30,7 +30,11 @@ const ALLOWED: &[(&str, &[&str])] = &[
         "blindswitch-training",
         &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-dataset", "blindswitch-model"],
     ),
-    ("blindswitch-sim", &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-drivers"]),
+    ("blindswitch-figures", &[]),
+    (
+        "blindswitch-sim",
+        &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-drivers", "blindswitch-figures"],
+    ),
     // The service runtime, and the recording lifecycle on it.
     ("blindswitch-bus", &["blindswitch-schemas"]),
     ("blindswitch-capture", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording"]),
@@ -97,6 +101,7 @@ const PURE: &[&str] = &[
     "blindswitch-model",
     "blindswitch-training",
     "blindswitch-sim",
+    "blindswitch-figures",
 ];
 
 /// What a pure crate must not reach.

@@ -121,9 +121,11 @@ fn hull(mut pts: Vec<(i32, i32)>) -> Vec<(i32, i32)> {
     lower
 }
 
-/// Writes a PNG of the world: front view on the left, side view on the right.
-pub fn write_png(world: &World, path: &Path) -> Result<(), SnapshotError> {
+/// Writes a PNG of the world: front view on the left, side view on the right, `title` above
+/// them, each view named and a scale bar.
+pub fn write_png(world: &World, path: &Path, title: &str) -> Result<(), SnapshotError> {
     let err = |reason: String| SnapshotError { path: path.display().to_string(), reason };
+    blindswitch_figures::init().map_err(|e| err(e.to_string()))?;
     let root = BitMapBackend::new(path, (2 * VIEW_PX, VIEW_PX)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let scale = f64::from(VIEW_PX) / VIEW_M;
@@ -161,6 +163,23 @@ pub fn write_png(world: &World, path: &Path) -> Result<(), SnapshotError> {
     }
     root.draw(&PathElement::new(vec![(VIEW_PX as i32, 0), (VIEW_PX as i32, VIEW_PX as i32)], BLACK))
         .map_err(|e| err(e.to_string()))?;
+    let text = |t: &str, at: (i32, i32), style: TextStyle| root.draw(&Text::new(t.to_owned(), at, style));
+    text(title, (12, 10), blindswitch_figures::title()).map_err(|e| err(e.to_string()))?;
+    for (view, name) in
+        ["front: the palm seen from +x (y to the right)", "side: seen along +y (x to the right)"]
+            .into_iter()
+            .enumerate()
+    {
+        let x0 = view as i32 * VIEW_PX as i32;
+        text(name, (x0 + 12, 40), blindswitch_figures::label()).map_err(|e| err(e.to_string()))?;
+        // A 50 mm scale bar in the bottom left corner of each view.
+        let bar = (0.05 * scale) as i32;
+        let y = VIEW_PX as i32 - 24;
+        root.draw(&PathElement::new(vec![(x0 + 12, y), (x0 + 12 + bar, y)], BLACK.stroke_width(3)))
+            .map_err(|e| err(e.to_string()))?;
+        text("50 mm", (x0 + 20 + bar, y - 8), blindswitch_figures::small())
+            .map_err(|e| err(e.to_string()))?;
+    }
     root.present().map_err(|e| err(e.to_string()))?;
     Ok(())
 }

@@ -9,7 +9,7 @@ use blindswitch_model::{Batch, Model, Workspace};
 use blindswitch_training::policy::model_sequences;
 use plotters::prelude::*;
 
-use crate::plot::{subtask_index, SHADES, STRONG, SUBTASKS};
+use crate::plot::{subtask_index, SHADES, SHADE_NAMES, STRONG, SUBTASKS};
 
 /// Plots of a trained model.
 ///
@@ -219,7 +219,17 @@ fn attention_of_trial(recording: &Path, png: &Path) -> anyhow::Result<()> {
         .map(|o| vec![(rows.iter().position(|r| r.0 >= o).unwrap_or(rows.len()), rows.len(), 4)])
         .unwrap_or_default();
     let labels = MODALITIES;
-    plot_attention(png, &recording.display().to_string(), &series, &labels, &shading, 0.1)?;
+    let name = recording
+        .file_stem()
+        .map_or_else(|| recording.display().to_string(), |s| s.to_string_lossy().into_owned());
+    plot_attention(
+        png,
+        &format!("attention over trial {name} (closed loop)"),
+        &series,
+        &labels,
+        &shading,
+        0.1,
+    )?;
     println!("{}: attention over {} ticks of {}", png.display(), rows.len(), recording.display());
     // The paper's Fig. 7: right after an opening motion the model attends to the thumb.
     thumb.sort_by_key(|t| t.0);
@@ -282,8 +292,8 @@ fn flick_ends(thumb: &[(u64, f64)]) -> Vec<u64> {
     ends
 }
 
-/// Pixel drawing without text (the build carries no font): time runs left to right over the
-/// whole width, weights 0..1 bottom to top; the legend goes to stdout.
+/// Attention weights against time (s), sub-tasks shaded behind them, with a title, labelled
+/// axes and a legend of the modalities and of the shades used.
 fn plot_attention(
     png: &Path,
     title: &str,
@@ -292,36 +302,56 @@ fn plot_attention(
     shading: &[(usize, usize, usize)],
     tick_s: f64,
 ) -> anyhow::Result<()> {
+    use blindswitch_figures as fig;
+    fig::init()?;
     let len = series.first().map_or(0, Vec::len).max(2);
-    let (w, h) = (1200i32, 400i32);
-    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    let t_end = len as f64 * tick_s;
+    let root = BitMapBackend::new(png, (1200, 520)).into_drawing_area();
     root.fill(&WHITE)?;
-    let x = |t: usize| (t as f64 / (len - 1) as f64 * f64::from(w - 1)) as i32;
-    let y = |v: f32| (f64::from(h - 1) * (1.0 - f64::from(v.clamp(0.0, 1.0)))) as i32;
-    for &(a, b, s) in shading {
-        root.draw(&Rectangle::new([(x(a), 0), (x(b.min(len - 1)), h)], SHADES[s].filled()))?;
-    }
-    // Grid lines at 0.25, 0.5, 0.75 and every second.
-    for g in [0.25f32, 0.5, 0.75] {
-        root.draw(&PathElement::new(vec![(0, y(g)), (w, y(g))], RGBColor(235, 235, 235)))?;
-    }
-    let per_s = (1.0 / tick_s).round() as usize;
-    for t in (0..len).step_by(per_s.max(1)) {
-        root.draw(&PathElement::new(vec![(x(t), h - 8), (x(t), h)], BLACK))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, fig::title())
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(0.0..t_end, 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("time (s)")
+        .y_desc("attention weight")
+        .axis_desc_style(fig::label())
+        .label_style(fig::small())
+        .light_line_style(RGBColor(240, 240, 240))
+        .draw()?;
+    let mut shown = [false; 5];
+    for &(a, b, k) in shading {
+        let rect = Rectangle::new([(a as f64 * tick_s, 0.0), (b as f64 * tick_s, 1.0)], SHADES[k].filled());
+        let drawn = chart.draw_series(std::iter::once(rect))?;
+        if !std::mem::replace(&mut shown[k], true) {
+            let shade = SHADES[k];
+            drawn
+                .label(SHADE_NAMES[k])
+                .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
+        }
     }
     for (m, values) in series.iter().enumerate() {
-        let (_, color) = labels[m];
-        let pts: Vec<(i32, i32)> = values.iter().enumerate().map(|(t, v)| (x(t), y(*v))).collect();
-        root.draw(&PathElement::new(pts, color.stroke_width(2)))?;
+        let (name, color) = labels[m];
+        chart
+            .draw_series(LineSeries::new(
+                values.iter().enumerate().map(|(t, v)| (t as f64 * tick_s, f64::from(*v))),
+                color.stroke_width(2),
+            ))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
     }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(fig::label())
+        .draw()?;
     root.present()?;
-    let legend: Vec<String> =
-        labels.iter().map(|(n, c)| format!("{n} = rgb({},{},{})", c.0, c.1, c.2)).collect();
-    println!(
-        "{title}: {len} ticks ({:.1} s, a tick mark every second); {}",
-        len as f64 * tick_s,
-        legend.join(", ")
-    );
+    println!("{title}: {len} ticks ({t_end:.1} s)");
     Ok(())
 }
 
@@ -378,24 +408,47 @@ fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
     for (x, y, _) in &points {
         (x0, x1, y0, y1) = (x0.min(*x), x1.max(*x), y0.min(*y), y1.max(*y));
     }
-    let (w, h) = (900i32, 800i32);
-    let px = |v: f64| (((v - x0) / (x1 - x0).max(1e-9)) * f64::from(w - 40)) as i32 + 20;
-    let py =
-        |v: f64| f64::from(h - 20) as i32 - (((v - y0) / (y1 - y0).max(1e-9)) * f64::from(h - 40)) as i32;
-    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    blindswitch_figures::init()?;
+    let pad = |lo: f64, hi: f64| {
+        let m = 0.05 * (hi - lo).max(1e-9);
+        (lo - m)..(hi + m)
+    };
+    let root = BitMapBackend::new(png, (900, 820)).into_drawing_area();
     root.fill(&WHITE)?;
-    root.draw(&PathElement::new(vec![(px(0.0), 0), (px(0.0), h)], RGBColor(230, 230, 230)))?;
-    root.draw(&PathElement::new(vec![(0, py(0.0)), (w, py(0.0))], RGBColor(230, 230, 230)))?;
-    for (x, y, k) in &points {
-        root.draw(&Circle::new((px(*x), py(*y)), 3, STRONG[*k].filled()))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("{}: LSTM hidden states of the training demonstrations", model.meta.name),
+            blindswitch_figures::title(),
+        )
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(64)
+        .build_cartesian_2d(pad(x0, x1), pad(y0, y1))?;
+    chart
+        .configure_mesh()
+        .x_desc("principal component 1")
+        .y_desc("principal component 2")
+        .axis_desc_style(blindswitch_figures::label())
+        .label_style(blindswitch_figures::small())
+        .light_line_style(RGBColor(240, 240, 240))
+        .draw()?;
+    for (k, subtask) in SUBTASKS.iter().enumerate() {
+        let colour = STRONG[k];
+        chart
+            .draw_series(
+                points.iter().filter(|p| p.2 == k).map(|(x, y, _)| Circle::new((*x, *y), 3, colour.filled())),
+            )?
+            .label(subtask.name())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 5, colour.filled()));
     }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(blindswitch_figures::label())
+        .draw()?;
     root.present()?;
-    let legend: Vec<String> = SUBTASKS
-        .iter()
-        .zip(STRONG)
-        .map(|(n, c)| format!("{} = rgb({},{},{})", n.name(), c.0, c.1, c.2))
-        .collect();
-    println!("PC1 left to right, PC2 bottom to top; {}", legend.join(", "));
     println!("{}: {} hidden states of {} on PC1/PC2", png.display(), points.len(), model.meta.name);
     Ok(())
 }

@@ -246,31 +246,50 @@ pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()
         })
         .collect();
     let top = stats.iter().flat_map(|(m, s)| m.iter().zip(s).map(|(a, b)| a + b)).fold(1.0, f64::max) * 1.1;
-    // Pixels only (the build carries no font); the axes are described on stdout.
-    let (w, h) = (900i32, 420i32);
-    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    blindswitch_figures::init()?;
+    let t = |k: usize| (k as f64 - PLOT_BEFORE as f64) * 0.1;
+    let root = BitMapBackend::new(png, (1000, 520)).into_drawing_area();
     root.fill(&WHITE)?;
-    let x = |k: usize| (k as f64 / (span - 1) as f64 * f64::from(w - 1)) as i32;
-    let y = |v: f64| (f64::from(h - 1) * (1.0 - (v / top).clamp(0.0, 1.0))) as i32;
-    for k in 0..span {
-        root.draw(&PathElement::new(vec![(x(k), h - 8), (x(k), h)], BLACK))?;
-    }
-    root.draw(&PathElement::new(vec![(x(PLOT_BEFORE), 0), (x(PLOT_BEFORE), h)], BLACK.mix(0.5)))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption("thumb pressure around the end of an opening attempt", blindswitch_figures::title())
+        .margin(14)
+        .x_label_area_size(48)
+        .y_label_area_size(80)
+        .build_cartesian_2d(t(0)..t(span - 1), 0.0..top)?;
+    chart
+        .configure_mesh()
+        .x_desc("time from the switching tick (s)")
+        .y_desc("thumb z counts (sum over 62 taxels)")
+        .axis_desc_style(blindswitch_figures::label())
+        .label_style(blindswitch_figures::small())
+        .light_line_style(RGBColor(240, 240, 240))
+        .draw()?;
+    chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, 0.0), (0.0, top)], BLACK.mix(0.5))))?;
     let colours = [RGBColor(200, 40, 40), RGBColor(30, 110, 200)];
     for (i, (mean, sd)) in stats.iter().enumerate() {
-        let band: Vec<(i32, i32)> = (0..span)
-            .map(|k| (x(k), y(mean[k] + sd[k])))
-            .chain((0..span).rev().map(|k| (x(k), y((mean[k] - sd[k]).max(0.0)))))
+        let band: Vec<(f64, f64)> = (0..span)
+            .map(|k| (t(k), mean[k] + sd[k]))
+            .chain((0..span).rev().map(|k| (t(k), (mean[k] - sd[k]).max(0.0))))
             .collect();
-        root.draw(&Polygon::new(band, colours[i].mix(0.15)))?;
-        let line: Vec<(i32, i32)> = (0..span).map(|k| (x(k), y(mean[k]))).collect();
-        root.draw(&PathElement::new(line, colours[i].stroke_width(2)))?;
+        chart.draw_series(std::iter::once(Polygon::new(band, colours[i].mix(0.15))))?;
+        let colour = colours[i];
+        let what = if i == 1 { "opened" } else { "not opened" };
+        chart
+            .draw_series(LineSeries::new((0..span).map(|k| (t(k), mean[k])), colour.stroke_width(2)))?
+            .label(format!("{what}: mean +- 1 sd of {} attempts", curves[i].2))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
     }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(blindswitch_figures::label())
+        .draw()?;
     root.present()?;
     println!(
-        "{}: sum of the thumb's z counts from {:.1} s before to {:.1} s after the switching tick \
-         (grey line; a tick mark every 0.1 s), 0 to {top:.0} counts bottom to top; mean +- 1 sd of \
-         {} opened attempts = rgb(30,110,200), {} not opened = rgb(200,40,40)",
+        "{}: the thumb's summed z counts from {:.1} s before to {:.1} s after the switching tick, \
+         {} opened and {} not opened attempts",
         png.display(),
         PLOT_BEFORE as f64 * 0.1,
         AFTER_TICKS as f64 * 0.1,

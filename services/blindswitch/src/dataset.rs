@@ -123,37 +123,80 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
         .collect();
     let amax = activity.iter().cloned().fold(1e-6f32, f32::max);
 
-    let (w, h) = (1200u32, 900u32);
-    let root = BitMapBackend::new(&png, (w, h)).into_drawing_area();
+    blindswitch_figures::init()?;
+    let root = BitMapBackend::new(&png, (1200, 960)).into_drawing_area();
     root.fill(&WHITE)?;
-    let panels = root.split_evenly((3, 1));
-    let x = |i: usize| (i as f64 / len.max(2) as f64 * f64::from(w)) as i32;
-    for panel in &panels {
-        let ph = panel.dim_in_pixel().1 as i32;
+    let (head, body) = root.split_vertically(40);
+    head.draw(&Text::new(
+        format!("{} ({} ticks at 10 Hz), as the model sees it", entry.name, len),
+        (14, 10),
+        blindswitch_figures::title(),
+    ))?;
+    let panels = body.split_evenly((3, 1));
+    let t_end = len.max(2) as f64 * 0.1;
+    let joint_series = |values: &[f32]| -> Vec<Vec<(f64, f64)>> {
+        (0..16).map(|j| (0..len).map(|i| (i as f64 * 0.1, f64::from(values[i * 16 + j]))).collect()).collect()
+    };
+    // (what the panel shows, its lines of (time, value), the top of its axis)
+    type Panel<'a> = (&'a str, Vec<Vec<(f64, f64)>>, f64);
+    let rows: [Panel; 3] = [
+        ("joint angles (scaled 0-1)", joint_series(&joints), 1.0),
+        ("joint torques (scaled 0-1)", joint_series(&torques), 1.0),
+        (
+            "touch: mean |value - baseline| (scaled)",
+            vec![(0..len).map(|i| (i as f64 * 0.1, f64::from(activity[i]))).collect()],
+            f64::from(amax) * 1.1,
+        ),
+    ];
+    for (k, (panel, (what, lines, top))) in panels.iter().zip(rows).enumerate() {
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(if k == 2 { 44 } else { 24 })
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_end, 0.0..top)?;
+        let mut mesh = chart.configure_mesh();
+        mesh.y_desc(what)
+            .axis_desc_style(blindswitch_figures::label())
+            .label_style(blindswitch_figures::small())
+            .light_line_style(RGBColor(240, 240, 240));
+        if k == 2 {
+            mesh.x_desc("time (s)");
+        }
+        mesh.draw()?;
+        let mut shown = [false; 5];
         for s in &entry.segments {
             let c = subtask_index(&s.subtask);
-            panel.draw(&Rectangle::new([(x(s.start), 0), (x(s.end + 1), ph)], SHADES[c].filled()))?;
+            let rect = Rectangle::new(
+                [(s.start as f64 * 0.1, 0.0), ((s.end + 1) as f64 * 0.1, top)],
+                SHADES[c].filled(),
+            );
+            let drawn = chart.draw_series(std::iter::once(rect))?;
+            if k == 0 && !std::mem::replace(&mut shown[c], true) {
+                let shade = SHADES[c];
+                drawn
+                    .label(crate::plot::SUBTASKS[c].name())
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
+            }
+        }
+        for (j, line) in lines.into_iter().enumerate() {
+            let c = if k == 2 {
+                RGBColor(200, 30, 30)
+            } else {
+                let c = Palette99::pick(j).to_rgba();
+                RGBColor(c.0, c.1, c.2)
+            };
+            chart.draw_series(LineSeries::new(line, c.stroke_width(2)))?;
+        }
+        if k == 0 {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(blindswitch_figures::small())
+                .draw()?;
         }
     }
-    let line = |panel: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
-                values: &[f32],
-                lo: f32,
-                hi: f32,
-                color: RGBColor|
-     -> anyhow::Result<()> {
-        let ph = panel.dim_in_pixel().1 as f32;
-        let pts: Vec<(i32, i32)> =
-            values.iter().enumerate().map(|(i, v)| (x(i), (ph - (v - lo) / (hi - lo) * ph) as i32)).collect();
-        panel.draw(&PathElement::new(pts, color.stroke_width(2)))?;
-        Ok(())
-    };
-    for j in 0..16 {
-        let color = Palette99::pick(j).to_rgba();
-        let color = RGBColor(color.0, color.1, color.2);
-        line(&panels[0], &(0..len).map(|i| joints[i * 16 + j]).collect::<Vec<_>>(), 0.0, 1.0, color)?;
-        line(&panels[1], &(0..len).map(|i| torques[i * 16 + j]).collect::<Vec<_>>(), 0.0, 1.0, color)?;
-    }
-    line(&panels[2], &activity, 0.0, amax * 1.1, RGBColor(200, 30, 30))?;
     root.present()?;
     println!("{}: {} ({} ticks)", png.display(), entry.name, len);
     Ok(())

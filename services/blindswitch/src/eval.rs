@@ -321,8 +321,11 @@ async fn run_model(
     pb.finish();
     // Every trial was announced; each must also be in the results (a full disk under the
     // database lets the supervisor judge a trial but not store it).
-    let stored: HashSet<String> =
-        query_results(session, rig, &format!("model={}", reply.model_id)).await?.into_iter().map(|r| r.trial_id).collect();
+    let stored: HashSet<String> = query_results(session, rig, &format!("model={}", reply.model_id))
+        .await?
+        .into_iter()
+        .map(|r| r.trial_id)
+        .collect();
     let unstored: Vec<&String> = reply.to_run.iter().filter(|id| !stored.contains(*id)).collect();
     if let Some(first) = unstored.first() {
         bail!(
@@ -515,7 +518,9 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         match db {
             Some(db) => {
                 if !db.exists() {
-                    return Err(crate::BadArgument(format!("{}: no such results database", db.display())).into());
+                    return Err(
+                        crate::BadArgument(format!("{}: no such results database", db.display())).into()
+                    );
                 }
                 Ok(blindswitch_supervisor::store::Store::open(db)?.query(&filter)?)
             }

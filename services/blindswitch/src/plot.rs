@@ -17,6 +17,10 @@ pub const SHADES: [RGBColor; 5] = [
     RGBColor(225, 205, 240),
 ];
 
+/// What each shade of [`SHADES`] stands for in a legend (in a recorded trial the last one
+/// marks the time after the cap opened).
+pub const SHADE_NAMES: [&str; 5] = ["grasp", "open", "retract", "slide", "done / after opening"];
+
 /// Strong colours for points, one per sub-task.
 pub const STRONG: [RGBColor; 5] = [
     RGBColor(120, 120, 120),

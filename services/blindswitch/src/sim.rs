@@ -133,8 +133,14 @@ fn snapshot(
             }
         }
     }
-    blindswitch_sim::snapshot::write_png(rig.world(), out)?;
     let state = rig.world().bottle().context("the scene has no bottle")?;
+    let title = format!(
+        "{object} at slide {:+.1} mm, pose {pose:?}, lid {:.2} rad ({})",
+        1e3 * state.slide_offset_m,
+        state.lid_angle_rad,
+        if state.opened { "open" } else { "closed" }
+    );
+    blindswitch_sim::snapshot::write_png(rig.world(), out, &title)?;
     println!(
         "{}: {object} at slide {:+.4} m, lid {:.2} rad ({})",
         out.display(),

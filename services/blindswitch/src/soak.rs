@@ -22,6 +22,7 @@ use plotters::prelude::*;
 /// Examples:
 ///   blindswitch bench soak                              # 1000 trials into soak/
 ///   blindswitch bench soak --trials 80 --out /tmp/soak --no-record
+///   blindswitch bench soak --out soak --replot          # redraw soak/soak.png from its CSV
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct SoakArgs {
@@ -40,6 +41,9 @@ pub struct SoakArgs {
     /// Leave the per-trial recordings off (they take about 0.45 MB a trial).
     #[arg(long)]
     no_record: bool,
+    /// Run nothing: redraw the plot and the growth table from `<out>/samples.csv`.
+    #[arg(long)]
+    replot: bool,
 }
 
 /// One process's sample.
@@ -52,6 +56,14 @@ struct Sample {
 }
 
 pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
+    if args.replot {
+        let (series, pids, progress, wall_s) = read_samples(&args.out.join("samples.csv"))?;
+        growth(&series, &pids, &progress);
+        let png = args.out.join("soak.png");
+        plot(&png, &series, wall_s)?;
+        println!("{}: RSS (top) and open fds (bottom) against wall time", png.display());
+        return Ok(());
+    }
     std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
     if !args.model.is_file() {
         bail!("--model {}: no such model file", args.model.display());
@@ -148,21 +160,41 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
     let lost: u64 = rows.iter().map(|r| r.samples_lost).sum();
     let samples: u64 = rows.iter().map(|r| r.samples).sum();
     println!("samples judged: {samples}, lost: {lost}");
+    growth(&series, &pids, &progress);
+    let png = args.out.join("soak.png");
+    plot(&png, &series, wall_s)?;
+    println!(
+        "{}: samples; {}: RSS (top) and open fds (bottom) against wall time",
+        csv_path.display(),
+        png.display()
+    );
+    if !status.success() {
+        bail!("eval failed ({status}): see {}", args.out.join("eval.err").display());
+    }
+    Ok(())
+}
+
+/// Per process: RSS and fds at the end of the first tenth of the run (allocators, caches and
+/// Zenoh's buffers fill up first) and at its end, and the RSS growth per 100 trials stored
+/// meanwhile.
+fn growth(
+    series: &BTreeMap<String, Vec<Sample>>,
+    pids: &BTreeMap<String, Vec<u32>>,
+    progress: &[(f64, usize)],
+) {
     println!(
         "{:<12} {:>5} {:>10} {:>10} {:>10} {:>12} {:>8} {:>8}",
         "process", "pids", "rss0 MB", "rss end MB", "rss max MB", "MB per 100 tr", "fds0", "fds end"
     );
-    // Growth is measured from the end of the first tenth of the run (allocators, caches and
-    // Zenoh's buffers fill up first) to the end, per 100 trials stored meanwhile.
     let trials_at = |t: f64| progress.iter().rev().find(|p| p.0 <= t).map_or(0, |p| p.1);
-    for (name, s) in &series {
+    for (name, s) in series {
         let Some(last) = s.last() else { continue };
         let warm = &s[(s.len() / 10).min(s.len() - 1)];
         let done = trials_at(last.t_s).saturating_sub(trials_at(warm.t_s)).max(1);
         let max = s.iter().map(|x| x.rss_mb).fold(0.0, f64::max);
         println!(
             "{name:<12} {:>5} {:>10.1} {:>10.1} {:>10.1} {:>12.2} {:>8} {:>8}",
-            pids[name].len(),
+            pids.get(name).map_or(0, Vec::len),
             warm.rss_mb,
             last.rss_mb,
             max,
@@ -171,13 +203,45 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
             last.fds
         );
     }
-    let png = args.out.join("soak.png");
-    plot(&png, &series, wall_s)?;
-    println!("{}: samples; {}: RSS (top) and open fds (bottom) against wall time", csv_path.display(), png.display());
-    if !status.success() {
-        bail!("eval failed ({status}): see {}", args.out.join("eval.err").display());
+}
+
+/// Reads back a soak's `samples.csv` (for `--replot`): the series, the pids seen per process,
+/// the trials stored over time and the wall time covered.
+#[allow(clippy::type_complexity, reason = "the three things `growth` and `plot` take")]
+fn read_samples(
+    path: &Path,
+) -> anyhow::Result<(BTreeMap<String, Vec<Sample>>, BTreeMap<String, Vec<u32>>, Vec<(f64, usize)>, f64)> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    let (mut series, mut pids, mut progress) = (BTreeMap::new(), BTreeMap::new(), Vec::new());
+    let mut wall_s: f64 = 0.0;
+    let lines: Vec<&str> = text.lines().collect();
+    for (n, line) in lines.iter().enumerate().skip(1) {
+        // A soak cut short (or still running) may end in half a line.
+        if n + 1 == lines.len() && !text.ends_with('\n') {
+            break;
+        }
+        let f: Vec<&str> = line.split(',').collect();
+        let [t, name, pid, rss, fds, threads, stored] = f.as_slice() else {
+            bail!("{} line {}: expected 7 fields, found {}", path.display(), n + 1, f.len());
+        };
+        let bad = |what: &str| anyhow::anyhow!("{} line {}: {what} is not a number", path.display(), n + 1);
+        let t_s: f64 = t.parse().map_err(|_| bad("t_s"))?;
+        let s = Sample {
+            t_s,
+            rss_mb: rss.parse().map_err(|_| bad("rss_mb"))?,
+            fds: fds.parse().map_err(|_| bad("fds"))?,
+            threads: threads.parse().map_err(|_| bad("threads"))?,
+        };
+        let pid: u32 = pid.parse().map_err(|_| bad("pid"))?;
+        series.entry((*name).to_owned()).or_insert_with(Vec::new).push(s);
+        let seen = pids.entry((*name).to_owned()).or_insert_with(Vec::new);
+        if !seen.contains(&pid) {
+            seen.push(pid);
+        }
+        progress.push((t_s, stored.parse().map_err(|_| bad("trials_stored"))?));
+        wall_s = wall_s.max(t_s);
     }
-    Ok(())
+    Ok((series, pids, progress, wall_s))
 }
 
 /// Trials stored so far (0 while the database is not there yet or busy).
@@ -233,33 +297,56 @@ const COLOURS: [RGBColor; 8] = [
     RGBColor(190, 60, 120),
 ];
 
-/// Two panels without text (the build carries no font): RSS (0 to its largest value, top)
-/// and open fds (0 to their largest, bottom) against wall time; the legend goes to stdout.
+/// Two charts against wall time: each process's RSS (top) and its open file descriptors
+/// (bottom), one colour per process, with a legend.
 fn plot(png: &Path, series: &BTreeMap<String, Vec<Sample>>, wall_s: f64) -> anyhow::Result<()> {
-    let (w, h) = (1200i32, 600i32);
-    let root = BitMapBackend::new(png, (w as u32, h as u32)).into_drawing_area();
+    use blindswitch_figures as fig;
+    fig::init()?;
+    let root = BitMapBackend::new(png, (1200, 820)).into_drawing_area();
     root.fill(&WHITE)?;
+    let (head, body) = root.split_vertically(40);
+    head.draw(&Text::new(
+        format!("soak: every service's memory and open files over {:.0} min", wall_s / 60.0),
+        (14, 10),
+        fig::title(),
+    ))?;
+    let panels = body.split_evenly((2, 1));
     let all = || series.values().flatten();
-    let rss_max = all().map(|s| s.rss_mb).fold(1.0, f64::max);
-    let fds_max = all().map(|s| s.fds as f64).fold(1.0, f64::max);
-    let x = |t: f64| (t / wall_s.max(1.0) * f64::from(w - 1)) as i32;
-    let panel = |v: f64, max: f64, top: i32| top + ((1.0 - v / max) * f64::from(h / 2 - 10)) as i32;
-    root.draw(&PathElement::new(vec![(0, h / 2), (w, h / 2)], BLACK))?;
-    let mut legend = Vec::new();
-    for (k, (name, s)) in series.iter().enumerate() {
-        let c = COLOURS[k % COLOURS.len()];
-        legend.push(format!("{name} = rgb({},{},{})", c.0, c.1, c.2));
-        let rss: Vec<(i32, i32)> = s.iter().map(|p| (x(p.t_s), panel(p.rss_mb, rss_max, 5))).collect();
-        let fds: Vec<(i32, i32)> = s.iter().map(|p| (x(p.t_s), panel(p.fds as f64, fds_max, h / 2 + 5))).collect();
-        root.draw(&PathElement::new(rss, c.stroke_width(2)))?;
-        root.draw(&PathElement::new(fds, c.stroke_width(2)))?;
+    let rss_max = all().map(|s| s.rss_mb).fold(1.0, f64::max) * 1.1;
+    let fds_max = all().map(|s| s.fds as f64).fold(1.0, f64::max) * 1.1;
+    let minutes = wall_s.max(1.0) / 60.0;
+    for (k, (panel, (what, top))) in
+        panels.iter().zip([("resident memory (MB)", rss_max), ("open file descriptors", fds_max)]).enumerate()
+    {
+        let mut chart = ChartBuilder::on(panel)
+            .margin(10)
+            .x_label_area_size(44)
+            .y_label_area_size(64)
+            .build_cartesian_2d(0.0..minutes, 0.0..top)?;
+        chart
+            .configure_mesh()
+            .x_desc("wall time (min)")
+            .y_desc(what)
+            .axis_desc_style(fig::label())
+            .label_style(fig::small())
+            .light_line_style(RGBColor(240, 240, 240))
+            .draw()?;
+        for (i, (name, s)) in series.iter().enumerate() {
+            let c = COLOURS[i % COLOURS.len()];
+            let value = |p: &Sample| if k == 0 { p.rss_mb } else { p.fds as f64 };
+            chart
+                .draw_series(LineSeries::new(s.iter().map(|p| (p.t_s / 60.0, value(p))), c.stroke_width(2)))?
+                .label(name.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .position(if k == 0 { SeriesLabelPosition::MiddleRight } else { SeriesLabelPosition::LowerRight })
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(fig::small())
+            .draw()?;
     }
     root.present()?;
-    println!(
-        "{}: {:.0} s; RSS 0-{rss_max:.0} MB, fds 0-{fds_max:.0}; {}",
-        png.display(),
-        wall_s,
-        legend.join(", ")
-    );
     Ok(())
 }

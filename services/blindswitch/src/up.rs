@@ -98,9 +98,10 @@ fn secs(s: f64) -> Duration {
 /// Checks the `[up]` section: a bad key or value is refused before anything starts.
 pub fn settings(profile: &blindswitch_bus::RigProfile) -> anyhow::Result<UpSettings> {
     let settings: UpSettings = profile.section(SECTION)?;
-    for (field, value) in
-        [("restart_backoff_s", settings.restart_backoff_s), ("restart_backoff_max_s", settings.restart_backoff_max_s)]
-    {
+    for (field, value) in [
+        ("restart_backoff_s", settings.restart_backoff_s),
+        ("restart_backoff_max_s", settings.restart_backoff_max_s),
+    ] {
         if !(value.is_finite() && value >= 0.0) {
             return Err(blindswitch_bus::profile::ProfileError::Invalid {
                 origin: profile.origin.clone(),
@@ -187,7 +188,8 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
                         return;
                     };
                     tracing::error!(service = %name, "{failure}");
-                    if cancel.is_cancelled() || !wait_to_restart(&name, &mut backoff, started, &cancel).await {
+                    if cancel.is_cancelled() || !wait_to_restart(&name, &mut backoff, started, &cancel).await
+                    {
                         return;
                     }
                 }
@@ -354,10 +356,12 @@ mod tests {
 
     #[test]
     fn the_backoff_doubles_to_its_cap_and_starts_over_after_a_healthy_run() {
-        let on = UpSettings { restart: Restart::OnFailure, restart_backoff_s: 1.0, restart_backoff_max_s: 5.0 };
+        let on =
+            UpSettings { restart: Restart::OnFailure, restart_backoff_s: 1.0, restart_backoff_max_s: 5.0 };
         let mut b = Backoff::new(&on);
         let quick = Duration::from_millis(100);
-        let waits: Vec<f64> = (0..5).filter_map(|_| b.after_failure(quick)).map(|d| d.as_secs_f64()).collect();
+        let waits: Vec<f64> =
+            (0..5).filter_map(|_| b.after_failure(quick)).map(|d| d.as_secs_f64()).collect();
         assert_eq!(waits, [1.0, 2.0, 4.0, 5.0, 5.0]);
         assert_eq!(b.after_failure(HEALTHY_RUN).map(|d| d.as_secs_f64()), Some(1.0));
         assert_eq!(b.restarts, 6);

@@ -154,7 +154,8 @@ impl Store {
         let mut conn = self.conn();
         let tx = conn.transaction().map_err(|e| self.err(e))?;
         insert_into(&tx, trial_key, r).map_err(|e| self.err(e))?;
-        tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id]).map_err(|e| self.err(e))?;
+        tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id])
+            .map_err(|e| self.err(e))?;
         tx.commit().map_err(|e| self.err(e))
     }
 
@@ -166,7 +167,8 @@ impl Store {
     /// Notes that a trial has started: `r` is what is stored for it if the supervisor stops
     /// before [`Store::insert`] stores its result (an aborted record saying why).
     pub fn begin(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
-        let json = serde_json::to_string(r).map_err(|e| StoreError { path: self.path.clone(), reason: e.to_string() })?;
+        let json = serde_json::to_string(r)
+            .map_err(|e| StoreError { path: self.path.clone(), reason: e.to_string() })?;
         self.conn()
             .execute(
                 "INSERT OR REPLACE INTO running (trial_id, trial_key, record) VALUES (?1, ?2, ?3)",
@@ -196,7 +198,8 @@ impl Store {
             };
             r.finished_at = now.to_owned();
             insert_into(&tx, &key, &r).map_err(|e| self.err(e))?;
-            tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id]).map_err(|e| self.err(e))?;
+            tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id])
+                .map_err(|e| self.err(e))?;
             recovered.push(r);
         }
         tx.commit().map_err(|e| self.err(e))?;

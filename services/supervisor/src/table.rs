@@ -271,7 +271,11 @@ mod tests {
         let done = rec("done", "trained", "trained-b", 0, "complete");
         store.begin("trained/trained-b/0", &rec("done", "trained", "trained-b", 0, "aborted")).unwrap();
         store.insert("trained/trained-b/0", &done).unwrap();
-        assert_eq!(store.query(&Filter::default()).unwrap(), std::slice::from_ref(&done), "a running trial is not a result");
+        assert_eq!(
+            store.query(&Filter::default()).unwrap(),
+            std::slice::from_ref(&done),
+            "a running trial is not a result"
+        );
         drop(store);
 
         // The supervisor died; the next one opens the database and recovers.
@@ -281,7 +285,10 @@ mod tests {
         want.finished_at = "2026-12-17T16:30:00Z".into();
         assert_eq!(recovered, [want.clone()]);
         assert_eq!(store.query(&Filter::default()).unwrap(), [done, want]);
-        assert!(!store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap(), "retried on resume");
+        assert!(
+            !store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap(),
+            "retried on resume"
+        );
         assert!(store.recover_interrupted("later").unwrap().is_empty(), "recovered once");
     }
 
