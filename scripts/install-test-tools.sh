@@ -1,8 +1,17 @@
 #!/usr/bin/env bash
-# Python tools the tests use to check our files against implementations that are not ours:
-# the reference MCAP reader and ROS 2 message decoder (what Foxglove's tooling is built on).
+# Tools the tests use to check our output against implementations that are not ours: the
+# reference MCAP reader and ROS 2 message decoder (what Foxglove's tooling is built on), and
+# Prometheus's `promtool` (Debian's prometheus package) for `blindswitch metrics`.
 set -euo pipefail
-if python3 -c "import mcap, mcap_ros2" 2>/dev/null; then
-  exit 0
+if ! python3 -c "import mcap, mcap_ros2" 2>/dev/null; then
+  python3 -m pip install --quiet --disable-pip-version-check "mcap==1.6.0" "mcap-ros2-support==0.6.0"
 fi
-python3 -m pip install --quiet --disable-pip-version-check "mcap==1.6.0" "mcap-ros2-support==0.6.0"
+if ! command -v promtool >/dev/null; then
+  if [ "$(id -u)" -ne 0 ]; then
+    echo "install-test-tools: run as root, or install Debian's prometheus package (for promtool) yourself" >&2
+    exit 1
+  fi
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get update -qq
+  apt-get install -y -qq --no-install-recommends prometheus >/dev/null
+fi

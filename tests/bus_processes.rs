@@ -307,3 +307,91 @@ fn a_long_recording_is_split_into_whole_parts_and_the_oldest_go_once_the_cap_is_
     assert!(kept > 400 && kept < 2000, "the newest frames are kept, the oldest gone: {kept}");
     eprintln!("parts kept {names:?}, {on_disk} bytes, {kept} of 2000 frames");
 }
+
+#[test]
+fn metrics_serves_every_live_service_s_counters_in_a_prometheus_text_format_promtool_accepts() {
+    let rig = TestRig::new("it-metrics", 200);
+    let mut up = rig.spawn(&["up"]);
+    rig.wait_live("world");
+    rig.wait_live("recorder");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let address = format!("127.0.0.1:{port}");
+    let mut metrics = rig.spawn(&["metrics", "--http", &address]);
+    metrics.line_where(10 * SECOND, |l| l.starts_with("metrics of rig it-metrics")).expect("metrics serves");
+    let scrape = || {
+        use std::io::{Read, Write};
+        let mut s = std::net::TcpStream::connect(&address).unwrap();
+        write!(s, "GET /metrics HTTP/1.1\r\nHost: {address}\r\nConnection: close\r\n\r\n").unwrap();
+        let mut reply = String::new();
+        s.read_to_string(&mut reply).unwrap();
+        reply
+    };
+    // The world builds its scene before it publishes.
+    let published = |reply: &str| {
+        reply
+            .lines()
+            .find(|l| {
+                l.starts_with("blindswitch_messages_published_total{rig=\"it-metrics\",service=\"world\"}")
+            })
+            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
+    };
+    let reply = wait_for(10 * SECOND, || Some(scrape()).filter(|r| published(r).is_some_and(|n| n > 0)))
+        .expect("the world publishes");
+    assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
+    assert!(reply.contains("content-type: text/plain; version=0.0.4"), "{reply}");
+    let body = reply.split("\r\n\r\n").nth(1).unwrap().to_owned();
+    for service in ["world", "recorder"] {
+        assert!(
+            body.contains(&format!("blindswitch_service_up{{rig=\"it-metrics\",service=\"{service}\"}} 1")),
+            "{body}"
+        );
+    }
+    let value = |metric: &str| -> u64 {
+        let line =
+            body.lines().find(|l| l.starts_with(metric)).unwrap_or_else(|| panic!("no {metric} in {body}"));
+        line.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    assert!(value("blindswitch_messages_received_total{rig=\"it-metrics\",service=\"recorder\"}") > 0);
+    // The counters count: a later scrape has seen more.
+    std::thread::sleep(Duration::from_millis(500));
+    let later = scrape();
+    let later_body = later.split("\r\n\r\n").nth(1).unwrap();
+    let again = later_body
+        .lines()
+        .find(|l| {
+            l.starts_with("blindswitch_messages_received_total{rig=\"it-metrics\",service=\"recorder\"}")
+        })
+        .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
+        .unwrap();
+    assert!(again > value("blindswitch_messages_received_total{rig=\"it-metrics\",service=\"recorder\"}"));
+
+    // Prometheus's own checker (Debian's promtool, installed by scripts/install-test-tools.sh).
+    let check = std::process::Command::new("promtool")
+        .args(["check", "metrics"])
+        .stdin(std::process::Stdio::piped())
+        .output_with_stdin(&body)
+        .expect("promtool is missing: run scripts/install-test-tools.sh (Debian's prometheus package)");
+    assert!(
+        check.status.success(),
+        "promtool: {}{}",
+        String::from_utf8_lossy(&check.stdout),
+        String::from_utf8_lossy(&check.stderr)
+    );
+    assert!(metrics.terminate(), "metrics stops cleanly");
+    assert!(up.terminate());
+}
+
+/// `Command::output` with `input` written to the child's stdin.
+trait OutputWithStdin {
+    fn output_with_stdin(&mut self, input: &str) -> std::io::Result<std::process::Output>;
+}
+
+impl OutputWithStdin for std::process::Command {
+    fn output_with_stdin(&mut self, input: &str) -> std::io::Result<std::process::Output> {
+        use std::io::Write;
+        let mut child =
+            self.stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn()?;
+        child.stdin.take().expect("piped stdin").write_all(input.as_bytes())?;
+        child.wait_with_output()
+    }
+}

@@ -55,10 +55,11 @@ pub struct EvalArgs {
 
 /// Wall arrival times, at an observer, of each tick's tactile frame, policy output and command.
 #[derive(Default)]
-struct Latency {
+pub(crate) struct Latency {
     frames: HashMap<u64, Instant>,
     outputs: HashSet<u64>,
-    samples_us: Vec<f64>,
+    /// Tactile frame to hand command, per tick, in microseconds (the taker drains it).
+    pub(crate) samples_us: Vec<f64>,
 }
 
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
@@ -390,7 +391,7 @@ async fn stop_children(children: Vec<(String, Child)>) {
     }
 }
 
-async fn latency_probes(
+pub(crate) async fn latency_probes(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
     latency: Arc<Mutex<Latency>>,
@@ -437,7 +438,7 @@ async fn latency_probes(
     Ok(subs)
 }
 
-async fn query_results(
+pub(crate) async fn query_results(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
     parameters: &str,

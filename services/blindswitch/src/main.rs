@@ -11,6 +11,7 @@ mod dataset;
 mod eval;
 mod fuzz;
 mod judge;
+mod metrics;
 mod plot;
 mod progress;
 mod registry;
@@ -33,6 +34,7 @@ use clap::{Parser, Subcommand};
 /// Examples:
 ///   blindswitch up                       # hub + every service of the sim rig, one process
 ///   blindswitch services                 # which services are alive, with their counters
+///   blindswitch metrics                  # the same for Prometheus, on :9464/metrics
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
@@ -61,6 +63,7 @@ enum Command {
     #[command(alias = "router")]
     Hub(up::HubArgs),
     Services(tools::ServicesArgs),
+    Metrics(metrics::MetricsArgs),
     Topic(tools::TopicArgs),
     Record(tools::RecordArgs),
     Inspect(tools::InspectArgs),
@@ -93,6 +96,7 @@ fn main() -> ExitCode {
             Command::Service(args) => up::service(&cli.bus, args).await,
             Command::Hub(args) => up::hub(&cli.bus, args).await,
             Command::Services(args) => tools::services(&cli.bus, args).await,
+            Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
             Command::Topic(args) => tools::topic(&cli.bus, args).await,
             Command::Record(args) => tools::record(&cli.bus, args).await,
             Command::Inspect(args) => tools::inspect(args),
