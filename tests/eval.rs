@@ -468,6 +468,41 @@ fn the_same_protocol_and_model_give_the_same_trials_to_the_tick_on_a_busy_machin
 }
 
 #[test]
+fn two_rigs_side_by_side_give_the_same_trials_as_one_rig() {
+    let models =
+        format!("{},{}", shipped_model("variant-i").display(), shipped_model("variant-iv").display());
+    let run = |name: &str, lanes: &str| {
+        let rig = TestRig::new(name, 200);
+        let p = protocol(&rig, "lanes", &[("trained-a", 0.0075), ("trained-b", -0.0075)]);
+        let out = rig.run(&[
+            "eval",
+            "--lanes",
+            lanes,
+            "--models",
+            &models,
+            "--protocol",
+            p.to_str().unwrap(),
+            "--db",
+            &db(&rig),
+        ]);
+        let rows = results(&rig, &["--db", &db(&rig)]);
+        let mut fields: Vec<String> = rows
+            .iter()
+            .zip(outcome_fields(&rows))
+            .map(|(r, f)| format!("model={} {f}", r["model_name"]))
+            .collect();
+        fields.sort();
+        (out, fields)
+    };
+    let (_, one) = run("it-eval-one-lane", "1");
+    let (out, two) = run("it-eval-two-lanes", "2");
+    assert!(out.contains("rig it-eval-two-lanes-1: ") && out.contains("rig it-eval-two-lanes-2: "), "{out}");
+    assert!(out.contains("on 2 rigs side by side"), "{out}");
+    assert_eq!(one.len(), 4, "{one:?}");
+    assert_eq!(two, one, "the same trials, to the tick, on two rigs as on one");
+}
+
+#[test]
 fn a_protocol_that_names_a_bottle_the_world_lacks_is_refused_before_any_trial() {
     let rig = TestRig::new("it-eval-unknown", 200);
     let p = protocol(&rig, "unknown", &[("trained-a", 0.0), ("trained-z", 0.0)]);

@@ -34,6 +34,7 @@ pub const SHIPPED: [&str; 4] = [
 ///
 /// Examples:
 ///   blindswitch eval                                    # the four shipped variants, paper.toml
+///   blindswitch eval --lanes 2                          # the same on two rigs side by side
 ///   blindswitch eval --models models/variant-i.safetensors --protocol deploy/protocols/smoke.toml
 ///   blindswitch eval --external --connect tcp/10.0.0.5:7447 --mode client
 #[derive(Debug, clap::Args)]
@@ -51,6 +52,11 @@ pub struct EvalArgs {
     /// Use the services already on the bus instead of starting them.
     #[arg(long)]
     external: bool,
+    /// Evaluate the models on this many rigs side by side (each its own hub on a free
+    /// loopback port, world, supervisor, encoder and policy; one results database). The
+    /// same table, sooner: 2 on this 2-core machine.
+    #[arg(long, default_value_t = 1)]
+    lanes: usize,
 }
 
 /// Wall arrival times, at an observer, of each tick's tactile frame, policy output and command.
@@ -81,6 +87,9 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         &protocol_toml,
         &args.protocol.display().to_string(),
     )?;
+    if args.lanes > 1 && !args.external && models.len() > 1 {
+        return crate::lanes::eval_lanes(bus, args.lanes, &models, &args.protocol, &protocol, &args.db).await;
+    }
     let mut bus = bus.clone();
     bus.sets.push(format!("supervisor.db={:?}", args.db.display().to_string()));
     let profile = bus.profile()?;

@@ -11,6 +11,7 @@ mod dataset;
 mod eval;
 mod fuzz;
 mod judge;
+mod lanes;
 mod metrics;
 mod plot;
 mod progress;

@@ -219,7 +219,7 @@ pub(crate) fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> 
 /// The child gets SIGTERM when this process dies, however it dies: `kill_on_drop` covers a
 /// clean exit, not a SIGKILL, after which orphaned services would join the next rig on the
 /// same hub and answer its trials.
-fn stop_with_parent(command: &mut Command) {
+pub(crate) fn stop_with_parent(command: &mut Command) {
     #[allow(unsafe_code, reason = "pre_exec runs between fork and exec; prctl is async-signal-safe")]
     // SAFETY: the closure only calls prctl(PR_SET_PDEATHSIG), which allocates nothing and
     // touches no lock.

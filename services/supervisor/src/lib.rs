@@ -113,7 +113,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // Node::start has made sure this is the rig's only supervisor: a trial still marked
     // running was cut short by the last one's death.
     let now = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
-    for r in store.recover_interrupted(&now)? {
+    for r in store.recover_interrupted(node.rig().as_str(), &now)? {
         tracing::warn!(trial = %r.trial_id, object = %r.object, "stored as aborted: the last supervisor stopped during this trial");
     }
     let results_task = tokio::spawn(results::serve_results(

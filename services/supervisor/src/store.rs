@@ -75,8 +75,11 @@ CREATE UNIQUE INDEX IF NOT EXISTS one_result_per_slot ON trials (protocol, model
 -- Trials under way: written when a trial starts (its record as JSON, already marked aborted),
 -- removed in the transaction that stores its result. A row left here means the supervisor
 -- stopped in the middle of that trial; its next start stores it (`Store::recover_interrupted`).
+-- Keyed by rig: supervisors of several rigs (`eval --lanes`) may share one database, and each
+-- recovers only its own rig's trials.
 CREATE TABLE IF NOT EXISTS running (
     trial_id  TEXT PRIMARY KEY,
+    rig       TEXT NOT NULL,
     trial_key TEXT NOT NULL,
     record    TEXT NOT NULL
 );
@@ -166,28 +169,28 @@ impl Store {
 
     /// Notes that a trial has started: `r` is what is stored for it if the supervisor stops
     /// before [`Store::insert`] stores its result (an aborted record saying why).
-    pub fn begin(&self, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
+    pub fn begin(&self, rig: &str, trial_key: &str, r: &TrialRecord) -> Result<(), StoreError> {
         let json = serde_json::to_string(r)
             .map_err(|e| StoreError { path: self.path.clone(), reason: e.to_string() })?;
         self.conn()
             .execute(
-                "INSERT OR REPLACE INTO running (trial_id, trial_key, record) VALUES (?1, ?2, ?3)",
-                params![r.trial_id, trial_key, json],
+                "INSERT OR REPLACE INTO running (trial_id, rig, trial_key, record) VALUES (?1, ?2, ?3, ?4)",
+                params![r.trial_id, rig, trial_key, json],
             )
             .map(|_| ())
             .map_err(|e| self.err(e))
     }
 
-    /// Stores the trials that were under way when the supervisor last stopped (each as the
-    /// record [`Store::begin`] was given, `finished_at` set to `now`) and returns them. Only
-    /// the rig's supervisor may call it, at its start: anyone else could take a trial that is
-    /// running for one that was cut short.
-    pub fn recover_interrupted(&self, now: &str) -> Result<Vec<TrialRecord>, StoreError> {
+    /// Stores the trials of `rig` that were under way when its supervisor last stopped (each
+    /// as the record [`Store::begin`] was given, `finished_at` set to `now`) and returns them.
+    /// Only the rig's supervisor may call it, at its start: anyone else could take a trial
+    /// that is running for one that was cut short.
+    pub fn recover_interrupted(&self, rig: &str, now: &str) -> Result<Vec<TrialRecord>, StoreError> {
         let mut conn = self.conn();
         let tx = conn.transaction().map_err(|e| self.err(e))?;
         let rows: Vec<(String, String)> = tx
-            .prepare("SELECT trial_key, record FROM running ORDER BY rowid")
-            .and_then(|mut st| st.query_map([], |r| Ok((r.get(0)?, r.get(1)?)))?.collect())
+            .prepare("SELECT trial_key, record FROM running WHERE rig = ?1 ORDER BY rowid")
+            .and_then(|mut st| st.query_map(params![rig], |r| Ok((r.get(0)?, r.get(1)?)))?.collect())
             .map_err(|e| self.err(e))?;
         let mut recovered = Vec::new();
         for (key, json) in rows {

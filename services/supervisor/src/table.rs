@@ -267,9 +267,15 @@ mod tests {
         let store = Store::open(&path).unwrap();
         let mut cut = rec("cut", "trained", "trained-a", 0, "aborted");
         cut.reason = "the supervisor stopped during this trial".into();
-        store.begin("trained/trained-a/0", &cut).unwrap();
+        store.begin("rig-a", "trained/trained-a/0", &cut).unwrap();
+        // Another rig's supervisor on the same database, in the middle of a trial.
+        store
+            .begin("rig-b", "trained/trained-c/0", &rec("other", "trained", "trained-c", 0, "aborted"))
+            .unwrap();
         let done = rec("done", "trained", "trained-b", 0, "complete");
-        store.begin("trained/trained-b/0", &rec("done", "trained", "trained-b", 0, "aborted")).unwrap();
+        store
+            .begin("rig-a", "trained/trained-b/0", &rec("done", "trained", "trained-b", 0, "aborted"))
+            .unwrap();
         store.insert("trained/trained-b/0", &done).unwrap();
         assert_eq!(
             store.query(&Filter::default()).unwrap(),
@@ -280,7 +286,7 @@ mod tests {
 
         // The supervisor died; the next one opens the database and recovers.
         let store = Store::open(&path).unwrap();
-        let recovered = store.recover_interrupted("2026-12-17T16:30:00Z").unwrap();
+        let recovered = store.recover_interrupted("rig-a", "2026-12-17T16:30:00Z").unwrap();
         let mut want = cut;
         want.finished_at = "2026-12-17T16:30:00Z".into();
         assert_eq!(recovered, [want.clone()]);
@@ -289,7 +295,8 @@ mod tests {
             !store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap(),
             "retried on resume"
         );
-        assert!(store.recover_interrupted("later").unwrap().is_empty(), "recovered once");
+        assert!(store.recover_interrupted("rig-a", "later").unwrap().is_empty(), "recovered once");
+        assert_eq!(store.recover_interrupted("rig-b", "later").unwrap().len(), 1, "each rig its own");
     }
 
     #[test]

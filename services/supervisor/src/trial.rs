@@ -282,7 +282,11 @@ impl Supervisor {
             reason: "the supervisor stopped during this trial (stored when it started again)".into(),
         };
         let recorded = self.settings.record.then_some((recording.as_path(), ""));
-        self.store.begin(&t.key(), &self.record(protocol, t, id, &ack, &interrupted, recorded))?;
+        self.store.begin(
+            self.node.rig().as_str(),
+            &t.key(),
+            &self.record(protocol, t, id, &ack, &interrupted, recorded),
+        )?;
         let followed = match devices {
             Err(why) => Err((0, Abort(why))),
             Ok(()) => match self.settings.judge {
