@@ -7,7 +7,13 @@
 
 use std::sync::OnceLock;
 
-use plotters::style::{FontStyle, IntoFont, TextStyle};
+use plotters::chart::{ChartContext, SeriesLabelPosition};
+use plotters::coord::cartesian::Cartesian2d;
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
+use plotters::coord::CoordTranslate;
+use plotters::drawing::DrawingAreaErrorKind;
+use plotters::prelude::DrawingBackend;
+use plotters::style::{Color, FontStyle, IntoFont, RGBColor, TextStyle, BLACK, WHITE};
 
 /// The font family every figure uses (registered by [`init`]).
 pub const FONT: &str = "sans-serif";
@@ -48,6 +54,43 @@ pub fn label() -> TextStyle<'static> {
 /// Tick labels and notes.
 pub fn small() -> TextStyle<'static> {
     (FONT, 13).into_font().into()
+}
+
+/// Draws a chart's axes: tick labels, light grid lines and what each axis shows, with its
+/// unit (`None` leaves an axis undescribed, e.g. the upper panels of a stack).
+pub fn axes<DB, XT, YT, X, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    x_desc: Option<&str>,
+    y_desc: &str,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = XT> + ValueFormatter<XT>,
+    Y: Ranged<ValueType = YT> + ValueFormatter<YT>,
+{
+    let mut mesh = chart.configure_mesh();
+    mesh.y_desc(y_desc)
+        .axis_desc_style(label())
+        .label_style(small())
+        .light_line_style(RGBColor(240, 240, 240));
+    if let Some(x) = x_desc {
+        mesh.x_desc(x);
+    }
+    mesh.draw()
+}
+
+/// Draws the legend of a chart's labelled series in a framed box at `position`.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(label())
+        .draw()
 }
 
 #[cfg(test)]

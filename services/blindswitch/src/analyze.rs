@@ -314,14 +314,7 @@ fn plot_attention(
         .x_label_area_size(48)
         .y_label_area_size(64)
         .build_cartesian_2d(0.0..t_end, 0.0..1.0)?;
-    chart
-        .configure_mesh()
-        .x_desc("time (s)")
-        .y_desc("attention weight")
-        .axis_desc_style(fig::label())
-        .label_style(fig::small())
-        .light_line_style(RGBColor(240, 240, 240))
-        .draw()?;
+    blindswitch_figures::axes(&mut chart, Some("time (s)"), "attention weight")?;
     let mut shown = [false; 5];
     for &(a, b, k) in shading {
         let rect = Rectangle::new([(a as f64 * tick_s, 0.0), (b as f64 * tick_s, 1.0)], SHADES[k].filled());
@@ -343,13 +336,7 @@ fn plot_attention(
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(fig::label())
-        .draw()?;
+    blindswitch_figures::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     println!("{title}: {len} ticks ({t_end:.1} s)");
     Ok(())
@@ -424,14 +411,7 @@ fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
         .x_label_area_size(48)
         .y_label_area_size(64)
         .build_cartesian_2d(pad(x0, x1), pad(y0, y1))?;
-    chart
-        .configure_mesh()
-        .x_desc("principal component 1")
-        .y_desc("principal component 2")
-        .axis_desc_style(blindswitch_figures::label())
-        .label_style(blindswitch_figures::small())
-        .light_line_style(RGBColor(240, 240, 240))
-        .draw()?;
+    blindswitch_figures::axes(&mut chart, Some("principal component 1"), "principal component 2")?;
     for (k, subtask) in SUBTASKS.iter().enumerate() {
         let colour = STRONG[k];
         chart
@@ -441,13 +421,7 @@ fn pca(model_path: &Path, dataset: &Path, png: &Path) -> anyhow::Result<()> {
             .label(subtask.name())
             .legend(move |(x, y)| Circle::new((x + 10, y), 5, colour.filled()));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperRight)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(blindswitch_figures::label())
-        .draw()?;
+    blindswitch_figures::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
     root.present()?;
     println!("{}: {} hidden states of {} on PC1/PC2", png.display(), points.len(), model.meta.name);
     Ok(())

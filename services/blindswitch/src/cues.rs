@@ -256,14 +256,11 @@ pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()
         .x_label_area_size(48)
         .y_label_area_size(80)
         .build_cartesian_2d(t(0)..t(span - 1), 0.0..top)?;
-    chart
-        .configure_mesh()
-        .x_desc("time from the switching tick (s)")
-        .y_desc("thumb z counts (sum over 62 taxels)")
-        .axis_desc_style(blindswitch_figures::label())
-        .label_style(blindswitch_figures::small())
-        .light_line_style(RGBColor(240, 240, 240))
-        .draw()?;
+    blindswitch_figures::axes(
+        &mut chart,
+        Some("time from the switching tick (s)"),
+        "thumb z counts (sum over 62 taxels)",
+    )?;
     chart.draw_series(std::iter::once(PathElement::new(vec![(0.0, 0.0), (0.0, top)], BLACK.mix(0.5))))?;
     let colours = [RGBColor(200, 40, 40), RGBColor(30, 110, 200)];
     for (i, (mean, sd)) in stats.iter().enumerate() {
@@ -279,13 +276,7 @@ pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()
             .label(format!("{what}: mean +- 1 sd of {} attempts", curves[i].2))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(blindswitch_figures::label())
-        .draw()?;
+    blindswitch_figures::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     root.present()?;
     println!(
         "{}: the thumb's summed z counts from {:.1} s before to {:.1} s after the switching tick, \

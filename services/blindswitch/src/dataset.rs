@@ -154,15 +154,7 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
             .x_label_area_size(if k == 2 { 44 } else { 24 })
             .y_label_area_size(60)
             .build_cartesian_2d(0.0..t_end, 0.0..top)?;
-        let mut mesh = chart.configure_mesh();
-        mesh.y_desc(what)
-            .axis_desc_style(blindswitch_figures::label())
-            .label_style(blindswitch_figures::small())
-            .light_line_style(RGBColor(240, 240, 240));
-        if k == 2 {
-            mesh.x_desc("time (s)");
-        }
-        mesh.draw()?;
+        blindswitch_figures::axes(&mut chart, (k == 2).then_some("time (s)"), what)?;
         let mut shown = [false; 5];
         for s in &entry.segments {
             let c = subtask_index(&s.subtask);
@@ -188,13 +180,7 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
             chart.draw_series(LineSeries::new(line, c.stroke_width(2)))?;
         }
         if k == 0 {
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font(blindswitch_figures::small())
-                .draw()?;
+            blindswitch_figures::legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
     }
     root.present()?;

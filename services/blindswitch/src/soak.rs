@@ -323,14 +323,7 @@ fn plot(png: &Path, series: &BTreeMap<String, Vec<Sample>>, wall_s: f64) -> anyh
             .x_label_area_size(44)
             .y_label_area_size(64)
             .build_cartesian_2d(0.0..minutes, 0.0..top)?;
-        chart
-            .configure_mesh()
-            .x_desc("wall time (min)")
-            .y_desc(what)
-            .axis_desc_style(fig::label())
-            .label_style(fig::small())
-            .light_line_style(RGBColor(240, 240, 240))
-            .draw()?;
+        blindswitch_figures::axes(&mut chart, Some("wall time (min)"), what)?;
         for (i, (name, s)) in series.iter().enumerate() {
             let c = COLOURS[i % COLOURS.len()];
             let value = |p: &Sample| if k == 0 { p.rss_mb } else { p.fds as f64 };
@@ -339,13 +332,10 @@ fn plot(png: &Path, series: &BTreeMap<String, Vec<Sample>>, wall_s: f64) -> anyh
                 .label(name.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
         }
-        chart
-            .configure_series_labels()
-            .position(if k == 0 { SeriesLabelPosition::MiddleRight } else { SeriesLabelPosition::LowerRight })
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(fig::small())
-            .draw()?;
+        blindswitch_figures::legend(
+            &mut chart,
+            if k == 0 { SeriesLabelPosition::MiddleRight } else { SeriesLabelPosition::LowerRight },
+        )?;
     }
     root.present()?;
     Ok(())
