@@ -395,3 +395,62 @@ impl OutputWithStdin for std::process::Command {
         child.wait_with_output()
     }
 }
+
+#[test]
+fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_hand_state() {
+    use tungstenite::client::IntoClientRequest;
+    let rig = TestRig::new("it-foxglove", 200);
+    let mut up = rig.spawn(&["up", "--only", "world"]);
+    rig.wait_live("world");
+    let bridge = rig.spawn(&["foxglove", "--port", "0"]);
+    let line = bridge
+        .line_where(20 * SECOND, |l| l.starts_with("foxglove: rig it-foxglove on "))
+        .expect("bridge up");
+    let url = line.split_whitespace().nth(4).unwrap().to_owned();
+
+    // A Foxglove client: the SDK's subprotocol, then serverInfo and advertise.
+    let mut request = url.as_str().into_client_request().unwrap();
+    request.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let (mut ws, response) = tungstenite::connect(request).expect("connect to the bridge");
+    assert_eq!(response.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
+    let deadline = Instant::now() + 10 * SECOND;
+    let mut channels: Vec<serde_json::Value> = Vec::new();
+    while channels.len() < 13 && Instant::now() < deadline {
+        if let tungstenite::Message::Text(text) = ws.read().unwrap() {
+            let m: serde_json::Value = serde_json::from_str(&text).unwrap();
+            if m["op"] == "advertise" {
+                channels.extend(m["channels"].as_array().unwrap().iter().cloned());
+            }
+        }
+    }
+    assert_eq!(channels.len(), 13, "every topic advertised: {channels:?}");
+    let hand = channels.iter().find(|c| c["topic"] == "bs/it-foxglove/hand/state").expect("hand/state");
+    assert_eq!(hand["encoding"], "cdr");
+    assert_eq!(hand["schemaName"], HandState::TYPE_NAME);
+    assert_eq!(hand["schemaEncoding"], "ros2msg");
+    assert_eq!(hand["schema"], HandState::DEFINITION, "the .msg text the recorder writes");
+
+    let subscribe =
+        serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": hand["id"]}]});
+    ws.send(tungstenite::Message::Text(subscribe.to_string().into())).unwrap();
+    let mut states = Vec::new();
+    while states.len() < 5 && Instant::now() < deadline + 10 * SECOND {
+        if let tungstenite::Message::Binary(frame) = ws.read().unwrap() {
+            // opcode 1 (message data), u32 subscription id, u64 log time, the CDR payload.
+            assert_eq!(frame[0], 1);
+            assert_eq!(u32::from_le_bytes(frame[1..5].try_into().unwrap()), 7);
+            let state: HandState = decode(&frame[13..]).expect("a HandState in CDR");
+            states.push(state);
+        }
+    }
+    assert_eq!(states.len(), 5);
+    assert!(states.windows(2).all(|w| w[1].stamp_ns > w[0].stamp_ns), "in order, live");
+    assert!(
+        states.iter().all(|s| s.position_rad.iter().all(|p| p.is_finite() && p.abs() < 2.0)),
+        "{:?}",
+        states[0]
+    );
+    drop(ws);
+    drop(bridge);
+    assert!(up.terminate());
+}

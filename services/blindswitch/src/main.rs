@@ -9,6 +9,7 @@ mod collect;
 mod cues;
 mod dataset;
 mod eval;
+mod foxglove;
 mod fuzz;
 mod judge;
 mod lanes;
@@ -38,6 +39,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch metrics                  # the same for Prometheus, on :9464/metrics
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
+///   blindswitch foxglove                 # the rig live in Foxglove (ws://127.0.0.1:8765)
 ///   blindswitch sim snapshot --pose flick # a picture of the simulated hand and bottle
 ///   blindswitch can decode session.log   # a candump log of the hand's CAN bus, decoded
 ///   blindswitch collect                  # 40 teacher demonstrations, one MCAP file each
@@ -65,6 +67,7 @@ enum Command {
     Hub(up::HubArgs),
     Services(tools::ServicesArgs),
     Metrics(metrics::MetricsArgs),
+    Foxglove(foxglove::FoxgloveArgs),
     Topic(tools::TopicArgs),
     Record(tools::RecordArgs),
     Inspect(tools::InspectArgs),
@@ -98,6 +101,7 @@ fn main() -> ExitCode {
             Command::Hub(args) => up::hub(&cli.bus, args).await,
             Command::Services(args) => tools::services(&cli.bus, args).await,
             Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
+            Command::Foxglove(args) => foxglove::foxglove(&cli.bus, args).await,
             Command::Topic(args) => tools::topic(&cli.bus, args).await,
             Command::Record(args) => tools::record(&cli.bus, args).await,
             Command::Inspect(args) => tools::inspect(args),
