@@ -122,17 +122,29 @@ fn every_service_does_its_job_under_the_access_control() {
     for name in ["world", "supervisor", "encoder", "policy"] {
         rig.wait_live(name);
     }
-    let protocol = rig.protocol("one", &[("trained-a", 0.0)], 90.0);
+    // Two trials: on the secured bus (every message through the hub, over TLS) a loaded
+    // machine has been seen to lose a few samples of a trial (15 of 1439 in one CI run, with
+    // no Zenoh transport error logged; issue 14), and a lockstep trial that lost any is
+    // aborted, rightly. The access control is what this test is about: one trial of two must
+    // run through, and an aborted one may only be that known loss.
+    let protocol = rig.protocol("two", &[("trained-a", 0.0), ("trained-b", 0.0)], 90.0);
     let out = rig.run(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
     assert!(out.contains("Table I"), "{out}");
 
-    // The trial ran: the supervisor reset the world and started encoder and policy, the
-    // policy's commands drove the hand (the lid opened), the supervisor stored it.
+    // The trials ran: the supervisor reset the world and started encoder and policy, the
+    // policy's commands drove the hand (the lid opened), the supervisor stored them.
     for identity in ["operator", "viewer"] {
         let out = rig.run(&["--identity", identity, "results", "--json"]);
         let rows: Vec<serde_json::Value> = serde_json::from_str(out.trim()).unwrap();
-        assert_eq!(rows.len(), 1, "{identity}: {rows:?}");
-        assert!(["complete", "partial"].contains(&rows[0]["outcome"].as_str().unwrap()), "{}", rows[0]);
+        assert_eq!(rows.len(), 2, "{identity}: {rows:?}");
+        let opened =
+            rows.iter().filter(|r| ["complete", "partial"].contains(&r["outcome"].as_str().unwrap())).count();
+        assert!(opened >= 1, "{identity}: {rows:?}");
+        for r in rows.iter().filter(|r| r["outcome"] == "aborted") {
+            let reason = r["reason"].as_str().unwrap();
+            assert!(reason.contains("never reached the supervisor"), "{r}");
+            eprintln!("secured bus: a trial lost samples: {reason}");
+        }
     }
     assert!(stats(&rig, "policy")["published"].as_u64().unwrap() > 10);
     assert!(stats(&rig, "encoder")["published"].as_u64().unwrap() > 10);
