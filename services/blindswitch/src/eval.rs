@@ -53,8 +53,9 @@ pub struct EvalArgs {
     #[arg(long)]
     external: bool,
     /// Evaluate the models on this many rigs side by side (each its own hub on a free
-    /// loopback port, world, supervisor, encoder and policy; one results database). The
-    /// same table, sooner: 2 on this 2-core machine.
+    /// loopback port, world, supervisor, encoder and policy; one results database): the same
+    /// trials to the tick, sooner where the machine has cores to spare (on 2 cores one rig
+    /// keeps both nearly busy: 5.2 min for paper.toml, 4.9 with 2 lanes).
     #[arg(long, default_value_t = 1)]
     lanes: usize,
 }
