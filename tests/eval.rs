@@ -162,8 +162,25 @@ fn event_kind(line: &str) -> u64 {
 /// The record carried by the next `aborted` event.
 fn next_abort(events: &Proc) -> serde_json::Value {
     let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED).expect("the trial is aborted");
-    let event: serde_json::Value = serde_json::from_str(&aborted).unwrap();
+    abort_record(&aborted)
+}
+
+/// The record an echoed `aborted` event carries.
+fn abort_record(line: &str) -> serde_json::Value {
+    let event: serde_json::Value = serde_json::from_str(line).unwrap();
     serde_json::from_str(event["detail"].as_str().unwrap()).unwrap()
+}
+
+/// Asserts that no joint of `states` (echoed `HandState`s) is further than `bound` rad from
+/// where it is in the first of them.
+fn assert_still(states: &[serde_json::Value], bound: f64, what: &str) {
+    let first = &states[0]["position_rad"];
+    for s in states {
+        for j in 0..16 {
+            let d = (s["position_rad"][j].as_f64().unwrap() - first[j].as_f64().unwrap()).abs();
+            assert!(d < bound, "joint {j} moved {d} rad {what}");
+        }
+    }
 }
 
 #[test]
@@ -184,18 +201,10 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
     // (the driver's watchdog) it must be still.
     let lines = rig.run(&["topic", "echo", "hand/state", "--count", "80"]);
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let first = &states[0]["position_rad"];
-    for s in &states {
-        for j in 0..16 {
-            let d = (s["position_rad"][j].as_f64().unwrap() - first[j].as_f64().unwrap()).abs();
-            assert!(d < 0.1, "joint {j} jumped {d} rad while no policy ran");
-        }
-    }
-    let settled = &states[30]["position_rad"];
+    assert_still(&states, 0.1, "(a jump) while no policy ran");
+    assert_still(&states[30..], 2e-3, "while no policy ran");
     for s in &states[30..] {
         for j in 0..16 {
-            let d = (s["position_rad"][j].as_f64().unwrap() - settled[j].as_f64().unwrap()).abs();
-            assert!(d < 2e-3, "joint {j} moved {d} rad while no policy ran");
             assert!(s["velocity_rad_s"][j].as_f64().unwrap().abs() < 0.05);
         }
     }
@@ -546,8 +555,7 @@ fn a_stalled_policy_freezes_the_lockstep_world_and_its_trial_is_aborted_naming_t
     signal(policy, "STOP");
     let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED);
     signal(policy, "CONT");
-    let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
-    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    let detail = abort_record(&aborted.expect("the trial is aborted"));
     let reason = detail["reason"].as_str().unwrap();
     assert!(
         reason.starts_with("world sent no state for 4 s: it waits for the policy's command of the tick at "),
@@ -578,15 +586,8 @@ fn a_stalled_policy_in_wall_clock_pace_has_the_hand_held_still_and_its_trial_abo
     let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED);
     signal(policy, "CONT");
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    let held = &states[50]["position_rad"];
-    for s in &states[50..] {
-        for j in 0..16 {
-            let d = (s["position_rad"][j].as_f64().unwrap() - held[j].as_f64().unwrap()).abs();
-            assert!(d < 2e-3, "joint {j} moved {d} rad while the policy was stalled");
-        }
-    }
-    let event: serde_json::Value = serde_json::from_str(&aborted.expect("the trial is aborted")).unwrap();
-    let detail: serde_json::Value = serde_json::from_str(event["detail"].as_str().unwrap()).unwrap();
+    assert_still(&states[50..], 2e-3, "while the policy was stalled");
+    let detail = abort_record(&aborted.expect("the trial is aborted"));
     let reason = detail["reason"].as_str().unwrap();
     assert!(reason.starts_with("no command from the policy for 1.0 s"), "{reason}");
 

@@ -448,6 +448,15 @@ pub(crate) async fn latency_probes(
     Ok(subs)
 }
 
+/// Trials stored so far in a results database (of `protocol`, if given), for progress bars
+/// that watch a database other processes write: 0 while it is not there yet or busy.
+pub(crate) fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
+    if !db.is_file() {
+        return 0;
+    }
+    blindswitch_supervisor::store::Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
+}
+
 pub(crate) async fn query_results(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,

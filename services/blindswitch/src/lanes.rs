@@ -89,7 +89,7 @@ pub async fn eval_lanes(
             if let Some(status) = child.try_wait()? {
                 break status;
             }
-            pb.set_position(stored(db, &protocol.name) as u64);
+            pb.set_position(crate::eval::stored_count(db, Some(&protocol.name)) as u64);
             tokio::time::sleep(std::time::Duration::from_secs(1)).await;
         };
         if !status.success() {
@@ -114,14 +114,4 @@ pub async fn eval_lanes(
         db.display()
     );
     Ok(())
-}
-
-/// Trials of `protocol` in the database so far (0 while it is not there or busy).
-fn stored(db: &std::path::Path, protocol: &str) -> usize {
-    if !db.is_file() {
-        return 0;
-    }
-    blindswitch_supervisor::store::Store::open(db)
-        .and_then(|s| s.query(&Default::default()))
-        .map_or(0, |rows| rows.iter().filter(|r| r.protocol == protocol).count())
 }

@@ -121,7 +121,7 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
             break status;
         }
         let t_s = t0.elapsed().as_secs_f64();
-        let stored = stored_trials(&db);
+        let stored = crate::eval::stored_count(&db, None);
         progress.push((t_s, stored));
         pb.set_position(stored as u64);
         let mut tree = vec![(eval_pid, "eval".to_owned())];
@@ -242,16 +242,6 @@ fn read_samples(
         wall_s = wall_s.max(t_s);
     }
     Ok((series, pids, progress, wall_s))
-}
-
-/// Trials stored so far (0 while the database is not there yet or busy).
-fn stored_trials(db: &Path) -> usize {
-    if !db.is_file() {
-        return 0;
-    }
-    blindswitch_supervisor::store::Store::open(db)
-        .and_then(|s| s.query(&Default::default()))
-        .map_or(0, |rows| rows.len())
 }
 
 /// Every live process whose parent is `pid`.

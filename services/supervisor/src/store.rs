@@ -157,9 +157,19 @@ impl Store {
         let mut conn = self.conn();
         let tx = conn.transaction().map_err(|e| self.err(e))?;
         insert_into(&tx, trial_key, r).map_err(|e| self.err(e))?;
-        tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id])
-            .map_err(|e| self.err(e))?;
         tx.commit().map_err(|e| self.err(e))
+    }
+
+    /// How many trials are stored (of `protocol`, if given), aborted ones included.
+    pub fn count(&self, protocol: Option<&str>) -> Result<usize, StoreError> {
+        self.conn()
+            .query_row(
+                "SELECT COUNT(*) FROM trials WHERE ?1 IS NULL OR protocol = ?1",
+                params![protocol],
+                |r| r.get::<_, i64>(0),
+            )
+            .map(|n| usize::try_from(n).unwrap_or(0))
+            .map_err(|e| self.err(e))
     }
 
     /// SQLite's own check of the file: `ok`, or what is wrong.
@@ -201,8 +211,6 @@ impl Store {
             };
             r.finished_at = now.to_owned();
             insert_into(&tx, &key, &r).map_err(|e| self.err(e))?;
-            tx.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id])
-                .map_err(|e| self.err(e))?;
             recovered.push(r);
         }
         tx.commit().map_err(|e| self.err(e))?;
@@ -275,8 +283,9 @@ impl Store {
     }
 }
 
-/// One trial row, inside the caller's transaction.
+/// One trial row, inside the caller's transaction, and the trial no longer under way.
 fn insert_into(conn: &Connection, trial_key: &str, r: &TrialRecord) -> rusqlite::Result<()> {
+    conn.execute("DELETE FROM running WHERE trial_id = ?1", params![r.trial_id])?;
     conn.execute(
         &format!(
             "INSERT INTO trials ({}) VALUES ({})",
