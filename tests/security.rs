@@ -122,11 +122,10 @@ fn every_service_does_its_job_under_the_access_control() {
     for name in ["world", "supervisor", "encoder", "policy"] {
         rig.wait_live(name);
     }
-    // Two trials: on the secured bus (every message through the hub, over TLS) a loaded
-    // machine has been seen to lose a few samples of a trial (15 of 1439 in one CI run, with
-    // no Zenoh transport error logged; issue 14), and a lockstep trial that lost any is
-    // aborted, rightly. The access control is what this test is about: one trial of two must
-    // run through, and an aborted one may only be that known loss.
+    // Two trials, both through: on the secured bus every message goes through the hub over
+    // TLS, and a lockstep trial that lost a sample would be aborted. (Zenoh's TLS link read
+    // and wrote one TLS stream from two tasks at once and lost samples on a loaded machine,
+    // then corrupted the connection; patches/zenoh-link-tls splits the stream.)
     let protocol = rig.protocol("two", &[("trained-a", 0.0), ("trained-b", 0.0)], 90.0);
     let out = rig.run(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
     assert!(out.contains("Table I"), "{out}");
@@ -137,15 +136,111 @@ fn every_service_does_its_job_under_the_access_control() {
         let out = rig.run(&["--identity", identity, "results", "--json"]);
         let rows: Vec<serde_json::Value> = serde_json::from_str(out.trim()).unwrap();
         assert_eq!(rows.len(), 2, "{identity}: {rows:?}");
-        let opened =
-            rows.iter().filter(|r| ["complete", "partial"].contains(&r["outcome"].as_str().unwrap())).count();
-        assert!(opened >= 1, "{identity}: {rows:?}");
-        for r in rows.iter().filter(|r| r["outcome"] == "aborted") {
-            let reason = r["reason"].as_str().unwrap();
-            assert!(reason.contains("never reached the supervisor"), "{r}");
-            eprintln!("secured bus: a trial lost samples: {reason}");
+        for r in &rows {
+            assert!(["complete", "partial"].contains(&r["outcome"].as_str().unwrap()), "{identity}: {r}");
         }
     }
     assert!(stats(&rig, "policy")["published"].as_u64().unwrap() > 10);
     assert!(stats(&rig, "encoder")["published"].as_u64().unwrap() > 10);
+}
+
+/// A zenoh session config over TLS with the rig's certificates: listening with the hub's, or
+/// connecting with the operator's.
+fn tls_session(tls: &Path, endpoint: &str, listen: bool) -> zenoh::Config {
+    let mut config = zenoh::Config::default();
+    let set = |config: &mut zenoh::Config, key: &str, value: serde_json::Value| {
+        config.insert_json5(key, &value.to_string()).unwrap();
+    };
+    let file = |name: &str| serde_json::Value::from(tls.join(name).display().to_string());
+    set(&mut config, "mode", "peer".into());
+    set(&mut config, "scouting/multicast/enabled", false.into());
+    set(&mut config, "transport/link/tls/root_ca_certificate", file("ca.pem"));
+    set(&mut config, "transport/link/tls/enable_mtls", true.into());
+    if listen {
+        set(&mut config, "listen/endpoints", serde_json::json!([endpoint]));
+        set(&mut config, "transport/link/tls/listen_certificate", file("hub.pem"));
+        set(&mut config, "transport/link/tls/listen_private_key", file("hub.key"));
+    } else {
+        set(&mut config, "listen/endpoints", serde_json::json!([]));
+        set(&mut config, "connect/endpoints", serde_json::json!([endpoint]));
+        set(&mut config, "transport/link/tls/connect_certificate", file("operator.pem"));
+        set(&mut config, "transport/link/tls/connect_private_key", file("operator.key"));
+    }
+    config
+}
+
+#[test]
+fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_sample() {
+    // Both directions at once is what a TLS link must survive: Zenoh's link read and wrote
+    // one TLS stream from two tasks, and under such traffic it lost samples and then
+    // corrupted the connection (patches/zenoh-link-tls/README.md).
+    const N: u32 = 20_000;
+    const BYTES: usize = 600;
+    let rig = TestRig::secure("it-sec-flood");
+    let endpoint = format!("tls/127.0.0.1:{}", blindswitch_integration::free_port());
+    let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(4).enable_all().build().unwrap();
+    let received = runtime.block_on(async {
+        let a = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, true)).await.unwrap();
+        let b = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, false)).await.unwrap();
+        let flood = |session: zenoh::Session, from: &'static str, to: &'static str| async move {
+            // Every sample carries its number and a pattern that depends on it: a sample that
+            // arrives out of order, twice, or with other bytes is counted as bad.
+            let sub = session.declare_subscriber(format!("it/flood/{to}")).await.unwrap();
+            let publisher = session
+                .declare_publisher(format!("it/flood/{from}"))
+                .congestion_control(zenoh::qos::CongestionControl::Block)
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(500)).await;
+            // Sending and receiving on tasks of their own: a put that blocks on congestion
+            // must not keep this side from draining what the other side sends.
+            let send = tokio::spawn(async move {
+                for i in 0..N {
+                    let mut payload = vec![0u8; BYTES];
+                    payload[..4].copy_from_slice(&i.to_le_bytes());
+                    for (k, byte) in payload.iter_mut().enumerate().skip(4) {
+                        *byte = (i as usize).wrapping_mul(31).wrapping_add(k) as u8;
+                    }
+                    publisher.put(payload).await.unwrap();
+                }
+                publisher
+            });
+            let receive = tokio::spawn(async move {
+                let (mut good, mut bad, mut next) = (0u32, 0u32, 0u32);
+                while good + bad < N {
+                    let Ok(Ok(sample)) =
+                        tokio::time::timeout(Duration::from_secs(20), sub.recv_async()).await
+                    else {
+                        break;
+                    };
+                    let bytes = sample.payload().to_bytes();
+                    let i = u32::from_le_bytes(bytes[..4].try_into().unwrap());
+                    let intact = bytes.len() == BYTES
+                        && bytes
+                            .iter()
+                            .enumerate()
+                            .skip(4)
+                            .all(|(k, b)| *b == (i as usize).wrapping_mul(31).wrapping_add(k) as u8);
+                    if intact && i == next {
+                        good += 1;
+                    } else {
+                        bad += 1;
+                    }
+                    next = i + 1;
+                }
+                (good, bad)
+            });
+            let publisher = send.await.unwrap();
+            let got = receive.await.unwrap();
+            // Keep the session until the other side has had its samples.
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            drop(publisher);
+            got
+        };
+        let (got_b, got_a) = tokio::join!(flood(a, "a", "b"), flood(b, "b", "a"));
+        [got_b, got_a]
+    });
+    for (side, (good, bad)) in ["a from b", "b from a"].iter().zip(received) {
+        assert_eq!((good, bad), (N, 0), "{side}: {good} intact samples in order, {bad} bad, of {N}");
+    }
 }

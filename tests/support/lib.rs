@@ -24,7 +24,8 @@ pub fn shipped_model(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models").join(format!("{name}.safetensors"))
 }
 
-fn free_port() -> u16 {
+/// A TCP port nobody listens on now (the OS picks it).
+pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
 }
 

@@ -9,7 +9,7 @@ use std::fmt::Write;
 use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
 
 use crate::catalog::Bottle;
-use crate::scene::{Placement, RIB_DEPTH_M, RIB_THICKNESS_M};
+use crate::scene::Placement;
 
 /// Physics time step, in seconds. 2 ms keeps a 90 s trial above 100x real time on two
 /// cores (1 ms steps gave 46x); the hand driver then ticks every other step (250 Hz, the
@@ -30,8 +30,15 @@ fn v3(v: [f64; 3]) -> String {
     format!("{} {} {}", v[0], v[1], v[2])
 }
 
-/// How much longer the simulated lip is than the catalog's `lid_tab_m`, in metres.
-pub const LIP_BELOW_TAB_M: f64 = 0.004;
+/// How much longer the simulated lip is than the catalog's `lid_tab_m`, in metres: the thumb
+/// presses the shut lip's outer face with about 3.5 N when it feels for it, and its distal
+/// joints give under that push and let the tip sink; a lip 4 mm longer than the tab (the
+/// earlier figure) let the tip slip under it in a quarter of the shut attempts, 16 mm in none
+/// within the evaluation's offsets (docs/lid.md).
+pub const LIP_BELOW_TAB_M: f64 = 0.016;
+/// Friction of the lip (a rubbery tab): with the bodies' 0.8 the pressed tip slid down the
+/// lip's face and escaped under it where the thumb meets it low in its abduction range.
+const LIP_FRICTION: f64 = 1.5;
 /// Half thickness of the lid disc, in metres.
 pub const LID_HALF_THICKNESS_M: f64 = 0.003;
 /// Slide range of the bottle along its axis either side of the window centre, in metres.
@@ -52,7 +59,10 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
     let half_len = 0.5 * b.length_m;
     let t = LID_HALF_THICKNESS_M;
     // The lip reaches LIP_BELOW_TAB_M further down than the catalog's tab size, so that the
-    // thumb returning at lip height meets it squarely and does not slip under it.
+    // thumb coming back at lip height meets it squarely and does not slip under it. Across
+    // the axis it spans from 0.45 r towards the palm to 0.75 r away from it: the returning
+    // tip comes in from the palm side, and a narrower lip was only grazed (the bottle rolled
+    // away) when the bottle sat far out.
     let tab = b.lid_tab_m + LIP_BELOW_TAB_M;
     format!(
         r#"      <body name="bottle" pos="{x} 0 {z}">
@@ -62,9 +72,8 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
         <body name="lid" pos="0 {cap} {r}">
           <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001" armature="0.00002" solreflimit="0.004 1"/>
           <geom name="lid" class="object" type="cylinder" size="{r} {t}" pos="0 {t} {neg_r}" euler="1.5707963 0 0" mass="0.004" rgba="0.9 0.5 0.2 1"/>
-          <geom name="lid_lip" class="object" type="box" size="{tab_hx} {t} {tab_hz}" pos="{tab_x} {t} {tab_z}" mass="0.001" rgba="0.9 0.4 0.1 1"/>
+          <geom name="lid_lip" class="object" type="box" size="{tab_hx} {t} {tab_hz}" pos="{tab_x} {t} {tab_z}" mass="0.001" friction="{lip_mu} 0.005 0.0001" rgba="0.9 0.4 0.1 1"/>
         </body>
-        <geom name="bottle_rib" class="object" type="box" size="{tab_hx} {rib_hy} {rib_hz}" pos="{tab_x} {rib_y} {rib_z}" mass="0.001" rgba="0.3 0.45 0.7 1"/>
       </body>
 "#,
         x = p.axis_xz_m[0],
@@ -77,15 +86,11 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
         mu = b.friction,
         cap = p.cap_y_m,
         neg_r = -r,
-        tab_hx = 0.45 * r,
+        lip_mu = LIP_FRICTION,
+        tab_hx = 0.6 * r,
         tab_hz = 0.5 * tab,
-        tab_x = 0.3 * r,
+        tab_x = 0.15 * r,
         tab_z = -2.0 * r - 0.5 * tab + 0.002,
-        rib_hy = 0.5 * RIB_THICKNESS_M,
-        // From 2 mm inside the body to RIB_DEPTH_M below its underside at the lip's x.
-        rib_hz = 0.5 * (RIB_DEPTH_M + 0.002),
-        rib_y = p.cap_y_m - p.rib_from_lip_m - 0.5 * RIB_THICKNESS_M,
-        rib_z = -(r * r - (0.3 * r).powi(2)).sqrt() - 0.5 * RIB_DEPTH_M + 0.001,
     )
 }
 

@@ -6,11 +6,12 @@
 //! that sweep at slide offset 0. The openable window is therefore where the lip lies inside
 //! the sweep; outside it the thumb starts beyond the lip or cannot push it far enough.
 //!
-//! An attempt ends with the thumb swept back along its path at lip height, where it feels
-//! for the lid: a shut lid whose lip it started beyond stops it on the lip's outer face; a
-//! bottle too far out stops it on the rib under the body; after an opening nothing is there.
-//! So the lid's state is in the touch at the attempt's last tick, where the policy decides
-//! (docs/lid.md has the forces).
+//! An attempt ends with the thumb feeling for the lid from outside: it drops below the lip,
+//! passes outward beyond where a shut lip can be, rises to lip height and comes back inward
+//! along the bottle. A shut lid, wherever the bottle sits and however the flick failed,
+//! stops it on the lip's outer face; after an opening nothing is there. So the lid's state is
+//! in the touch at the attempt's last tick, where the policy decides, and where the thumb
+//! stopped (its joint angle) says where the lip is (docs/lid.md has the forces).
 
 use std::sync::Arc;
 
@@ -33,25 +34,28 @@ pub const THUMB_DROP_RAD: f64 = 0.4;
 const PUSH_M: f64 = 0.024;
 /// Thumb abduction while it waits clear of the lid.
 pub const THUMB_PARKED_RAD: f64 = 1.35;
+/// Thumb abduction where the confirming pass rises to lip height, outward of the sweep's end
+/// (0.5): the tip comes up there beyond a shut lip for every slide offset the evaluation
+/// uses; further out (toward the joint's limit, 0.263) it would come back to the lip from
+/// beside it rather than from outside and graze it (docs/lid.md has the measured range).
+pub const CONFIRM_FROM_RAD: f64 = 0.40;
+/// How far inward of the sweep's end the tip comes down when it drops below the lip, in
+/// metres.
+const DROP_INWARD_M: f64 = 0.005;
 /// How far past the sweep's start the thumb comes back after the flick, at lip height, in
 /// metres: it confirms by touch where the closed lid would be (see [`Placement::flick`]).
 pub const RETURN_PAST_START_M: f64 = 0.025;
-/// Where the rib sits, inward of the lip, before it is placed: beyond the thumb's reach.
-pub const RIB_UNPLACED_M: f64 = 0.12;
 /// Ticks (10 Hz) of the ramp from the pre-grasp posture to the grasp, and of the settling there.
 pub const GRASP_TICKS: [u32; 2] = [5, 3];
 /// Ticks (10 Hz) of each step of an opening attempt: the ramps to key postures 0-3 of
 /// [`Placement::flick`], a hold at the end of the sweep (a learned copy of the motion cuts
-/// the corner without it and falls short of the lip), the ramp back to the confirming return
-/// ([`FLICK_CONFIRM`]), and the rest there that ends the attempt.
-pub const FLICK_TICKS: [u32; 7] = [3, 3, 3, 5, 4, 4, 3];
+/// the corner without it and falls short of the lip), the drop below the lip, the pass
+/// outward, the rise there, the ramp back inward to the confirming return
+/// ([`FLICK_CONFIRM`]), and the rest there that ends the attempt (long enough that the
+/// touch, or its absence, lasts over the ticks before the decision).
+pub const FLICK_TICKS: [u32; 10] = [3, 3, 3, 5, 4, 2, 3, 2, 5, 6];
 /// Ticks of the ramps from the confirming return back to the grasp when the lid stayed shut.
 pub const RETRACT_TICKS: [u32; 4] = [3, 3, 3, 2];
-/// Thickness of the rib under the bottle body along the axis, in metres.
-pub const RIB_THICKNESS_M: f64 = 0.004;
-/// How far the rib reaches below the bottle body, in metres (the thumb tip passes 1 mm
-/// below the body, so it meets a rib that reaches lower).
-pub const RIB_DEPTH_M: f64 = 0.008;
 /// How far the fingertips press into the bottle surface in the grasp posture, in metres.
 pub const GRASP_PRESS_M: f64 = 0.006;
 
@@ -72,18 +76,21 @@ pub struct Placement {
     /// [`place`], then as found by trying flicks in [`crate::Scene::new`], which also moves
     /// the cap so that the window is centred on 0.
     pub window_m: [f64; 2],
+    /// Thumb abduction where the tip drops below the lip after the sweep: straightening the
+    /// distal joints swings the tip outward, so it drops at a larger abduction that brings it
+    /// down and a little inward, off the lip instead of pushing it on (which would be a second
+    /// flick and widen the window).
+    pub drop_rad: f64,
     /// Thumb abduction at the end of the flick's return, where the tip confirms the lid.
     pub return_rad: f64,
     /// y of the thumb tip's centre at the end of the return, in metres.
     pub return_tip_y_m: f64,
-    /// Distance of the rib under the body from the lip's inner face, in metres (set by
-    /// [`crate::Scene::new`], which finds by trying where the flick stops opening the lid).
-    pub rib_from_lip_m: f64,
 }
 
 /// Index into [`Placement::flick`] of the posture that ends an opening attempt: the thumb
-/// back along its sweep, resting against the closed lid or the rib, or free if the lid opened.
-pub const FLICK_CONFIRM: usize = 4;
+/// come back inward at lip height from beyond the lip, resting against the shut lid's outer
+/// face, or free if the lid opened.
+pub const FLICK_CONFIRM: usize = 7;
 
 /// Forward kinematics of the hand model.
 pub struct Kinematics {
@@ -176,7 +183,7 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
             }
         }
     }
-    // The thumb waits dropped, below the lip and the rib, so a slide carries them past it.
+    // The thumb waits dropped, below the lip, so a slide carries the lip past it.
     thumb(&mut grasp, THUMB_PARKED_RAD, low(thumb_flex));
 
     // 4. The flick's sweep, and the lip in its middle.
@@ -191,27 +198,15 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
     let hi = to_y + r_tip - PUSH_M;
     let cap_y = 0.5 * (lo + hi);
 
-    // 5. The return: the tip comes back along the sweep at lip height to RETURN_PAST_START_M
-    // inward of where the sweep began. A closed lid whose lip the sweep started beyond is
-    // met by the tip's pad (the thumb stops against it); an open lid is not there. The rib
-    // sits where the returning tip just reaches it once the lip lies beyond the window: a
-    // bottle too far out for the flick is felt on the way back too.
-    let want_y = from_y - RETURN_PAST_START_M;
-    let mut return_rad = FLICK_FROM_RAD;
-    let mut best_err = f64::INFINITY;
+    // 5. The return: from beyond the lip the tip comes back at lip height to
+    // RETURN_PAST_START_M inward of where the sweep began. A shut lid is met by the tip's pad
+    // (the thumb stops against its outer face) wherever the lip lies in that span; an open
+    // lid is not there.
     let upper = blindswitch_allegro::JOINT_SPECS[12].upper_rad;
-    let steps = ((upper - FLICK_FROM_RAD) / 0.002).floor() as u32;
-    for k in 0..=steps {
-        let j0 = FLICK_FROM_RAD + 0.002 * f64::from(k);
-        thumb(&mut posture, j0, thumb_flex);
-        let err = (kin.tips(&posture)[3][1] - want_y).abs();
-        if err < best_err {
-            best_err = err;
-            return_rad = j0;
-        }
-    }
+    let return_rad = nearest_j0(kin, &grasp, thumb_flex, FLICK_FROM_RAD, upper, from_y - RETURN_PAST_START_M);
     thumb(&mut posture, return_rad, thumb_flex);
     let return_y = kin.tips(&posture)[3][1];
+    let drop_rad = nearest_j0(kin, &grasp, low(thumb_flex), FLICK_TO_RAD, upper, to_y - DROP_INWARD_M);
     Placement {
         axis_xz_m: [axis_x, axis_z],
         cap_y_m: cap_y,
@@ -219,11 +214,35 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
         thumb_flex_rad: thumb_flex,
         sweep_y_m: [from_y, to_y],
         window_m: [lo - cap_y, hi - cap_y],
+        drop_rad,
         return_rad,
         return_tip_y_m: return_y,
-        // Out of the thumb's reach until the window's outer edge is known.
-        rib_from_lip_m: RIB_UNPLACED_M,
     }
+}
+
+/// The thumb abduction in `[from, to]` (2 mrad steps) that puts the tip nearest `want_y`
+/// along the bottle axis, the other thumb joints at `flex`.
+fn nearest_j0(
+    kin: &mut Kinematics,
+    grasp: &[f64; JOINTS],
+    flex: [f64; 3],
+    from: f64,
+    to: f64,
+    want_y: f64,
+) -> f64 {
+    let mut posture = *grasp;
+    let (mut best, mut best_err) = (from, f64::INFINITY);
+    let steps = ((to - from) / 0.002).floor() as u32;
+    for k in 0..=steps {
+        let j0 = from + 0.002 * f64::from(k);
+        thumb(&mut posture, j0, flex);
+        let err = (kin.tips(&posture)[3][1] - want_y).abs();
+        if err < best_err {
+            best_err = err;
+            best = j0;
+        }
+    }
+    best
 }
 
 impl Placement {
@@ -242,15 +261,18 @@ impl Placement {
     }
 
     /// Key postures of one opening attempt, from the grasp and back to it: drop the thumb, move
-    /// it under the lip, raise it, sweep it outward (the flick), sweep it back at lip height
-    /// to feel where the closed lid would be (`FLICK_CONFIRM`, where the attempt ends), drop
-    /// it, and bring it back.
-    pub fn flick(&self) -> [[f64; JOINTS]; 8] {
+    /// it under the lip, raise it, sweep it outward (the flick), drop it below the lip, pass
+    /// outward beyond it, rise, come back inward at lip height to feel for the shut lid's
+    /// outer face (`FLICK_CONFIRM`, where the attempt ends), drop it, and bring it back.
+    pub fn flick(&self) -> [[f64; JOINTS]; 11] {
         [
             self.with_thumb_low(THUMB_PARKED_RAD),
             self.with_thumb_low(FLICK_FROM_RAD),
             self.with_thumb(FLICK_FROM_RAD),
             self.with_thumb(FLICK_TO_RAD),
+            self.with_thumb_low(self.drop_rad),
+            self.with_thumb_low(CONFIRM_FROM_RAD),
+            self.with_thumb(CONFIRM_FROM_RAD),
             self.with_thumb(self.return_rad),
             self.with_thumb_low(self.return_rad),
             self.with_thumb_low(THUMB_PARKED_RAD),
@@ -260,7 +282,7 @@ impl Placement {
 
     /// An opening attempt as (key posture, ticks to it) steps, from the grasp to its end
     /// resting at the confirming return: the teacher's `open` sub-task.
-    pub fn attempt(&self) -> [([f64; JOINTS], u32); 7] {
+    pub fn attempt(&self) -> [([f64; JOINTS], u32); 10] {
         let f = self.flick();
         let t = FLICK_TICKS;
         [
@@ -269,8 +291,11 @@ impl Placement {
             (f[2], t[2]),
             (f[3], t[3]),
             (f[3], t[4]),
-            (f[FLICK_CONFIRM], t[5]),
-            (f[FLICK_CONFIRM], t[6]),
+            (f[4], t[5]),
+            (f[5], t[6]),
+            (f[6], t[7]),
+            (f[FLICK_CONFIRM], t[8]),
+            (f[FLICK_CONFIRM], t[9]),
         ]
     }
 

@@ -97,38 +97,12 @@ impl Scene {
 
     /// Finds the window's edges by trying flicks (how far the thumb pushes the lip, and how
     /// far that pushes the bottle, depend on the lid's stiffness, which kinematics cannot
-    /// tell), then puts the rib where the returning thumb tip meets it once the lid stays
-    /// shut: past the outer edge the thumb comes back onto the rib, inside it the thumb
-    /// comes back free.
-    ///
-    /// Then it moves the bottle along its axis so that the window found by trying is centred
-    /// on slide offset 0 (everything relative to the lip, the rib included, moves with it).
+    /// tell), then moves the bottle along its axis so that the window found by trying is
+    /// centred on slide offset 0.
     fn fit_to_flicks(&mut self) -> Result<(), SimError> {
-        self.placement.rib_from_lip_m = crate::scene::RIB_UNPLACED_M;
         let inner = self.window_edge(self.placement.window_m[0] - 0.02)?;
-        let [opens, shut] = self.window_edge(self.placement.window_m[1] + 0.02)?;
-        // The rib is met when (lip y - rib distance) reaches the tip's inward extent at the
-        // rib's height; take the distance halfway between the flicks that open and those that
-        // do not, around the edge.
-        let (mut open_max, mut shut_min) = (f64::NEG_INFINITY, f64::INFINITY);
-        for k in 0..RIB_PROBES {
-            let step = RIB_PROBE_STEP_M * f64::from(k as u32);
-            for (offset, opened) in [(opens - step, true), (shut + step, false)] {
-                let t = self.try_flick(offset)?;
-                if t.opened == opened {
-                    let reach = self.placement.cap_y_m + t.slide_m - t.tip_inward_y_m;
-                    if opened {
-                        open_max = open_max.max(reach);
-                    } else {
-                        shut_min = shut_min.min(reach);
-                    }
-                }
-            }
-        }
-        if open_max.is_finite() && shut_min.is_finite() {
-            self.placement.rib_from_lip_m = 0.5 * (open_max + shut_min);
-        }
-        let edges = [0.5 * (inner[0] + inner[1]), 0.5 * (opens + shut)];
+        let outer = self.window_edge(self.placement.window_m[1] + 0.02)?;
+        let edges = [0.5 * (inner[0] + inner[1]), 0.5 * (outer[0] + outer[1])];
         let centre = 0.5 * (edges[0] + edges[1]);
         self.placement.cap_y_m += centre;
         self.placement.window_m = edges.map(|e| e - centre);
@@ -141,7 +115,7 @@ impl Scene {
         let (mut opens, mut shut) = (0.0, shut_m);
         for _ in 0..EDGE_BISECTIONS {
             let mid = 0.5 * (opens + shut);
-            if self.try_flick(mid)?.opened {
+            if self.try_flick(mid)? {
                 opens = mid;
             } else {
                 shut = mid;
@@ -151,9 +125,8 @@ impl Scene {
     }
 
     /// One opening attempt with the bottle at `offset_m`, grasp and return included, as the
-    /// teacher makes it.
-    fn try_flick(&self, offset_m: f64) -> Result<TriedFlick, SimError> {
-        use crate::scene::RIB_DEPTH_M;
+    /// teacher makes it: whether it opened the lid.
+    fn try_flick(&self, offset_m: f64) -> Result<bool, SimError> {
         let world = World::with_scene(self.clone(), offset_m, 0)?;
         let mut rig = crate::Rig::new(world, WorldConfig::default(), Default::default());
         let grasp = self.placement.grasp_rad;
@@ -168,40 +141,10 @@ impl Scene {
             }
             from = to;
         }
-        let world = rig.world();
-        let state = world.bottle().ok_or(SimError::MissingJoint("lid_hinge"))?;
-        let tip = world
-            .model
-            .name_to_id(MjtObjBase::mjOBJ_GEOM, "thumb_tip")
-            .ok_or(SimError::MissingGeom("thumb_tip"))?;
-        let [_, tip_y, tip_z] = world.data.geom_xpos()[tip];
-        // The tip's half-width along the axis at the rib's lowest point (the rib reaches
-        // RIB_DEPTH_M below the body, whose underside the tip passes 1 mm under).
-        let r_tip = blindswitch_allegro::FINGER_GEOMETRY[3].tip_radius_m;
-        let r = self.bottle.radius_m;
-        let underside =
-            crate::mjcf::PALM_HEIGHT_M + self.placement.axis_xz_m[1] - (r * r - (0.3 * r).powi(2)).sqrt();
-        let dz = (underside - RIB_DEPTH_M - tip_z).clamp(0.0, r_tip);
-        Ok(TriedFlick {
-            opened: state.opened,
-            slide_m: state.slide_offset_m,
-            tip_inward_y_m: tip_y - (r_tip * r_tip - dz * dz).sqrt(),
-        })
+        Ok(rig.world().bottle().ok_or(SimError::MissingJoint("lid_hinge"))?.opened)
     }
 }
 
-/// What [`Scene::try_flick`] saw at the end of the attempt.
-struct TriedFlick {
-    opened: bool,
-    slide_m: f64,
-    /// y of the thumb tip's inward-most point at the rib's height, in the palm frame.
-    tip_inward_y_m: f64,
-}
-
-/// Flicks on each side of the edge that set the rib's distance.
-const RIB_PROBES: usize = 4;
-/// Spacing of those flicks, in metres.
-const RIB_PROBE_STEP_M: f64 = 0.003;
 /// Bisection steps for each edge of the window (0.5 mm from a 30 mm bracket).
 const EDGE_BISECTIONS: usize = 6;
 

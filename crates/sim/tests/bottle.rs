@@ -125,16 +125,22 @@ fn the_same_script_gives_the_same_bottle_motion_bit_for_bit() {
     assert_eq!(run(), run());
 }
 
-/// One opening attempt as the teacher makes it (grasp, sweep, return, rest), then a full
+/// One opening attempt as the teacher makes it (grasp, sweep, the pass from beyond the lip,
+/// return, rest), with the sweep ending at thumb abduction `sweep_to_rad` (the teacher's is
+/// `FLICK_TO_RAD`; a larger one falls short, as a learned copy of the flick can), then a full
 /// refresh of the skin without moving: whether the lid opened, and the thumb's normal force
 /// there in newtons (z counts above baseline over the thumb's taxels, at 1200 counts/N).
-fn attempt_and_feel(bottle: &str, offset_m: f64) -> (bool, f64) {
+fn attempt_and_feel(bottle: &str, offset_m: f64, sweep_to_rad: f64) -> (bool, f64) {
     use blindswitch_schemas::layout::{AXES, SKIN};
     use blindswitch_sim::skin::{COUNTS_PER_N_NORMAL, REFRESH_FRAMES};
     let mut w = world(bottle, offset_m);
     let p = w.world().scene().unwrap().placement.clone();
     grasp(&mut w);
-    for (key, ticks) in p.attempt() {
+    for (k, (mut key, ticks)) in p.attempt().into_iter().enumerate() {
+        // Steps 3 and 4 are the sweep's end and the hold there.
+        if k == 3 || k == 4 {
+            key[12] = sweep_to_rad;
+        }
         ramp(&mut w, key, 100 * u64::from(ticks));
     }
     let mut raw = w.world_mut().tactile().0;
@@ -152,19 +158,24 @@ fn attempt_and_feel(bottle: &str, offset_m: f64) -> (bool, f64) {
 }
 
 #[test]
-fn where_an_attempt_ends_the_thumb_rests_on_a_shut_lid_or_the_rib_and_is_free_once_it_opened() {
-    for bottle in ["trained-a", "untrained-e", "untrained-f"] {
+fn where_an_attempt_ends_the_thumb_rests_on_a_shut_lid_however_the_flick_failed_and_is_free_once_it_opened() {
+    use blindswitch_sim::scene::FLICK_TO_RAD;
+    for bottle in ["trained-a", "untrained-e", "untrained-h"] {
         let window = Scene::new(Catalog::embedded().get(bottle).unwrap()).unwrap().placement.window_m;
-        let (opened, free) = attempt_and_feel(bottle, 0.0);
+        let (opened, free) = attempt_and_feel(bottle, 0.0, FLICK_TO_RAD);
         assert!(opened, "{bottle}: the aligned attempt did not open the lid");
         // 62 taxels of noise (10 counts sd) read about 0.2 N in this sum.
         assert!(free < 0.4, "{bottle}: {free:.2} N on the thumb after the lid opened");
-        // Bottle too far in: the sweep starts beyond the lip, the return meets its outer face.
-        let (opened, on_lid) = attempt_and_feel(bottle, window[0] - 0.008);
-        assert!(!opened && on_lid > 1.5, "{bottle}: near miss inward: opened {opened}, {on_lid:.2} N");
-        // Bottle too far out: the sweep cannot push the lip far enough, the return meets the rib.
-        let (opened, on_rib) = attempt_and_feel(bottle, window[1] + 0.008);
-        assert!(!opened && on_rib > 0.6, "{bottle}: near miss outward: opened {opened}, {on_rib:.2} N");
+        // Bottle too far in: the sweep starts beyond the lip.
+        let (opened, inward) = attempt_and_feel(bottle, window[0] - 0.008, FLICK_TO_RAD);
+        assert!(!opened && inward > 1.5, "{bottle}: near miss inward: opened {opened}, {inward:.2} N");
+        // Bottle too far out: the sweep cannot push the lip past its detent.
+        let (opened, outward) = attempt_and_feel(bottle, window[1] + 0.008, FLICK_TO_RAD);
+        assert!(!opened && outward > 1.5, "{bottle}: near miss outward: opened {opened}, {outward:.2} N");
+        // Inside the window, a sweep that stops 0.12 rad short pushes the lip only part way:
+        // the lid springs back shut, and the thumb coming back from beyond the lip meets it.
+        let (opened, short) = attempt_and_feel(bottle, 0.8 * window[1], FLICK_TO_RAD + 0.12);
+        assert!(!opened && short > 1.5, "{bottle}: short flick in the window: opened {opened}, {short:.2} N");
     }
 }
 

@@ -14,7 +14,6 @@
 #[cfg(all(feature = "uring", target_os = "linux"))]
 use std::os::fd::RawFd;
 use std::{
-    cell::UnsafeCell,
     convert::TryInto,
     fmt::{self, Debug},
     net::SocketAddr,
@@ -25,7 +24,7 @@ use std::{
 use async_trait::async_trait;
 use time::OffsetDateTime;
 use tokio::{
-    io::{AsyncReadExt, AsyncWriteExt},
+    io::{AsyncReadExt, AsyncWriteExt, ReadHalf, WriteHalf},
     net::{TcpListener, TcpStream},
     sync::Mutex as AsyncMutex,
 };
@@ -55,31 +54,27 @@ use crate::{
 pub struct TlsCommonName(String);
 
 pub struct LinkUnicastTls {
-    // The underlying socket as returned from the async-rustls library
-    // NOTE: TlsStream requires &mut for read and write operations. This means
-    //       that concurrent reads and writes are not possible. To achieve that,
-    //       we use an UnsafeCell for interior mutability. Using an UnsafeCell
-    //       is safe in our case since the transmission and reception logic
-    //       already ensures that no concurrent reads or writes can happen on
-    //       the same stream: there is only one task at the time that writes on
-    //       the stream and only one task at the time that reads from the stream.
-    inner: UnsafeCell<TlsStream<TcpStream>>,
+    // blindswitch patch: the stream's two halves (tokio::io::split), each behind its own
+    // lock. Upstream keeps one TlsStream in an UnsafeCell and reads and writes it from two
+    // tasks at once, on the grounds that there is one reader and one writer; but a TLS
+    // stream's read and write sides share one rustls connection (its buffers, its error and
+    // close state), so that is a data race. Under load it corrupted the connection: lost
+    // samples, and once a hub aborting on an allocation of 140 TB inside rustls' flush
+    // (patches/zenoh-link-tls/README.md). split() takes a lock around each poll of either
+    // half, so a read and a write never touch the connection at the same moment, while a
+    // read waiting for data still lets writes through.
+    reader: AsyncMutex<ReadHalf<TlsStream<TcpStream>>>,
+    writer: AsyncMutex<WriteHalf<TlsStream<TcpStream>>>,
     // The source socket address of this link (address used on the local host)
     src_addr: SocketAddr,
     src_locator: Locator,
     // The destination socket address of this link (address used on the local host)
     dst_addr: SocketAddr,
     dst_locator: Locator,
-    // Make sure there are no concurrent read or writes
-    write_mtx: AsyncMutex<()>,
-    read_mtx: AsyncMutex<()>,
     auth_identifier: LinkAuthId,
     mtu: BatchSize,
     expiration_manager: Option<LinkCertExpirationManager>,
 }
-
-unsafe impl Send for LinkUnicastTls {}
-unsafe impl Sync for LinkUnicastTls {}
 
 impl LinkUnicastTls {
     fn new(
@@ -137,38 +132,29 @@ impl LinkUnicastTls {
         }
 
         // Build the Tls object
+        let (reader, writer) = tokio::io::split(socket);
         LinkUnicastTls {
-            inner: UnsafeCell::new(socket),
+            reader: AsyncMutex::new(reader),
+            writer: AsyncMutex::new(writer),
             src_addr,
             src_locator: Locator::new(TLS_LOCATOR_PREFIX, src_addr.to_string(), "").unwrap(),
             dst_addr,
             dst_locator: Locator::new(TLS_LOCATOR_PREFIX, dst_addr.to_string(), "").unwrap(),
-            write_mtx: AsyncMutex::new(()),
-            read_mtx: AsyncMutex::new(()),
             auth_identifier,
             mtu,
             expiration_manager,
         }
     }
 
-    // NOTE: It is safe to suppress Clippy warning since no concurrent reads
-    //       or concurrent writes will ever happen. The read_mtx and write_mtx
-    //       are respectively acquired in any read and write operation.
-    #[allow(clippy::mut_from_ref)]
-    fn get_mut_socket(&self) -> &mut TlsStream<TcpStream> {
-        unsafe { &mut *self.inner.get() }
-    }
 
     async fn close(&self) -> ZResult<()> {
         tracing::trace!("Closing TLS link: {}", self);
-        // Flush the TLS stream
-        let _guard = zasynclock!(self.write_mtx);
-        let tls_stream = self.get_mut_socket();
-        let res = tls_stream.flush().await;
+        // Flush the TLS stream, send close_notify and shut the TCP stream's write side (the
+        // write half cannot reach the TCP stream itself; TLS shutdown does both).
+        let mut writer = zasynclock!(self.writer);
+        let res = writer.flush().await;
         tracing::trace!("TLS link flush {}: {:?}", self, res);
-        // Close the underlying TCP stream
-        let (tcp_stream, _) = tls_stream.get_mut();
-        let res = tcp_stream.shutdown().await;
+        let res = writer.shutdown().await;
         tracing::trace!("TLS link shutdown {}: {:?}", self, res);
         res.map_err(|e| zerror!(e).into())
     }
@@ -197,8 +183,7 @@ impl LinkUnicastTrait for LinkUnicastTls {
     // then waits for the next message on the link, which in a lockstep loop never comes
     // (it waits for this one). Flushing makes a write mean "on the socket", as on TCP.
     async fn write(&self, buffer: &[u8], _priority: Option<Priority>) -> ZResult<usize> {
-        let _guard = zasynclock!(self.write_mtx);
-        let socket = self.get_mut_socket();
+        let mut socket = zasynclock!(self.writer);
         let written = socket.write(buffer).await;
         let written = match written {
             Ok(n) => socket.flush().await.map(|()| n),
@@ -211,8 +196,7 @@ impl LinkUnicastTrait for LinkUnicastTls {
     }
 
     async fn write_all(&self, buffer: &[u8], _priority: Option<Priority>) -> ZResult<()> {
-        let _guard = zasynclock!(self.write_mtx);
-        let socket = self.get_mut_socket();
+        let mut socket = zasynclock!(self.writer);
         let written = socket.write_all(buffer).await;
         let written = match written {
             Ok(()) => socket.flush().await,
@@ -225,17 +209,14 @@ impl LinkUnicastTrait for LinkUnicastTls {
     }
 
     async fn read(&self, buffer: &mut [u8], _priority: Option<Priority>) -> ZResult<usize> {
-        let _guard = zasynclock!(self.read_mtx);
-        self.get_mut_socket().read(buffer).await.map_err(|e| {
+        zasynclock!(self.reader).read(buffer).await.map_err(|e| {
             tracing::trace!("Read error on TLS link {}: {}", self, e);
             zerror!(e).into()
         })
     }
 
     async fn read_exact(&self, buffer: &mut [u8], _priority: Option<Priority>) -> ZResult<()> {
-        let _guard = zasynclock!(self.read_mtx);
-        let _ = self
-            .get_mut_socket()
+        let _ = zasynclock!(self.reader)
             .read_exact(buffer)
             .await
             .map_err(|e| {
@@ -301,14 +282,8 @@ impl LinkWithCertExpiration for LinkUnicastTls {
     }
 }
 
-impl Drop for LinkUnicastTls {
-    fn drop(&mut self) {
-        // Close the underlying TCP stream
-        let (tcp_stream, _) = self.get_mut_socket().get_mut();
-        let _ = zenoh_runtime::ZRuntime::Acceptor
-            .block_in_place(async move { tcp_stream.shutdown().await });
-    }
-}
+// blindswitch patch: no Drop that shuts the TCP stream down: the halves own it now, and
+// dropping them closes the socket (with the link's linger setting).
 
 impl fmt::Display for LinkUnicastTls {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {

@@ -9,7 +9,7 @@ use std::collections::VecDeque;
 
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::SubTask;
-use blindswitch_sim::scene::{GRASP_TICKS, RETRACT_TICKS};
+use blindswitch_sim::scene::{FLICK_CONFIRM, GRASP_TICKS, RETRACT_TICKS};
 use blindswitch_sim::{pre_grasp, Placement};
 
 /// How the teacher decides.
@@ -143,7 +143,9 @@ impl Teacher {
             SubTask::Open => {
                 self.subtask = SubTask::Retract;
                 let [a, b, c, d] = RETRACT_TICKS;
-                self.plan(&[(flick[5], a), (flick[6], b), (flick[7], c), (p.grasp_rad, d)]);
+                // After the confirming return: drop the thumb, park it, back to the grasp.
+                let k = FLICK_CONFIRM;
+                self.plan(&[(flick[k + 1], a), (flick[k + 2], b), (flick[k + 3], c), (p.grasp_rad, d)]);
             }
             _ if self.attempt >= self.config.max_attempts => {
                 self.subtask = SubTask::Done;
@@ -183,7 +185,8 @@ impl Teacher {
         self.subtask = SubTask::Open;
         self.direction = 0;
         self.attempt += 1;
-        // The sweep, then back along it to feel for the lid; the attempt ends resting there.
+        // The sweep, then from beyond the lip back inward to feel for it; the attempt ends
+        // resting there.
         self.plan(&p.attempt());
     }
 

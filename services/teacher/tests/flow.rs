@@ -80,15 +80,16 @@ fn the_teacher_opens_the_cap_from_every_start_and_slides_both_ways() {
                     directions.push(d);
                 }
                 SubTask::Open => {
-                    // Out along the bottle (abduction down), then back past the start to
-                    // feel for the lid: the attempt ends there.
+                    // Out along the bottle (abduction down), on out beyond the lip, then back
+                    // inward to feel for it: the attempt ends there.
                     let span = &ticks[*first..=*last];
                     let outmost = span.iter().map(|t| t.thumb_j0).fold(f64::INFINITY, f64::min);
                     let swept = ticks[*first].thumb_j0 - outmost;
                     assert!(swept > 0.5, "offset {offset}: an opening try swept the thumb only {swept} rad");
-                    // (less where the shut lid's lip stops it on the way back)
+                    // (0.1-0.2 rad where a shut lip beyond the window stops it on the way back,
+                    // about 0.8 after an opening)
                     let back = ticks[*last].thumb_j0 - outmost;
-                    assert!(back > 0.3, "offset {offset}: the thumb came back only {back} rad");
+                    assert!(back > 0.1, "offset {offset}: the thumb came back only {back} rad");
                 }
                 _ => {}
             }
