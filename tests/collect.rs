@@ -24,7 +24,8 @@ fn demonstrations_open_the_cap_both_ways_and_labels_match_the_recording() {
     let png = rig.dir.path().join("cues.png");
     let cues =
         rig.run(&["analyze", "cues", "--demos", out.to_str().unwrap(), "--png", png.to_str().unwrap()]);
-    assert!(cues.starts_with("7 opening attempts in 3 demonstrations (3 opened, 4 not)"), "{cues}");
+    // (At -30 mm the press on the shut lid pushes the bottle further in: 6 slides.)
+    assert!(cues.starts_with("10 opening attempts in 3 demonstrations (3 opened, 7 not)"), "{cues}");
     let thumb = cues.lines().find(|l| l.starts_with("thumb tactile")).unwrap();
     assert_eq!(thumb.split_whitespace().nth(2), Some("100.0%"), "{cues}");
     assert!(png.metadata().unwrap().len() > 1000, "the plot is written");
