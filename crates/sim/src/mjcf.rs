@@ -32,8 +32,8 @@ fn v3(v: [f64; 3]) -> String {
 
 /// How much longer the simulated lip is than the catalog's `lid_tab_m`, in metres: the thumb
 /// presses the shut lip's outer face with about 3.5 N when it feels for it, and its distal
-/// joints give under that push and let the tip sink; a lip 4 mm longer than the tab (the
-/// earlier figure) let the tip slip under it in a quarter of the shut attempts, 16 mm in none
+/// joints give under that push and let the tip sink; with a lip 4 mm or 10 mm longer than the
+/// tab the tip slipped out under it in up to a third of the shut attempts, with 16 mm in none
 /// within the evaluation's offsets (docs/lid.md).
 pub const LIP_BELOW_TAB_M: f64 = 0.016;
 /// Friction of the lip (a rubbery tab): with the bodies' 0.8 the pressed tip slid down the
