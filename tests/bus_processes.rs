@@ -335,8 +335,20 @@ fn metrics_serves_every_live_service_s_counters_in_a_prometheus_text_format_prom
             })
             .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
     };
-    let reply = wait_for(10 * SECOND, || Some(scrape()).filter(|r| published(r).is_some_and(|n| n > 0)))
-        .expect("the world publishes");
+    // Each service's counters reach the scrape on their own schedule: wait until the world has
+    // published and the recorder has received (one scrape can see the first before the second).
+    let recorded = |reply: &str| {
+        reply
+            .lines()
+            .find(|l| {
+                l.starts_with("blindswitch_messages_received_total{rig=\"it-metrics\",service=\"recorder\"}")
+            })
+            .and_then(|l| l.rsplit(' ').next()?.parse::<u64>().ok())
+    };
+    let reply = wait_for(10 * SECOND, || {
+        Some(scrape()).filter(|r| published(r).is_some_and(|n| n > 0) && recorded(r).is_some_and(|n| n > 0))
+    })
+    .expect("the world publishes and the recorder receives");
     assert!(reply.starts_with("HTTP/1.1 200"), "{reply}");
     assert!(reply.contains("content-type: text/plain; version=0.0.4"), "{reply}");
     let body = reply.split("\r\n\r\n").nth(1).unwrap().to_owned();
