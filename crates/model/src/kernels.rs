@@ -1,9 +1,13 @@
 //! The numeric kernels on row-major `f32` slices: the only place in the model that is unsafe.
 //!
-//! Training runs on `matrixmultiply::sgemm` (it picks AVX2/FMA kernels at run time); online
-//! inference, one row at a time, runs on [`vec_mat`]; both use [`lstm_cell`] and the
-//! activations below, whose loops are compiled twice (portable, and AVX2/FMA picked at run
-//! time, the multiversioning pattern). Every entry point checks the slice sizes first, so a
+//! Training runs its whole-sequence products (the weight gradients, the head) on
+//! `matrixmultiply::sgemm` (it picks its kernels at run time) and the per-step products of the
+//! recurrence on [`gemm_acc`], which reads the weights in place instead of packing them on
+//! every call; online inference, one row at a time, runs on [`vec_mat`]; all use
+//! [`lstm_cell`] and the activations below. Their loops are compiled more than once (portable,
+//! AVX2/FMA and where it pays AVX-512, picked at run time: the multiversioning pattern), and
+//! every copy computes the same bits, so a seed trains the same model on any x86-64 machine
+//! as far as these kernels go. Every entry point checks the slice sizes first, so a
 //! shape mistake is a panic with the shapes, never memory unsafety.
 //!
 //! The activations use a polynomial `exp` (Cephes' `expf`, within 2 ulp of the library's over
@@ -21,6 +25,42 @@ pub enum Op {
     N,
     /// Transposed.
     T,
+}
+
+/// Defines `$avx2`, a copy of the inline function `$portable` compiled for AVX2/FMA.
+macro_rules! multiversion {
+    ($avx2:ident, $portable:ident, ($($arg:ident : $ty:ty),*)) => {
+        multiversion!($avx2, "avx2,fma", $portable, ($($arg: $ty),*));
+    };
+    ($copy:ident, $features:literal, $portable:ident, ($($arg:ident : $ty:ty),*)) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        fn $copy($($arg: $ty),*) {
+            $portable($($arg),*)
+        }
+    };
+}
+
+fn has_avx512() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
 }
 
 /// `c = alpha * op(a) * op(b) + beta * c`, all row-major: `op(a)` is `m x k`, `op(b)` is
@@ -91,44 +131,34 @@ pub fn vec_mat(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
     let n = out.len();
     assert_eq!(bias.len(), n, "vec_mat: bias");
     assert_eq!(w.len(), x.len() * n, "vec_mat: w is not {}x{n}", x.len());
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            // SAFETY: the CPU has AVX2 and FMA, the features the copy was compiled for.
-            unsafe { vec_mat_avx2(x, w, bias, out) };
-            return;
-        }
+    // No AVX-512 copy: a step is too short for it. The zmm units run slowly for the first
+    // microseconds of a burst, and with one the step took 7.4 us against 5.2 under AVX2.
+    if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA, the features the copy was compiled for.
+        unsafe { vec_mat_avx2(x, w, bias, out) };
+    } else {
+        vec_mat_portable(x, w, bias, out);
     }
-    vec_mat_portable(x, w, bias, out);
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 fn vec_mat_avx2(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
+    // 4 ymm accumulators: four independent chains hide the FMA latency.
     vec_mat_portable(x, w, bias, out);
 }
 
-/// Output blocks of 32 accumulate in registers across the whole `k` loop; the compiler
-/// vectorises the fixed-size inner loop (8-wide under AVX2).
+/// Output blocks of 32 (then the last few) accumulate in registers across the whole `k`
+/// loop; the compiler vectorises the fixed-size inner loop (8-wide under AVX2).
 #[inline(always)]
 fn vec_mat_portable(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
-    const BLOCK: usize = 32;
     let n = out.len();
     let mut j = 0;
-    while j + BLOCK <= n {
-        let mut acc = [0.0f32; BLOCK];
-        acc.copy_from_slice(&bias[j..j + BLOCK]);
-        for (kk, &xv) in x.iter().enumerate() {
-            let row = &w[kk * n + j..kk * n + j + BLOCK];
-            for (a, wv) in acc.iter_mut().zip(row) {
-                *a = xv.mul_add(*wv, *a);
-            }
-        }
-        out[j..j + BLOCK].copy_from_slice(&acc);
-        j += BLOCK;
+    while j + 32 <= n {
+        vec_mat_block::<32>(x, w, bias, out, j);
+        j += 32;
     }
     if j < n {
-        let rest = n - j;
         out[j..].copy_from_slice(&bias[j..]);
         for (kk, &xv) in x.iter().enumerate() {
             let row = &w[kk * n + j..kk * n + n];
@@ -136,29 +166,251 @@ fn vec_mat_portable(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
                 *o = xv.mul_add(*wv, *o);
             }
         }
-        debug_assert_eq!(rest, out[j..].len());
     }
 }
 
-/// Defines `$avx2`, a copy of the inline function `$portable` compiled for AVX2/FMA.
-macro_rules! multiversion {
-    ($avx2:ident, $portable:ident, ($($arg:ident : $ty:ty),*)) => {
-        #[cfg(target_arch = "x86_64")]
-        #[target_feature(enable = "avx2,fma")]
-        fn $avx2($($arg: $ty),*) {
-            $portable($($arg),*)
+/// Outputs `j..j + B` of [`vec_mat`].
+#[inline(always)]
+fn vec_mat_block<const B: usize>(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32], j: usize) {
+    let n = out.len();
+    let mut acc = [0.0f32; B];
+    acc.copy_from_slice(&bias[j..j + B]);
+    for (kk, &xv) in x.iter().enumerate() {
+        let row = &w[kk * n + j..kk * n + j + B];
+        for (a, wv) in acc.iter_mut().zip(row) {
+            *a = xv.mul_add(*wv, *a);
         }
-    };
+    }
+    out[j..j + B].copy_from_slice(&acc);
 }
 
-fn has_avx2() -> bool {
+/// `c += a * b` for a few rows of `a` against a matrix `b` that stays in cache, all row-major
+/// with leading dimensions (`a` is `m x k` with row stride `lda`, `b` is `k x n` with `ldb`,
+/// `c` is `m x n` with `ldc`): the per-step products of a recurrent pass. A general sgemm packs
+/// both operands on every call, which for 20 rows against a 152 x 400 weight matrix cost as
+/// much as the arithmetic (`bench train`'s profile: 30% packing, 41% kernel); this reads `b`
+/// in place, a block of columns at a time so the block stays in L1 across the row blocks.
+///
+/// Every `c[i][j]` is one fused multiply-add chain over `k` in order, starting from `c[i][j]`,
+/// whatever the vector width: the AVX-512, AVX2 and portable copies give the same bits.
+#[allow(clippy::too_many_arguments, reason = "the BLAS gemm signature with leading dimensions")]
+pub fn gemm_acc(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(lda >= k && ldb >= n && ldc >= n, "gemm_acc: lda {lda} ldb {ldb} ldc {ldc} for {m}x{k}x{n}");
+    assert!(a.len() >= (m - 1) * lda + k, "gemm_acc: a has {} values, it is {m}x{k} with lda {lda}", a.len());
+    assert!(
+        k == 0 || b.len() >= (k - 1) * ldb + n,
+        "gemm_acc: b has {} values, it is {k}x{n} with ldb {ldb}",
+        b.len()
+    );
+    assert!(c.len() >= (m - 1) * ldc + n, "gemm_acc: c has {} values, it is {m}x{n} with ldc {ldc}", c.len());
     #[cfg(target_arch = "x86_64")]
     {
-        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU has AVX-512F, the feature the copy was compiled for.
+            unsafe { gemm_acc_avx512(m, k, n, a, lda, b, ldb, c, ldc) };
+            return;
+        }
+        if has_avx2() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            unsafe { gemm_acc_avx2(m, k, n, a, lda, b, ldb, c, ldc) };
+            return;
+        }
     }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        false
+    gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_avx512(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // 4 rows x 4 registers of 16: 16 of the 32 zmm registers accumulate.
+    gemm_acc_blocks::<10, 32>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_avx2(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // 4 rows x 2 registers of 8: half the 16 ymm registers, the rest for loads.
+    gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+/// Column blocks of `W`, then of 16, then the last few columns as a block of 16 padded with
+/// zeros (a column at a time would be one dependent chain per value, latency-bound: it was
+/// half the kernel's time for the 152- and 4-wide products), rows `R` at a time within each.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_blocks<const R: usize, const W: usize>(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut j = 0;
+    while j + W <= n {
+        gemm_acc_column_block::<R, W>(m, k, j, a, lda, b, ldb, c, ldc);
+        j += W;
+    }
+    while j + 16 <= n {
+        gemm_acc_column_block::<R, 16>(m, k, j, a, lda, b, ldb, c, ldc);
+        j += 16;
+    }
+    if j < n {
+        let mut i = 0;
+        while i + R <= m {
+            gemm_acc_narrow_tile::<R>(k, i, j, n - j, a, lda, b, ldb, c, ldc);
+            i += R;
+        }
+        while i < m {
+            gemm_acc_narrow_tile::<1>(k, i, j, n - j, a, lda, b, ldb, c, ldc);
+            i += 1;
+        }
+    }
+}
+
+/// Columns `j..j + W` of `c` for every row: blocks of `R` rows, then the rows left one by one.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_column_block<const R: usize, const W: usize>(
+    m: usize,
+    k: usize,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut i = 0;
+    while i + R <= m {
+        gemm_acc_tile::<R, W>(k, i, j, a, lda, b, ldb, c, ldc);
+        i += R;
+    }
+    while i < m {
+        gemm_acc_tile::<1, W>(k, i, j, a, lda, b, ldb, c, ldc);
+        i += 1;
+    }
+}
+
+/// The `R x W` tile of `c` at (`i`, `j`), accumulated in registers over the whole `k` loop.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_tile<const R: usize, const W: usize>(
+    k: usize,
+    i: usize,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut acc = [[0.0f32; W]; R];
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k]);
+    for (r, acc_r) in acc.iter_mut().enumerate() {
+        acc_r.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
+    }
+    for kk in 0..k {
+        // A fixed-size row, so the inner loop has no length to check (the range is W long).
+        #[allow(clippy::expect_used, reason = "a range of exactly W elements converts to [f32; W]")]
+        let brow: &[f32; W] = b[kk * ldb + j..kk * ldb + j + W].try_into().expect("W values");
+        for (acc_r, row) in acc.iter_mut().zip(&rows) {
+            let av = row[kk];
+            for (s, bv) in acc_r.iter_mut().zip(brow) {
+                *s = av.mul_add(*bv, *s);
+            }
+        }
+    }
+    for (r, acc_r) in acc.iter().enumerate() {
+        c[(i + r) * ldc + j..(i + r) * ldc + j + W].copy_from_slice(acc_r);
+    }
+}
+
+/// The `R x width` tile of `c` at (`i`, `j`), `width < 16`, in registers of 16 whose lanes
+/// beyond `width` multiply zeros and are never stored.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_narrow_tile<const R: usize>(
+    k: usize,
+    i: usize,
+    j: usize,
+    width: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut acc = [[0.0f32; 16]; R];
+    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k]);
+    for (r, acc_r) in acc.iter_mut().enumerate() {
+        acc_r[..width].copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + width]);
+    }
+    let mut brow = [0.0f32; 16];
+    for kk in 0..k {
+        brow[..width].copy_from_slice(&b[kk * ldb + j..kk * ldb + j + width]);
+        for (acc_r, row) in acc.iter_mut().zip(&rows) {
+            let av = row[kk];
+            for (s, bv) in acc_r.iter_mut().zip(&brow) {
+                *s = av.mul_add(*bv, *s);
+            }
+        }
+    }
+    for (r, acc_r) in acc.iter().enumerate() {
+        c[(i + r) * ldc + j..(i + r) * ldc + j + width].copy_from_slice(&acc_r[..width]);
+    }
+}
+
+/// `out = a^T`: `a` is `rows x cols` row-major, `out` becomes `cols x rows`.
+pub fn transpose(a: &[f32], rows: usize, cols: usize, out: &mut Vec<f32>) {
+    assert_eq!(a.len(), rows * cols, "transpose: a is not {rows}x{cols}");
+    out.clear();
+    out.resize(rows * cols, 0.0);
+    for (r, row) in a.chunks_exact(cols).enumerate() {
+        for (cc, v) in row.iter().enumerate() {
+            out[cc * rows + r] = *v;
+        }
     }
 }
 
@@ -168,7 +420,12 @@ pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_359_4;
     const LN2_LO: f32 = -2.121_944_4e-4;
-    let x = x.clamp(-87.3, 88.3);
+    // max/min rather than clamp, and the unchecked conversion below: clamp's NaN rule and the
+    // saturating `as i32` kept the loop scalar (the LSTM cell was 14% of a training epoch).
+    // max/min send NaN to -87.3, so the result is NaN again at the end.
+    let nan = x.is_nan();
+    #[allow(clippy::manual_clamp, reason = "clamp keeps NaN and does not vectorise; see above")]
+    let x = x.max(-87.3).min(88.3);
     let n = (x * LOG2E + 0.5).floor();
     let r = x - n * LN2_HI - n * LN2_LO;
     let mut p = 1.987_569_1e-4f32;
@@ -179,7 +436,14 @@ pub fn exp(x: f32) -> f32 {
     p = p.mul_add(r, 0.5);
     let y = p.mul_add(r * r, r) + 1.0;
     // 2^n through the exponent bits; n is in [-126, 127] after the clamp.
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // SAFETY: n is an integer in [-126, 127] (x was clamped and is not NaN).
+    let n = unsafe { n.to_int_unchecked::<i32>() };
+    let v = y * f32::from_bits(((n + 127) as u32) << 23);
+    if nan {
+        f32::NAN
+    } else {
+        v
+    }
 }
 
 /// Logistic sigmoid with the polynomial [`exp`].
@@ -232,7 +496,11 @@ multiversion!(sigmoid_avx2, sigmoid_portable, (v: &mut [f32]));
 pub fn lstm_cell(z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]) {
     let n = c_prev.len();
     assert!(z.len() == 4 * n && c.len() == n && tc.len() == n && h.len() == n, "lstm_cell: sizes");
-    if has_avx2() {
+    if has_avx512() {
+        // SAFETY: the CPU has AVX-512F and FMA. The copies compute the same bits: each value
+        // goes through the same IEEE operations whatever the vector width.
+        unsafe { lstm_cell_avx512(z, c_prev, c, tc, h) }
+    } else if has_avx2() {
         // SAFETY: as above.
         unsafe { lstm_cell_avx2(z, c_prev, c, tc, h) }
     } else {
@@ -263,7 +531,71 @@ fn lstm_cell_portable(z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f3
     }
 }
 
+/// The gradient through one LSTM cell for one row: from the gates (activated, `i f g o`),
+/// the previous cell state, `tanh(c)`, and the hidden state's gradient in two parts (from the
+/// loss at this step, and from the next step), writes the pre-activations' gradient `dz` and
+/// turns `dc` (the cell state's gradient from the next step) into the previous cell's.
+pub fn lstm_cell_grad(
+    gates: &[f32],
+    c_prev: &[f32],
+    tc: &[f32],
+    dh_loss: &[f32],
+    dh_next: &[f32],
+    dc: &mut [f32],
+    dz: &mut [f32],
+) {
+    let n = c_prev.len();
+    assert!(
+        gates.len() == 4 * n
+            && dz.len() == 4 * n
+            && [tc.len(), dh_loss.len(), dh_next.len(), dc.len()] == [n; 4],
+        "lstm_cell_grad: sizes"
+    );
+    if has_avx512() {
+        // SAFETY: the CPU has AVX-512F and FMA.
+        unsafe { lstm_cell_grad_avx512(gates, c_prev, tc, dh_loss, dh_next, dc, dz) }
+    } else if has_avx2() {
+        // SAFETY: the CPU has AVX2 and FMA.
+        unsafe { lstm_cell_grad_avx2(gates, c_prev, tc, dh_loss, dh_next, dc, dz) }
+    } else {
+        lstm_cell_grad_portable(gates, c_prev, tc, dh_loss, dh_next, dc, dz)
+    }
+}
+
+#[inline(always)]
+fn lstm_cell_grad_portable(
+    gates: &[f32],
+    c_prev: &[f32],
+    tc: &[f32],
+    dh_loss: &[f32],
+    dh_next: &[f32],
+    dc: &mut [f32],
+    dz: &mut [f32],
+) {
+    let n = c_prev.len();
+    let (gi, rest) = gates.split_at(n);
+    let (gf, rest) = rest.split_at(n);
+    let (gg, go) = rest.split_at(n);
+    let (dzi, rest) = dz.split_at_mut(n);
+    let (dzf, rest) = rest.split_at_mut(n);
+    let (dzg, dzo) = rest.split_at_mut(n);
+    for j in 0..n {
+        let dh = dh_loss[j] + dh_next[j];
+        let (ig, fg, g, og) = (gi[j], gf[j], gg[j], go[j]);
+        let t = tc[j];
+        let d = dc[j] + dh * og * (1.0 - t * t);
+        dzi[j] = d * g * ig * (1.0 - ig);
+        dzf[j] = d * c_prev[j] * fg * (1.0 - fg);
+        dzg[j] = d * ig * (1.0 - g * g);
+        dzo[j] = dh * t * og * (1.0 - og);
+        dc[j] = d * fg;
+    }
+}
+
 multiversion!(lstm_cell_avx2, lstm_cell_portable, (z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]));
+multiversion!(lstm_cell_avx512, "avx512f,fma", lstm_cell_portable, (z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]));
+multiversion!(lstm_cell_grad_avx2, lstm_cell_grad_portable, (gates: &[f32], c_prev: &[f32], tc: &[f32], dh_loss: &[f32], dh_next: &[f32], dc: &mut [f32], dz: &mut [f32]));
+multiversion!(lstm_cell_grad_avx512, "avx512f,fma", lstm_cell_grad_portable, (gates: &[f32], c_prev: &[f32], tc: &[f32], dh_loss: &[f32], dh_next: &[f32], dc: &mut [f32], dz: &mut [f32]));
 
 #[cfg(test)]
 mod tests {
@@ -310,11 +642,74 @@ mod tests {
         }
         assert!(worst < 3e-7, "exp relative error {worst}");
         assert_eq!(sigmoid(-1000.0), sigmoid(-100.0));
+        assert!(exp(f32::NAN).is_nan() && sigmoid(f32::NAN).is_nan() && tanh(f32::NAN).is_nan());
+        assert_eq!((exp(f32::INFINITY), exp(f32::NEG_INFINITY)), (exp(88.3), exp(-87.3)));
         assert!(sigmoid(1000.0) == 1.0 && tanh(1000.0) == 1.0 && tanh(-1000.0) == -1.0);
         let mut v: Vec<f32> = (0..37).map(|i| i as f32 * 0.3 - 5.0).collect();
         let want: Vec<f32> = v.iter().map(|x| tanh(*x)).collect();
         tanh_in_place(&mut v);
         assert_eq!(v, want, "the AVX2 copy computes the same values");
+    }
+
+    #[test]
+    fn gemm_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
+        // Odd sizes reach every tail: rows beyond the blocks of 4, columns beyond the blocks
+        // of 64 and of 16; the strides read a sub-matrix, as the backward pass does.
+        for (m, k, n) in [(20, 152, 400), (20, 400, 100), (7, 19, 83), (1, 3, 1), (5, 64, 4), (3, 0, 5)] {
+            let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
+            let a: Vec<f32> = (0..m * lda).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..k.max(1) * ldb).map(|i| (i as f32 * 0.71).cos()).collect();
+            let c0: Vec<f32> = (0..m * ldc).map(|i| (i as f32 * 0.11).sin()).collect();
+            let mut want = c0.clone();
+            for i in 0..m {
+                for j in 0..n {
+                    let mut s = want[i * ldc + j];
+                    for p in 0..k {
+                        s = a[i * lda + p].mul_add(b[p * ldb + j], s);
+                    }
+                    want[i * ldc + j] = s;
+                }
+            }
+            let mut c = c0.clone();
+            gemm_acc(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            assert_eq!(c, want, "{m}x{k}x{n}: the vector copy");
+            let mut c = c0.clone();
+            gemm_acc_blocks::<4, 16>(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            assert_eq!(c, want, "{m}x{k}x{n}: the portable copy");
+            let mut gemm_c: Vec<f32> = (0..m * n).map(|x| c0[(x / n) * ldc + x % n]).collect();
+            let packed_a: Vec<f32> = (0..m * k).map(|x| a[(x / k.max(1)) * lda + x % k.max(1)]).collect();
+            let packed_b: Vec<f32> = (0..k * n).map(|x| b[(x / n) * ldb + x % n]).collect();
+            gemm(m, k, n, 1.0, &packed_a, Op::N, &packed_b, Op::N, 1.0, &mut gemm_c);
+            for (x, g) in gemm_c.iter().enumerate() {
+                let v = c[(x / n) * ldc + x % n];
+                assert!((v - g).abs() < 1e-4 * (1.0 + g.abs()), "{m}x{k}x{n}: {v} vs sgemm {g}");
+            }
+        }
+    }
+
+    #[test]
+    fn lstm_cell_gives_the_bits_of_the_portable_loop() {
+        let n = 100;
+        let z0: Vec<f32> = (0..4 * n).map(|i| (i as f32 * 0.173).sin() * 6.0).collect();
+        let c_prev: Vec<f32> = (0..n).map(|i| (i as f32 * 0.41).cos() * 2.0).collect();
+        let run = |vector: bool| {
+            let (mut z, mut c, mut tc, mut h) = (z0.clone(), vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            if vector {
+                lstm_cell(&mut z, &c_prev, &mut c, &mut tc, &mut h);
+            } else {
+                lstm_cell_portable(&mut z, &c_prev, &mut c, &mut tc, &mut h);
+            }
+            (z, c, tc, h)
+        };
+        assert_eq!(run(true), run(false));
+    }
+
+    #[test]
+    fn transpose_swaps_rows_and_columns() {
+        let a: Vec<f32> = (0..6).map(|i| i as f32).collect();
+        let mut t = Vec::new();
+        transpose(&a, 2, 3, &mut t);
+        assert_eq!(t, [0.0, 3.0, 1.0, 4.0, 2.0, 5.0]);
     }
 
     #[test]
@@ -326,6 +721,9 @@ mod tests {
             let bias: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
             let mut out = vec![0.0; n];
             vec_mat(&x, &w, &bias, &mut out);
+            let mut portable = vec![0.0; n];
+            vec_mat_portable(&x, &w, &bias, &mut portable);
+            assert_eq!(out, portable, "n={n}: the vector copy gives the portable loop's bits");
             let mut want = bias.clone();
             gemm(1, k, n, 1.0, &x, Op::N, &w, Op::N, 1.0, &mut want);
             for (a, b) in out.iter().zip(&want) {

@@ -14,7 +14,9 @@
 use blindswitch_inputs::Modality;
 use serde::{Deserialize, Serialize};
 
-use crate::kernels::{add_column_sums, gemm, lstm_cell, tanh_in_place, vec_mat, Op};
+use crate::kernels::{
+    add_column_sums, gemm, gemm_acc, lstm_cell, lstm_cell_grad, tanh_in_place, transpose, vec_mat, Op,
+};
 use crate::params::Params;
 
 /// The attention-LSTM's shape.
@@ -219,9 +221,12 @@ pub struct Workspace {
     dpre: Vec<f32>,
     ds: Vec<f32>,
     dxl: Vec<f32>,
-    dxa: Vec<f32>,
     dh: Vec<f32>,
     dc: Vec<f32>,
+    /// The transposed weights of the per-step products of the backward pass.
+    wt: Vec<f32>,
+    w1t: Vec<f32>,
+    w2t: Vec<f32>,
 }
 
 /// `out = softmax(logits)`, shifted by the largest logit so it cannot overflow.
@@ -237,8 +242,15 @@ fn softmax(logits: &[f32], out: &mut [f32]) {
     }
 }
 
+/// `v` as `n` zeros.
 fn sized(v: &mut Vec<f32>, n: usize) {
     v.clear();
+    v.resize(n, 0.0);
+}
+
+/// `v` with `n` values whatever they hold, for a buffer the pass writes in full before it
+/// reads it (zeroing them all was 6% of an epoch).
+fn resized(v: &mut Vec<f32>, n: usize) {
     v.resize(n, 0.0);
 }
 
@@ -274,15 +286,19 @@ impl AttnLstm {
         let rows = bn * tn;
         assert_eq!(batch.inputs.len(), rows * i_n, "batch inputs");
         let p = &self.params.data;
-        sized(&mut ws.xa, rows * k);
-        sized(&mut ws.gates, rows * g_n);
-        sized(&mut ws.c, rows * h_n);
-        sized(&mut ws.tc, rows * h_n);
-        sized(&mut ws.h, rows * h_n);
+        resized(&mut ws.xa, rows * k);
+        resized(&mut ws.gates, rows * g_n);
+        resized(&mut ws.c, rows * h_n);
+        resized(&mut ws.tc, rows * h_n);
+        resized(&mut ws.h, rows * h_n);
         if self.arch.attention {
-            sized(&mut ws.u, rows * a_n);
-            sized(&mut ws.alpha, rows * m_n);
-            sized(&mut ws.xl, rows * k);
+            resized(&mut ws.u, rows * a_n);
+            resized(&mut ws.alpha, rows * m_n);
+            resized(&mut ws.xl, rows * k);
+        }
+        // The first step's previous hidden state is zero.
+        for row in ws.xa[..bn * k].chunks_exact_mut(k) {
+            row[..h_n].fill(0.0);
         }
         let mut s = vec![0.0f32; bn * m_n];
         for t in 0..tn {
@@ -300,12 +316,12 @@ impl AttnLstm {
                 for r in u_t.chunks_exact_mut(a_n) {
                     r.copy_from_slice(&p[self.idx.b1.clone()]);
                 }
-                gemm(bn, k, a_n, 1.0, xa_t, Op::N, &p[self.idx.w1.clone()], Op::N, 1.0, u_t);
+                gemm_acc(bn, k, a_n, xa_t, k, &p[self.idx.w1.clone()], a_n, u_t, a_n);
                 tanh_in_place(u_t);
                 for r in s.chunks_exact_mut(m_n) {
                     r.copy_from_slice(&p[self.idx.b2.clone()]);
                 }
-                gemm(bn, a_n, m_n, 1.0, u_t, Op::N, &p[self.idx.w2.clone()], Op::N, 1.0, &mut s);
+                gemm_acc(bn, a_n, m_n, u_t, a_n, &p[self.idx.w2.clone()], m_n, &mut s, m_n);
                 let al = &mut ws.alpha[r0 * m_n..(r0 + bn) * m_n];
                 for (srow, arow) in s.chunks_exact(m_n).zip(al.chunks_exact_mut(m_n)) {
                     softmax(srow, arow);
@@ -331,7 +347,7 @@ impl AttnLstm {
             for r in z.chunks_exact_mut(g_n) {
                 r.copy_from_slice(&p[self.idx.b.clone()]);
             }
-            gemm(bn, k, g_n, 1.0, xl_t, Op::N, &p[self.idx.w.clone()], Op::N, 1.0, z);
+            gemm_acc(bn, k, g_n, xl_t, k, &p[self.idx.w.clone()], g_n, z, g_n);
             let zero = vec![0.0f32; h_n];
             for b in 0..bn {
                 let r = r0 + b;
@@ -347,7 +363,7 @@ impl AttnLstm {
                 );
             }
         }
-        sized(&mut ws.y, rows * i_n);
+        resized(&mut ws.y, rows * i_n);
         for r in ws.y.chunks_exact_mut(i_n) {
             r.copy_from_slice(&p[self.idx.by.clone()]);
         }
@@ -424,37 +440,42 @@ impl AttnLstm {
         add_column_sums(&ws.dy, rows, i_n, &mut grad[idx.by.clone()]);
         gemm(rows, i_n, h_n, 1.0, &ws.dy, Op::N, &p[idx.wy.clone()], Op::T, 1.0, &mut ws.dh_all);
 
-        sized(&mut ws.dz, rows * g_n);
+        resized(&mut ws.dz, rows * g_n);
         sized(&mut ws.dxl, bn * k);
         sized(&mut ws.dh, bn * h_n);
         sized(&mut ws.dc, bn * h_n);
         if self.arch.attention {
-            sized(&mut ws.dpre, rows * a_n);
-            sized(&mut ws.ds, rows * m_n);
-            sized(&mut ws.dxa, bn * k);
+            resized(&mut ws.dpre, rows * a_n);
+            resized(&mut ws.ds, rows * m_n);
         }
+        // The per-step products read the weights transposed, row-major (see `gemm_acc`).
+        transpose(&p[idx.w.clone()], k, g_n, &mut ws.wt);
+        if self.arch.attention {
+            transpose(&p[idx.w1.clone()], k, a_n, &mut ws.w1t);
+            transpose(&p[idx.w2.clone()], a_n, m_n, &mut ws.w2t);
+        }
+        // Without attention the inputs' part of dxl feeds nothing (the inputs are not trained).
+        let dxl_n = if self.arch.attention { k } else { h_n };
         let mut du = vec![0.0f32; bn * a_n];
         for t in (0..tn).rev() {
             let r0 = t * bn;
+            let zero = vec![0.0f32; h_n];
             for b in 0..bn {
                 let r = r0 + b;
-                let gr = &ws.gates[r * g_n..(r + 1) * g_n];
-                let dzr = &mut ws.dz[r * g_n..(r + 1) * g_n];
-                for j in 0..h_n {
-                    let dh = ws.dh_all[r * h_n + j] + ws.dh[b * h_n + j];
-                    let (ig, fg, gg, og) = (gr[j], gr[h_n + j], gr[2 * h_n + j], gr[3 * h_n + j]);
-                    let tc = ws.tc[r * h_n + j];
-                    let dc = ws.dc[b * h_n + j] + dh * og * (1.0 - tc * tc);
-                    let c_prev = if t > 0 { ws.c[(r - bn) * h_n + j] } else { 0.0 };
-                    dzr[j] = dc * gg * ig * (1.0 - ig);
-                    dzr[h_n + j] = dc * c_prev * fg * (1.0 - fg);
-                    dzr[2 * h_n + j] = dc * ig * (1.0 - gg * gg);
-                    dzr[3 * h_n + j] = dh * tc * og * (1.0 - og);
-                    ws.dc[b * h_n + j] = dc * fg;
-                }
+                let c_prev = if t > 0 { &ws.c[(r - bn) * h_n..(r - bn + 1) * h_n] } else { &zero[..] };
+                lstm_cell_grad(
+                    &ws.gates[r * g_n..(r + 1) * g_n],
+                    c_prev,
+                    &ws.tc[r * h_n..(r + 1) * h_n],
+                    &ws.dh_all[r * h_n..(r + 1) * h_n],
+                    &ws.dh[b * h_n..(b + 1) * h_n],
+                    &mut ws.dc[b * h_n..(b + 1) * h_n],
+                    &mut ws.dz[r * g_n..(r + 1) * g_n],
+                );
             }
             let dz_t = &ws.dz[r0 * g_n..(r0 + bn) * g_n];
-            gemm(bn, g_n, k, 1.0, dz_t, Op::N, &p[idx.w.clone()], Op::T, 0.0, &mut ws.dxl);
+            ws.dxl.fill(0.0);
+            gemm_acc(bn, g_n, dxl_n, dz_t, g_n, &ws.wt, k, &mut ws.dxl, k);
             for b in 0..bn {
                 ws.dh[b * h_n..(b + 1) * h_n].copy_from_slice(&ws.dxl[b * k..b * k + h_n]);
             }
@@ -475,18 +496,15 @@ impl AttnLstm {
                         ds_t[b * m_n + m] = al[m] * (dalpha[m] - dot);
                     }
                 }
-                gemm(bn, m_n, a_n, 1.0, ds_t, Op::N, &p[idx.w2.clone()], Op::T, 0.0, &mut du);
+                du.fill(0.0);
+                gemm_acc(bn, m_n, a_n, ds_t, m_n, &ws.w2t, a_n, &mut du, a_n);
                 let dpre_t = &mut ws.dpre[r0 * a_n..(r0 + bn) * a_n];
                 let u_t = &ws.u[r0 * a_n..(r0 + bn) * a_n];
                 for ((d, g), u) in dpre_t.iter_mut().zip(&du).zip(u_t) {
                     *d = g * (1.0 - u * u);
                 }
-                gemm(bn, a_n, k, 1.0, dpre_t, Op::N, &p[idx.w1.clone()], Op::T, 0.0, &mut ws.dxa);
-                for b in 0..bn {
-                    for j in 0..h_n {
-                        ws.dh[b * h_n + j] += ws.dxa[b * k + j];
-                    }
-                }
+                // Only the hidden state's part of the attention's input gradient is needed.
+                gemm_acc(bn, a_n, h_n, dpre_t, a_n, &ws.w1t, k, &mut ws.dh, h_n);
             }
         }
         let xl = if self.arch.attention { &ws.xl } else { &ws.xa };

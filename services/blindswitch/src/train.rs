@@ -22,6 +22,7 @@ use blindswitch_training::{train_autoencoders, train_policy, Progress};
 ///   blindswitch train deploy/train/autoencoders.toml
 ///   blindswitch train deploy/train/variant-{i,ii,iii,iv}.toml
 ///   blindswitch train deploy/train/variant-i.toml --epochs 500 --out /tmp/quick.safetensors
+///   blindswitch train deploy/train/variant-ii.toml --seed 1 --out models/seeds/variant-ii-seed1.safetensors
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct TrainArgs {
@@ -37,6 +38,11 @@ pub struct TrainArgs {
     /// Output file (instead of the config's; only with one config).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Seed (instead of the config's): a policy's initial weights and input noise, the
+    /// autoencoders' initialisation and shuffling; e.g. to train one variant several times
+    /// and see how far its results move with the seed.
+    #[arg(long)]
+    seed: Option<u64>,
     /// Start over even when a checkpoint exists.
     #[arg(long)]
     fresh: bool,
@@ -86,6 +92,9 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                 if let Some(o) = &args.out {
                     cfg.out = o.clone();
                 }
+                if let Some(s) = args.seed {
+                    cfg.seed = s;
+                }
                 let pb = crate::progress::bar(cfg.epochs, "autoencoders");
                 let file = train_autoencoders(cfg, |p| show(&pb, p))
                     .with_context(|| format!("training {}", path.display()))?;
@@ -113,6 +122,9 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                 }
                 if let Some(o) = &args.out {
                     cfg.out = o.clone();
+                }
+                if let Some(s) = args.seed {
+                    cfg.seed = s;
                 }
                 let pb = crate::progress::bar(cfg.optim.epochs, &cfg.name);
                 let report = train_policy(cfg, args.fresh, |p| {
