@@ -408,6 +408,67 @@ impl OutputWithStdin for std::process::Command {
     }
 }
 
+/// A protobuf field's value, as much as the skin picture's check needs.
+enum Field {
+    Varint(u64),
+    Fixed32(u32),
+    Bytes(Vec<u8>),
+}
+
+impl Field {
+    fn as_u32(&self) -> u32 {
+        match self {
+            Field::Fixed32(v) => *v,
+            Field::Varint(v) => u32::try_from(*v).unwrap(),
+            Field::Bytes(_) => panic!("not a number"),
+        }
+    }
+    fn bytes(&self) -> &[u8] {
+        match self {
+            Field::Bytes(b) => b,
+            _ => panic!("not bytes"),
+        }
+    }
+}
+
+/// The top-level fields of a protobuf message by number (wire types 0, 2, 5; a test of the
+/// bridge, not a decoder for outside input).
+fn protobuf_fields(mut b: &[u8]) -> std::collections::BTreeMap<u64, Field> {
+    fn varint(b: &mut &[u8]) -> u64 {
+        let (mut v, mut shift) = (0u64, 0);
+        loop {
+            let byte = b[0];
+            *b = &b[1..];
+            v |= u64::from(byte & 0x7f) << shift;
+            if byte & 0x80 == 0 {
+                return v;
+            }
+            shift += 7;
+        }
+    }
+    let mut fields = std::collections::BTreeMap::new();
+    while !b.is_empty() {
+        let key = varint(&mut b);
+        let value = match key & 7 {
+            0 => Field::Varint(varint(&mut b)),
+            2 => {
+                let n = usize::try_from(varint(&mut b)).unwrap();
+                let (v, rest) = b.split_at(n);
+                b = rest;
+                Field::Bytes(v.to_vec())
+            }
+            5 => {
+                let (v, rest) = b.split_at(4);
+                b = rest;
+                Field::Fixed32(u32::from_le_bytes(v.try_into().unwrap()))
+            }
+            t => panic!("wire type {t}"),
+        };
+        fields.insert(key >> 3, value);
+    }
+    fields
+}
+
 #[test]
 fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_hand_state() {
     use tungstenite::client::IntoClientRequest;
@@ -427,7 +488,7 @@ fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_ha
     assert_eq!(response.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
     let deadline = Instant::now() + 10 * SECOND;
     let mut channels: Vec<serde_json::Value> = Vec::new();
-    while channels.len() < 13 && Instant::now() < deadline {
+    while channels.len() < 16 && Instant::now() < deadline {
         if let tungstenite::Message::Text(text) = ws.read().unwrap() {
             let m: serde_json::Value = serde_json::from_str(&text).unwrap();
             if m["op"] == "advertise" {
@@ -435,27 +496,44 @@ fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_ha
             }
         }
     }
-    assert_eq!(channels.len(), 13, "every topic advertised: {channels:?}");
+    assert_eq!(channels.len(), 16, "every topic and the three views advertised: {channels:?}");
     let hand = channels.iter().find(|c| c["topic"] == "bs/it-foxglove/hand/state").expect("hand/state");
     assert_eq!(hand["encoding"], "cdr");
     assert_eq!(hand["schemaName"], HandState::TYPE_NAME);
     assert_eq!(hand["schemaEncoding"], "ros2msg");
     assert_eq!(hand["schema"], HandState::DEFINITION, "the .msg text the recorder writes");
 
-    let subscribe =
-        serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": hand["id"]}]});
+    let skin = channels.iter().find(|c| c["topic"] == "bs/it-foxglove/view/skin").expect("view/skin");
+    assert_eq!((&skin["encoding"], &skin["schemaName"]), (&"protobuf".into(), &"foxglove.RawImage".into()));
+    for view in ["attention", "trial"] {
+        let c = channels.iter().find(|c| c["topic"] == format!("bs/it-foxglove/view/{view}")).expect(view);
+        assert_eq!((&c["encoding"], &c["schemaEncoding"]), (&"json".into(), &"jsonschema".into()), "{c}");
+    }
+
+    let subscribe = serde_json::json!({"op": "subscribe", "subscriptions": [
+        {"id": 7, "channelId": hand["id"]}, {"id": 8, "channelId": skin["id"]},
+    ]});
     ws.send(tungstenite::Message::Text(subscribe.to_string().into())).unwrap();
-    let mut states = Vec::new();
-    while states.len() < 5 && Instant::now() < deadline + 10 * SECOND {
+    let (mut states, mut pictures) = (Vec::new(), Vec::new());
+    while (states.len() < 5 || pictures.is_empty()) && Instant::now() < deadline + 10 * SECOND {
         if let tungstenite::Message::Binary(frame) = ws.read().unwrap() {
-            // opcode 1 (message data), u32 subscription id, u64 log time, the CDR payload.
+            // opcode 1 (message data), u32 subscription id, u64 log time, the payload.
             assert_eq!(frame[0], 1);
-            assert_eq!(u32::from_le_bytes(frame[1..5].try_into().unwrap()), 7);
-            let state: HandState = decode(&frame[13..]).expect("a HandState in CDR");
-            states.push(state);
+            match u32::from_le_bytes(frame[1..5].try_into().unwrap()) {
+                7 => states.push(decode::<HandState>(&frame[13..]).expect("a HandState in CDR")),
+                8 => pictures.push(protobuf_fields(&frame[13..])),
+                id => panic!("subscription {id}"),
+            }
         }
     }
-    assert_eq!(states.len(), 5);
+    assert!(states.len() >= 5);
+    // The skin picture: a foxglove.RawImage of 28 x 26 taxel cells, 6 pixels each, RGB8.
+    let picture = &pictures[0];
+    let (width, height) = (picture[&2].as_u32(), picture[&3].as_u32());
+    assert_eq!((width, height), (168, 156));
+    assert_eq!(picture[&4].bytes(), b"rgb8");
+    assert_eq!(picture[&5].as_u32(), 3 * width);
+    assert_eq!(picture[&6].bytes().len(), (3 * width * height) as usize);
     assert!(states.windows(2).all(|w| w[1].stamp_ns > w[0].stamp_ns), "in order, live");
     assert!(
         states.iter().all(|s| s.position_rad.iter().all(|p| p.is_finite() && p.abs() < 2.0)),

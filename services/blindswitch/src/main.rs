@@ -7,6 +7,7 @@ mod can;
 mod certs;
 mod collect;
 mod cues;
+mod dashboard;
 mod dataset;
 mod eval;
 mod foxglove;
@@ -18,6 +19,7 @@ mod plot;
 mod progress;
 mod registry;
 mod sim;
+mod skin_picture;
 mod soak;
 mod tools;
 mod train;
@@ -37,6 +39,7 @@ use clap::{Parser, Subcommand};
 ///   blindswitch up                       # hub + every service of the sim rig, one process
 ///   blindswitch services                 # which services are alive, with their counters
 ///   blindswitch metrics                  # the same for Prometheus, on :9464/metrics
+///   blindswitch dashboard                # the live trial and Table I in a browser, :8080
 ///   blindswitch topic echo hand/state    # print HandState messages as JSON
 ///   blindswitch record --out run.mcap    # record the rig to a file Foxglove opens
 ///   blindswitch foxglove                 # the rig live in Foxglove (ws://127.0.0.1:8765)
@@ -67,6 +70,7 @@ enum Command {
     Hub(up::HubArgs),
     Services(tools::ServicesArgs),
     Metrics(metrics::MetricsArgs),
+    Dashboard(dashboard::DashboardArgs),
     Foxglove(foxglove::FoxgloveArgs),
     Topic(tools::TopicArgs),
     Record(tools::RecordArgs),
@@ -101,6 +105,7 @@ fn main() -> ExitCode {
             Command::Hub(args) => up::hub(&cli.bus, args).await,
             Command::Services(args) => tools::services(&cli.bus, args).await,
             Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
+            Command::Dashboard(args) => dashboard::dashboard(&cli.bus, args).await,
             Command::Foxglove(args) => foxglove::foxglove(&cli.bus, args).await,
             Command::Topic(args) => tools::topic(&cli.bus, args).await,
             Command::Record(args) => tools::record(&cli.bus, args).await,

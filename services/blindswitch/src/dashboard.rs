@@ -1,0 +1,491 @@
+//! `dashboard`: the rig and its results in a web browser. The live trial (bottle, position,
+//! trial time against the limit, phase, joints, the skin, the policy's attention), Table I as
+//! trials finish, the trials with filters and a page each (plots from its recording, its
+//! outcome's reason, the MCAP file to download), and the services' health. One page of plain
+//! HTML, CSS and JavaScript embedded in the binary (`dashboard/`), no CDN; read-only: it
+//! publishes nothing on the bus and answers only GET.
+
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context as _;
+use axum::extract::{Path as UrlPath, RawQuery, State as Shared};
+use axum::http::{header, StatusCode};
+use axum::response::{IntoResponse, Response};
+use blindswitch_bus::cli::BusArgs;
+use blindswitch_bus::{open_session, services, shutdown};
+use blindswitch_schemas::control::TrialRecord;
+use blindswitch_schemas::keys::{RigId, Topic};
+use blindswitch_schemas::layout::{JOINTS, MODALITIES};
+use blindswitch_schemas::timing::TICK_NS;
+use blindswitch_schemas::{AnyMessage, TrialEventKind};
+use blindswitch_supervisor::store::{Filter, Store};
+
+use crate::eval::query_results;
+use crate::skin_picture;
+
+/// Serve the rig and its results to a web browser (http://ADDRESS/).
+///
+/// The page shows the live trial (bottle, position, trial time against the 90 s limit, its
+/// phase, joint angles, the skin as a picture laid out on the hand, the policy's attention
+/// weights), Table I filling in as trials finish, every stored trial with filters and a page
+/// each (plots from its recording, the reason of its outcome, its MCAP file), and which
+/// services are alive with their counters. Results come from the running supervisor, or
+/// from a database file with --db. Read-only: it publishes nothing.
+///
+/// Examples:
+///   blindswitch dashboard                               # http://127.0.0.1:8080
+///   blindswitch dashboard --http 0.0.0.0:8080           # for a browser on another machine
+///   blindswitch dashboard --db results/results.sqlite   # browse stored results, no rig needed
+#[derive(Debug, clap::Args)]
+#[command(verbatim_doc_comment)]
+pub struct DashboardArgs {
+    /// Address the HTTP server listens on (port 0: any free one, printed).
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    http: SocketAddr,
+    /// Read the trials from this database instead of asking the supervisor.
+    #[arg(long)]
+    db: Option<PathBuf>,
+}
+
+/// The page and its script, embedded so the binary serves them anywhere.
+const INDEX_HTML: &str = include_str!("dashboard/index.html");
+const APP_JS: &str = include_str!("dashboard/app.js");
+const STYLE_CSS: &str = include_str!("dashboard/style.css");
+
+/// How long the health view waits for each service's answer.
+const ASK: Duration = Duration::from_millis(500);
+/// Ticks of joint history the live plot shows (10 Hz: 30 s).
+const HISTORY_TICKS: usize = 300;
+
+/// What the live view shows, updated by the bus callbacks.
+#[derive(Debug, Default)]
+struct Live {
+    trial: Option<LiveTrial>,
+    object: String,
+    slide_offset_m: f64,
+    lid_angle_rad: f64,
+    opened: bool,
+    /// Sim (or wall) time of the newest world state, ns.
+    now_ns: u64,
+    /// (stamp ns, joint angles) at each tick.
+    joints: VecDeque<(u64, [f64; JOINTS])>,
+    /// Normal (z) counts of each taxel above its baseline.
+    skin: skin_picture::AboveBaseline,
+    attention: Option<[f32; MODALITIES]>,
+    model_id: String,
+    subtask: Option<String>,
+    /// Messages that did not decode (dropped).
+    malformed: u64,
+}
+
+#[derive(Debug, Clone)]
+struct LiveTrial {
+    id: String,
+    started_ns: Option<u64>,
+    opened_ns: Option<u64>,
+    phase: &'static str,
+    outcome: String,
+    detail: String,
+}
+
+struct State {
+    session: zenoh::Session,
+    rig: RigId,
+    db: Option<PathBuf>,
+    live: Arc<Mutex<Live>>,
+    limit_s: f64,
+}
+
+pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()> {
+    let profile = bus.profile()?;
+    let session = open_session(&profile, "dashboard").await?;
+    let live = Arc::new(Mutex::new(Live::default()));
+    let _subscribers = subscribe(&session, &profile.rig, &live).await?;
+    let state =
+        Arc::new(State { session, rig: profile.rig.clone(), db: args.db.clone(), live, limit_s: 90.0 });
+    let app = axum::Router::new()
+        .route("/", axum::routing::get(|| async { page("text/html; charset=utf-8", INDEX_HTML) }))
+        .route("/app.js", axum::routing::get(|| async { page("text/javascript; charset=utf-8", APP_JS) }))
+        .route("/style.css", axum::routing::get(|| async { page("text/css; charset=utf-8", STYLE_CSS) }))
+        .route("/api/live", axum::routing::get(api_live))
+        .route("/api/table", axum::routing::get(api_table))
+        .route("/api/trials", axum::routing::get(api_trials))
+        .route("/api/trial/{id}", axum::routing::get(api_trial))
+        .route("/api/trial/{id}/recording.mcap", axum::routing::get(api_recording))
+        .route("/api/health", axum::routing::get(api_health))
+        .with_state(state);
+    let listener = tokio::net::TcpListener::bind(args.http)
+        .await
+        .with_context(|| format!("--http {}: cannot listen there", args.http))?;
+    println!("dashboard of rig {} on http://{}/", profile.rig, listener.local_addr()?);
+    let cancel = shutdown::on_signals();
+    axum::serve(listener, app).with_graceful_shutdown(async move { cancel.cancelled().await }).await?;
+    Ok(())
+}
+
+fn page(content_type: &'static str, body: &'static str) -> Response {
+    ([(header::CONTENT_TYPE, content_type), (header::CACHE_CONTROL, "no-cache")], body).into_response()
+}
+
+fn json(body: String) -> Response {
+    ([(header::CONTENT_TYPE, "application/json"), (header::CACHE_CONTROL, "no-store")], body).into_response()
+}
+
+fn failed(status: StatusCode, e: impl std::fmt::Display) -> Response {
+    let body = serde_json::json!({ "error": e.to_string() }).to_string();
+    (status, [(header::CONTENT_TYPE, "application/json")], body).into_response()
+}
+
+/// The topics the live view shows, each decoded in its callback; what does not decode is
+/// counted and dropped.
+async fn subscribe(
+    session: &zenoh::Session,
+    rig: &RigId,
+    live: &Arc<Mutex<Live>>,
+) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+    let mut subs = Vec::new();
+    for topic in [
+        Topic::TrialEvents,
+        Topic::WorldState,
+        Topic::HandState,
+        Topic::TactileRaw,
+        Topic::PolicyOutput,
+        Topic::TeacherState,
+    ] {
+        let live = live.clone();
+        let sub = session
+            .declare_subscriber(rig.topic_key(topic))
+            .callback(move |s| {
+                let decoded = AnyMessage::decode(topic.message_type().name, &s.payload().to_bytes());
+                let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
+                match decoded {
+                    Ok(m) => l.take(m),
+                    Err(_) => l.malformed += 1,
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribe to {topic:?}: {e}"))?;
+        subs.push(sub);
+    }
+    Ok(subs)
+}
+
+impl Live {
+    fn take(&mut self, message: AnyMessage) {
+        match message {
+            AnyMessage::TrialEvent(e) => {
+                let same = self.trial.as_ref().is_some_and(|t| t.id == e.trial_id);
+                if !same {
+                    self.trial = Some(LiveTrial {
+                        id: e.trial_id.clone(),
+                        started_ns: None,
+                        opened_ns: None,
+                        phase: "reset",
+                        outcome: String::new(),
+                        detail: String::new(),
+                    });
+                }
+                let Some(t) = self.trial.as_mut() else { return };
+                match e.kind {
+                    TrialEventKind::Reset => t.phase = "reset",
+                    TrialEventKind::Started => {
+                        t.phase = "running";
+                        t.started_ns = Some(e.stamp_ns);
+                    }
+                    TrialEventKind::Opened => {
+                        t.phase = "opened";
+                        t.opened_ns = Some(e.stamp_ns);
+                    }
+                    TrialEventKind::AtRest => t.phase = "at rest",
+                    TrialEventKind::Finished => t.phase = "finished",
+                    TrialEventKind::Aborted => t.phase = "aborted",
+                }
+                if !e.detail.is_empty() {
+                    t.detail = e.detail.clone();
+                }
+                let outcome = format!("{:?}", e.outcome).to_lowercase();
+                if outcome != "none" {
+                    t.outcome = outcome;
+                }
+            }
+            AnyMessage::WorldState(w) => {
+                self.object = w.object;
+                self.slide_offset_m = w.slide_offset_m;
+                self.lid_angle_rad = w.lid_angle_rad;
+                self.opened = w.opened;
+                self.now_ns = self.now_ns.max(w.stamp_ns);
+            }
+            // One sample a tick is enough for a person (the hand state comes at 100 Hz).
+            AnyMessage::HandState(h) if h.stamp_ns % TICK_NS == 0 => {
+                if self.joints.back().is_some_and(|(t, _)| *t > h.stamp_ns) {
+                    self.joints.clear(); // the clock went back: a new world
+                }
+                self.joints.push_back((h.stamp_ns, h.position_rad));
+                while self.joints.len() > HISTORY_TICKS {
+                    self.joints.pop_front();
+                }
+            }
+            AnyMessage::TactileFrame(f) => {
+                self.skin.update(&f.raw);
+            }
+            AnyMessage::PolicyOutput(p) => {
+                self.attention = Some(p.attention);
+                self.model_id = p.model_id;
+            }
+            AnyMessage::TeacherState(t) => self.subtask = Some(format!("{:?}", t.subtask).to_lowercase()),
+            _ => {}
+        }
+    }
+
+    fn to_json(&self, limit_s: f64) -> serde_json::Value {
+        let trial = self.trial.as_ref().map(|t| {
+            let since = |ns: Option<u64>| ns.map(|s| self.now_ns.saturating_sub(s) as f64 * 1e-9);
+            let elapsed = match t.phase {
+                "running" | "opened" | "at rest" => since(t.started_ns),
+                _ => None,
+            };
+            serde_json::json!({
+                "id": t.id,
+                "phase": t.phase,
+                "time_s": elapsed,
+                "opened_at_s": t.opened_ns.zip(t.started_ns).map(|(o, s)| o.saturating_sub(s) as f64 * 1e-9),
+                "outcome": t.outcome,
+                "detail": t.detail,
+            })
+        });
+        let t0 = self.joints.back().map_or(0, |(t, _)| *t);
+        serde_json::json!({
+            "trial": trial,
+            "limit_s": limit_s,
+            "object": self.object,
+            "slide_offset_mm": self.slide_offset_m * 1e3,
+            "lid_angle_deg": self.lid_angle_rad.to_degrees(),
+            "opened": self.opened,
+            "subtask": self.subtask,
+            "joints": {
+                "t_s": self.joints.iter().map(|(t, _)| -((t0 - t) as f64) * 1e-9).collect::<Vec<_>>(),
+                "rad": self.joints.iter().map(|(_, q)| q.to_vec()).collect::<Vec<_>>(),
+            },
+            "skin": skin_picture::layout_json(self.skin.values()),
+            "attention": self.attention,
+            "model_id": self.model_id,
+            "malformed": self.malformed,
+        })
+    }
+}
+
+async fn api_live(Shared(state): Shared<Arc<State>>) -> Response {
+    let body = state.live.lock().unwrap_or_else(|e| e.into_inner()).to_json(state.limit_s).to_string();
+    json(body)
+}
+
+/// The query string's filters (`model`, `variant`, `set`, `outcome`), empty ones dropped.
+fn filters(query: Option<&str>) -> Vec<(String, String)> {
+    query
+        .unwrap_or("")
+        .split('&')
+        .filter_map(|kv| kv.split_once('='))
+        .filter(|(k, v)| ["model", "variant", "set", "outcome"].contains(k) && !v.is_empty())
+        .map(|(k, v)| (k.to_owned(), percent_decode(v)))
+        .collect()
+}
+
+fn percent_decode(v: &str) -> String {
+    let bytes = v.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut i = 0;
+    while i < bytes.len() {
+        match bytes[i] {
+            b'+' => out.push(b' '),
+            b'%' if i + 2 < bytes.len()
+                && bytes[i + 1].is_ascii_hexdigit()
+                && bytes[i + 2].is_ascii_hexdigit() =>
+            {
+                let hex = |b: u8| (b as char).to_digit(16).unwrap_or(0) as u8;
+                out.push(hex(bytes[i + 1]) * 16 + hex(bytes[i + 2]));
+                i += 2;
+            }
+            b => out.push(b),
+        }
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+/// The stored trials matching `filters`, from the database file or the live supervisor.
+async fn trials(state: &State, filters: &[(String, String)]) -> anyhow::Result<Vec<TrialRecord>> {
+    match &state.db {
+        Some(db) => {
+            let get = |k: &str| filters.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
+            let outcome =
+                get("outcome").map(|o| o.parse()).transpose().map_err(|e| anyhow::anyhow!("outcome: {e}"))?;
+            let filter = Filter { model: get("model"), variant: get("variant"), set: get("set"), outcome };
+            Ok(Store::open(db)?.query(&filter)?)
+        }
+        None => {
+            let mut params = String::new();
+            for (k, v) in filters {
+                let _ = write!(params, "{}{k}={v}", if params.is_empty() { "" } else { ";" });
+            }
+            query_results(&state.session, &state.rig, &params).await
+        }
+    }
+}
+
+async fn api_table(Shared(state): Shared<Arc<State>>) -> Response {
+    let rows = match trials(&state, &[]).await {
+        Ok(r) => r,
+        Err(e) => return failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")),
+    };
+    let table = blindswitch_supervisor::table::table(&rows);
+    let rows: Vec<_> = table
+        .iter()
+        .map(|r| {
+            let cell = |set: &str| {
+                let c = r.sets.get(set).copied().unwrap_or_default();
+                serde_json::json!({ "trials": c.trials, "complete": c.complete, "opened": c.opened, "aborted": c.aborted })
+            };
+            serde_json::json!({
+                "variant": r.variant,
+                "model_name": r.model_name,
+                "model_id": r.model_id,
+                "trained": cell("trained"),
+                "untrained": cell("untrained"),
+                "paper": blindswitch_supervisor::table::paper(&r.variant),
+            })
+        })
+        .collect();
+    json(serde_json::json!({ "rows": rows, "stored": rows_len(&table) }).to_string())
+}
+
+fn rows_len(table: &[blindswitch_supervisor::table::Row]) -> usize {
+    table.iter().flat_map(|r| r.sets.values()).map(|c| c.trials + c.aborted).sum()
+}
+
+async fn api_trials(Shared(state): Shared<Arc<State>>, RawQuery(query): RawQuery) -> Response {
+    match trials(&state, &filters(query.as_deref())).await {
+        Ok(rows) => json(serde_json::to_string(&rows).unwrap_or_else(|_| "[]".into())),
+        Err(e) => failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")),
+    }
+}
+
+async fn find(state: &State, id: &str) -> Result<TrialRecord, Response> {
+    let rows =
+        trials(state, &[]).await.map_err(|e| failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")))?;
+    rows.into_iter()
+        .find(|r| r.trial_id == id)
+        .ok_or_else(|| failed(StatusCode::NOT_FOUND, format!("no stored trial {id:?}")))
+}
+
+/// One trial: its record and, from its recording, the joint angles, the lid and the
+/// attention over trial time.
+async fn api_trial(Shared(state): Shared<Arc<State>>, UrlPath(id): UrlPath<String>) -> Response {
+    let record = match find(&state, &id).await {
+        Ok(r) => r,
+        Err(response) => return response,
+    };
+    let path = PathBuf::from(&record.recording);
+    let series = tokio::task::spawn_blocking(move || trial_series(&path)).await;
+    let series = match series {
+        Ok(Ok(s)) => s,
+        Ok(Err(e)) => serde_json::json!({ "error": format!("{e:#}") }),
+        Err(e) => serde_json::json!({ "error": e.to_string() }),
+    };
+    json(serde_json::json!({ "record": record, "series": series }).to_string())
+}
+
+/// The plots of a trial page, from its MCAP file: one sample a tick.
+fn trial_series(path: &Path) -> anyhow::Result<serde_json::Value> {
+    let rec = blindswitch_recording::read(path).with_context(|| format!("recording {}", path.display()))?;
+    let mut start_ns = None;
+    let (mut jt, mut joints, mut lt, mut lid, mut at, mut attention) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for m in &rec.messages {
+        let Ok(message) = AnyMessage::decode(&m.schema_name, &m.data) else { continue };
+        match message {
+            AnyMessage::TrialEvent(e) if e.kind == TrialEventKind::Started => start_ns = Some(e.stamp_ns),
+            AnyMessage::HandState(h) if h.stamp_ns % TICK_NS == 0 => {
+                jt.push(h.stamp_ns);
+                joints.push(h.position_rad.to_vec());
+            }
+            AnyMessage::WorldState(w) if w.stamp_ns % TICK_NS == 0 => {
+                lt.push(w.stamp_ns);
+                lid.push(w.lid_angle_rad.to_degrees());
+            }
+            AnyMessage::PolicyOutput(p) => {
+                at.push(p.stamp_ns);
+                attention.push(p.attention.to_vec());
+            }
+            _ => {}
+        }
+    }
+    let t0 = start_ns.or_else(|| jt.first().copied()).unwrap_or(0);
+    let seconds = |v: &[u64]| v.iter().map(|t| (*t as f64 - t0 as f64) * 1e-9).collect::<Vec<_>>();
+    Ok(serde_json::json!({
+        "joints": { "t_s": seconds(&jt), "rad": joints },
+        "lid": { "t_s": seconds(&lt), "deg": lid },
+        "attention": { "t_s": seconds(&at), "weights": attention },
+        "complete": rec.complete,
+    }))
+}
+
+async fn api_recording(Shared(state): Shared<Arc<State>>, UrlPath(id): UrlPath<String>) -> Response {
+    let record = match find(&state, &id).await {
+        Ok(r) => r,
+        Err(response) => return response,
+    };
+    match tokio::fs::read(&record.recording).await {
+        Ok(bytes) => (
+            [
+                (header::CONTENT_TYPE, "application/octet-stream".to_owned()),
+                (header::CONTENT_DISPOSITION, format!("attachment; filename=\"{}.mcap\"", record.trial_id)),
+            ],
+            bytes,
+        )
+            .into_response(),
+        Err(e) => failed(StatusCode::NOT_FOUND, format!("recording {}: {e}", record.recording)),
+    }
+}
+
+async fn api_health(Shared(state): Shared<Arc<State>>) -> Response {
+    let alive = match services::alive(&state.session, &state.rig, ASK).await {
+        Ok(a) => a,
+        Err(e) => return failed(StatusCode::SERVICE_UNAVAILABLE, e),
+    };
+    let mut out = Vec::new();
+    for name in &alive {
+        let counters = services::stats(&state.session, &state.rig, name, ASK).await.ok().flatten();
+        out.push(serde_json::json!({
+            "service": name.as_str(),
+            "counters": counters.map(|c| serde_json::json!({
+                "received": c.received, "published": c.published, "malformed": c.malformed, "overflow": c.overflow,
+            })),
+        }));
+    }
+    json(serde_json::json!({ "rig": state.rig.as_str(), "services": out }).to_string())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn filters_keep_the_known_keys_decoded_and_drop_the_rest() {
+        let f = filters(Some("model=variant-i&set=&outcome=complete&x=1&variant=I%49"));
+        assert_eq!(
+            f,
+            [
+                ("model".into(), "variant-i".into()),
+                ("outcome".into(), "complete".into()),
+                ("variant".into(), "II".into())
+            ]
+        );
+        assert_eq!(percent_decode("a%2"), "a%2");
+        assert_eq!(percent_decode("%zz+b"), "%zz b");
+    }
+}
