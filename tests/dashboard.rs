@@ -17,15 +17,7 @@ const SECOND: Duration = Duration::from_secs(1);
 #[test]
 fn the_dashboard_in_chromium_shows_the_live_trial_and_the_stored_table() {
     let rig = TestRig::new("it-dashboard", 200);
-    let mut procs = vec![rig.spawn(&["hub"])];
-    for name in ["world", "supervisor", "encoder"] {
-        procs.push(rig.spawn(&["service", name]));
-    }
-    let set = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
-    procs.push(rig.spawn(&["--set", &set, "service", "policy"]));
-    for name in ["world", "supervisor", "encoder", "policy"] {
-        rig.wait_live(name);
-    }
+    let _services = rig.start_loop(&shipped_model("variant-i"));
     let dashboard = rig.spawn(&["dashboard", "--http", "127.0.0.1:0"]);
     let line = dashboard
         .line_where(20 * SECOND, |l| l.starts_with("dashboard of rig it-dashboard on "))

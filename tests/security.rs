@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::time::Duration;
 
-use blindswitch_integration::{shipped_model, wait_for, Proc, TestRig};
+use blindswitch_integration::{shipped_model, wait_for, TestRig};
 
 const SECOND: Duration = Duration::from_secs(1);
 
@@ -113,15 +113,7 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
 #[test]
 fn every_service_does_its_job_under_the_access_control() {
     let rig = TestRig::secure("it-sec-trial");
-    let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"])];
-    for name in ["world", "supervisor", "encoder"] {
-        procs.push(rig.spawn(&["service", name]));
-    }
-    let set = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
-    procs.push(rig.spawn(&["--set", &set, "service", "policy"]));
-    for name in ["world", "supervisor", "encoder", "policy"] {
-        rig.wait_live(name);
-    }
+    let _services = rig.start_loop(&shipped_model("variant-i"));
     // Two trials, both through: on the secured bus every message goes through the hub over
     // TLS, and a lockstep trial that lost a sample would be aborted. (Zenoh's TLS link read
     // and wrote one TLS stream from two tasks at once and lost samples on a loaded machine,

@@ -202,6 +202,21 @@ impl TestRig {
         self.command(&args).stderr(Stdio::inherit()).output().expect("run blindswitch topic pub")
     }
 
+    /// The closed loop, each service its own process: hub, world, supervisor, encoder and
+    /// the policy with `model`; returns once all are live (the processes in that order).
+    pub fn start_loop(&self, model: &Path) -> Vec<Proc> {
+        let mut procs = vec![self.spawn(&["hub"])];
+        for name in ["world", "supervisor", "encoder"] {
+            procs.push(self.spawn(&["service", name]));
+        }
+        let set = format!("policy.model={:?}", model.display().to_string());
+        procs.push(self.spawn(&["--set", &set, "service", "policy"]));
+        for name in ["world", "supervisor", "encoder", "policy"] {
+            self.wait_live(name);
+        }
+        procs
+    }
+
     /// Live services of the rig, from `blindswitch services --json`.
     pub fn live_services(&self) -> Vec<(String, serde_json::Value)> {
         let out = self.run(&["services", "--json"]);
