@@ -102,3 +102,53 @@ fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
     echo.line_where(30 * SECOND, |l| stamp(l) > last + 20 * TICK_NS).expect("world runs free");
     assert!(up.terminate());
 }
+
+/// The PNG's pixels (RGB8) and its size.
+fn rgb_png(path: &std::path::Path) -> (u32, u32, Vec<u8>) {
+    let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!(info.color_type, png::ColorType::Rgb, "{}", path.display());
+    buf.truncate(info.buffer_size());
+    (info.width, info.height, buf)
+}
+
+#[test]
+fn sim_snapshot_is_rendered_by_mujoco_offscreen_and_shows_the_lid_move() {
+    let rig = TestRig::new("it-snapshot", 200);
+    let mut pictures = Vec::new();
+    for (pose, lid) in [("grasp", "(closed)"), ("flick", "(open)")] {
+        let out = rig.dir.path().join(format!("{pose}.png"));
+        let said = rig.run(&["sim", "snapshot", "--pose", pose, "--out", out.to_str().unwrap()]);
+        assert!(said.contains("(rendered by MuJoCo)") && said.trim_end().ends_with(lid), "{said}");
+        let (w, h, rgb) = rgb_png(&out);
+        assert_eq!((w, h), (1280, 624));
+        // A rendering, not the outline drawing: lit and shaded, so thousands of colours, on
+        // MuJoCo's black background below the white title band.
+        let colours: std::collections::HashSet<&[u8]> = rgb.chunks_exact(3).collect();
+        assert!(colours.len() > 2000, "{} colours in {pose}", colours.len());
+        let px = |x: u32, y: u32| &rgb[((y * w + x) * 3) as usize..((y * w + x) * 3 + 3) as usize];
+        assert_eq!(px(4, h - 4), [0, 0, 0]);
+        assert_eq!(px(w - 4, 4), [255, 255, 255]);
+        pictures.push(rgb);
+    }
+    // The lid is orange: shut, the front view sees little more than its edge (about 260
+    // pixels); flipped open it faces the camera (about 4000), elsewhere in the picture.
+    let lid = |rgb: &[u8]| -> Vec<usize> {
+        rgb.chunks_exact(3)
+            .enumerate()
+            .filter(|(_, p)| p[0] > 120 && p[1] > 40 && p[1] < 110 && p[2] < 50)
+            .map(|(i, _)| i)
+            .collect()
+    };
+    let (shut, open) = (lid(&pictures[0]), lid(&pictures[1]));
+    assert!(
+        shut.len() > 100 && open.len() > 5 * shut.len(),
+        "lid pixels: {} shut, {} open",
+        shut.len(),
+        open.len()
+    );
+    let moved = open.iter().filter(|i| shut.binary_search(i).is_err()).count();
+    assert!(moved > open.len() / 2, "{moved} of {} lid pixels moved", open.len());
+}

@@ -1,6 +1,9 @@
-//! A picture of the world: the geoms projected onto two planes (front: looking at the palm
-//! from +x; side: looking along +y), drawn far to near. Enough to see the grasp, the bottle's
-//! slide and whether the lid is open (the lid turns green once its detent has given way).
+//! A picture of the world. [`render_png`]: MuJoCo's own renderer, offscreen on EGL (a GPU's,
+//! or Mesa's software device on a headless machine), two views side by side. [`write_png`],
+//! where no EGL is to be had: the geoms projected onto two planes (front: looking at the palm
+//! from +x; side: looking along +y), drawn far to near. Either is enough to see the grasp, the
+//! bottle's slide and whether the lid is open (the lid turns green once its detent has given
+//! way).
 
 use std::path::Path;
 
@@ -181,5 +184,74 @@ pub fn write_png(world: &World, path: &Path, title: &str) -> Result<(), Snapshot
             .map_err(|e| err(e.to_string()))?;
     }
     root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
+/// Pixels of each rendered view.
+const RENDER_W: u32 = 640;
+/// See [`RENDER_W`].
+const RENDER_H: u32 = 560;
+/// The band above the views that holds the title and the view names.
+const BAND_PX: u32 = 64;
+
+/// Writes a PNG of the world through MuJoCo's renderer: a view from the front (the palm seen
+/// from +x) and one from the side (along +y), `title` and the view names above them. Fails
+/// with the reason where no OpenGL context can be made (no EGL), so the caller can fall back
+/// to [`write_png`].
+pub fn render_png(world: &World, path: &Path, title: &str) -> Result<(), SnapshotError> {
+    use mujoco_rs::renderer::MjRenderer;
+    let err = |reason: String| SnapshotError { path: path.display().to_string(), reason };
+    blindswitch_figures::init().map_err(|e| err(e.to_string()))?;
+    let mut renderer = MjRenderer::builder()
+        .width(RENDER_W)
+        .height(RENDER_H)
+        .build(world.model())
+        .map_err(|e| err(format!("MuJoCo's renderer has no OpenGL context (EGL): {e}")))?;
+    // The scene update takes the data mutably (MuJoCo's C signature); the world's stays as it is.
+    let mut data = world.data().clone();
+    let (w, h) = (RENDER_W as usize, RENDER_H as usize);
+    let width = 2 * w;
+    let mut canvas = vec![255u8; width * (h + BAND_PX as usize) * 3];
+    // Azimuth and elevation in degrees; the free camera looks at the model's centre.
+    for (view, (azimuth, elevation)) in [(180.0, -20.0), (90.0, -10.0)].into_iter().enumerate() {
+        let mut camera = MjvCamera::new_free(world.model());
+        camera.azimuth = azimuth;
+        camera.elevation = elevation;
+        camera.distance *= 0.9;
+        renderer.set_camera(camera);
+        renderer.sync_data(&mut data).map_err(|e| err(e.to_string()))?;
+        renderer.render().map_err(|e| err(e.to_string()))?;
+        let rgb = renderer.rgb_flat().ok_or_else(|| err("the renderer gave no RGB image".into()))?;
+        for y in 0..h {
+            let at = ((y + BAND_PX as usize) * width + view * w) * 3;
+            canvas[at..at + 3 * w].copy_from_slice(&rgb[y * w * 3..(y + 1) * w * 3]);
+        }
+    }
+    {
+        let root =
+            BitMapBackend::with_buffer(&mut canvas, (width as u32, h as u32 + BAND_PX)).into_drawing_area();
+        let text = |t: &str, at: (i32, i32), style: TextStyle| root.draw(&Text::new(t.to_owned(), at, style));
+        text(title, (12, 8), blindswitch_figures::title()).map_err(|e| err(e.to_string()))?;
+        for (view, name) in
+            ["front: azimuth 180 deg, elevation -20 deg", "side: azimuth 90 deg, elevation -10 deg"]
+                .into_iter()
+                .enumerate()
+        {
+            text(name, (view as i32 * RENDER_W as i32 + 12, 38), blindswitch_figures::label())
+                .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let file = std::fs::File::create(path).map_err(|e| err(e.to_string()))?;
+    let mut encoder = mujoco_rs::renderer::png::Encoder::new(
+        std::io::BufWriter::new(file),
+        width as u32,
+        h as u32 + BAND_PX,
+    );
+    encoder.set_color(mujoco_rs::renderer::png::ColorType::Rgb);
+    encoder.set_depth(mujoco_rs::renderer::png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(|e| err(e.to_string()))?;
+    writer.write_image_data(&canvas).map_err(|e| err(e.to_string()))?;
+    writer.finish().map_err(|e| err(e.to_string()))?;
     Ok(())
 }

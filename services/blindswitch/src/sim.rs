@@ -49,7 +49,9 @@ enum SimCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
-    /// Write a PNG of a simulated scene (front and side view), offline: no bus needed.
+    /// Write a PNG of a simulated scene (front and side view), offline: no bus needed. Rendered
+    /// by MuJoCo (offscreen on EGL; Mesa's software renderer on a machine without a GPU), or,
+    /// where no EGL is installed or with --drawing, drawn from the geoms' outlines.
     Snapshot {
         /// Catalog name of the bottle.
         #[arg(long, default_value = "trained-a")]
@@ -63,6 +65,9 @@ enum SimCommand {
         /// The PNG to write.
         #[arg(long, default_value = "scene.png")]
         out: PathBuf,
+        /// Draw the geoms' outlines instead of rendering with MuJoCo.
+        #[arg(long)]
+        drawing: bool,
     },
     /// List the object catalog.
     Objects,
@@ -80,9 +85,14 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             let _ = session.close().await;
             Ok(())
         }
-        SimCommand::Snapshot { object, offset, pose, out } => {
-            snapshot(&Catalog::of_rig(bus.profile()?.catalog.as_deref())?, &object, offset, pose, &out)
-        }
+        SimCommand::Snapshot { object, offset, pose, out, drawing } => snapshot(
+            &Catalog::of_rig(bus.profile()?.catalog.as_deref())?,
+            &object,
+            offset,
+            pose,
+            &out,
+            drawing,
+        ),
         SimCommand::Objects => {
             println!(
                 "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
@@ -106,6 +116,7 @@ fn snapshot(
     offset: f64,
     pose: Pose,
     out: &std::path::Path,
+    drawing: bool,
 ) -> anyhow::Result<()> {
     let bottle = catalog.get(object).with_context(|| format!("--object {object:?} is not in the catalog"))?;
     let scene = Scene::new(bottle)?;
@@ -140,9 +151,21 @@ fn snapshot(
         state.lid_angle_rad,
         if state.opened { "open" } else { "closed" }
     );
-    blindswitch_sim::snapshot::write_png(rig.world(), out, &title)?;
+    let how = if drawing {
+        blindswitch_sim::snapshot::write_png(rig.world(), out, &title)?;
+        "drawn"
+    } else {
+        match blindswitch_sim::snapshot::render_png(rig.world(), out, &title) {
+            Ok(()) => "rendered by MuJoCo",
+            Err(e) => {
+                eprintln!("{e}; drawing the outlines instead (install libegl1 and libegl-mesa0 to render)");
+                blindswitch_sim::snapshot::write_png(rig.world(), out, &title)?;
+                "drawn"
+            }
+        }
+    };
     println!(
-        "{}: {object} at slide {:+.4} m, lid {:.2} rad ({})",
+        "{} ({how}): {object} at slide {:+.4} m, lid {:.2} rad ({})",
         out.display(),
         state.slide_offset_m,
         state.lid_angle_rad,
