@@ -218,7 +218,8 @@ impl Live {
                 self.slide_offset_m = w.slide_offset_m;
                 self.lid_angle_rad = w.lid_angle_rad;
                 self.opened = w.opened;
-                self.now_ns = self.now_ns.max(w.stamp_ns);
+                // The newest, not the largest: a world started again counts from zero.
+                self.now_ns = w.stamp_ns;
             }
             // One sample a tick is enough for a person (the hand state comes at 100 Hz).
             AnyMessage::HandState(h) if h.stamp_ns % TICK_NS == 0 => {
@@ -473,6 +474,43 @@ async fn api_health(Shared(state): Shared<Arc<State>>) -> Response {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_live_trial_clock_runs_on_world_time_from_the_start_event_and_stops_at_the_end() {
+        use blindswitch_schemas::{TrialEvent, TrialOutcome, WorldState};
+        let mut live = Live::default();
+        let event = |kind, stamp_ns, outcome| {
+            AnyMessage::TrialEvent(TrialEvent {
+                trial_id: "t-000".into(),
+                kind,
+                stamp_ns,
+                outcome,
+                ..Default::default()
+            })
+        };
+        let world = |stamp_ns| AnyMessage::WorldState(WorldState { stamp_ns, ..Default::default() });
+        live.take(event(TrialEventKind::Reset, 9_000_000_000, TrialOutcome::None));
+        live.take(world(9_500_000_000));
+        assert_eq!(live.to_json(90.0)["trial"]["time_s"], serde_json::Value::Null, "not started");
+        live.take(event(TrialEventKind::Started, 10_000_000_000, TrialOutcome::None));
+        live.take(world(12_500_000_000));
+        let j = live.to_json(90.0);
+        assert_eq!((&j["trial"]["phase"], &j["trial"]["time_s"]), (&"running".into(), &2.5.into()));
+        live.take(event(TrialEventKind::Opened, 13_000_000_000, TrialOutcome::None));
+        live.take(world(14_000_000_000));
+        let j = live.to_json(90.0);
+        assert_eq!((&j["trial"]["phase"], &j["trial"]["time_s"]), (&"opened".into(), &4.0.into()));
+        assert_eq!(j["trial"]["opened_at_s"], 3.0);
+        live.take(event(TrialEventKind::Finished, 19_000_000_000, TrialOutcome::Complete));
+        let j = live.to_json(90.0);
+        assert_eq!((&j["trial"]["phase"], &j["trial"]["outcome"]), (&"finished".into(), &"complete".into()));
+        assert_eq!(j["trial"]["time_s"], serde_json::Value::Null, "the clock stops with the trial");
+        // A world started again counts from zero: the next trial's clock is not stuck at 0.
+        live.take(event(TrialEventKind::Started, 1_000_000_000, TrialOutcome::None));
+        live.take(world(1_700_000_000));
+        let t = live.to_json(90.0)["trial"]["time_s"].as_f64().unwrap_or(f64::NAN);
+        assert!((t - 0.7).abs() < 1e-9, "{t}");
+    }
 
     #[test]
     fn filters_keep_the_known_keys_decoded_and_drop_the_rest() {
