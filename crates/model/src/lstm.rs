@@ -457,9 +457,9 @@ impl AttnLstm {
         // Without attention the inputs' part of dxl feeds nothing (the inputs are not trained).
         let dxl_n = if self.arch.attention { k } else { h_n };
         let mut du = vec![0.0f32; bn * a_n];
+        let zero = vec![0.0f32; h_n];
         for t in (0..tn).rev() {
             let r0 = t * bn;
-            let zero = vec![0.0f32; h_n];
             for b in 0..bn {
                 let r = r0 + b;
                 let c_prev = if t > 0 { &ws.c[(r - bn) * h_n..(r - bn + 1) * h_n] } else { &zero[..] };
