@@ -287,35 +287,10 @@ async fn api_live(Shared(state): Shared<Arc<State>>) -> Response {
 
 /// The query string's filters (`model`, `variant`, `set`, `outcome`), empty ones dropped.
 fn filters(query: Option<&str>) -> Vec<(String, String)> {
-    query
-        .unwrap_or("")
-        .split('&')
-        .filter_map(|kv| kv.split_once('='))
-        .filter(|(k, v)| ["model", "variant", "set", "outcome"].contains(k) && !v.is_empty())
-        .map(|(k, v)| (k.to_owned(), percent_decode(v)))
+    form_urlencoded::parse(query.unwrap_or("").as_bytes())
+        .filter(|(k, v)| ["model", "variant", "set", "outcome"].contains(&k.as_ref()) && !v.is_empty())
+        .map(|(k, v)| (k.into_owned(), v.into_owned()))
         .collect()
-}
-
-fn percent_decode(v: &str) -> String {
-    let bytes = v.as_bytes();
-    let mut out = Vec::with_capacity(bytes.len());
-    let mut i = 0;
-    while i < bytes.len() {
-        match bytes[i] {
-            b'+' => out.push(b' '),
-            b'%' if i + 2 < bytes.len()
-                && bytes[i + 1].is_ascii_hexdigit()
-                && bytes[i + 2].is_ascii_hexdigit() =>
-            {
-                let hex = |b: u8| (b as char).to_digit(16).unwrap_or(0) as u8;
-                out.push(hex(bytes[i + 1]) * 16 + hex(bytes[i + 2]));
-                i += 2;
-            }
-            b => out.push(b),
-        }
-        i += 1;
-    }
-    String::from_utf8_lossy(&out).into_owned()
 }
 
 /// The stored trials matching `filters`, from the database file or the live supervisor.
@@ -523,7 +498,9 @@ mod tests {
                 ("variant".into(), "II".into())
             ]
         );
-        assert_eq!(percent_decode("a%2"), "a%2");
-        assert_eq!(percent_decode("%zz+b"), "%zz b");
+        assert_eq!(
+            filters(Some("model=a%2&set=%zz+b")),
+            [("model".into(), "a%2".into()), ("set".into(), "%zz b".into())]
+        );
     }
 }
