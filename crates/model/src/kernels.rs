@@ -353,7 +353,10 @@ fn gemm_acc_tile<const R: usize, const W: usize>(
     for kk in 0..k {
         // A fixed-size row, so the inner loop has no length to check (the range is W long).
         // (A `[..W]` slice instead measured 5% slower per epoch: 0.095-0.097 s against 0.091.)
-        #[allow(clippy::expect_used, reason = "a range of exactly W elements converts to [f32; W]; no outside input")]
+        #[allow(
+            clippy::expect_used,
+            reason = "a range of exactly W elements converts to [f32; W]; no outside input"
+        )]
         let brow: &[f32; W] = b[kk * ldb + j..kk * ldb + j + W].try_into().expect("W values");
         for (acc_r, row) in acc.iter_mut().zip(&rows) {
             let av = row[kk];
