@@ -173,67 +173,69 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(4).enable_all().build().unwrap();
     // A stalled link blocks a put for good (congestion control Block): fail, don't hang CI.
     let received = runtime
-        .block_on(tokio::time::timeout(Duration::from_secs(180), async {
-            let a = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, true)).await.unwrap();
-            let b = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, false)).await.unwrap();
-            let flood = |session: zenoh::Session, from: &'static str, to: &'static str| async move {
-                // Every sample carries its number and a pattern that depends on it: a sample that
-                // arrives out of order, twice, or with other bytes is counted as bad.
-                let sub = session.declare_subscriber(format!("it/flood/{to}")).await.unwrap();
-                let publisher = session
-                    .declare_publisher(format!("it/flood/{from}"))
-                    .congestion_control(zenoh::qos::CongestionControl::Block)
-                    .await
-                    .unwrap();
-                tokio::time::sleep(Duration::from_millis(500)).await;
-                // Sending and receiving on tasks of their own: a put that blocks on congestion
-                // must not keep this side from draining what the other side sends.
-                let send = tokio::spawn(async move {
-                    for i in 0..N {
-                        let mut payload = vec![0u8; BYTES];
-                        payload[..4].copy_from_slice(&i.to_le_bytes());
-                        for (k, byte) in payload.iter_mut().enumerate().skip(4) {
-                            *byte = (i as usize).wrapping_mul(31).wrapping_add(k) as u8;
+        .block_on(async {
+            tokio::time::timeout(Duration::from_secs(180), async {
+                let a = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, true)).await.unwrap();
+                let b = zenoh::open(tls_session(&rig.tls_dir(), &endpoint, false)).await.unwrap();
+                let flood = |session: zenoh::Session, from: &'static str, to: &'static str| async move {
+                    // Every sample carries its number and a pattern that depends on it: a sample that
+                    // arrives out of order, twice, or with other bytes is counted as bad.
+                    let sub = session.declare_subscriber(format!("it/flood/{to}")).await.unwrap();
+                    let publisher = session
+                        .declare_publisher(format!("it/flood/{from}"))
+                        .congestion_control(zenoh::qos::CongestionControl::Block)
+                        .await
+                        .unwrap();
+                    tokio::time::sleep(Duration::from_millis(500)).await;
+                    // Sending and receiving on tasks of their own: a put that blocks on congestion
+                    // must not keep this side from draining what the other side sends.
+                    let send = tokio::spawn(async move {
+                        for i in 0..N {
+                            let mut payload = vec![0u8; BYTES];
+                            payload[..4].copy_from_slice(&i.to_le_bytes());
+                            for (k, byte) in payload.iter_mut().enumerate().skip(4) {
+                                *byte = (i as usize).wrapping_mul(31).wrapping_add(k) as u8;
+                            }
+                            publisher.put(payload).await.unwrap();
                         }
-                        publisher.put(payload).await.unwrap();
-                    }
-                    publisher
-                });
-                let receive = tokio::spawn(async move {
-                    let (mut good, mut bad, mut next) = (0u32, 0u32, 0u32);
-                    while good + bad < N {
-                        let Ok(Ok(sample)) =
-                            tokio::time::timeout(Duration::from_secs(20), sub.recv_async()).await
-                        else {
-                            break;
-                        };
-                        let bytes = sample.payload().to_bytes();
-                        let i = u32::from_le_bytes(bytes[..4].try_into().unwrap());
-                        let intact = bytes.len() == BYTES
-                            && bytes
-                                .iter()
-                                .enumerate()
-                                .skip(4)
-                                .all(|(k, b)| *b == (i as usize).wrapping_mul(31).wrapping_add(k) as u8);
-                        if intact && i == next {
-                            good += 1;
-                        } else {
-                            bad += 1;
+                        publisher
+                    });
+                    let receive = tokio::spawn(async move {
+                        let (mut good, mut bad, mut next) = (0u32, 0u32, 0u32);
+                        while good + bad < N {
+                            let Ok(Ok(sample)) =
+                                tokio::time::timeout(Duration::from_secs(20), sub.recv_async()).await
+                            else {
+                                break;
+                            };
+                            let bytes = sample.payload().to_bytes();
+                            let i = u32::from_le_bytes(bytes[..4].try_into().unwrap());
+                            let intact =
+                                bytes.len() == BYTES
+                                    && bytes.iter().enumerate().skip(4).all(|(k, b)| {
+                                        *b == (i as usize).wrapping_mul(31).wrapping_add(k) as u8
+                                    });
+                            if intact && i == next {
+                                good += 1;
+                            } else {
+                                bad += 1;
+                            }
+                            next = i + 1;
                         }
-                        next = i + 1;
-                    }
-                    (good, bad)
-                });
-                let publisher = send.await.unwrap();
-                let got = receive.await.unwrap();
-                // Keep the session until the other side has had its samples.
-                tokio::time::sleep(Duration::from_secs(1)).await;
-                drop(publisher);
-                got
-            };
-            let (got_b, got_a) = tokio::join!(flood(a, "a", "b"), flood(b, "b", "a"));
-            [got_b, got_a]
-        }))
+                        (good, bad)
+                    });
+                    let publisher = send.await.unwrap();
+                    let got = receive.await.unwrap();
+                    // Keep the session until the other side has had its samples.
+                    tokio::time::sleep(Duration::from_secs(1)).await;
+                    drop(publisher);
+                    got
+                };
+                let (got_b, got_a) = tokio::join!(flood(a, "a", "b"), flood(b, "b", "a"));
+                [got_b, got_a]
+            })
+            .await
+        })
         .expect("the two-way flood stalled: a put blocked for 180 s (the link stopped carrying samples)");
     for (side, (good, bad)) in ["a from b", "b from a"].iter().zip(received) {
         assert_eq!((good, bad), (N, 0), "{side}: {good} intact samples in order, {bad} bad, of {N}");
