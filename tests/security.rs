@@ -171,7 +171,8 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
     let rig = TestRig::secure("it-sec-flood");
     let endpoint = format!("tls/127.0.0.1:{}", blindswitch_integration::free_port());
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(4).enable_all().build().unwrap();
-    // A stalled link blocks a put for good (congestion control Block): fail, don't hang CI.
+    // A stalled link blocks a put for good (congestion control Block), a lost wakeup leaves the
+    // test asleep: fail, don't hang CI.
     let received = runtime
         .block_on(async {
             tokio::time::timeout(Duration::from_secs(180), async {
@@ -229,6 +230,10 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
                     // Keep the session until the other side has had its samples.
                     tokio::time::sleep(Duration::from_secs(1)).await;
                     drop(publisher);
+                    // Closed, not dropped: dropping the last handle closes the session through
+                    // a nested block_on on this thread, which shares the thread's parker with
+                    // the test's own block_on and can swallow the other side's timer wakeup.
+                    session.close().await.unwrap();
                     got
                 };
                 let (got_b, got_a) = tokio::join!(flood(a, "a", "b"), flood(b, "b", "a"));

@@ -50,7 +50,10 @@ impl Hub {
         ))
     }
 
-    /// Stops the hub.
+    /// Stops the hub. Call it rather than dropping the hub, for the reason [`Node::close`]
+    /// gives.
+    ///
+    /// [`Node::close`]: crate::Node::close
     pub async fn close(self) {
         if let Err(e) = self.session.close().await {
             tracing::warn!(error = %e, "hub did not close cleanly");

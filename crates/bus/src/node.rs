@@ -245,6 +245,10 @@ impl Node {
     }
 
     /// Withdraws the liveliness token and closes the session.
+    ///
+    /// Call it rather than dropping the node inside a future driven by `block_on`: Zenoh closes
+    /// a dropped session with a nested `block_on` on the same thread, which can swallow a wakeup
+    /// meant for the rest of the outer future (ARCHITECTURE.md, the bus).
     pub async fn close(self) {
         self.stats_task.abort();
         let snapshot = self.counters.snapshot();
