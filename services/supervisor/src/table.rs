@@ -102,15 +102,83 @@ impl Row {
     /// Trained complete, trained opened, untrained complete, untrained opened, as
     /// `84.4% (27/32)`.
     pub fn rates(&self) -> [String; 4] {
-        let c = |set: &str| self.sets.get(set).copied().unwrap_or_default();
-        let (t, u) = (c("trained"), c("untrained"));
-        [
-            Cell::rate(t.complete, t.trials),
-            Cell::rate(t.opened, t.trials),
-            Cell::rate(u.complete, u.trials),
-            Cell::rate(u.opened, u.trials),
-        ]
+        columns(&self.sets).map(|(n, of)| Cell::rate(n, of))
     }
+}
+
+impl Cell {
+    fn add(&mut self, other: &Cell) {
+        self.trials += other.trials;
+        self.complete += other.complete;
+        self.opened += other.opened;
+        self.aborted += other.aborted;
+    }
+}
+
+/// The four columns of Table I as (successes, trials): trained complete, trained opened,
+/// untrained complete, untrained opened.
+fn columns(sets: &BTreeMap<String, Cell>) -> [(usize, usize); 4] {
+    let c = |set: &str| sets.get(set).copied().unwrap_or_default();
+    let (t, u) = (c("trained"), c("untrained"));
+    [(t.complete, t.trials), (t.opened, t.trials), (u.complete, u.trials), (u.opened, u.trials)]
+}
+
+fn fraction((n, of): (usize, usize)) -> Option<f64> {
+    (of > 0).then(|| n as f64 / of as f64)
+}
+
+/// One variant over every model of it in the table (its training seeds, in a seed study):
+/// the counts summed, and the lowest and highest rate that one of its models reached.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Pooled {
+    /// Variant (`I`..`IV`).
+    pub variant: String,
+    /// The models pooled, by name.
+    pub models: Vec<String>,
+    /// Per object set, summed over the models.
+    pub sets: BTreeMap<String, Cell>,
+    /// Per column of Table I (trained complete, trained opened, untrained complete,
+    /// untrained opened): the lowest and the highest rate of one model; None without trials.
+    pub spread: [Option<(f64, f64)>; 4],
+}
+
+impl Pooled {
+    /// The pooled rate of each column of Table I.
+    pub fn fractions(&self) -> [Option<f64>; 4] {
+        columns(&self.sets).map(fraction)
+    }
+}
+
+/// The table's models grouped by variant, in the table's order of variants. One seed moves a
+/// variant by more than the paper's gaps between variants (docs/seeds.md), so the paper's
+/// claims are judged on these.
+pub fn pooled(rows: &[Row]) -> Vec<Pooled> {
+    let mut out: Vec<Pooled> = Vec::new();
+    for r in rows {
+        let at = match out.iter().position(|p| p.variant == r.variant) {
+            Some(at) => at,
+            None => {
+                out.push(Pooled {
+                    variant: r.variant.clone(),
+                    models: Vec::new(),
+                    sets: BTreeMap::new(),
+                    spread: [None; 4],
+                });
+                out.len() - 1
+            }
+        };
+        let p = &mut out[at];
+        p.models.push(r.model_name.clone());
+        for (set, cell) in &r.sets {
+            p.sets.entry(set.clone()).or_default().add(cell);
+        }
+        for (spread, f) in p.spread.iter_mut().zip(columns(&r.sets).map(fraction)) {
+            if let Some(f) = f {
+                *spread = Some(spread.map_or((f, f), |(lo, hi)| (lo.min(f), hi.max(f))));
+            }
+        }
+    }
+    out
 }
 
 /// Table I as text, with the paper's figures beside each variant.
@@ -148,8 +216,34 @@ pub fn render(rows: &[Row]) -> String {
             ));
         }
     }
+    let pools = pooled(rows);
+    if pools.iter().any(|p| p.models.len() > 1) {
+        s.push_str("per variant, over its models (lowest-highest of one model):\n");
+        for p in &pools {
+            let cells: Vec<String> = columns(&p.sets)
+                .iter()
+                .zip(&p.spread)
+                .map(|(c, spread)| pooled_cell(*c, *spread, "-"))
+                .collect();
+            s.push_str(&format!(
+                "{:<8} {:<14} {}\n",
+                p.variant,
+                format!("{} models", p.models.len()),
+                cells.iter().map(|c| format!("{c:<28}")).collect::<String>().trim_end()
+            ));
+        }
+    }
     s.push_str("partial = cap opened (complete + partial), as in the paper's Table I\n");
     s
+}
+
+/// `87.5% (56/64) 81.2-93.8`: the pooled rate and the range of one model's rates.
+fn pooled_cell((n, of): (usize, usize), spread: Option<(f64, f64)>, dash: &str) -> String {
+    match spread {
+        Some((lo, hi)) if lo < hi => format!("{} {:.1}-{:.1}", Cell::rate(n, of), 100.0 * lo, 100.0 * hi),
+        _ if of > 0 => Cell::rate(n, of),
+        _ => dash.to_owned(),
+    }
 }
 
 /// Table I as a Markdown document: the counts, the paper's beside them, and whether the
@@ -176,10 +270,23 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
             r.variant, r.model_name, p[0], p[1]
         ));
     }
-    let rate = |v: &str, set: &str, opened: bool| {
-        rows.iter().find(|r| r.variant == v).and_then(|r| r.sets.get(set)).and_then(|c| {
-            (c.trials > 0).then(|| (if opened { c.opened } else { c.complete }) as f64 / c.trials as f64)
-        })
+    let pools = pooled(rows);
+    let several = pools.iter().any(|p| p.models.len() > 1);
+    if several {
+        s.push_str(
+            "\n## Per variant, over its models\n\nEach variant's models (its training seeds) pooled:              the summed counts, then the lowest and highest rate of one model. The claims below are              judged on these.\n\n| variant | models | trained complete | trained opened | untrained              complete | untrained opened |\n|---|---|---|---|---|---|\n",
+        );
+        for p in &pools {
+            let cells: Vec<String> = columns(&p.sets)
+                .iter()
+                .zip(&p.spread)
+                .map(|(c, spread)| pooled_cell(*c, *spread, "-"))
+                .collect();
+            s.push_str(&format!("| {} | {} | {} |\n", p.variant, p.models.join(", "), cells.join(" | ")));
+        }
+    }
+    let column = |v: &str, col: usize| {
+        pools.iter().find(|p| p.variant == v).and_then(|p| Some((p.fractions()[col]?, p.spread[col]?)))
     };
     let claims = [
         ("the constraint raises complete success", "II", "IV", false),
@@ -189,16 +296,25 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
     ];
     s.push_str("\n| claim | comparison | trained | untrained |\n|---|---|---|---|\n");
     for (claim, a, b, opened) in claims {
-        let cmp = |set: &str| match (rate(a, set, opened), rate(b, set, opened)) {
-            (Some(x), Some(y)) => format!(
-                "{} ({:.1}% vs {:.1}%)",
-                if x > y { "holds" } else { "does not hold" },
-                100.0 * x,
-                100.0 * y
-            ),
-            _ => "-".to_owned(),
+        let cmp = |trained: bool| {
+            let col = usize::from(!trained) * 2 + usize::from(opened);
+            match (column(a, col), column(b, col)) {
+                (Some((x, (a_lo, _))), Some((y, (_, b_hi)))) => {
+                    let verdict = if x <= y {
+                        "does not hold"
+                    } else if a_lo > b_hi {
+                        "holds"
+                    } else {
+                        // Pooled ahead, but some model of the second variant did as well as
+                        // some model of the first.
+                        "holds pooled, within the seeds' spread"
+                    };
+                    format!("{verdict} ({:.1}% vs {:.1}%)", 100.0 * x, 100.0 * y)
+                }
+                _ => "-".to_owned(),
+            }
         };
-        s.push_str(&format!("| {claim} | {a} over {b} | {} | {} |\n", cmp("trained"), cmp("untrained")));
+        s.push_str(&format!("| {claim} | {a} over {b} | {} | {} |\n", cmp(true), cmp(false)));
     }
     s
 }
@@ -310,6 +426,67 @@ mod tests {
         let refused = store.insert(slot, &rec("b2", "trained", "trained-a", 0, "failure")).unwrap_err();
         assert!(refused.to_string().contains("UNIQUE constraint failed"), "{refused}");
         assert_eq!(store.query(&Filter::default()).unwrap().len(), 3, "nothing half-written");
+    }
+
+    fn row(variant: &str, name: &str, trained: (usize, usize), untrained: (usize, usize)) -> Row {
+        // (complete, opened) of 32 trained and 36 untrained trials.
+        let cell = |(complete, opened): (usize, usize), trials| Cell { trials, complete, opened, aborted: 0 };
+        Row {
+            variant: variant.into(),
+            model_name: name.into(),
+            model_id: format!("{name}@0"),
+            sets: [("trained".to_owned(), cell(trained, 32)), ("untrained".to_owned(), cell(untrained, 36))]
+                .into_iter()
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn the_seeds_of_a_variant_are_pooled_and_the_claims_judged_on_the_pooled_counts() {
+        let rows = [
+            row("I", "variant-i", (32, 32), (34, 36)),
+            row("I", "variant-i-seed1", (30, 30), (28, 32)),
+            row("II", "variant-ii", (31, 32), (24, 34)),
+            row("II", "variant-ii-seed1", (32, 32), (36, 36)),
+            row("III", "variant-iii", (20, 30), (13, 30)),
+            row("IV", "variant-iv", (10, 20), (10, 20)),
+        ];
+        let pools = pooled(&rows);
+        assert_eq!(pools.iter().map(|p| p.variant.as_str()).collect::<Vec<_>>(), ["I", "II", "III", "IV"]);
+        assert_eq!(pools[0].models, ["variant-i", "variant-i-seed1"]);
+        assert_eq!(pools[0].sets["untrained"], Cell { trials: 72, complete: 62, opened: 68, aborted: 0 });
+        let (lo, hi) = pools[0].spread[2].unwrap();
+        assert!((lo - 28.0 / 36.0).abs() < 1e-12 && (hi - 34.0 / 36.0).abs() < 1e-12, "{lo} {hi}");
+        assert_eq!(pools[2].spread[0], Some((20.0 / 32.0, 20.0 / 32.0)), "one model: no spread");
+
+        let md = render_markdown(&rows, "2026-12-18");
+        assert!(md.contains("| I | variant-i, variant-i-seed1 | 96.9% (62/64) 93.8-100.0 |"), "{md}");
+        assert!(md.contains("| III | variant-iii | 62.5% (20/32) |"), "{md}");
+        // Untrained complete, I over III: pooled 86.1% against 36.1%, and I's worst seed
+        // (77.8%) beats III: holds. II over IV untrained: 83.3% vs 27.8%; holds.
+        assert!(md.contains("| the constraint raises complete success | I over III | holds (96.9% vs 62.5%) | holds (86.1% vs 36.1%) |"), "{md}");
+        // Trained opened, I over II: 96.9% pooled against 100%: does not hold.
+        assert!(
+            md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%) |"),
+            "{md}"
+        );
+        // A case inside the spread: II pooled just under I, its best seed above I's worst.
+        let mut spread = rows.to_vec();
+        spread[3] = row("II", "variant-ii-seed1", (32, 32), (30, 32));
+        let md = render_markdown(&spread, "2026-12-18");
+        // I untrained opened 68/72 = 94.4% (88.9-100); II 66/72 = 91.7% (88.9-94.4).
+        assert!(md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%) | holds pooled, within the seeds' spread (94.4% vs 91.7%) |"), "{md}");
+        let text = render(&rows);
+        assert!(text.contains("per variant, over its models") && text.contains("2 models"), "{text}");
+
+        // One model per variant: no pooled section, the claims as before.
+        let single = [rows[0].clone(), rows[2].clone(), rows[4].clone(), rows[5].clone()];
+        let md = render_markdown(&single, "2026-12-18");
+        assert!(!md.contains("Per variant, over its models"), "{md}");
+        assert!(
+            md.contains("| the constraint raises complete success | II over IV | holds (96.9% vs 31.2%) |"),
+            "{md}"
+        );
     }
 
     #[test]
