@@ -127,6 +127,21 @@ fn fraction((n, of): (usize, usize)) -> Option<f64> {
     (of > 0).then(|| n as f64 / of as f64)
 }
 
+/// How each row's model is named in a table: its name, or its id where two models share a
+/// name (the seeds of one training config do: `train --seed` keeps the config's name).
+fn labels(rows: &[Row]) -> Vec<&str> {
+    rows.iter()
+        .map(|r| {
+            let shared = rows.iter().filter(|o| o.model_name == r.model_name).count() > 1;
+            if shared {
+                r.model_id.as_str()
+            } else {
+                r.model_name.as_str()
+            }
+        })
+        .collect()
+}
+
 /// One variant over every model of it in the table (its training seeds, in a seed study):
 /// the counts summed, and the lowest and highest rate that one of its models reached.
 #[derive(Debug, Clone, PartialEq)]
@@ -154,7 +169,7 @@ impl Pooled {
 /// claims are judged on these.
 pub fn pooled(rows: &[Row]) -> Vec<Pooled> {
     let mut out: Vec<Pooled> = Vec::new();
-    for r in rows {
+    for (r, label) in rows.iter().zip(labels(rows)) {
         let at = match out.iter().position(|p| p.variant == r.variant) {
             Some(at) => at,
             None => {
@@ -168,7 +183,7 @@ pub fn pooled(rows: &[Row]) -> Vec<Pooled> {
             }
         };
         let p = &mut out[at];
-        p.models.push(r.model_name.clone());
+        p.models.push(label.to_owned());
         for (set, cell) in &r.sets {
             p.sets.entry(set.clone()).or_default().add(cell);
         }
@@ -200,12 +215,12 @@ pub fn render(rows: &[Row]) -> String {
         "untrained partial",
         "paper % (trained c/p | untrained c/p)"
     ));
-    for r in rows {
+    for (r, label) in rows.iter().zip(labels(rows)) {
         let [tc, to, uc, uo] = r.rates();
         s.push_str(&format!(
             "{:<8} {:<14} {tc:<17} {to:<17} {uc:<17} {uo:<17} {}\n",
             r.variant,
-            r.model_name,
+            label,
             paper(&r.variant)
         ));
         let ab = r.sets.values().map(|c| c.aborted).sum::<usize>();
@@ -257,7 +272,7 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
          2503.07757).\n\n| variant | model | trained complete | trained opened | untrained complete \
          | untrained opened | paper trained c / o | paper untrained c / o |\n|---|---|---|---|---|---|---|---|\n"
     );
-    for r in rows {
+    for (r, label) in rows.iter().zip(labels(rows)) {
         let p = paper(&r.variant).map_or(["-".to_owned(), "-".to_owned()], |p| {
             [
                 format!("{} / {}", Cell::rate(p[0].0, p[0].1), Cell::rate(p[1].0, p[1].1)),
@@ -267,7 +282,7 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
         let [tc, to, uc, uo] = r.rates();
         s.push_str(&format!(
             "| {} | {} | {tc} | {to} | {uc} | {uo} | {} | {} |\n",
-            r.variant, r.model_name, p[0], p[1]
+            r.variant, label, p[0], p[1]
         ));
     }
     let pools = pooled(rows);
@@ -478,6 +493,14 @@ mod tests {
         assert!(md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%) | holds pooled, within the seeds' spread (94.4% vs 91.7%) |"), "{md}");
         let text = render(&rows);
         assert!(text.contains("per variant, over its models") && text.contains("2 models"), "{text}");
+
+        // Seeds of one config share its name: the table names them by id.
+        let mut same = rows.to_vec();
+        same[1].model_name = "variant-i".into();
+        let md = render_markdown(&same, "2026-12-18");
+        assert!(md.contains("| I | variant-i@0 | 100.0% (32/32) |"), "{md}");
+        assert!(md.contains("| I | variant-i@0, variant-i-seed1@0 |"), "{md}");
+        assert!(md.contains("| II | variant-ii | 96.9% (31/32) |"), "{md}");
 
         // One model per variant: no pooled section, the claims as before.
         let single = [rows[0].clone(), rows[2].clone(), rows[4].clone(), rows[5].clone()];
