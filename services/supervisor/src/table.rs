@@ -289,7 +289,10 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
     let several = pools.iter().any(|p| p.models.len() > 1);
     if several {
         s.push_str(
-            "\n## Per variant, over its models\n\nEach variant's models (its training seeds) pooled:              the summed counts, then the lowest and highest rate of one model. The claims below are              judged on these.\n\n| variant | models | trained complete | trained opened | untrained              complete | untrained opened |\n|---|---|---|---|---|---|\n",
+            "\n## Per variant, over its models\n\nEach variant's models (its training seeds) \
+             pooled: the summed counts, then the lowest and highest rate of one model. The \
+             claims below are judged on these.\n\n| variant | models | trained complete | \
+             trained opened | untrained complete | untrained opened |\n|---|---|---|---|---|---|\n",
         );
         for p in &pools {
             let cells: Vec<String> = columns(&p.sets)
@@ -475,6 +478,7 @@ mod tests {
         assert_eq!(pools[2].spread[0], Some((20.0 / 32.0, 20.0 / 32.0)), "one model: no spread");
 
         let md = render_markdown(&rows, "2026-12-18");
+        assert!(md.contains("(its training seeds) pooled: the summed counts, then the lowest"), "{md}");
         assert!(md.contains("| I | variant-i, variant-i-seed1 | 96.9% (62/64) 93.8-100.0 |"), "{md}");
         assert!(md.contains("| III | variant-iii | 62.5% (20/32) |"), "{md}");
         // Untrained complete, I over III: pooled 86.1% against 36.1%, and I's worst seed
