@@ -162,6 +162,17 @@ impl Pooled {
     pub fn fractions(&self) -> [Option<f64>; 4] {
         columns(&self.sets).map(fraction)
     }
+
+    /// Each column as `87.5% (56/64) 81.2-93.8`: the pooled rate and the range of one model's.
+    pub fn cells(&self) -> [String; 4] {
+        let counts = columns(&self.sets);
+        std::array::from_fn(|col| match self.spread[col] {
+            Some((lo, hi)) if lo < hi => {
+                format!("{} {:.1}-{:.1}", Cell::rate(counts[col].0, counts[col].1), 100.0 * lo, 100.0 * hi)
+            }
+            _ => Cell::rate(counts[col].0, counts[col].1),
+        })
+    }
 }
 
 /// The table's models grouped by variant, in the table's order of variants. One seed moves a
@@ -204,9 +215,12 @@ pub fn render(rows: &[Row]) -> String {
             format!("{:.1} / {:.1} | {:.1} / {:.1}", pct(p[0]), pct(p[1]), pct(p[2]), pct(p[3]))
         })
     };
+    let names = labels(rows);
+    // Ids are longer than names: the column fits the longest.
+    let w = names.iter().map(|n| n.len()).max().unwrap_or(0).max(14);
     let mut s = String::new();
     s.push_str(&format!(
-        "{:<8} {:<14} {:<17} {:<17} {:<17} {:<17} {}\n",
+        "{:<8} {:<w$} {:<17} {:<17} {:<17} {:<17} {}\n",
         "variant",
         "model",
         "trained complete",
@@ -215,10 +229,10 @@ pub fn render(rows: &[Row]) -> String {
         "untrained partial",
         "paper % (trained c/p | untrained c/p)"
     ));
-    for (r, label) in rows.iter().zip(labels(rows)) {
+    for (r, label) in rows.iter().zip(&names) {
         let [tc, to, uc, uo] = r.rates();
         s.push_str(&format!(
-            "{:<8} {:<14} {tc:<17} {to:<17} {uc:<17} {uo:<17} {}\n",
+            "{:<8} {:<w$} {tc:<17} {to:<17} {uc:<17} {uo:<17} {}\n",
             r.variant,
             label,
             paper(&r.variant)
@@ -235,13 +249,9 @@ pub fn render(rows: &[Row]) -> String {
     if pools.iter().any(|p| p.models.len() > 1) {
         s.push_str("per variant, over its models (lowest-highest of one model):\n");
         for p in &pools {
-            let cells: Vec<String> = columns(&p.sets)
-                .iter()
-                .zip(&p.spread)
-                .map(|(c, spread)| pooled_cell(*c, *spread, "-"))
-                .collect();
+            let cells = p.cells();
             s.push_str(&format!(
-                "{:<8} {:<14} {}\n",
+                "{:<8} {:<w$} {}\n",
                 p.variant,
                 format!("{} models", p.models.len()),
                 cells.iter().map(|c| format!("{c:<28}")).collect::<String>().trim_end()
@@ -250,15 +260,6 @@ pub fn render(rows: &[Row]) -> String {
     }
     s.push_str("partial = cap opened (complete + partial), as in the paper's Table I\n");
     s
-}
-
-/// `87.5% (56/64) 81.2-93.8`: the pooled rate and the range of one model's rates.
-fn pooled_cell((n, of): (usize, usize), spread: Option<(f64, f64)>, dash: &str) -> String {
-    match spread {
-        Some((lo, hi)) if lo < hi => format!("{} {:.1}-{:.1}", Cell::rate(n, of), 100.0 * lo, 100.0 * hi),
-        _ if of > 0 => Cell::rate(n, of),
-        _ => dash.to_owned(),
-    }
 }
 
 /// Table I as a Markdown document: the counts, the paper's beside them, and whether the
@@ -295,11 +296,7 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
              trained opened | untrained complete | untrained opened |\n|---|---|---|---|---|---|\n",
         );
         for p in &pools {
-            let cells: Vec<String> = columns(&p.sets)
-                .iter()
-                .zip(&p.spread)
-                .map(|(c, spread)| pooled_cell(*c, *spread, "-"))
-                .collect();
+            let cells = p.cells();
             s.push_str(&format!("| {} | {} | {} |\n", p.variant, p.models.join(", "), cells.join(" | ")));
         }
     }
