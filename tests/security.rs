@@ -241,7 +241,7 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
             })
             .await
         })
-        .expect("the two-way flood stalled: a put blocked for 180 s (the link stopped carrying samples)");
+        .expect("the two-way flood stalled for 180 s: a put blocked (the link stopped carrying samples) or a wakeup was lost");
     for (side, (good, bad)) in ["a from b", "b from a"].iter().zip(received) {
         assert_eq!((good, bad), (N, 0), "{side}: {good} intact samples in order, {bad} bad, of {N}");
     }
