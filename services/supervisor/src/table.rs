@@ -148,7 +148,7 @@ fn labels(rows: &[Row]) -> Vec<&str> {
 pub struct Pooled {
     /// Variant (`I`..`IV`).
     pub variant: String,
-    /// The models pooled, by name.
+    /// The models pooled, as the table names them (by id where two share a name).
     pub models: Vec<String>,
     /// Per object set, summed over the models.
     pub sets: BTreeMap<String, Cell>,
