@@ -40,7 +40,8 @@ pub struct TrainArgs {
     out: Option<PathBuf>,
     /// Seed (instead of the config's): a policy's initial weights and input noise, the
     /// autoencoders' initialisation and shuffling; e.g. to train one variant several times
-    /// and see how far its results move with the seed.
+    /// and see how far its results move with the seed. A policy trained with another seed
+    /// than its config's is named for it (`variant-i-seed2`), so results tell the seeds apart.
     #[arg(long)]
     seed: Option<u64>,
     /// Start over even when a checkpoint exists.
@@ -123,9 +124,7 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                 if let Some(o) = &args.out {
                     cfg.out = o.clone();
                 }
-                if let Some(s) = args.seed {
-                    cfg.seed = s;
-                }
+                seed_policy(cfg, args.seed);
                 let pb = crate::progress::bar(cfg.optim.epochs, &cfg.name);
                 let report = train_policy(cfg, args.fresh, |p| {
                     show(&pb, p);
@@ -157,4 +156,36 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `--seed` for a policy config: replaces its seed, and names a model trained with another
+/// seed than the config's for that seed (the name is only metadata: the weights are the same).
+fn seed_policy(cfg: &mut blindswitch_training::PolicyConfig, seed: Option<u64>) {
+    if let Some(s) = seed {
+        if s != cfg.seed {
+            cfg.name = format!("{}-seed{s}", cfg.name);
+        }
+        cfg.seed = s;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_policy_trained_with_another_seed_is_named_for_it() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/train/variant-i.toml");
+        let Ok(TrainConfig::Policy(base)) = TrainConfig::load(&path) else {
+            panic!("{} is a policy config", path.display());
+        };
+        let named = |seed| {
+            let mut cfg = base.clone();
+            seed_policy(&mut cfg, seed);
+            (cfg.name, cfg.seed)
+        };
+        assert_eq!(named(Some(2)), ("variant-i-seed2".to_owned(), 2));
+        assert_eq!(named(Some(base.seed)), ("variant-i".to_owned(), base.seed));
+        assert_eq!(named(None), ("variant-i".to_owned(), base.seed));
+    }
 }

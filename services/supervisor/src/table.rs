@@ -128,7 +128,7 @@ fn fraction((n, of): (usize, usize)) -> Option<f64> {
 }
 
 /// How each row's model is named in a table: its name, or its id where two models share a
-/// name (the seeds of one training config do: `train --seed` keeps the config's name).
+/// name (the seeds of one training config did before `train --seed` named them for the seed).
 fn labels(rows: &[Row]) -> Vec<&str> {
     rows.iter()
         .map(|r| {
