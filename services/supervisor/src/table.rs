@@ -312,7 +312,13 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
     s.push_str("\n| claim | comparison | trained | untrained |\n|---|---|---|---|\n");
     for (claim, a, b, opened) in claims {
         let cmp = |trained: bool| {
-            let col = usize::from(!trained) * 2 + usize::from(opened);
+            // The column of Table I, in `columns`' order.
+            let col = match (trained, opened) {
+                (true, false) => 0,
+                (true, true) => 1,
+                (false, false) => 2,
+                (false, true) => 3,
+            };
             match (column(a, col), column(b, col)) {
                 (Some((x, (a_lo, _))), Some((y, (_, b_hi)))) => {
                     let verdict = if x <= y {
@@ -479,7 +485,7 @@ mod tests {
         assert!(md.contains("| I | variant-i, variant-i-seed1 | 96.9% (62/64) 93.8-100.0 |"), "{md}");
         assert!(md.contains("| III | variant-iii | 62.5% (20/32) |"), "{md}");
         // Untrained complete, I over III: pooled 86.1% against 36.1%, and I's worst seed
-        // (77.8%) beats III: holds. II over IV untrained: 83.3% vs 27.8%; holds.
+        // (77.8%) beats III: holds.
         assert!(md.contains("| the constraint raises complete success | I over III | holds (96.9% vs 62.5%) | holds (86.1% vs 36.1%) |"), "{md}");
         // Trained opened, I over II: 96.9% pooled against 100%: does not hold.
         assert!(
