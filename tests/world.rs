@@ -103,6 +103,88 @@ fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
     assert!(up.terminate());
 }
 
+#[test]
+fn a_commander_whose_token_comes_after_its_first_command_is_waited_for() {
+    use blindswitch_schemas::codec::{decode, encode};
+    use blindswitch_schemas::{CommandMode, HandCommand, HandState};
+
+    let rig = TestRig::new("it-late-token", 200);
+    let mut up = rig.spawn(&["up", "--only", "world"]);
+    rig.wait_live("world");
+
+    // A commander with a session of its own, so that the test decides when its liveliness
+    // token reaches the bus: seen on CI, the token of a commander came after its first
+    // command (the two take different paths), and world gave the next tick only its 1 s
+    // deadline while the commander was thinking for 1.5 s.
+    let mut config = zenoh::Config::default();
+    let set = |config: &mut zenoh::Config, key: &str, value: serde_json::Value| {
+        config.insert_json5(key, &value.to_string()).unwrap();
+    };
+    set(&mut config, "mode", "client".into());
+    set(&mut config, "connect/endpoints", serde_json::json!([rig.hub]));
+    set(&mut config, "scouting/multicast/enabled", false.into());
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    let stamps_seen_while_thinking = runtime.block_on(async {
+        let session = zenoh::open(config).await.unwrap();
+        let states = session.declare_subscriber("bs/it-late-token/hand/state").await.unwrap();
+        let commands = session.declare_publisher("bs/it-late-token/hand/command").await.unwrap();
+        let next_state = || async {
+            let sample = tokio::time::timeout(30 * SECOND, states.recv_async()).await.unwrap().unwrap();
+            decode::<HandState>(&sample.payload().to_bytes()).unwrap()
+        };
+        let mut seq = 0;
+        let mut command = |tick: u64, hold: &HandState| {
+            seq += 1;
+            encode(&HandCommand {
+                stamp_ns: tick,
+                seq,
+                source: "it-late-token/latecomer".into(),
+                mode: CommandMode::Position,
+                target_rad: hold.position_rad,
+            })
+            .unwrap()
+        };
+        // World runs free until this first command names its commander.
+        let first = next_state().await;
+        commands.put(command(first.stamp_ns / TICK_NS * TICK_NS, &first)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        // World now waits at a tick with the deadline, nobody being seen alive. The token
+        // comes during that wait.
+        let token = session.liveliness().declare_token("bs/it-late-token/latecomer/alive").await.unwrap();
+        let mut newest = first;
+        while let Ok(Some(sample)) = states.try_recv() {
+            newest = decode::<HandState>(&sample.payload().to_bytes()).unwrap();
+        }
+        let mut tick = newest.stamp_ns;
+        assert_eq!(tick % TICK_NS, 0, "world is not waiting at a tick: {tick}");
+        let mut seen = Vec::new();
+        for _ in 0..3 {
+            // Thinking for longer than the deadline (the live deadline is 5 s).
+            tokio::time::sleep(Duration::from_millis(1500)).await;
+            let mut latest = newest.stamp_ns;
+            while let Ok(Some(sample)) = states.try_recv() {
+                latest = latest.max(decode::<HandState>(&sample.payload().to_bytes()).unwrap().stamp_ns);
+            }
+            seen.push((tick, latest));
+            commands.put(command(tick, &newest)).await.unwrap();
+            loop {
+                newest = next_state().await;
+                if newest.stamp_ns >= tick + TICK_NS {
+                    break;
+                }
+            }
+            tick = newest.stamp_ns;
+        }
+        token.undeclare().await.unwrap();
+        session.close().await.unwrap();
+        seen
+    });
+    for (tick, latest) in &stamps_seen_while_thinking {
+        assert!(latest <= tick, "world went past tick {tick} (to {latest}) without its commander's command");
+    }
+    assert!(up.terminate());
+}
+
 /// The PNG's pixels (RGB8) and its size.
 fn rgb_png(path: &std::path::Path) -> (u32, u32, Vec<u8>) {
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(path).unwrap()));

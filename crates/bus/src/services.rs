@@ -83,6 +83,15 @@ impl AliveWatch {
         self.alive.borrow().contains(service)
     }
 
+    /// Resolves once `service` is on the bus (at once if it is now).
+    pub async fn arrives(&self, service: &ServiceName) {
+        let mut alive = self.alive.clone();
+        // The watch gone means nobody can be seen arriving any more: never resolve.
+        if alive.wait_for(|set| set.contains(service)).await.is_err() {
+            std::future::pending::<()>().await;
+        }
+    }
+
     /// Resolves once `service` is not on the bus (at once if it is not now).
     pub async fn gone(&self, service: &ServiceName) {
         let mut alive = self.alive.clone();

@@ -12,7 +12,9 @@
 //! lease ran out behind a broken link), a command source it cannot see alive (a tool without
 //! a token), and the first tick after a reset, before any command has named the commander,
 //! get a wall-clock deadline instead; a tick past it counts as a missed deadline and the
-//! driver's watchdog holds the hand. A reset starts an episode that someone drives, so from a
+//! driver's watchdog holds the hand. Whether the commander is alive is asked throughout the
+//! wait, not once at its start: a token that arrives after the first command, or comes back
+//! after a moment's absence, turns a deadline wait into a live one. A reset starts an episode that someone drives, so from a
 //! reset on it waits at every tick, the first one included; before the first command or
 //! reset, or after several missed deadlines in a row, nobody is driving and it runs free.
 //! With `pace = "wall"` it runs at real time instead, as the real rig does.
@@ -273,7 +275,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             // A commander on the bus is waited for as long as it stays there; anyone else
             // (and everyone at an episode's first tick) until the deadline.
             let first = now == sim.epoch_ns;
-            let live = commanding.commander.clone().filter(|c| !first && alive.is_alive(c));
+            let named = commanding.commander.clone().filter(|_| !first);
             let limit = if first { first_deadline } else { deadline };
             let command = async {
                 loop {
@@ -287,23 +289,44 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             };
             let wait = async {
                 tokio::pin!(command);
-                if let Some(commander) = &live {
-                    tokio::select! {
-                        got = &mut command => return got.map(|()| Waited::Command),
-                        () = tokio::time::sleep(live_deadline) => {
-                            tracing::warn!(tick_ns = now, %commander, "the commander is on the bus but sent no command for the tick");
-                            return Ok(Waited::Deadline);
-                        }
-                        () = alive.gone(commander) => tracing::warn!(
-                            tick_ns = now,
-                            %commander,
-                            "the commander left the bus; waiting for its tick until the deadline"
-                        ),
+                // A wall-clock deadline: the question is how long a source may keep the
+                // world waiting, not anything about the trial.
+                let since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                let mut unseen_since = since;
+                // The commander's token and its commands take different paths (through the
+                // hub, or a direct peer link once gossip has found one), so its first command
+                // can arrive before its token, and the token can be withdrawn on one path
+                // before it is declared on the other. Whichever way it flips during the wait,
+                // the rule of the moment applies: seen alive, wait up to the live deadline
+                // (from the start of the wait); not seen, up to the deadline (from when it was
+                // last seen, or the start).
+                loop {
+                    match &named {
+                        Some(commander) if alive.is_alive(commander) => tokio::select! {
+                            got = &mut command => return got.map(|()| Waited::Command),
+                            () = tokio::time::sleep_until(since + live_deadline) => {
+                                tracing::warn!(tick_ns = now, %commander, "the commander is on the bus but sent no command for the tick");
+                                return Ok(Waited::Deadline);
+                            }
+                            () = alive.gone(commander) => {
+                                tracing::warn!(
+                                    tick_ns = now,
+                                    %commander,
+                                    "the commander left the bus; waiting for its tick until the deadline"
+                                );
+                                unseen_since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                            }
+                        },
+                        _ => tokio::select! {
+                            got = &mut command => return got.map(|()| Waited::Command),
+                            () = tokio::time::sleep_until(unseen_since + limit) => return Ok(Waited::Deadline),
+                            () = arrives(&alive, named.as_ref()) => tracing::info!(
+                                tick_ns = now,
+                                commander = ?named,
+                                "the commander's token is on the bus; waiting for it up to the live deadline"
+                            ),
+                        },
                     }
-                }
-                match tokio::time::timeout(limit, command).await {
-                    Ok(got) => got.map(|()| Waited::Command),
-                    Err(_) => Ok(Waited::Deadline),
                 }
             };
             // A reset may come instead of the command (a new demonstration or trial): take it
@@ -354,6 +377,14 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     tracing::info!(?report, "world stopped");
     node.close().await;
     Ok(report)
+}
+
+/// Resolves once `commander` is on the bus; never for a source that names no service.
+async fn arrives(alive: &AliveWatch, commander: Option<&ServiceName>) {
+    match commander {
+        Some(commander) => alive.arrives(commander).await,
+        None => std::future::pending().await,
+    }
 }
 
 /// Who has driven the episode since the last reset, and up to which tick.
