@@ -131,6 +131,28 @@ pub fn init_logging() {
         .try_init();
 }
 
+/// How many threads run the async tasks of a process that runs one service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Workers {
+    /// One: for a service whose work is one message loop (a frame or a tick in, a message
+    /// out). A second worker only adds wakeups that cross threads: a sample that Zenoh's
+    /// receive thread queues wakes the parked worker on the other core, which then steals the
+    /// task. Zenoh's own threads are not these.
+    One,
+    /// One per core: for a service that also writes files or a database.
+    PerCore,
+}
+
+/// The async runtime of a process that runs one service (a `bs-*` binary, `blindswitch
+/// service`).
+pub fn service_runtime(workers: Workers) -> std::io::Result<tokio::runtime::Runtime> {
+    let mut builder = tokio::runtime::Builder::new_multi_thread();
+    if workers == Workers::One {
+        builder.worker_threads(1);
+    }
+    builder.enable_all().build()
+}
+
 /// What a service binary says of itself in `--help`.
 #[derive(Debug, Clone, Copy)]
 pub struct ServiceBinary {
@@ -142,6 +164,8 @@ pub struct ServiceBinary {
     pub about: &'static str,
     /// An example command line.
     pub example: &'static str,
+    /// The threads its process runs its tasks on.
+    pub workers: Workers,
 }
 
 /// The whole `main` of a service binary that takes only the bus flags: parses them, logs to
@@ -165,9 +189,26 @@ where
         Err(e) => e.exit(),
     };
     init_logging();
-    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    let runtime = service_runtime(binary.workers)?;
     runtime.block_on(async {
         let (profile, node, cancel) = start_service(&bus, binary.service).await?;
         run(node, profile, cancel).await
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_loop_service_runs_on_one_worker_and_the_others_on_one_per_core() {
+        let one = service_runtime(Workers::One).unwrap();
+        assert_eq!(one.metrics().num_workers(), 1);
+        // block_in_place (Zenoh closes a dropped session with it) needs a multi-thread runtime.
+        one.block_on(async {
+            tokio::task::spawn(async { tokio::task::block_in_place(|| 7) }).await.unwrap()
+        });
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        assert_eq!(service_runtime(Workers::PerCore).unwrap().metrics().num_workers(), cores);
+    }
 }

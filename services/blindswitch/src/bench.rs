@@ -242,8 +242,16 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let world_node = Node::start(&profile, blindswitch_world::SERVICE).await?;
     let world_profile = profile.clone();
     let world_cancel = cancel.clone();
-    let world =
-        tokio::spawn(async move { blindswitch_world::run(world_node, &world_profile, world_cancel).await });
+    // On a runtime of its own, the one a world process runs on (`blindswitch service world`).
+    let (done, world) = tokio::sync::oneshot::channel();
+    std::thread::Builder::new().name("world".into()).spawn(move || {
+        let report = crate::registry::service_runtime(blindswitch_world::SERVICE)
+            .context("cannot start the world's runtime")
+            .and_then(|runtime| {
+                runtime.block_on(blindswitch_world::run(world_node, &world_profile, world_cancel))
+            });
+        let _ = done.send(report);
+    })?;
     let watcher = Node::start(&profile, "bench").await?;
     let mut states = watcher.subscribe_latest::<HandState>(Topic::HandState).await?;
 
@@ -270,7 +278,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let lockstep_s = t0.elapsed().as_secs_f64();
     let _ = child.start_kill();
     cancel.cancel();
-    let report = world.await.context("world task")??;
+    let report = world.await.context("the world thread ended without a report")??;
     watcher.close().await;
     hub.close().await;
 

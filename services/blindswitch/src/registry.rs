@@ -17,6 +17,26 @@ pub const KNOWN: &[&str] = &[
     blindswitch_supervisor::SERVICE,
 ];
 
+/// The runtime of a process that runs only `service` (`blindswitch service`): each service
+/// crate says how many threads it wants (`WORKERS`). Measured on 2 cores: world in lockstep
+/// with one worker about 1.1x faster than with two (ARCHITECTURE.md, Speed).
+pub fn service_runtime(service: &str) -> std::io::Result<tokio::runtime::Runtime> {
+    use blindswitch_bus::cli::Workers;
+    let workers = match service {
+        blindswitch_world::SERVICE => blindswitch_world::WORKERS,
+        blindswitch_hand::SERVICE => blindswitch_hand::WORKERS,
+        blindswitch_tactile::SERVICE => blindswitch_tactile::WORKERS,
+        blindswitch_teacher::SERVICE => blindswitch_teacher::WORKERS,
+        blindswitch_encoder::SERVICE => blindswitch_encoder::WORKERS,
+        blindswitch_policy::SERVICE => blindswitch_policy::WORKERS,
+        blindswitch_supervisor::SERVICE => blindswitch_supervisor::WORKERS,
+        // The recorder writes and compresses MCAP chunks; an unknown name fails later with
+        // the list of known ones.
+        _ => Workers::PerCore,
+    };
+    blindswitch_bus::cli::service_runtime(workers)
+}
+
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
 pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
     for (i, name) in names.iter().enumerate() {

@@ -324,6 +324,13 @@ pub struct ServiceArgs {
     name: String,
 }
 
+impl ServiceArgs {
+    /// The service to run.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+}
+
 pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     registry::check(&profile, std::slice::from_ref(&args.name))?;

@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_encoder::SERVICE,
     about: "Turns tactile frames into autoencoder features with a model file's encoders.",
     example: "bs-encoder --rig sim --set encoder.model=models/variant-i.safetensors",
+    workers: blindswitch_encoder::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {

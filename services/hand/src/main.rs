@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_hand::SERVICE,
     about: "Drives an Allegro Hand v4 on CAN: HandCommand in, HandState and hand/status out.",
     example: "bs-hand --rig real --set hand.bus=socketcan:can0",
+    workers: blindswitch_hand::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_policy::SERVICE,
     about: "Runs a model file as the rig's policy, at 10 Hz on the bus.",
     example: "bs-policy --rig sim --set policy.model=models/variant-i.safetensors",
+    workers: blindswitch_policy::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_supervisor::SERVICE,
     about: "Runs evaluation protocols, decides and stores every trial's outcome, answers result queries.",
     example: "bs-supervisor --rig sim --set supervisor.db=results/results.sqlite",
+    workers: blindswitch_supervisor::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {

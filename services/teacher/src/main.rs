@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_teacher::SERVICE,
     about: "Drives the simulated hand through the scripted motion flow, for demonstrations.",
     example: "bs-teacher --rig sim",
+    workers: blindswitch_teacher::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -37,6 +37,9 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 
+/// The threads a process running only this service uses. One message loop: a frame stepped and published, a tick's command taken.
+pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
+
 mod emulated;
 
 use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};

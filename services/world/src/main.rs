@@ -7,6 +7,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     service: blindswitch_world::SERVICE,
     about: "Hosts the simulated hand, skin and bottle, and publishes their streams in sim time.",
     example: "bs-world --rig sim",
+    workers: blindswitch_world::WORKERS,
 };
 
 fn main() -> anyhow::Result<()> {
