@@ -53,6 +53,27 @@ fn the_reset_query_puts_the_world_in_the_requested_state() {
 }
 
 #[test]
+fn a_catalog_given_on_the_command_line_adds_its_bottles_to_the_world_and_the_tools() {
+    let stress = concat!(env!("CARGO_MANIFEST_DIR"), "/../deploy/objects/stress.toml");
+    let rig = TestRig::new("it-catalog", 200);
+    let listed = rig.run(&["sim", "objects"]);
+    assert!(listed.contains("untrained-j") && !listed.contains("stress-k"), "{listed}");
+    let listed = rig.run(&["sim", "objects", "--catalog", stress]);
+    assert!(
+        listed.contains("untrained-j") && listed.contains("stress-k") && listed.contains("stress-n"),
+        "{listed}"
+    );
+
+    // A world started with --catalog knows the added bottles: a reset to one is taken.
+    let mut up = rig.spawn(&["up", "--only", "world", "--catalog", stress]);
+    rig.wait_live("world");
+    let reply = rig.run(&["sim", "reset", "--object", "stress-l", "--offset", "0.01"]);
+    let reply: serde_json::Value = serde_json::from_str(reply.trim()).unwrap();
+    assert_eq!(reply["request"]["object"], "stress-l");
+    assert!(up.terminate());
+}
+
+#[test]
 fn in_lockstep_the_world_waits_for_every_tick_of_a_slow_command_source() {
     let rig = TestRig::new("it-lockstep", 200);
     let mut up = rig.spawn(&["up", "--only", "world"]);

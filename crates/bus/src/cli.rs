@@ -38,6 +38,10 @@ pub struct BusArgs {
     /// supervisor, ... (services always present their own).
     #[arg(long, env = "BS_IDENTITY", global = true)]
     pub identity: Option<String>,
+    /// The object catalog (the bottles) instead of the profile's, e.g.
+    /// deploy/objects/stress.toml.
+    #[arg(long, env = "BS_CATALOG", global = true)]
+    pub catalog: Option<PathBuf>,
     /// Override a service setting of the profile, e.g. `--set world.pace=wall` (repeatable;
     /// the value is TOML, or else taken as a string).
     #[arg(
@@ -63,6 +67,7 @@ impl BusArgs {
             zenoh_config: self.zenoh_config.clone(),
             tls_dir: self.tls_dir.clone(),
             identity: self.identity.clone(),
+            catalog: self.catalog.clone(),
         })?;
         for set in &self.sets {
             profile.set(set)?;
@@ -96,6 +101,9 @@ impl BusArgs {
         }
         if let Some(identity) = &self.identity {
             env.push(("BS_IDENTITY", identity.clone()));
+        }
+        if let Some(path) = &self.catalog {
+            env.push(("BS_CATALOG", path.display().to_string()));
         }
         if !self.sets.is_empty() {
             env.push(("BS_SET", self.sets.join(";")));
@@ -210,5 +218,20 @@ mod tests {
         });
         let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
         assert_eq!(service_runtime(Workers::PerCore).unwrap().metrics().num_workers(), cores);
+    }
+
+    #[test]
+    fn a_catalog_flag_replaces_the_profile_s_and_reaches_child_processes() {
+        use clap::Parser;
+        #[derive(clap::Parser)]
+        struct Cli {
+            #[command(flatten)]
+            bus: BusArgs,
+        }
+        let cli = Cli::parse_from(["bs", "--rig", "sim", "--catalog", "lab/stress.toml"]);
+        assert_eq!(cli.bus.profile().unwrap().catalog, Some(PathBuf::from("lab/stress.toml")));
+        assert!(cli.bus.to_env().contains(&("BS_CATALOG", "lab/stress.toml".to_owned())));
+        let cli = Cli::parse_from(["bs", "--rig", "sim"]);
+        assert_eq!(cli.bus.profile().unwrap().catalog, None);
     }
 }

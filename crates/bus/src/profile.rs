@@ -288,6 +288,9 @@ impl RigProfile {
         if let Some(path) = &overrides.zenoh_config {
             self.zenoh.config = Some(path.clone());
         }
+        if let Some(path) = &overrides.catalog {
+            self.catalog = Some(path.clone());
+        }
         if let Some(dir) = &overrides.tls_dir {
             let identity = self.zenoh.tls.take().and_then(|t| t.identity);
             self.zenoh.tls = Some(TlsSettings { dir: dir.clone(), identity });
@@ -402,6 +405,8 @@ pub struct BusOverrides {
     pub tls_dir: Option<PathBuf>,
     /// The identity a tool presents on a secured bus (`BS_IDENTITY`).
     pub identity: Option<String>,
+    /// Replaces the object catalog (`BS_CATALOG`).
+    pub catalog: Option<PathBuf>,
 }
 
 #[cfg(test)]

@@ -32,8 +32,14 @@ pub struct Bottle {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct CatalogFile {
+    /// `"built-in"`: the file's bottles come after the built-in catalog's.
+    #[serde(default)]
+    extends: Option<String>,
     bottle: Vec<Bottle>,
 }
+
+/// The value of `extends` that adds a file's bottles to the built-in catalog.
+pub const EXTENDS_BUILT_IN: &str = "built-in";
 
 /// The catalog could not be read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -79,12 +85,24 @@ impl Catalog {
         if file.bottle.is_empty() {
             return Err(err("no [[bottle]]".into()));
         }
+        let base = match file.extends.as_deref() {
+            None => Vec::new(),
+            Some(EXTENDS_BUILT_IN) => Self::embedded().bottles,
+            Some(other) => {
+                return Err(err(format!(
+                    "extends = {other:?}: the one catalog a file can extend is {EXTENDS_BUILT_IN:?}"
+                )))
+            }
+        };
         for (i, b) in file.bottle.iter().enumerate() {
             if b.name.is_empty() || b.name.contains(char::is_whitespace) {
                 return Err(err(format!("bottle[{i}]: name {:?} must be one word", b.name)));
             }
             if let Some(j) = file.bottle[..i].iter().position(|o| o.name == b.name) {
                 return Err(err(format!("bottle[{i}]: name {:?} is bottle[{j}]'s too", b.name)));
+            }
+            if base.iter().any(|o| o.name == b.name) {
+                return Err(err(format!("bottle[{i}]: name {:?} is a built-in bottle's too", b.name)));
             }
             let checks = [
                 ("radius_m", b.radius_m, 0.01, 0.04),
@@ -104,7 +122,7 @@ impl Catalog {
                 }
             }
         }
-        Ok(Self { bottles: file.bottle })
+        Ok(Self { bottles: base.into_iter().chain(file.bottle).collect() })
     }
 
     /// A bottle by name.
@@ -155,4 +173,24 @@ mod tests {
         let e = Catalog::load(&dir.path().join("none.toml")).unwrap_err().to_string();
         assert!(e.contains("none.toml: cannot read it"), "{e}");
     }
+
+    #[test]
+    fn a_catalog_that_extends_the_built_in_one_adds_its_bottles_after_them() {
+        let stress = Catalog::parse("stress.toml", STRESS).unwrap();
+        let built_in = Catalog::embedded().bottles;
+        assert_eq!(stress.bottles[..built_in.len()], built_in[..]);
+        let added: Vec<&str> = stress.bottles[built_in.len()..].iter().map(|b| b.name.as_str()).collect();
+        assert_eq!(added, ["stress-k", "stress-l", "stress-m", "stress-n"]);
+        assert!(stress.bottles[built_in.len()..].iter().all(|b| !b.trained));
+
+        let clash = STRESS.replacen("name = \"stress-k\"", "name = \"trained-a\"", 1);
+        let e = Catalog::parse("lab.toml", &clash).unwrap_err().to_string();
+        assert_eq!(e, "object catalog lab.toml: bottle[0]: name \"trained-a\" is a built-in bottle's too");
+        let other = STRESS.replacen("\"built-in\"", "\"paper\"", 1);
+        let e = Catalog::parse("lab.toml", &other).unwrap_err().to_string();
+        assert!(e.contains("extends = \"paper\"") && e.contains("\"built-in\""), "{e}");
+    }
+
+    /// The stress catalog of `deploy/objects/`.
+    const STRESS: &str = include_str!("../../../deploy/objects/stress.toml");
 }

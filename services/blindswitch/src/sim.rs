@@ -16,6 +16,7 @@ use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 ///   blindswitch sim reset --object untrained-e --offset 0.01 --seed 3
 ///   blindswitch sim snapshot --object trained-a --pose flick --out scene.png
 ///   blindswitch sim objects
+///   blindswitch sim objects --windows --catalog deploy/objects/stress.toml
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct SimArgs {
@@ -70,7 +71,11 @@ enum SimCommand {
         drawing: bool,
     },
     /// List the object catalog.
-    Objects,
+    Objects {
+        /// Also find each bottle's openable window by trying flicks (a few seconds a bottle).
+        #[arg(long)]
+        windows: bool,
+    },
 }
 
 pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
@@ -93,17 +98,27 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             &out,
             drawing,
         ),
-        SimCommand::Objects => {
-            println!(
+        SimCommand::Objects { windows } => {
+            let catalog = Catalog::of_rig(bus.profile()?.catalog.as_deref())?;
+            print!(
                 "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
                 "NAME", "SET", "RADIUS_M", "LENGTH_M", "MASS_KG", "FRICTION", "LID_N"
             );
-            for b in Catalog::of_rig(bus.profile()?.catalog.as_deref())?.bottles {
+            println!("{}", if windows { "  WINDOW_MM" } else { "" });
+            for b in &catalog.bottles {
                 let set = if b.trained { "trained" } else { "untrained" };
-                println!(
+                print!(
                     "{:<14} {set:<9} {:>8.3} {:>8.3} {:>7.2} {:>8.2} {:>8.2}",
                     b.name, b.radius_m, b.length_m, b.mass_kg, b.friction, b.lid_force_n
                 );
+                if windows {
+                    let [lo, hi] = Scene::new(b)
+                        .with_context(|| format!("cannot place bottle {:?}", b.name))?
+                        .placement
+                        .window_m;
+                    print!("  {:+.1}..{:+.1}", lo * 1e3, hi * 1e3);
+                }
+                println!();
             }
             Ok(())
         }
