@@ -30,7 +30,8 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
 
-/// The threads a process running only this service uses. One message loop: a frame in, its features out.
+/// The threads a process running only this service uses. One message loop: a frame in, its
+/// features out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).

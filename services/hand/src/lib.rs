@@ -40,7 +40,8 @@ pub use control::{LoopEvent, LoopStats};
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::HAND;
 
-/// The threads a process running only this service uses. One message loop: the hand's 333 Hz cycle and the tick's command.
+/// The threads a process running only this service uses. One message loop: the hand's 333 Hz
+/// cycle and the tick's command.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// The `[hand]` section of a rig profile.

@@ -41,7 +41,8 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::POLICY;
 
-/// The threads a process running only this service uses. One message loop: a tick's features in, its command out.
+/// The threads a process running only this service uses. One message loop: a tick's features
+/// in, its command out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// The `[policy]` section of a rig profile.

@@ -41,7 +41,8 @@ use crate::trial::{trial_id, Supervisor};
 /// The service's name on the bus.
 pub const SERVICE: &str = services::SUPERVISOR;
 
-/// The threads a process running only this service uses. It writes trials to SQLite and per-trial recordings beside its trial loop.
+/// The threads a process running only this service uses. It writes trials to SQLite and
+/// per-trial recordings beside its trial loop.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::PerCore;
 
 /// The `[supervisor]` section of a rig profile.

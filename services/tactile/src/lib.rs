@@ -27,7 +27,8 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::TACTILE;
 
-/// The threads a process running only this service uses. One message loop: a XELA frame in, a `TactileFrame` out.
+/// The threads a process running only this service uses. One message loop: a XELA frame in, a
+/// `TactileFrame` out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// The `[tactile]` section of a rig profile.

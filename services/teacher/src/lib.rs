@@ -14,7 +14,8 @@ pub use plan::{Observation, Step, Teacher, TeacherConfig};
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::TEACHER;
 
-/// The threads a process running only this service uses. One message loop: a tick's `WorldState` in, its command out.
+/// The threads a process running only this service uses. One message loop: a tick's
+/// `WorldState` in, its command out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 use std::collections::HashMap;

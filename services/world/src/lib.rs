@@ -14,9 +14,10 @@
 //! get a wall-clock deadline instead; a tick past it counts as a missed deadline and the
 //! driver's watchdog holds the hand. Whether the commander is alive is asked throughout the
 //! wait, not once at its start: a token that arrives after the first command, or comes back
-//! after a moment's absence, turns a deadline wait into a live one. A reset starts an episode that someone drives, so from a
-//! reset on it waits at every tick, the first one included; before the first command or
-//! reset, or after several missed deadlines in a row, nobody is driving and it runs free.
+//! after a moment's absence, turns a deadline wait into a live one. A reset starts an
+//! episode that someone drives, so from a reset on it waits at every tick, the first one
+//! included; before the first command or reset, or after several missed deadlines in a row,
+//! nobody is driving and it runs free.
 //! With `pace = "wall"` it runs at real time instead, as the real rig does.
 
 use std::time::Duration;
@@ -37,7 +38,8 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 
-/// The threads a process running only this service uses. One message loop: a frame stepped and published, a tick's command taken.
+/// The threads a process running only this service uses. One message loop: a frame stepped and
+/// published, a tick's command taken.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 mod emulated;
