@@ -64,6 +64,14 @@ pub fn tactile_channel(value: usize) -> usize {
     patch * AXES + value % AXES
 }
 
+/// [`tactile_channel`] of every tactile value, in order, computed once: the encoder scales
+/// every frame with it (the search over the patches per value was a fifth of its step).
+pub fn tactile_channels() -> &'static [usize] {
+    static CHANNELS: std::sync::LazyLock<Vec<usize>> =
+        std::sync::LazyLock::new(|| (0..TACTILE_VALUES).map(tactile_channel).collect());
+    &CHANNELS
+}
+
 /// Collects a no-contact baseline from a stream of frames: each taxel's value in the first
 /// frame in which its patch was fresh. The dataset and the online encoder use the same rule.
 #[derive(Debug, Clone)]
@@ -96,5 +104,21 @@ impl Baseline {
     /// Every patch has been seen.
     pub fn complete(&self) -> bool {
         self.seen.iter().all(|s| *s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_channel_table_is_the_channel_of_every_value() {
+        let table = tactile_channels();
+        assert_eq!(table.len(), TACTILE_VALUES);
+        for (v, c) in table.iter().enumerate() {
+            assert_eq!(*c, tactile_channel(v), "value {v}");
+        }
+        // The thumb's patch is not patch 0: the table is not all zeros.
+        assert!(table.iter().any(|c| *c >= AXES));
     }
 }

@@ -75,8 +75,8 @@ pub fn scale_tactile(raw: &[u16], baseline: &[f32], bounds: &Bounds, out: &mut V
     out.extend(
         raw.iter()
             .zip(baseline)
-            .enumerate()
-            .map(|(v, (r, b))| bounds.scale(crate::tactile_channel(v), clip_tactile(f32::from(*r), *b))),
+            .zip(crate::tactile_channels())
+            .map(|((r, b), c)| bounds.scale(*c, clip_tactile(f32::from(*r), *b))),
     );
 }
 

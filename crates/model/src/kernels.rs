@@ -1,10 +1,10 @@
 //! The numeric kernels on row-major `f32` slices: the only place in the model that is unsafe.
 //!
-//! Training runs its whole-sequence products (the weight gradients, the head) on
-//! `matrixmultiply::sgemm` (it picks its kernels at run time) and the per-step products of the
-//! recurrence on [`gemm_acc`], which reads the weights in place instead of packing them on
-//! every call; online inference, one row at a time, runs on [`vec_mat`]; all use
-//! [`lstm_cell`] and the activations below. Their loops are compiled more than once (portable,
+//! The LSTM's training runs the per-step products of the recurrence and the head on
+//! [`gemm_acc`], which reads the weights in place instead of packing them on every call, and
+//! the whole-sequence weight gradients on [`gemm_tn_acc`]; the autoencoders' training runs on
+//! `matrixmultiply::sgemm` ([`gemm`], which picks its kernels at run time); online inference,
+//! one row at a time, runs on [`vec_mat`]; all use [`lstm_cell`] and the activations below. Their loops are compiled more than once (portable,
 //! AVX2/FMA and where it pays AVX-512, picked at run time: the multiversioning pattern), and
 //! every copy computes the same bits, so a seed trains the same model on any x86-64 machine
 //! as far as these kernels go. Every entry point checks the slice sizes first, so a
@@ -37,6 +37,33 @@ macro_rules! multiversion {
         #[target_feature(enable = $features)]
         fn $copy($($arg: $ty),*) {
             $portable($($arg),*)
+        }
+    };
+}
+
+/// Calls `$tile::<$rows, W>(args)` with `W` the literal equal to `$width` (1 to 15): the
+/// last few columns of a product get a tile of their own width, fixed at compile time. (A
+/// tile of 16 with the width's lanes copied in at run time called `memcpy` on every step of
+/// `k` and spilled its accumulators around it: 30% of `gemm_acc`'s time in `bench train`.)
+macro_rules! by_width {
+    ($width:expr, $tile:ident::<$rows:tt>($($arg:expr),*)) => {
+        match $width {
+            1 => $tile::<$rows, 1>($($arg),*),
+            2 => $tile::<$rows, 2>($($arg),*),
+            3 => $tile::<$rows, 3>($($arg),*),
+            4 => $tile::<$rows, 4>($($arg),*),
+            5 => $tile::<$rows, 5>($($arg),*),
+            6 => $tile::<$rows, 6>($($arg),*),
+            7 => $tile::<$rows, 7>($($arg),*),
+            8 => $tile::<$rows, 8>($($arg),*),
+            9 => $tile::<$rows, 9>($($arg),*),
+            10 => $tile::<$rows, 10>($($arg),*),
+            11 => $tile::<$rows, 11>($($arg),*),
+            12 => $tile::<$rows, 12>($($arg),*),
+            13 => $tile::<$rows, 13>($($arg),*),
+            14 => $tile::<$rows, 14>($($arg),*),
+            15 => $tile::<$rows, 15>($($arg),*),
+            w => unreachable!("a narrow tile is 1 to 15 columns wide, not {w}"),
         }
     };
 }
@@ -148,15 +175,26 @@ fn vec_mat_avx2(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
     vec_mat_portable(x, w, bias, out);
 }
 
-/// Output blocks of 32 (then the last few) accumulate in registers across the whole `k`
-/// loop; the compiler vectorises the fixed-size inner loop (8-wide under AVX2).
+/// Output blocks of 64, then 32 and 16 (then the last few), accumulate in registers across
+/// the whole `k` loop; the compiler vectorises the fixed-size inner loop (8-wide under AVX2).
+/// 64 is 8 ymm accumulators: the 8 independent chains that two FMA units of latency 4 need.
+/// (Blocks of 32, 4 chains, left half the FMA slots empty: `bench infer` variant I 5.0-6.1 us
+/// a step, 70% of it here.)
 #[inline(always)]
 fn vec_mat_portable(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
     let n = out.len();
     let mut j = 0;
-    while j + 32 <= n {
+    while j + 64 <= n {
+        vec_mat_block::<64>(x, w, bias, out, j);
+        j += 64;
+    }
+    if j + 32 <= n {
         vec_mat_block::<32>(x, w, bias, out, j);
         j += 32;
+    }
+    if j + 16 <= n {
+        vec_mat_block::<16>(x, w, bias, out, j);
+        j += 16;
     }
     if j < n {
         out[j..].copy_from_slice(&bias[j..]);
@@ -268,9 +306,10 @@ fn gemm_acc_avx2(
     gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-/// Column blocks of `W`, then of 16, then the last few columns as a block of 16 padded with
-/// zeros (a column at a time would be one dependent chain per value, latency-bound: it was
-/// half the kernel's time for the 152- and 4-wide products), rows `R` at a time within each.
+/// Column blocks of `W`, then of 16, then the last few columns as one block of their width
+/// ([`by_width!`]; a column at a time would be one dependent chain per value, latency-bound:
+/// it was half the kernel's time for the 152- and 4-wide products), rows `R` at a time within
+/// each.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
 fn gemm_acc_blocks<const R: usize, const W: usize>(
@@ -296,11 +335,11 @@ fn gemm_acc_blocks<const R: usize, const W: usize>(
     if j < n {
         let mut i = 0;
         while i + R <= m {
-            gemm_acc_narrow_tile::<R>(k, i, j, n - j, a, lda, b, ldb, c, ldc);
+            by_width!(n - j, gemm_acc_tile::<R>(k, i, j, a, lda, b, ldb, c, ldc));
             i += R;
         }
         while i < m {
-            gemm_acc_narrow_tile::<1>(k, i, j, n - j, a, lda, b, ldb, c, ldc);
+            by_width!(n - j, gemm_acc_tile::<1>(k, i, j, a, lda, b, ldb, c, ldc));
             i += 1;
         }
     }
@@ -370,15 +409,21 @@ fn gemm_acc_tile<const R: usize, const W: usize>(
     }
 }
 
-/// The `R x width` tile of `c` at (`i`, `j`), `width < 16`, in registers of 16 whose lanes
-/// beyond `width` multiply zeros and are never stored.
-#[inline(always)]
-#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-fn gemm_acc_narrow_tile<const R: usize>(
+/// `c += a^T * b` where the shared dimension is long, all row-major with leading dimensions:
+/// `a` is stored `k x m` (row stride `lda`), `b` is `k x n` (`ldb`), `c` is `m x n` (`ldc`).
+/// These are the weight gradients of a whole sequence (`dW = X^T dZ`, `k` = batch x steps,
+/// 12 000 rows against a 152 x 400 result). `sgemm` packs both 12 000-row operands for them
+/// (packing was 12% of an epoch beside its kernel's 19%); this reads them in place, `KC` rows
+/// at a time so that a chunk of both stays in L2 while every tile of `c` passes over it.
+///
+/// As in [`gemm_acc`], every `c[i][j]` is one fused multiply-add chain over `k` in order,
+/// starting from `c[i][j]` (a chunk boundary stores and reloads the same `f32`), so every
+/// copy gives the bits of the plain loop.
+#[allow(clippy::too_many_arguments, reason = "the BLAS gemm signature with leading dimensions")]
+pub fn gemm_tn_acc(
+    m: usize,
     k: usize,
-    i: usize,
-    j: usize,
-    width: usize,
+    n: usize,
     a: &[f32],
     lda: usize,
     b: &[f32],
@@ -386,23 +431,179 @@ fn gemm_acc_narrow_tile<const R: usize>(
     c: &mut [f32],
     ldc: usize,
 ) {
-    let mut acc = [[0.0f32; 16]; R];
-    let rows: [&[f32]; R] = std::array::from_fn(|r| &a[(i + r) * lda..(i + r) * lda + k]);
-    for (r, acc_r) in acc.iter_mut().enumerate() {
-        acc_r[..width].copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + width]);
+    if m == 0 || n == 0 || k == 0 {
+        return;
     }
-    let mut brow = [0.0f32; 16];
-    for kk in 0..k {
-        brow[..width].copy_from_slice(&b[kk * ldb + j..kk * ldb + j + width]);
-        for (acc_r, row) in acc.iter_mut().zip(&rows) {
-            let av = row[kk];
-            for (s, bv) in acc_r.iter_mut().zip(&brow) {
+    assert!(lda >= m && ldb >= n && ldc >= n, "gemm_tn_acc: lda {lda} ldb {ldb} ldc {ldc} for {m}x{k}x{n}");
+    assert!(
+        a.len() >= (k - 1) * lda + m,
+        "gemm_tn_acc: a has {} values, it is {k}x{m} with lda {lda}",
+        a.len()
+    );
+    assert!(
+        b.len() >= (k - 1) * ldb + n,
+        "gemm_tn_acc: b has {} values, it is {k}x{n} with ldb {ldb}",
+        b.len()
+    );
+    assert!(
+        c.len() >= (m - 1) * ldc + n,
+        "gemm_tn_acc: c has {} values, it is {m}x{n} with ldc {ldc}",
+        c.len()
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has_avx512() {
+            // SAFETY: the CPU has AVX-512F and FMA, the features the copy was compiled for.
+            unsafe { gemm_tn_acc_avx512(m, k, n, a, lda, b, ldb, c, ldc) };
+            return;
+        }
+        if has_avx2() {
+            // SAFETY: the CPU has AVX2 and FMA.
+            unsafe { gemm_tn_acc_avx2(m, k, n, a, lda, b, ldb, c, ldc) };
+            return;
+        }
+    }
+    gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_tn_acc_avx512(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    // 10 rows x 2 registers of 16: 20 of the 32 zmm registers accumulate.
+    gemm_tn_chunks::<10, 32>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_tn_acc_avx2(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+}
+
+/// Rows of the shared dimension per chunk: 256 rows of a 400-wide `b` and a 152-wide `a` are
+/// 560 KB, which stays in a 1 MB L2 while the tiles of `c` pass over it.
+const KC: usize = 256;
+
+/// [`gemm_tn_acc`] over chunks of `KC` shared rows; within a chunk, column blocks of `W`
+/// (then 16, then the last few as one block), and within a column block every row block of `R`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_tn_chunks<const R: usize, const W: usize>(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut p0 = 0;
+    while p0 < k {
+        let p1 = (p0 + KC).min(k);
+        let mut j = 0;
+        while j + W <= n {
+            gemm_tn_column_block::<R, W>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+            j += W;
+        }
+        while j + 16 <= n {
+            gemm_tn_column_block::<R, 16>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+            j += 16;
+        }
+        if j < n {
+            let mut i = 0;
+            while i + R <= m {
+                by_width!(n - j, gemm_tn_tile::<R>(p0..p1, i, j, a, lda, b, ldb, c, ldc));
+                i += R;
+            }
+            while i < m {
+                by_width!(n - j, gemm_tn_tile::<1>(p0..p1, i, j, a, lda, b, ldb, c, ldc));
+                i += 1;
+            }
+        }
+        p0 = p1;
+    }
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_tn_column_block<const R: usize, const W: usize>(
+    m: usize,
+    p: std::ops::Range<usize>,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut i = 0;
+    while i + R <= m {
+        gemm_tn_tile::<R, W>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
+        i += R;
+    }
+    while i < m {
+        gemm_tn_tile::<1, W>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
+        i += 1;
+    }
+}
+
+/// The `R x W` tile of `c` at (`i`, `j`), accumulated in registers over the shared rows `p`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+#[allow(
+    clippy::expect_used,
+    reason = "ranges of exactly R and W elements convert to arrays; no outside input"
+)]
+fn gemm_tn_tile<const R: usize, const W: usize>(
+    p: std::ops::Range<usize>,
+    i: usize,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut acc = [[0.0f32; W]; R];
+    for (r, acc_r) in acc.iter_mut().enumerate() {
+        acc_r.copy_from_slice(&c[(i + r) * ldc + j..(i + r) * ldc + j + W]);
+    }
+    for kk in p {
+        let acol: &[f32; R] = a[kk * lda + i..kk * lda + i + R].try_into().expect("R values");
+        let brow: &[f32; W] = b[kk * ldb + j..kk * ldb + j + W].try_into().expect("W values");
+        for (acc_r, av) in acc.iter_mut().zip(acol) {
+            for (s, bv) in acc_r.iter_mut().zip(brow) {
                 *s = av.mul_add(*bv, *s);
             }
         }
     }
     for (r, acc_r) in acc.iter().enumerate() {
-        c[(i + r) * ldc + j..(i + r) * ldc + j + width].copy_from_slice(&acc_r[..width]);
+        c[(i + r) * ldc + j..(i + r) * ldc + j + W].copy_from_slice(acc_r);
     }
 }
 
@@ -692,6 +893,42 @@ mod tests {
     }
 
     #[test]
+    fn gemm_tn_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
+        // Shared dimensions over one chunk and not a multiple of it; rows beyond the blocks
+        // of 10 and 4; columns beyond the blocks of 32 and 16; strides that read sub-matrices.
+        for (m, k, n) in [(152, 600, 400), (100, 257, 52), (64, 300, 4), (7, 19, 83), (1, 3, 1), (3, 0, 5)] {
+            let (lda, ldb, ldc) = (m + 3, n + 5, n + 2);
+            let a: Vec<f32> = (0..k.max(1) * lda).map(|i| (i as f32 * 0.37).sin()).collect();
+            let b: Vec<f32> = (0..k.max(1) * ldb).map(|i| (i as f32 * 0.71).cos()).collect();
+            let c0: Vec<f32> = (0..m * ldc).map(|i| (i as f32 * 0.11).sin()).collect();
+            let mut want = c0.clone();
+            for i in 0..m {
+                for j in 0..n {
+                    let mut s = want[i * ldc + j];
+                    for p in 0..k {
+                        s = a[p * lda + i].mul_add(b[p * ldb + j], s);
+                    }
+                    want[i * ldc + j] = s;
+                }
+            }
+            let mut c = c0.clone();
+            gemm_tn_acc(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            assert_eq!(c, want, "{m}x{k}x{n}: the vector copy");
+            let mut c = c0.clone();
+            gemm_tn_chunks::<4, 16>(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            assert_eq!(c, want, "{m}x{k}x{n}: the portable copy");
+            let mut gemm_c: Vec<f32> = (0..m * n).map(|x| c0[(x / n) * ldc + x % n]).collect();
+            let packed_a: Vec<f32> = (0..k * m).map(|x| a[(x / m) * lda + x % m]).collect();
+            let packed_b: Vec<f32> = (0..k * n).map(|x| b[(x / n) * ldb + x % n]).collect();
+            gemm(m, k, n, 1.0, &packed_a, Op::T, &packed_b, Op::N, 1.0, &mut gemm_c);
+            for (x, g) in gemm_c.iter().enumerate() {
+                let v = c[(x / n) * ldc + x % n];
+                assert!((v - g).abs() < 1e-3 * (1.0 + g.abs()), "{m}x{k}x{n}: {v} vs sgemm {g}");
+            }
+        }
+    }
+
+    #[test]
     fn lstm_cell_gives_the_bits_of_the_portable_loop() {
         let n = 100;
         let z0: Vec<f32> = (0..4 * n).map(|i| (i as f32 * 0.173).sin() * 6.0).collect();
@@ -718,7 +955,7 @@ mod tests {
 
     #[test]
     fn vec_mat_matches_gemm_for_odd_widths() {
-        for n in [4, 32, 45, 400] {
+        for n in [4, 32, 45, 52, 64, 100, 400] {
             let k = 19;
             let x: Vec<f32> = (0..k).map(|i| (i as f32).sin()).collect();
             let w: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.13).cos()).collect();

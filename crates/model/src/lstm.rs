@@ -15,7 +15,7 @@ use blindswitch_inputs::Modality;
 use serde::{Deserialize, Serialize};
 
 use crate::kernels::{
-    add_column_sums, gemm, gemm_acc, lstm_cell, lstm_cell_grad, tanh_in_place, transpose, vec_mat, Op,
+    add_column_sums, gemm_acc, gemm_tn_acc, lstm_cell, lstm_cell_grad, tanh_in_place, transpose, vec_mat,
 };
 use crate::params::Params;
 
@@ -227,6 +227,7 @@ pub struct Workspace {
     wt: Vec<f32>,
     w1t: Vec<f32>,
     w2t: Vec<f32>,
+    wyt: Vec<f32>,
 }
 
 /// `out = softmax(logits)`, shifted by the largest logit so it cannot overflow.
@@ -367,7 +368,7 @@ impl AttnLstm {
         for r in ws.y.chunks_exact_mut(i_n) {
             r.copy_from_slice(&p[self.idx.by.clone()]);
         }
-        gemm(rows, h_n, i_n, 1.0, &ws.h, Op::N, &p[self.idx.wy.clone()], Op::N, 1.0, &mut ws.y);
+        gemm_acc(rows, h_n, i_n, &ws.h, h_n, &p[self.idx.wy.clone()], i_n, &mut ws.y, i_n);
     }
 
     /// The loss of the batch after [`AttnLstm::forward`]; with `grad`, also adds its gradient
@@ -436,9 +437,10 @@ impl AttnLstm {
         let p = &self.params.data;
         let idx = &self.idx;
         // Head: dWy = H^T dY, dby = colsum dY, dH += dY Wy^T.
-        gemm(h_n, rows, i_n, 1.0, &ws.h, Op::T, &ws.dy, Op::N, 1.0, &mut grad[idx.wy.clone()]);
+        gemm_tn_acc(h_n, rows, i_n, &ws.h, h_n, &ws.dy, i_n, &mut grad[idx.wy.clone()], i_n);
         add_column_sums(&ws.dy, rows, i_n, &mut grad[idx.by.clone()]);
-        gemm(rows, i_n, h_n, 1.0, &ws.dy, Op::N, &p[idx.wy.clone()], Op::T, 1.0, &mut ws.dh_all);
+        transpose(&p[idx.wy.clone()], h_n, i_n, &mut ws.wyt);
+        gemm_acc(rows, i_n, h_n, &ws.dy, i_n, &ws.wyt, h_n, &mut ws.dh_all, h_n);
 
         resized(&mut ws.dz, rows * g_n);
         sized(&mut ws.dxl, bn * k);
@@ -508,12 +510,12 @@ impl AttnLstm {
             }
         }
         let xl = if self.arch.attention { &ws.xl } else { &ws.xa };
-        gemm(k, rows, g_n, 1.0, xl, Op::T, &ws.dz, Op::N, 1.0, &mut grad[idx.w.clone()]);
+        gemm_tn_acc(k, rows, g_n, xl, k, &ws.dz, g_n, &mut grad[idx.w.clone()], g_n);
         add_column_sums(&ws.dz, rows, g_n, &mut grad[idx.b.clone()]);
         if self.arch.attention {
-            gemm(k, rows, a_n, 1.0, &ws.xa, Op::T, &ws.dpre, Op::N, 1.0, &mut grad[idx.w1.clone()]);
+            gemm_tn_acc(k, rows, a_n, &ws.xa, k, &ws.dpre, a_n, &mut grad[idx.w1.clone()], a_n);
             add_column_sums(&ws.dpre, rows, a_n, &mut grad[idx.b1.clone()]);
-            gemm(a_n, rows, m_n, 1.0, &ws.u, Op::T, &ws.ds, Op::N, 1.0, &mut grad[idx.w2.clone()]);
+            gemm_tn_acc(a_n, rows, m_n, &ws.u, a_n, &ws.ds, m_n, &mut grad[idx.w2.clone()], m_n);
             add_column_sums(&ws.ds, rows, m_n, &mut grad[idx.b2.clone()]);
         }
     }
