@@ -91,6 +91,12 @@ fn a_full_trial_ends_stored_recorded_and_queryable() {
     assert_eq!(results(&rig, &["--objects", "trained", "--model", "variant-i"]).len(), 1);
     // ... and the same from the database file.
     assert_eq!(results(&rig, &["--db", &db(&rig)]), rows);
+    // The outcome map: the trial's letter under its bottle, from the live supervisor too.
+    let letter = &r["outcome"].as_str().unwrap()[..1];
+    let map = rig.run(&["results", "--by-position", "--db", &db(&rig)]);
+    assert!(map.contains(&format!("| variant-i | `{letter}` |")), "{map}");
+    assert!(map.contains("- trained-a: +0.0"), "{map}");
+    assert_eq!(rig.run(&["results", "--by-position"]), map);
 
     // The recording holds the trial: its events, the policy's outputs and commands.
     let rec = blindswitch_recording::read(Path::new(r["recording"].as_str().unwrap())).unwrap();

@@ -487,6 +487,7 @@ pub(crate) async fn query_results(
 ///   blindswitch results --db results/results.sqlite     # read the file
 ///   blindswitch results --db results/results.sqlite --variant I --objects untrained --list
 ///   blindswitch results --db results/results.sqlite --markdown > docs/results.md
+///   blindswitch results --db results/stress.sqlite --by-position
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct ResultsArgs {
@@ -515,6 +516,10 @@ pub struct ResultsArgs {
     /// docs/results.md is made.
     #[arg(long)]
     markdown: bool,
+    /// Print each model's outcome at every position of every bottle (one letter per trial:
+    /// c complete, p partial, f failure, a aborted), a Markdown table, as docs/stress.md shows.
+    #[arg(long, conflicts_with_all = ["list", "json", "markdown"])]
+    by_position: bool,
 }
 
 /// A variant as the paper names it, in any case.
@@ -602,6 +607,8 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
                 }
             );
         }
+    } else if args.by_position {
+        print!("{}", table::render_outcome_map(&rows));
     } else if args.markdown {
         let now = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
         print!("{}", table::render_markdown(&table::table(&rows), &now[..10]));

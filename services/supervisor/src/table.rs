@@ -340,6 +340,91 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
     s
 }
 
+/// One letter per outcome in [`render_outcome_map`]: complete, partial (opened, not at rest),
+/// failure (not opened), aborted.
+pub fn outcome_letter(outcome: Outcome) -> char {
+    match outcome {
+        Outcome::Complete => 'c',
+        Outcome::Partial => 'p',
+        Outcome::Failure => 'f',
+        Outcome::Aborted => 'a',
+    }
+}
+
+/// Where each model succeeds: a Markdown table with a row per model and a column per bottle,
+/// each cell one letter per trial ([`outcome_letter`]) in the order of the bottle's positions
+/// (repetitions of a position next to each other), the positions listed under the table. As
+/// in [`table`], the newest outcome of a trial counts; an aborted attempt shows only where the
+/// trial has no outcome.
+pub fn render_outcome_map(records: &[TrialRecord]) -> String {
+    type Key = (String, String, String, i64, u32);
+    let key = |r: &TrialRecord| -> Key {
+        (
+            r.model_id.clone(),
+            r.protocol.clone(),
+            r.object.clone(),
+            (r.position_m * 1e5).round() as i64,
+            r.repetition,
+        )
+    };
+    let mut latest: BTreeMap<Key, &TrialRecord> = BTreeMap::new();
+    for r in records.iter().filter(|r| r.outcome != Outcome::Aborted) {
+        latest.insert(key(r), r);
+    }
+    for r in records.iter().filter(|r| r.outcome == Outcome::Aborted) {
+        latest.entry(key(r)).or_insert(r);
+    }
+    let rows = table(records);
+    // Bottles in the order of their sets (trained first), then by name.
+    let mut objects: Vec<(String, String)> =
+        latest.values().map(|r| (r.object_set.clone(), r.object.clone())).collect();
+    objects.sort();
+    objects.dedup();
+    let mut s = String::from("| model |");
+    for (_, object) in &objects {
+        s.push_str(&format!(" {object} |"));
+    }
+    s.push_str(
+        "
+|---|",
+    );
+    s.push_str(&"---|".repeat(objects.len()));
+    s.push('\n');
+    // A model with only aborted attempts has no row in `table`; it gets one here after the rest.
+    let mut models: Vec<(String, String)> =
+        rows.iter().zip(labels(&rows)).map(|(r, l)| (r.model_id.clone(), l.to_owned())).collect();
+    for r in latest.values() {
+        if !models.iter().any(|(id, _)| *id == r.model_id) {
+            models.push((r.model_id.clone(), r.model_name.clone()));
+        }
+    }
+    for (id, label) in &models {
+        s.push_str(&format!("| {label} |"));
+        for (_, object) in &objects {
+            // BTreeMap order within a model and bottle: protocol, position, repetition.
+            let cell: String = latest
+                .iter()
+                .filter(|((m, _, o, _, _), _)| m == id && o == object)
+                .map(|(_, r)| outcome_letter(r.outcome))
+                .collect();
+            s.push_str(&if cell.is_empty() { " - |".to_owned() } else { format!(" `{cell}` |") });
+        }
+        s.push('\n');
+    }
+    s.push_str(
+        "\nc complete, p opened but not at rest, f not opened, a aborted; positions in mm, in order:\n",
+    );
+    for (_, object) in &objects {
+        let mut positions: Vec<i64> =
+            latest.keys().filter(|(_, _, o, _, _)| o == object).map(|(_, _, _, p, _)| *p).collect();
+        positions.sort_unstable();
+        positions.dedup();
+        let mm: Vec<String> = positions.iter().map(|p| format!("{:+.1}", *p as f64 / 100.0)).collect();
+        s.push_str(&format!("- {object}: {}\n", mm.join(", ")));
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -369,6 +454,37 @@ mod tests {
             samples_lost: 0,
             recording_error: String::new(),
         }
+    }
+
+    #[test]
+    fn the_outcome_map_puts_each_trial_at_its_position_and_the_newest_outcome_wins() {
+        let at = |id: &str, object: &str, pos_mm: f64, outcome: &str| {
+            let mut r = rec(id, "untrained", object, 0, outcome);
+            r.position_m = pos_mm / 1e3;
+            r
+        };
+        let mut other = at("o1", "bottle-b", 0.0, "partial");
+        other.model_id = "variant-iii@def".into();
+        other.model_name = "variant-iii".into();
+        other.variant = "III".into();
+        let records = vec![
+            at("1", "bottle-a", 15.0, "complete"),
+            at("2", "bottle-a", -15.0, "failure"),
+            at("3", "bottle-a", 0.0, "aborted"),
+            at("4", "bottle-b", 0.0, "failure"),
+            // The same trial again later: it replaces the failure.
+            at("5", "bottle-b", 0.0, "complete"),
+            // Aborted where the trial also has an outcome: the outcome shows.
+            at("6", "bottle-a", 15.0, "aborted"),
+            other,
+        ];
+        let map = render_outcome_map(&records);
+        let lines: Vec<&str> = map.lines().collect();
+        assert_eq!(lines[0], "| model | bottle-a | bottle-b |", "{map}");
+        assert_eq!(lines[2], "| variant-i | `fac` | `c` |", "{map}");
+        assert_eq!(lines[3], "| variant-iii | - | `p` |", "{map}");
+        assert!(map.contains("- bottle-a: -15.0, +0.0, +15.0\n"), "{map}");
+        assert!(map.contains("- bottle-b: +0.0\n"), "{map}");
     }
 
     #[test]
