@@ -27,17 +27,26 @@ pub enum Op {
     T,
 }
 
-/// Defines `$avx2`, a copy of the inline function `$portable` compiled for AVX2/FMA.
+/// Defines `$avx2`, a copy of the inline function `$portable` compiled for AVX2/FMA (or
+/// `$copy`, compiled for `$features`).
 macro_rules! multiversion {
-    ($avx2:ident, $portable:ident, ($($arg:ident : $ty:ty),*)) => {
-        multiversion!($avx2, "avx2,fma", $portable, ($($arg: $ty),*));
-    };
-    ($copy:ident, $features:literal, $portable:ident, ($($arg:ident : $ty:ty),*)) => {
+    ($copy:ident, $features:literal, $portable:path, ($($arg:ident : $ty:ty),*)) => {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = $features)]
+        #[allow(clippy::too_many_arguments, reason = "the copy has its original's arguments")]
         fn $copy($($arg: $ty),*) {
             $portable($($arg),*)
         }
+    };
+    ($avx2:ident, $portable:path, ($($arg:ident : $ty:ty),*)) => {
+        multiversion!($avx2, "avx2,fma", $portable, ($($arg: $ty),*));
+    };
+}
+
+/// The arguments of the `gemm` kernels with leading dimensions, for [`multiversion!`].
+macro_rules! gemm_copy {
+    ($copy:ident, $features:literal, $portable:path) => {
+        multiversion!($copy, $features, $portable, (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
     };
 }
 
@@ -270,41 +279,11 @@ pub fn gemm_acc(
     gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-fn gemm_acc_avx512(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    lda: usize,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-) {
-    // 4 rows x 4 registers of 16: 16 of the 32 zmm registers accumulate.
-    gemm_acc_blocks::<10, 32>(m, k, n, a, lda, b, ldb, c, ldc);
-}
+// 10 rows x 2 registers of 16: 20 of the 32 zmm registers accumulate.
+gemm_copy!(gemm_acc_avx512, "avx512f,fma", gemm_acc_blocks::<10, 32>);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-fn gemm_acc_avx2(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    lda: usize,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-) {
-    // 4 rows x 2 registers of 8: half the 16 ymm registers, the rest for loads.
-    gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
-}
+// 4 rows x 2 registers of 8: half the 16 ymm registers, the rest for loads.
+gemm_copy!(gemm_acc_avx2, "avx2,fma", gemm_acc_blocks::<4, 16>);
 
 /// Column blocks of `W`, then of 16, then the last few columns as one block of their width
 /// ([`by_width!`]; a column at a time would be one dependent chain per value, latency-bound:
@@ -466,40 +445,9 @@ pub fn gemm_tn_acc(
     gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,fma")]
-#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-fn gemm_tn_acc_avx512(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    lda: usize,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-) {
-    // 10 rows x 2 registers of 16: 20 of the 32 zmm registers accumulate.
-    gemm_tn_chunks::<10, 32>(m, k, n, a, lda, b, ldb, c, ldc);
-}
+gemm_copy!(gemm_tn_acc_avx512, "avx512f,fma", gemm_tn_chunks::<10, 32>);
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-fn gemm_tn_acc_avx2(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    lda: usize,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-) {
-    gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
-}
+gemm_copy!(gemm_tn_acc_avx2, "avx2,fma", gemm_tn_chunks::<4, 16>);
 
 /// Rows of the shared dimension per chunk: 256 rows of a 400-wide `b` and a 152-wide `a` are
 /// 560 KB, which stays in a 1 MB L2 while the tiles of `c` pass over it.
