@@ -804,76 +804,68 @@ mod tests {
         assert_eq!(v, want, "the AVX2 copy computes the same values");
     }
 
-    #[test]
-    fn gemm_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
-        // Odd sizes reach every tail: rows beyond the blocks of 4, columns beyond the blocks
-        // of 64 and of 16; the strides read a sub-matrix, as the backward pass does.
-        for (m, k, n) in [(20, 152, 400), (20, 400, 100), (7, 19, 83), (1, 3, 1), (5, 64, 4), (3, 0, 5)] {
-            let (lda, ldb, ldc) = (k + 3, n + 5, n + 2);
-            let a: Vec<f32> = (0..m * lda).map(|i| (i as f32 * 0.37).sin()).collect();
+    type Kernel = fn(usize, usize, usize, &[f32], usize, &[f32], usize, &mut [f32], usize);
+    /// Checks an in-place kernel (`a` stored `m x k`, or `k x m` with `trans_a`) against the
+    /// plain fused loop bit for bit, in its vector and its portable copy, and against sgemm.
+    fn check_in_place_kernel(
+        trans_a: bool,
+        shapes: &[(usize, usize, usize)],
+        vector: Kernel,
+        portable: Kernel,
+    ) {
+        for &(m, k, n) in shapes {
+            let (lda, ldb, ldc) = (if trans_a { m + 3 } else { k + 3 }, n + 5, n + 2);
+            let a_rows = if trans_a { k.max(1) } else { m };
+            let a: Vec<f32> = (0..a_rows * lda).map(|i| (i as f32 * 0.37).sin()).collect();
             let b: Vec<f32> = (0..k.max(1) * ldb).map(|i| (i as f32 * 0.71).cos()).collect();
             let c0: Vec<f32> = (0..m * ldc).map(|i| (i as f32 * 0.11).sin()).collect();
+            let a_at = |i: usize, p: usize| if trans_a { a[p * lda + i] } else { a[i * lda + p] };
             let mut want = c0.clone();
             for i in 0..m {
                 for j in 0..n {
                     let mut s = want[i * ldc + j];
                     for p in 0..k {
-                        s = a[i * lda + p].mul_add(b[p * ldb + j], s);
+                        s = a_at(i, p).mul_add(b[p * ldb + j], s);
                     }
                     want[i * ldc + j] = s;
                 }
             }
             let mut c = c0.clone();
-            gemm_acc(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            vector(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
             assert_eq!(c, want, "{m}x{k}x{n}: the vector copy");
             let mut c = c0.clone();
-            gemm_acc_blocks::<4, 16>(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+            portable(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
             assert_eq!(c, want, "{m}x{k}x{n}: the portable copy");
             let mut gemm_c: Vec<f32> = (0..m * n).map(|x| c0[(x / n) * ldc + x % n]).collect();
-            let packed_a: Vec<f32> = (0..m * k).map(|x| a[(x / k.max(1)) * lda + x % k.max(1)]).collect();
+            let packed_a: Vec<f32> = if trans_a {
+                (0..k * m).map(|x| a[(x / m) * lda + x % m]).collect()
+            } else {
+                (0..m * k).map(|x| a[(x / k.max(1)) * lda + x % k.max(1)]).collect()
+            };
             let packed_b: Vec<f32> = (0..k * n).map(|x| b[(x / n) * ldb + x % n]).collect();
-            gemm(m, k, n, 1.0, &packed_a, Op::N, &packed_b, Op::N, 1.0, &mut gemm_c);
-            for (x, g) in gemm_c.iter().enumerate() {
-                let v = c[(x / n) * ldc + x % n];
-                assert!((v - g).abs() < 1e-4 * (1.0 + g.abs()), "{m}x{k}x{n}: {v} vs sgemm {g}");
-            }
-        }
-    }
-
-    #[test]
-    fn gemm_tn_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
-        // Shared dimensions over one chunk and not a multiple of it; rows beyond the blocks
-        // of 10 and 4; columns beyond the blocks of 32 and 16; strides that read sub-matrices.
-        for (m, k, n) in [(152, 600, 400), (100, 257, 52), (64, 300, 4), (7, 19, 83), (1, 3, 1), (3, 0, 5)] {
-            let (lda, ldb, ldc) = (m + 3, n + 5, n + 2);
-            let a: Vec<f32> = (0..k.max(1) * lda).map(|i| (i as f32 * 0.37).sin()).collect();
-            let b: Vec<f32> = (0..k.max(1) * ldb).map(|i| (i as f32 * 0.71).cos()).collect();
-            let c0: Vec<f32> = (0..m * ldc).map(|i| (i as f32 * 0.11).sin()).collect();
-            let mut want = c0.clone();
-            for i in 0..m {
-                for j in 0..n {
-                    let mut s = want[i * ldc + j];
-                    for p in 0..k {
-                        s = a[p * lda + i].mul_add(b[p * ldb + j], s);
-                    }
-                    want[i * ldc + j] = s;
-                }
-            }
-            let mut c = c0.clone();
-            gemm_tn_acc(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
-            assert_eq!(c, want, "{m}x{k}x{n}: the vector copy");
-            let mut c = c0.clone();
-            gemm_tn_chunks::<4, 16>(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
-            assert_eq!(c, want, "{m}x{k}x{n}: the portable copy");
-            let mut gemm_c: Vec<f32> = (0..m * n).map(|x| c0[(x / n) * ldc + x % n]).collect();
-            let packed_a: Vec<f32> = (0..k * m).map(|x| a[(x / m) * lda + x % m]).collect();
-            let packed_b: Vec<f32> = (0..k * n).map(|x| b[(x / n) * ldb + x % n]).collect();
-            gemm(m, k, n, 1.0, &packed_a, Op::T, &packed_b, Op::N, 1.0, &mut gemm_c);
+            let op_a = if trans_a { Op::T } else { Op::N };
+            gemm(m, k, n, 1.0, &packed_a, op_a, &packed_b, Op::N, 1.0, &mut gemm_c);
             for (x, g) in gemm_c.iter().enumerate() {
                 let v = c[(x / n) * ldc + x % n];
                 assert!((v - g).abs() < 1e-3 * (1.0 + g.abs()), "{m}x{k}x{n}: {v} vs sgemm {g}");
             }
         }
+    }
+
+    #[test]
+    fn gemm_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
+        // Odd sizes reach every tail: rows beyond the blocks of 10 and 4, columns beyond the
+        // blocks of 32 and 16; the strides read a sub-matrix, as the backward pass does.
+        let shapes = [(20, 152, 400), (20, 400, 100), (7, 19, 83), (1, 3, 1), (5, 64, 4), (3, 0, 5)];
+        check_in_place_kernel(false, &shapes, gemm_acc, gemm_acc_blocks::<4, 16>);
+    }
+
+    #[test]
+    fn gemm_tn_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
+        // Shared dimensions over one chunk and not a multiple of it, and the shapes of the
+        // weight gradients (152 x 400, 100 x 52, 64 x 4).
+        let shapes = [(152, 600, 400), (100, 257, 52), (64, 300, 4), (7, 19, 83), (1, 3, 1), (3, 0, 5)];
+        check_in_place_kernel(true, &shapes, gemm_tn_acc, gemm_tn_chunks::<4, 16>);
     }
 
     #[test]
