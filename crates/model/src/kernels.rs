@@ -43,10 +43,34 @@ macro_rules! multiversion {
     };
 }
 
-/// The arguments of the `gemm` kernels with leading dimensions, for [`multiversion!`].
-macro_rules! gemm_copy {
-    ($copy:ident, $features:literal, $portable:path) => {
-        multiversion!($copy, $features, $portable, (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
+/// For a `gemm` kernel with leading dimensions: `$avx512` and `$avx2`, copies of the inline
+/// functions `$wide` and `$narrow` compiled for those instruction sets, and `$dispatch`, which
+/// calls the copy this CPU runs (the portable `$narrow` on a CPU with neither).
+macro_rules! gemm_copies {
+    ($dispatch:ident: $avx512:ident = $wide:path, $avx2:ident = $narrow:path) => {
+        multiversion!($avx512, "avx512f,fma", $wide,
+            (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
+        multiversion!($avx2, "avx2,fma", $narrow,
+            (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
+        #[allow(clippy::too_many_arguments, reason = "the BLAS gemm signature with leading dimensions")]
+        fn $dispatch(
+            m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize,
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                if has_avx512() {
+                    // SAFETY: the CPU has AVX-512F and FMA, the features the copy was compiled for.
+                    unsafe { $avx512(m, k, n, a, lda, b, ldb, c, ldc) };
+                    return;
+                }
+                if has_avx2() {
+                    // SAFETY: the CPU has AVX2 and FMA.
+                    unsafe { $avx2(m, k, n, a, lda, b, ldb, c, ldc) };
+                    return;
+                }
+            }
+            $narrow(m, k, n, a, lda, b, ldb, c, ldc);
+        }
     };
 }
 
@@ -263,27 +287,14 @@ pub fn gemm_acc(
         b.len()
     );
     assert!(c.len() >= (m - 1) * ldc + n, "gemm_acc: c has {} values, it is {m}x{n} with ldc {ldc}", c.len());
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU has AVX-512F, the feature the copy was compiled for.
-            unsafe { gemm_acc_avx512(m, k, n, a, lda, b, ldb, c, ldc) };
-            return;
-        }
-        if has_avx2() {
-            // SAFETY: the CPU has AVX2 and FMA.
-            unsafe { gemm_acc_avx2(m, k, n, a, lda, b, ldb, c, ldc) };
-            return;
-        }
-    }
-    gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+    gemm_acc_copy(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-// 10 rows x 2 registers of 16: 20 of the 32 zmm registers accumulate.
-gemm_copy!(gemm_acc_avx512, "avx512f,fma", gemm_acc_blocks::<10, 32>);
-
-// 4 rows x 2 registers of 8: half the 16 ymm registers, the rest for loads.
-gemm_copy!(gemm_acc_avx2, "avx2,fma", gemm_acc_blocks::<4, 16>);
+// AVX-512: 10 rows x 2 registers of 16, 20 of the 32 zmm registers accumulate. AVX2: 4 rows x
+// 2 registers of 8, half the 16 ymm registers, the rest for loads.
+gemm_copies!(gemm_acc_copy:
+    gemm_acc_avx512 = gemm_acc_blocks::<10, 32>,
+    gemm_acc_avx2 = gemm_acc_blocks::<4, 16>);
 
 /// Column blocks of `W`, then of 16, then the last few columns as one block of their width
 /// ([`by_width!`]; a column at a time would be one dependent chain per value, latency-bound:
@@ -429,25 +440,12 @@ pub fn gemm_tn_acc(
         "gemm_tn_acc: c has {} values, it is {m}x{n} with ldc {ldc}",
         c.len()
     );
-    #[cfg(target_arch = "x86_64")]
-    {
-        if has_avx512() {
-            // SAFETY: the CPU has AVX-512F and FMA, the features the copy was compiled for.
-            unsafe { gemm_tn_acc_avx512(m, k, n, a, lda, b, ldb, c, ldc) };
-            return;
-        }
-        if has_avx2() {
-            // SAFETY: the CPU has AVX2 and FMA.
-            unsafe { gemm_tn_acc_avx2(m, k, n, a, lda, b, ldb, c, ldc) };
-            return;
-        }
-    }
-    gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+    gemm_tn_acc_copy(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-gemm_copy!(gemm_tn_acc_avx512, "avx512f,fma", gemm_tn_chunks::<10, 32>);
-
-gemm_copy!(gemm_tn_acc_avx2, "avx2,fma", gemm_tn_chunks::<4, 16>);
+gemm_copies!(gemm_tn_acc_copy:
+    gemm_tn_acc_avx512 = gemm_tn_chunks::<10, 32>,
+    gemm_tn_acc_avx2 = gemm_tn_chunks::<4, 16>);
 
 /// Rows of the shared dimension per chunk: 256 rows of a 400-wide `b` and a 152-wide `a` are
 /// 560 KB, which stays in a 1 MB L2 while the tiles of `c` pass over it.
