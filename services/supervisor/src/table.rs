@@ -42,25 +42,32 @@ pub struct Row {
     pub sets: BTreeMap<String, Cell>,
 }
 
+/// One trial of a protocol, whichever attempt at it: model id, protocol, object set, bottle,
+/// position (in units of 10 um) and repetition, in the order the outcome map sorts by.
+type TrialKey = (String, String, String, String, i64, u32);
+
+fn trial_key(r: &TrialRecord) -> TrialKey {
+    (
+        r.model_id.clone(),
+        r.protocol.clone(),
+        r.object_set.clone(),
+        r.object.clone(),
+        (r.position_m * 1e5).round() as i64,
+        r.repetition,
+    )
+}
+
 /// The table: the newest outcome of each trial (per protocol, model, bottle, position and
 /// repetition) counts once.
 pub fn table(records: &[TrialRecord]) -> Vec<Row> {
-    let mut latest: BTreeMap<(String, String, String, String, i64, u32), &TrialRecord> = BTreeMap::new();
+    let mut latest: BTreeMap<TrialKey, &TrialRecord> = BTreeMap::new();
     let mut aborted: BTreeMap<(String, String), usize> = BTreeMap::new();
     for r in records {
         if r.outcome == Outcome::Aborted {
             *aborted.entry((r.model_id.clone(), r.object_set.clone())).or_default() += 1;
             continue;
         }
-        let key = (
-            r.model_id.clone(),
-            r.protocol.clone(),
-            r.object_set.clone(),
-            r.object.clone(),
-            (r.position_m * 1e5).round() as i64,
-            r.repetition,
-        );
-        latest.insert(key, r);
+        latest.insert(trial_key(r), r);
     }
     let mut rows: BTreeMap<String, Row> = BTreeMap::new();
     for r in latest.values() {
@@ -357,22 +364,12 @@ pub fn outcome_letter(outcome: Outcome) -> char {
 /// in [`table`], the newest outcome of a trial counts; an aborted attempt shows only where the
 /// trial has no outcome.
 pub fn render_outcome_map(records: &[TrialRecord]) -> String {
-    type Key = (String, String, String, i64, u32);
-    let key = |r: &TrialRecord| -> Key {
-        (
-            r.model_id.clone(),
-            r.protocol.clone(),
-            r.object.clone(),
-            (r.position_m * 1e5).round() as i64,
-            r.repetition,
-        )
-    };
-    let mut latest: BTreeMap<Key, &TrialRecord> = BTreeMap::new();
+    let mut latest: BTreeMap<TrialKey, &TrialRecord> = BTreeMap::new();
     for r in records.iter().filter(|r| r.outcome != Outcome::Aborted) {
-        latest.insert(key(r), r);
+        latest.insert(trial_key(r), r);
     }
     for r in records.iter().filter(|r| r.outcome == Outcome::Aborted) {
-        latest.entry(key(r)).or_insert(r);
+        latest.entry(trial_key(r)).or_insert(r);
     }
     let rows = table(records);
     // Bottles in the order of their sets (trained first), then by name.
@@ -384,10 +381,7 @@ pub fn render_outcome_map(records: &[TrialRecord]) -> String {
     for (_, object) in &objects {
         s.push_str(&format!(" {object} |"));
     }
-    s.push_str(
-        "
-|---|",
-    );
+    s.push_str("\n|---|");
     s.push_str(&"---|".repeat(objects.len()));
     s.push('\n');
     // A model with only aborted attempts has no row in `table`; it gets one here after the rest.
@@ -401,10 +395,10 @@ pub fn render_outcome_map(records: &[TrialRecord]) -> String {
     for (id, label) in &models {
         s.push_str(&format!("| {label} |"));
         for (_, object) in &objects {
-            // BTreeMap order within a model and bottle: protocol, position, repetition.
+            // Key order within a model and bottle: protocol, position, repetition.
             let cell: String = latest
                 .iter()
-                .filter(|((m, _, o, _, _), _)| m == id && o == object)
+                .filter(|((m, _, _, o, _, _), _)| m == id && o == object)
                 .map(|(_, r)| outcome_letter(r.outcome))
                 .collect();
             s.push_str(&if cell.is_empty() { " - |".to_owned() } else { format!(" `{cell}` |") });
@@ -416,7 +410,7 @@ pub fn render_outcome_map(records: &[TrialRecord]) -> String {
     );
     for (_, object) in &objects {
         let mut positions: Vec<i64> =
-            latest.keys().filter(|(_, _, o, _, _)| o == object).map(|(_, _, _, p, _)| *p).collect();
+            latest.keys().filter(|(_, _, _, o, _, _)| o == object).map(|(_, _, _, _, p, _)| *p).collect();
         positions.sort_unstable();
         positions.dedup();
         let mm: Vec<String> = positions.iter().map(|p| format!("{:+.1}", *p as f64 / 100.0)).collect();
