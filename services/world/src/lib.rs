@@ -14,7 +14,9 @@
 //! get a wall-clock deadline instead; a tick past it counts as a missed deadline and the
 //! driver's watchdog holds the hand. Whether the commander is alive is asked throughout the
 //! wait, not once at its start: a token that arrives after the first command, or comes back
-//! after a moment's absence, turns a deadline wait into a live one. A reset starts an
+//! after a moment's absence, turns a deadline wait into a live one; and a commander seen
+//! alive less than the live deadline ago keeps it, from when it was last seen, since a token
+//! can be gone for a second while it moves from one path to another. A reset starts an
 //! episode that someone drives, so from a reset on it waits at every tick, the first one
 //! included; before the first command or reset, or after several missed deadlines in a row,
 //! nobody is driving and it runs free.
@@ -251,6 +253,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut report = WorldReport::default();
     let mut attached = false;
     let mut misses_in_a_row = 0;
+    // The commander and when it was last seen alive (wall clock), across ticks: a token that
+    // flickers away between two ticks keeps the live deadline (see the wait below).
+    let mut last_alive: Option<(ServiceName, tokio::time::Instant)> = None;
     let mut commanding = Commanding::default();
     let alive = AliveWatch::start(node.session(), node.rig()).await?;
     // The protocol at every tick t: the state at t goes out, then the command for t comes in.
@@ -306,9 +311,13 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 // (from the start of the wait); not seen, up to the deadline (from when it was
                 // last seen, or the start).
                 loop {
+                    let wall_now = || tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
                     match &named {
                         Some(commander) if alive.is_alive(commander) => tokio::select! {
-                            got = &mut command => return got.map(|()| Waited::Command),
+                            got = &mut command => {
+                                last_alive = Some((commander.clone(), wall_now()));
+                                return got.map(|()| Waited::Command);
+                            }
                             () = tokio::time::sleep_until(since + live_deadline) => {
                                 tracing::warn!(tick_ns = now, %commander, "the commander is on the bus but sent no command for the tick");
                                 return Ok(Waited::Deadline);
@@ -319,12 +328,23 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                                     %commander,
                                     "the commander left the bus; waiting for its tick until the deadline"
                                 );
-                                unseen_since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                                unseen_since = wall_now();
+                                last_alive = Some((commander.clone(), unseen_since));
                             }
                         },
                         _ => tokio::select! {
                             got = &mut command => return got.map(|()| Waited::Command),
-                            () = tokio::time::sleep_until(unseen_since + limit) => return Ok(Waited::Deadline),
+                            () = tokio::time::sleep_until(match (&named, &last_alive) {
+                                // Seen alive less than the live deadline ago: the token most
+                                // likely moved paths (seen on CI: gone for over a second between
+                                // two ticks, under load), so the live deadline from that moment.
+                                (Some(commander), Some((seen, at)))
+                                    if seen == commander && unseen_since.saturating_duration_since(*at) < live_deadline =>
+                                {
+                                    *at + live_deadline
+                                }
+                                _ => unseen_since + limit,
+                            }) => return Ok(Waited::Deadline),
                             () = arrives(&alive, named.as_ref()) => tracing::info!(
                                 tick_ns = now,
                                 commander = ?named,
