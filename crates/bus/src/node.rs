@@ -217,27 +217,32 @@ impl Node {
         Ok(self.typed(key, Rx::Queue { _sub: sub, rx }))
     }
 
-    /// Every sample on a selector (e.g. the whole rig), undecoded, through a bounded queue
-    /// that a plain thread can drain. Full queue: the sample is dropped and counted.
-    pub async fn subscribe_raw(&self, selector: &str, capacity: usize) -> Result<RawQueue, BusError> {
+    /// Every sample on any of `selectors` (e.g. the whole rig, or a list of topic keys),
+    /// undecoded, through one bounded queue that a plain thread can drain. Full queue: the
+    /// sample is dropped and counted.
+    pub async fn subscribe_raw(&self, selectors: &[String], capacity: usize) -> Result<RawQueue, BusError> {
         let (tx, rx) = std::sync::mpsc::sync_channel(capacity.max(1));
-        let counters = self.counters.clone();
-        let sub = self
-            .session
-            .declare_subscriber(selector.to_owned())
-            .callback(move |sample: Sample| {
-                let raw = RawSample {
-                    key: sample.key_expr().as_str().to_owned(),
-                    encoding: sample.encoding().to_string(),
-                    payload: sample.payload().to_bytes().into_owned(),
-                };
-                if tx.try_send(raw).is_err() {
-                    counters.add_overflow();
-                }
-            })
-            .await
-            .map_err(BusError::zenoh(format!("subscribe to {selector}")))?;
-        Ok(RawQueue { _sub: sub, rx })
+        let mut subs = Vec::with_capacity(selectors.len());
+        for selector in selectors {
+            let (tx, counters) = (tx.clone(), self.counters.clone());
+            let sub = self
+                .session
+                .declare_subscriber(selector.clone())
+                .callback(move |sample: Sample| {
+                    let raw = RawSample {
+                        key: sample.key_expr().as_str().to_owned(),
+                        encoding: sample.encoding().to_string(),
+                        payload: sample.payload().to_bytes().into_owned(),
+                    };
+                    if tx.try_send(RawItem::Sample(raw)).is_err() {
+                        counters.add_overflow();
+                    }
+                })
+                .await
+                .map_err(BusError::zenoh(format!("subscribe to {selector}")))?;
+            subs.push(sub);
+        }
+        Ok(RawQueue { _subs: subs, rx, tx })
     }
 
     fn typed<M: Message>(&self, key: String, rx: Rx) -> Subscriber<M> {
@@ -419,26 +424,57 @@ pub struct RawSample {
     pub payload: Vec<u8>,
 }
 
+enum RawItem {
+    Sample(RawSample),
+    /// From a [`RawWaker`]: ends a wait, in its place among the samples.
+    Wake,
+}
+
 /// A bounded queue of raw samples, drained by a plain thread.
 pub struct RawQueue {
-    _sub: zenoh::pubsub::Subscriber<()>,
-    rx: std::sync::mpsc::Receiver<RawSample>,
+    _subs: Vec<zenoh::pubsub::Subscriber<()>>,
+    rx: std::sync::mpsc::Receiver<RawItem>,
+    tx: std::sync::mpsc::SyncSender<RawItem>,
 }
 
 impl RawQueue {
-    /// Waits up to `timeout` for the next sample. `Err` once the subscription is gone.
-    pub fn recv_timeout(&self, timeout: std::time::Duration) -> Result<Option<RawSample>, BusError> {
+    /// Waits up to `timeout` for the next sample; `None` when the timeout passed or a
+    /// [`RawWaker`] woke it. (The queue holds a sender for its wakers, so the channel does
+    /// not close while it lives.)
+    pub fn recv_timeout(&self, timeout: std::time::Duration) -> Option<RawSample> {
         match self.rx.recv_timeout(timeout) {
-            Ok(sample) => Ok(Some(sample)),
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => Ok(None),
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => {
-                Err(BusError::Closed("raw subscription".into()))
-            }
+            Ok(RawItem::Sample(sample)) => Some(sample),
+            Ok(RawItem::Wake) | Err(_) => None,
         }
     }
 
     /// The next sample if one is waiting.
     pub fn try_recv(&self) -> Option<RawSample> {
-        self.rx.try_recv().ok()
+        loop {
+            match self.rx.try_recv().ok()? {
+                RawItem::Sample(sample) => return Some(sample),
+                RawItem::Wake => {}
+            }
+        }
+    }
+
+    /// A handle that ends the drainer's wait from another thread, queued behind the samples
+    /// already in: whatever the drainer finds to do on waking (a file to open or close) then
+    /// falls exactly between the samples that came before the wake and those after.
+    pub fn waker(&self) -> RawWaker {
+        RawWaker { tx: self.tx.clone() }
+    }
+}
+
+/// Wakes the thread waiting on a [`RawQueue`] ([`RawQueue::waker`]).
+#[derive(Clone)]
+pub struct RawWaker {
+    tx: std::sync::mpsc::SyncSender<RawItem>,
+}
+
+impl RawWaker {
+    /// Queues the wake; false if the queue is full (the drainer then sees it at its timeout).
+    pub fn wake(&self) -> bool {
+        self.tx.try_send(RawItem::Wake).is_ok()
     }
 }
