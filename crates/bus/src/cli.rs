@@ -151,14 +151,59 @@ pub enum Workers {
     PerCore,
 }
 
+/// How a process that runs one service is scheduled against the other processes of its
+/// machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Priority {
+    /// On the control loop's path (a frame or a tick in, a message out): the default.
+    Loop,
+    /// Off the loop's path (judging, recording, storing): [`BACKGROUND_NICE`] nicer than it
+    /// was started (as `nice -n 10` would start it). On a
+    /// machine with few cores every frame wakes these too; at the default priority they take
+    /// the core a loop service is waiting for, a nicer one yields it. They still get every
+    /// cycle the loop leaves: nice weighs who goes first, it reserves nothing.
+    Background,
+}
+
+/// How much nicer a [`Priority::Background`] service's process makes itself.
+pub const BACKGROUND_NICE: i32 = 10;
+
 /// The async runtime of a process that runs one service (a `bs-*` binary, `blindswitch
-/// service`).
-pub fn service_runtime(workers: Workers) -> std::io::Result<tokio::runtime::Runtime> {
+/// service`), with the process lowered to the service's priority first, so that every thread
+/// it starts (the runtime's, Zenoh's) inherits it.
+pub fn service_runtime(workers: Workers, priority: Priority) -> std::io::Result<tokio::runtime::Runtime> {
+    if priority == Priority::Background {
+        lower_priority(BACKGROUND_NICE)?;
+    }
     let mut builder = tokio::runtime::Builder::new_multi_thread();
     if workers == Workers::One {
         builder.worker_threads(1);
     }
     builder.enable_all().build()
+}
+
+/// The calling thread's nice value (on Linux a thread's own, inherited by the threads it
+/// starts).
+#[allow(unsafe_code, reason = "getpriority has no safe wrapper in nix")]
+pub fn nice_value() -> i32 {
+    // SAFETY: getpriority takes plain integers and touches no memory of ours. (It returns -1
+    // on error too; for the calling thread it cannot fail.)
+    unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }
+}
+
+/// Makes the calling thread `by` nicer (at most 19), and with it every thread it starts
+/// afterwards. Only ever lowering the priority needs no privilege.
+#[allow(unsafe_code, reason = "setpriority has no safe wrapper in nix")]
+fn lower_priority(by: i32) -> std::io::Result<()> {
+    let to = (nice_value() + by).min(19);
+    // SAFETY: setpriority takes plain integers and touches no memory of ours.
+    match unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, to) } {
+        0 => Ok(()),
+        _ => Err(std::io::Error::other(format!(
+            "cannot lower this service's priority to nice {to}: {}",
+            std::io::Error::last_os_error()
+        ))),
+    }
 }
 
 /// What a service binary says of itself in `--help`.
@@ -174,6 +219,8 @@ pub struct ServiceBinary {
     pub example: &'static str,
     /// The threads its process runs its tasks on.
     pub workers: Workers,
+    /// Its process's priority.
+    pub priority: Priority,
 }
 
 /// The whole `main` of a service binary that takes only the bus flags: parses them, logs to
@@ -197,7 +244,7 @@ where
         Err(e) => e.exit(),
     };
     init_logging();
-    let runtime = service_runtime(binary.workers)?;
+    let runtime = service_runtime(binary.workers, binary.priority)?;
     runtime.block_on(async {
         let (profile, node, cancel) = start_service(&bus, binary.service).await?;
         run(node, profile, cancel).await
@@ -210,14 +257,37 @@ mod tests {
 
     #[test]
     fn a_loop_service_runs_on_one_worker_and_the_others_on_one_per_core() {
-        let one = service_runtime(Workers::One).unwrap();
+        let one = service_runtime(Workers::One, Priority::Loop).unwrap();
         assert_eq!(one.metrics().num_workers(), 1);
         // block_in_place (Zenoh closes a dropped session with it) needs a multi-thread runtime.
         one.block_on(async {
             tokio::task::spawn(async { tokio::task::block_in_place(|| 7) }).await.unwrap()
         });
         let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
-        assert_eq!(service_runtime(Workers::PerCore).unwrap().metrics().num_workers(), cores);
+        assert_eq!(service_runtime(Workers::PerCore, Priority::Loop).unwrap().metrics().num_workers(), cores);
+    }
+
+    #[test]
+    fn a_background_service_s_threads_run_nicer_and_a_loop_service_s_do_not() {
+        // Each on a thread of its own: the nice value is the thread's, and it is lowered.
+        let started = nice_value();
+        let nicer = (started + BACKGROUND_NICE).min(19);
+        let (main, worker, blocking) = std::thread::spawn(|| {
+            let runtime = service_runtime(Workers::PerCore, Priority::Background).unwrap();
+            let worker = runtime.block_on(async { tokio::spawn(async { nice_value() }).await.unwrap() });
+            let blocking = runtime.block_on(async { tokio::task::spawn_blocking(nice_value).await.unwrap() });
+            (nice_value(), worker, blocking)
+        })
+        .join()
+        .unwrap();
+        assert_eq!((main, worker, blocking), (nicer, nicer, nicer));
+        let loop_worker = std::thread::spawn(|| {
+            let runtime = service_runtime(Workers::One, Priority::Loop).unwrap();
+            runtime.block_on(async { tokio::spawn(async { nice_value() }).await.unwrap() })
+        })
+        .join()
+        .unwrap();
+        assert_eq!(loop_worker, started);
     }
 
     #[test]

@@ -1,8 +1,13 @@
-//! Recording a rig's bus traffic to an MCAP file that Foxglove opens: the recorder service
-//! runs it for a whole session, the supervisor once per trial.
+//! Recording a rig's bus traffic to MCAP files that Foxglove opens: the recorder service
+//! writes one for a whole session, the supervisor one per trial.
 //!
-//! It subscribes to `bs/<rig>/**`, checks each payload against its topic's message type, and
-//! writes the wire bytes with the `.msg` schema. Malformed payloads and keys of no known
+//! A [`Capture`] subscribes once and writes into one file at a time, opened and closed while
+//! the subscription stays: the supervisor's trials come and go without a new subscription
+//! (and the wait for it to reach the publishers) each time. It subscribes to `bs/<rig>/**`, or,
+//! with topics excluded, to each other topic's key, so that an excluded topic (the raw tactile
+//! frames, most of the bytes) is not even sent to it; keys of no known topic are then not
+//! recorded. It checks each payload against its topic's message type, and writes the wire
+//! bytes with the `.msg` schema. Malformed payloads and keys of no known
 //! topic are dropped and counted, never written: a file Foxglove cannot decode is worse than a
 //! gap. The open chunk is flushed every `flush_interval_ms`, so a killed recorder loses at most
 //! that much.
@@ -14,13 +19,13 @@
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
+use std::sync::mpsc;
 use std::time::Duration;
 
 use anyhow::Context;
-use blindswitch_bus::{declared_type, wall_ns, Node, RawQueue, RawSample, RigProfile};
+use blindswitch_bus::{declared_type, wall_ns, Node, RawQueue, RawSample, RawWaker, RigProfile};
 use blindswitch_recording::{Compression, RecordingWriter, WriterOptions};
+use blindswitch_schemas::keys::RigId;
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{AnyMessage, MessageType};
 use serde::Deserialize;
@@ -92,7 +97,7 @@ pub fn output_path(profile: &RigProfile, settings: &RecorderSettings, out: Optio
     })
 }
 
-/// Records the rig until `cancel` fires, then closes the file properly.
+/// Records the rig into one file until `cancel` fires, then closes the file properly.
 pub async fn run(
     node: Node,
     profile: &RigProfile,
@@ -100,70 +105,213 @@ pub async fn run(
     cancel: CancellationToken,
 ) -> anyhow::Result<RecorderReport> {
     let settings: RecorderSettings = profile.section(SECTION)?;
-    run_with(node, profile, settings, out, cancel).await
-}
-
-/// [`run`] with settings other than the profile's (the supervisor records each trial so).
-pub async fn run_with(
-    node: Node,
-    profile: &RigProfile,
-    settings: RecorderSettings,
-    out: Option<PathBuf>,
-    cancel: CancellationToken,
-) -> anyhow::Result<RecorderReport> {
-    let compression: Compression = settings
-        .compression
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("rig profile {}: recorder.compression: {e}", profile.origin))?;
     let path = output_path(profile, &settings, out);
-    let options = WriterOptions {
-        chunk_bytes: settings.chunk_bytes,
-        compression,
-        metadata: [
-            ("rig".to_owned(), profile.rig.to_string()),
-            ("profile".to_owned(), profile.origin.clone()),
-            ("software".to_owned(), concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned()),
-        ]
-        .into(),
-    };
-    let writer = RecordingWriter::create(&path, &options).context("cannot start the recording")?;
-    let bounds = Bounds { split_bytes: settings.split_mb << 20, keep_bytes: settings.keep_mb << 20, options };
-    let queue = node.subscribe_raw(&node.rig().all(), settings.queue).await?;
+    let capture = Capture::start(&node, profile, &settings).await?;
+    capture.open(&path)?;
     tracing::info!(path = %path.display(), "recording {}", node.rig().all());
-
-    let stop = Arc::new(AtomicBool::new(false));
-    let flush_every = Duration::from_millis(settings.flush_interval_ms.max(1));
-    let worker = {
-        let stop = stop.clone();
-        let counters = node.counters().clone();
-        std::thread::Builder::new()
-            .name("recorder-writer".into())
-            .spawn(move || {
-                write_loop(writer, bounds, queue, &stop, flush_every, &counters, &settings.exclude)
-            })
-            .context("cannot start the writer thread")?
-    };
     cancel.cancelled().await;
-    stop.store(true, Ordering::Release);
-    let report = tokio::task::spawn_blocking(move || worker.join())
-        .await
-        .context("writer thread lost")?
-        .map_err(|_| anyhow::anyhow!("the writer thread panicked"))??;
-    tracing::info!(
-        path = %report.path.display(),
-        messages = report.written.values().sum::<u64>(),
-        malformed = report.malformed,
-        "recording closed"
-    );
+    let report = capture.close().await;
+    drop(capture);
     node.close().await;
-    Ok(report)
+    report
 }
 
-/// When a recording is split, and how much of it is kept.
-struct Bounds {
+/// The keys a recording subscribes to: the whole rig, or each topic not excluded.
+fn selectors(rig: &RigId, exclude: &[String]) -> Vec<String> {
+    if exclude.is_empty() {
+        return vec![rig.all()];
+    }
+    Topic::ALL.iter().filter(|t| !exclude.iter().any(|e| *e == t.path())).map(|t| rig.topic_key(*t)).collect()
+}
+
+/// How long a new subscription is given to reach the publishers ([`Capture::settle`]): without
+/// it a trial's first messages (its reset and start events) were missing from the file.
+const SETTLE: Duration = Duration::from_millis(200);
+
+/// A subscription to the rig that writes into one MCAP file at a time ([`Capture::open`],
+/// [`Capture::close`]); what comes while no file is open is dropped. Dropping it stops the
+/// writer thread.
+pub struct Capture {
+    control: mpsc::SyncSender<Command>,
+    waker: RawWaker,
+    options: WriterOptions,
     split_bytes: u64,
     keep_bytes: u64,
+    settled: tokio::time::Instant,
+}
+
+enum Command {
+    Open(Box<OpenFile>),
+    Close(tokio::sync::oneshot::Sender<anyhow::Result<RecorderReport>>),
+    Stop,
+}
+
+impl Capture {
+    /// Subscribes to the rig (less `settings.exclude`) and starts the writer thread.
+    pub async fn start(
+        node: &Node,
+        profile: &RigProfile,
+        settings: &RecorderSettings,
+    ) -> anyhow::Result<Capture> {
+        let compression: Compression = settings.compression.parse().map_err(|e: String| {
+            anyhow::anyhow!("rig profile {}: recorder.compression: {e}", profile.origin)
+        })?;
+        let options = WriterOptions {
+            chunk_bytes: settings.chunk_bytes,
+            compression,
+            metadata: [
+                ("rig".to_owned(), profile.rig.to_string()),
+                ("profile".to_owned(), profile.origin.clone()),
+                ("software".to_owned(), concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned()),
+            ]
+            .into(),
+        };
+        let queue = node.subscribe_raw(&selectors(node.rig(), &settings.exclude), settings.queue).await?;
+        let settled = tokio::time::Instant::now() + SETTLE;
+        let waker = queue.waker();
+        // Open and close come one at a time (a close waits for its report): a few is plenty.
+        let (control, commands) = mpsc::sync_channel(4);
+        let flush_every = Duration::from_millis(settings.flush_interval_ms.max(1));
+        let counters = node.counters().clone();
+        let exclude = settings.exclude.clone();
+        std::thread::Builder::new()
+            .name("recorder-writer".into())
+            .spawn(move || write_loop(&queue, &commands, flush_every, &counters, &exclude))
+            .context("cannot start the writer thread")?;
+        Ok(Capture {
+            control,
+            waker,
+            options,
+            split_bytes: settings.split_mb << 20,
+            keep_bytes: settings.keep_mb << 20,
+            settled,
+        })
+    }
+
+    /// Returns once the subscription has had time to reach the publishers (200 ms from
+    /// [`Capture::start`]): a file opened before may miss the first messages sent to it.
+    pub async fn settle(&self) {
+        tokio::time::sleep_until(self.settled).await;
+    }
+
+    /// Starts writing into a new file at `path` (closing the one open, if any): every message
+    /// that arrives from now on goes into it.
+    pub fn open(&self, path: &Path) -> anyhow::Result<()> {
+        let writer = RecordingWriter::create(path, &self.options)
+            .with_context(|| format!("cannot start the recording {}", path.display()))?;
+        let file = OpenFile {
+            report: RecorderReport {
+                path: path.to_owned(),
+                parts: vec![path.to_owned()],
+                ..Default::default()
+            },
+            writer,
+            options: self.options.clone(),
+            split_bytes: self.split_bytes,
+            keep_bytes: self.keep_bytes,
+            last_flush: blindswitch_bus::clock::wall_instant(),
+            failed: None,
+        };
+        self.send(Command::Open(Box::new(file)))
+    }
+
+    /// Closes the open file with everything that arrived before this call; its report, or why
+    /// it failed (a full disk).
+    pub async fn close(&self) -> anyhow::Result<RecorderReport> {
+        let (reply, report) = tokio::sync::oneshot::channel();
+        self.send(Command::Close(reply))?;
+        let report = report.await.context("the recording's writer thread is gone")??;
+        tracing::info!(
+            path = %report.path.display(),
+            messages = report.written.values().sum::<u64>(),
+            malformed = report.malformed,
+            "recording closed"
+        );
+        Ok(report)
+    }
+
+    fn send(&self, command: Command) -> anyhow::Result<()> {
+        self.control.try_send(command).map_err(|e| match e {
+            mpsc::TrySendError::Full(_) => {
+                anyhow::anyhow!("the recording's writer thread is behind on its commands")
+            }
+            mpsc::TrySendError::Disconnected(_) => anyhow::anyhow!("the recording's writer thread is gone"),
+        })?;
+        // Queued behind the samples that came before: the writer acts on the command exactly
+        // there. A full queue loses the wake; the writer then sees the command at its timeout.
+        self.waker.wake();
+        Ok(())
+    }
+}
+
+impl Drop for Capture {
+    fn drop(&mut self) {
+        let _ = self.send(Command::Stop);
+    }
+}
+
+/// The file a [`Capture`] writes into, and what has gone into it.
+struct OpenFile {
+    writer: RecordingWriter,
+    report: RecorderReport,
     options: WriterOptions,
+    split_bytes: u64,
+    keep_bytes: u64,
+    last_flush: std::time::Instant,
+    /// The first write error: the file takes nothing more and its close reports it.
+    failed: Option<anyhow::Error>,
+}
+
+impl OpenFile {
+    fn take(
+        &mut self,
+        sample: RawSample,
+        warned_keys: &mut HashSet<String>,
+        counters: &blindswitch_bus::Counters,
+    ) {
+        if self.failed.is_none() {
+            if let Err(e) = record(&mut self.writer, sample, &mut self.report, warned_keys, counters) {
+                self.failed = Some(e);
+            }
+        }
+    }
+
+    /// Flushes the open chunk every `flush_every`, and starts the next part once the file is
+    /// past its size.
+    fn flush_if_due(&mut self, flush_every: Duration) {
+        if self.failed.is_some() || self.last_flush.elapsed() < flush_every {
+            return;
+        }
+        if let Err(e) = self.flush_and_split() {
+            self.failed = Some(e);
+        }
+        self.last_flush = blindswitch_bus::clock::wall_instant();
+    }
+
+    fn flush_and_split(&mut self) -> anyhow::Result<()> {
+        self.writer.flush()?;
+        let size = std::fs::metadata(self.writer.path()).map(|m| m.len()).unwrap_or(0);
+        if self.split_bytes > 0 && size >= self.split_bytes {
+            let next = part_path(&self.report.path, self.report.parts.len());
+            let full = std::mem::replace(
+                &mut self.writer,
+                RecordingWriter::create(&next, &self.options).context("cannot start the next part")?,
+            );
+            full.finish()?;
+            tracing::info!(part = %next.display(), "recording split");
+            self.report.parts.push(next);
+            keep_within(self.keep_bytes, &mut self.report);
+        }
+        Ok(())
+    }
+
+    fn finish(self) -> anyhow::Result<RecorderReport> {
+        if let Some(e) = self.failed {
+            return Err(e);
+        }
+        self.writer.finish()?;
+        Ok(self.report)
+    }
 }
 
 /// The path of part `n` (1, 2, ...) of a recording whose first part is `first`.
@@ -173,47 +321,55 @@ fn part_path(first: &Path, n: usize) -> PathBuf {
 }
 
 fn write_loop(
-    mut writer: RecordingWriter,
-    bounds: Bounds,
-    queue: RawQueue,
-    stop: &AtomicBool,
+    queue: &RawQueue,
+    commands: &mpsc::Receiver<Command>,
     flush_every: Duration,
     counters: &blindswitch_bus::Counters,
     exclude: &[String],
-) -> anyhow::Result<RecorderReport> {
-    let first = writer.path().to_owned();
-    let mut report = RecorderReport { path: first.clone(), parts: vec![first.clone()], ..Default::default() };
+) {
+    let mut file: Option<OpenFile> = None;
     let mut warned_keys = HashSet::new();
-    let mut last_flush = blindswitch_bus::clock::wall_instant();
+    let tick = flush_every / 4;
+    let mut last_look = blindswitch_bus::clock::wall_instant();
     loop {
-        let stopping = stop.load(Ordering::Acquire);
-        // On stop, drain what is queued without waiting, then close.
-        let sample = if stopping { queue.try_recv() } else { queue.recv_timeout(flush_every / 4)? };
-        match sample {
-            Some(sample) if excluded(&sample.key, exclude) => {}
-            Some(sample) => record(&mut writer, sample, &mut report, &mut warned_keys, counters)?,
-            None if stopping => break,
-            None => {}
-        }
-        if last_flush.elapsed() >= flush_every {
-            writer.flush()?;
-            last_flush = blindswitch_bus::clock::wall_instant();
-            let size = std::fs::metadata(writer.path()).map(|m| m.len()).unwrap_or(0);
-            if bounds.split_bytes > 0 && size >= bounds.split_bytes {
-                let next = part_path(&first, report.parts.len());
-                let full = std::mem::replace(
-                    &mut writer,
-                    RecordingWriter::create(&next, &bounds.options).context("cannot start the next part")?,
-                );
-                full.finish()?;
-                tracing::info!(part = %next.display(), "recording split");
-                report.parts.push(next);
-                keep_within(bounds.keep_bytes, &mut report);
+        let sample = queue.recv_timeout(tick);
+        let woken = sample.is_none();
+        if let Some(sample) = sample.filter(|s| !excluded(&s.key, exclude)) {
+            if let Some(f) = &mut file {
+                f.take(sample, &mut warned_keys, counters);
             }
         }
+        // Commands are taken at a wake (or the timeout), so that one falls exactly between the
+        // samples that came before its wake and those after; and every tick all the same, in
+        // case a full queue lost the wake.
+        if woken || last_look.elapsed() >= tick {
+            last_look = blindswitch_bus::clock::wall_instant();
+            while let Ok(command) = commands.try_recv() {
+                match command {
+                    Command::Open(next) => {
+                        if let Some(Err(e)) = file.replace(*next).map(OpenFile::finish) {
+                            tracing::warn!(error = %format!("{e:#}"), "the recording before this one failed");
+                        }
+                    }
+                    Command::Close(reply) => {
+                        let report = file
+                            .take()
+                            .map_or_else(|| Err(anyhow::anyhow!("no recording is open")), OpenFile::finish);
+                        let _ = reply.send(report);
+                    }
+                    Command::Stop => {
+                        if let Some(Err(e)) = file.take().map(OpenFile::finish) {
+                            tracing::warn!(error = %format!("{e:#}"), "the last recording failed");
+                        }
+                        return;
+                    }
+                }
+            }
+        }
+        if let Some(f) = &mut file {
+            f.flush_if_due(flush_every);
+        }
     }
-    writer.finish()?;
-    Ok(report)
 }
 
 /// Deletes the oldest finished parts while the parts on disk hold more than `keep_bytes`.

@@ -18,23 +18,26 @@ pub const KNOWN: &[&str] = &[
 ];
 
 /// The runtime of a process that runs only `service` (`blindswitch service`): each service
-/// crate says how many threads it wants (`WORKERS`). Measured on 2 cores: world in lockstep
-/// with one worker about 1.1x faster than with two (ARCHITECTURE.md, Speed).
+/// crate says how many threads it wants (`WORKERS`) and at which priority (`PRIORITY`).
+/// Measured on 2 cores: world in lockstep with one worker about 1.1x faster than with two;
+/// the loop's latency lower with the supervisor's process nicer (ARCHITECTURE.md, Speed).
 pub fn service_runtime(service: &str) -> std::io::Result<tokio::runtime::Runtime> {
-    use blindswitch_bus::cli::Workers;
-    let workers = match service {
-        blindswitch_world::SERVICE => blindswitch_world::WORKERS,
-        blindswitch_hand::SERVICE => blindswitch_hand::WORKERS,
-        blindswitch_tactile::SERVICE => blindswitch_tactile::WORKERS,
-        blindswitch_teacher::SERVICE => blindswitch_teacher::WORKERS,
-        blindswitch_encoder::SERVICE => blindswitch_encoder::WORKERS,
-        blindswitch_policy::SERVICE => blindswitch_policy::WORKERS,
-        blindswitch_supervisor::SERVICE => blindswitch_supervisor::WORKERS,
-        // The recorder writes and compresses MCAP chunks; an unknown name fails later with
-        // the list of known ones.
-        _ => Workers::PerCore,
+    use blindswitch_bus::cli::{Priority, Workers};
+    let (workers, priority) = match service {
+        blindswitch_world::SERVICE => (blindswitch_world::WORKERS, blindswitch_world::PRIORITY),
+        blindswitch_hand::SERVICE => (blindswitch_hand::WORKERS, blindswitch_hand::PRIORITY),
+        blindswitch_tactile::SERVICE => (blindswitch_tactile::WORKERS, blindswitch_tactile::PRIORITY),
+        blindswitch_teacher::SERVICE => (blindswitch_teacher::WORKERS, blindswitch_teacher::PRIORITY),
+        blindswitch_encoder::SERVICE => (blindswitch_encoder::WORKERS, blindswitch_encoder::PRIORITY),
+        blindswitch_policy::SERVICE => (blindswitch_policy::WORKERS, blindswitch_policy::PRIORITY),
+        blindswitch_supervisor::SERVICE => {
+            (blindswitch_supervisor::WORKERS, blindswitch_supervisor::PRIORITY)
+        }
+        blindswitch_recorder::SERVICE => (blindswitch_recorder::WORKERS, blindswitch_recorder::PRIORITY),
+        // An unknown name fails later with the list of known ones.
+        _ => (Workers::PerCore, Priority::Loop),
     };
-    blindswitch_bus::cli::service_runtime(workers)
+    blindswitch_bus::cli::service_runtime(workers, priority)
 }
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.

@@ -34,6 +34,9 @@ pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
 /// features out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
+/// Its process's priority: on the loop's path.
+pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
 /// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).
 const RECENT_FRAMES: usize = 10;
 

@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Turns tactile frames into autoencoder features with a model file's encoders.",
     example: "bs-encoder --rig sim --set encoder.model=models/variant-i.safetensors",
     workers: blindswitch_encoder::WORKERS,
+    priority: blindswitch_encoder::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

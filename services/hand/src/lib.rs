@@ -44,6 +44,9 @@ pub const SERVICE: &str = blindswitch_schemas::keys::services::HAND;
 /// cycle and the tick's command.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
+/// Its process's priority: on the loop's path.
+pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
 /// The `[hand]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]

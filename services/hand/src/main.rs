@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Drives an Allegro Hand v4 on CAN: HandCommand in, HandState and hand/status out.",
     example: "bs-hand --rig real --set hand.bus=socketcan:can0",
     workers: blindswitch_hand::WORKERS,
+    priority: blindswitch_hand::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

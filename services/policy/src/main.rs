@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Runs a model file as the rig's policy, at 10 Hz on the bus.",
     example: "bs-policy --rig sim --set policy.model=models/variant-i.safetensors",
     workers: blindswitch_policy::WORKERS,
+    priority: blindswitch_policy::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

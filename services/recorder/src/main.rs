@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use blindswitch_bus::cli::{init_logging, start_service, BusArgs};
+use blindswitch_bus::cli::{init_logging, service_runtime, start_service, BusArgs};
 use clap::Parser;
 
 /// Records every message of a rig to an MCAP file that Foxglove opens.
@@ -19,13 +19,15 @@ struct Args {
     out: Option<PathBuf>,
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
     init_logging();
     let args = Args::parse();
-    let (profile, node, cancel) =
-        start_service(&args.bus, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
-    let report = blindswitch_recorder::run(node, &profile, args.out, cancel).await?;
-    println!("{}", report.path.display());
-    Ok(())
+    let runtime = service_runtime(blindswitch_recorder::WORKERS, blindswitch_recorder::PRIORITY)?;
+    runtime.block_on(async {
+        let (profile, node, cancel) =
+            start_service(&args.bus, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;
+        let report = blindswitch_recorder::run(node, &profile, args.out, cancel).await?;
+        println!("{}", report.path.display());
+        Ok(())
+    })
 }

@@ -45,6 +45,10 @@ pub const SERVICE: &str = services::SUPERVISOR;
 /// per-trial recordings beside its trial loop.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::PerCore;
 
+/// Its process's priority: off the loop's path (it judges from stamped messages, records and
+/// stores), so the loop services go first for a core.
+pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Background;
+
 /// The `[supervisor]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -110,6 +114,20 @@ pub fn software() -> String {
     concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned()
 }
 
+/// The per-trial recordings' subscription, on the supervisor's own session for its whole life
+/// (a session and a subscription per trial cost every peer a new link and the trial a wait for
+/// the subscription to arrive), and without the excluded topics: those are not sent to it.
+async fn trial_capture(
+    node: &Node,
+    profile: &RigProfile,
+    settings: &SupervisorSettings,
+) -> anyhow::Result<blindswitch_capture::Capture> {
+    let mut recorder: blindswitch_capture::RecorderSettings =
+        profile.section(blindswitch_capture::SECTION).unwrap_or_default();
+    recorder.exclude = settings.record_exclude.clone();
+    blindswitch_capture::Capture::start(node, profile, &recorder).await
+}
+
 /// Runs the supervisor until `cancel` fires.
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
     let settings: SupervisorSettings = profile.section(SERVICE)?;
@@ -140,6 +158,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         worlds: node.subscribe_queue::<WorldState>(Topic::WorldState, 4096).await?,
         hands: node.subscribe_queue::<HandState>(Topic::HandState, 4096).await?,
         commands: node.subscribe_latest::<HandCommand>(Topic::HandCommand).await?,
+        capture: match settings.record {
+            true => Some(trial_capture(&node, profile, &settings).await?),
+            false => None,
+        },
         judge,
         store,
         settings,

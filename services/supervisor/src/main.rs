@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Runs evaluation protocols, decides and stores every trial's outcome, answers result queries.",
     example: "bs-supervisor --rig sim --set supervisor.db=results/results.sqlite",
     workers: blindswitch_supervisor::WORKERS,
+    priority: blindswitch_supervisor::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

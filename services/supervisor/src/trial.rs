@@ -5,7 +5,6 @@
 
 use std::time::Duration;
 
-use anyhow::Context;
 use blindswitch_bus::control;
 use blindswitch_bus::{ClockMode, Node, RigProfile};
 use blindswitch_schemas::control::{
@@ -37,6 +36,8 @@ pub(crate) struct Supervisor {
     pub(crate) hands: blindswitch_bus::Subscriber<HandState>,
     /// The newest command to the hand (for [`CommandWatch`]).
     pub(crate) commands: blindswitch_bus::Subscriber<HandCommand>,
+    /// Writes each trial's recording (None with `record = false`).
+    pub(crate) capture: Option<blindswitch_capture::Capture>,
     /// The policy's liveliness token.
     pub(crate) policy: Liveliness,
     /// The encoder's: a trial without it gets no features, and the policy no input.
@@ -269,7 +270,16 @@ impl Supervisor {
         // Before the recording starts, so a recording holds the trial and not the wait.
         let devices = self.devices.ready(self.settings.device_wait_s, &self.cancel).await;
         let recording = self.settings.recordings.join(format!("{id}.mcap"));
-        let rec = if self.settings.record { Some(self.start_recording(&recording).await?) } else { None };
+        // A recording that cannot start (or fails later: a full disk) marks the trial; its
+        // outcome stands.
+        let mut recording_error = String::new();
+        if let Some(capture) = &self.capture {
+            capture.settle().await;
+            if let Err(e) = capture.open(&recording) {
+                recording_error = format!("{e:#}");
+                tracing::warn!(error = %recording_error, "trial recording failed");
+            }
+        }
         let started_wall = blindswitch_bus::clock::wall_instant();
         self.seen = Seen::default();
         // What the results keep if this supervisor dies before the trial ends: the next one
@@ -313,16 +323,9 @@ impl Supervisor {
         // Whatever happened, the policy stops answering (if it is still there).
         let _ = control::ask(self.node.session(), self.node.rig(), POLICY_STOP, &(), Duration::from_secs(1))
             .await;
-        // A recording that failed (a full disk) marks the trial; its outcome stands.
-        let mut recording_error = String::new();
-        if let Some((cancel, task)) = rec {
-            cancel.cancel();
-            recording_error = match task.await {
-                Ok(Ok(_)) => String::new(),
-                Ok(Err(e)) => format!("{e:#}"),
-                Err(e) => format!("the recording task was lost: {e}"),
-            };
-            if !recording_error.is_empty() {
+        if let (Some(capture), true) = (&self.capture, recording_error.is_empty()) {
+            if let Err(e) = capture.close().await {
+                recording_error = format!("{e:#}");
                 tracing::warn!(error = %recording_error, "trial recording failed");
             }
         }
@@ -402,29 +405,6 @@ impl Supervisor {
             samples_lost: self.seen.lost,
             recording_error: recording.map(|(_, e)| e.to_owned()).unwrap_or_default(),
         }
-    }
-
-    async fn start_recording(
-        &self,
-        path: &std::path::Path,
-    ) -> anyhow::Result<(
-        CancellationToken,
-        tokio::task::JoinHandle<anyhow::Result<blindswitch_capture::RecorderReport>>,
-    )> {
-        let mut settings: blindswitch_capture::RecorderSettings =
-            self.profile.section(blindswitch_capture::SECTION).unwrap_or_default();
-        settings.exclude = self.settings.record_exclude.clone();
-        let node = Node::start(&self.profile, "supervisor-recorder").await.context("trial recorder")?;
-        let cancel = CancellationToken::new();
-        let (c, p, out) = (cancel.clone(), self.profile.clone(), path.to_owned());
-        let task =
-            tokio::spawn(
-                async move { blindswitch_capture::run_with(node, &p, settings, Some(out), c).await },
-            );
-        // The recorder's subscription needs a moment to reach the publishers; without it the
-        // trial's first messages (its reset and start events) were missing from the file.
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        Ok((cancel, task))
     }
 
     /// Runs one trial to a verdict, or to an abort with the reason. Returns the start stamp.

@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Reads uSkin from the XELA server: TactileFrame at 100 Hz and tactile/status out.",
     example: "bs-tactile --rig real --set tactile.url=ws://127.0.0.1:5000",
     workers: blindswitch_tactile::WORKERS,
+    priority: blindswitch_tactile::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

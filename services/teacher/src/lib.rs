@@ -18,6 +18,9 @@ pub const SERVICE: &str = blindswitch_schemas::keys::services::TEACHER;
 /// `WorldState` in, its command out.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
+/// Its process's priority: on the loop's path.
+pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
 use std::collections::HashMap;
 
 use blindswitch_bus::control::Server;

@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Drives the simulated hand through the scripted motion flow, for demonstrations.",
     example: "bs-teacher --rig sim",
     workers: blindswitch_teacher::WORKERS,
+    priority: blindswitch_teacher::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {

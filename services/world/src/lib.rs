@@ -44,6 +44,9 @@ pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 /// published, a tick's command taken.
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
+/// Its process's priority: on the loop's path.
+pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
 mod emulated;
 
 use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};

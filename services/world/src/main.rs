@@ -8,6 +8,7 @@ const BINARY: ServiceBinary = ServiceBinary {
     about: "Hosts the simulated hand, skin and bottle, and publishes their streams in sim time.",
     example: "bs-world --rig sim",
     workers: blindswitch_world::WORKERS,
+    priority: blindswitch_world::PRIORITY,
 };
 
 fn main() -> anyhow::Result<()> {
