@@ -64,9 +64,20 @@ pub struct EvalArgs {
 #[derive(Default)]
 pub(crate) struct Latency {
     frames: HashMap<u64, Instant>,
+    /// Ticks whose output came before their command.
     outputs: HashSet<u64>,
+    /// Ticks whose command came before their output, and when.
+    commands: HashMap<u64, Instant>,
     /// Tactile frame to hand command, per tick, in microseconds (the taker drains it).
     pub(crate) samples_us: Vec<f64>,
+}
+
+impl Latency {
+    fn sample(&mut self, stamp: u64, command: Instant) {
+        if let Some(frame) = self.frames.remove(&stamp) {
+            self.samples_us.push(command.duration_since(frame).as_secs_f64() * 1e6);
+        }
+    }
 }
 
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
@@ -426,17 +437,25 @@ pub(crate) async fn latency_probes(
                     Topic::TactileRaw => {
                         l.frames.insert(stamp, now);
                     }
-                    Topic::PolicyOutput => {
-                        l.outputs.insert(stamp);
-                    }
+                    // A tick counts when the policy stepped on it (its output, which the
+                    // policy sends after the command, is there too; a hold has none).
+                    Topic::PolicyOutput => match l.commands.remove(&stamp) {
+                        Some(command) => l.sample(stamp, command),
+                        None => {
+                            l.outputs.insert(stamp);
+                        }
+                    },
                     _ => {
-                        if l.outputs.remove(&stamp) {
-                            if let Some(t) = l.frames.remove(&stamp) {
-                                l.samples_us.push(now.duration_since(t).as_secs_f64() * 1e6);
+                        match l.outputs.remove(&stamp) {
+                            true => l.sample(stamp, now),
+                            false => {
+                                l.commands.insert(stamp, now);
                             }
                         }
-                        if l.frames.len() > 1000 {
-                            l.frames.retain(|k, _| *k + 10_000_000_000 > stamp);
+                        if l.frames.len() > 1000 || l.commands.len() > 1000 {
+                            let recent = |k: &u64| *k + 10_000_000_000 > stamp;
+                            l.frames.retain(|k, _| recent(k));
+                            l.commands.retain(|k, _| recent(k));
                         }
                     }
                 }

@@ -339,24 +339,33 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             );
         }
         let tick = ready.hand.stamp_ns;
-        let mut command = match ready.features {
+        let (mut command, output) = match ready.features {
             // The encoder is still taking the trial's baseline: hold (whatever features of
             // this tick exist were made before the encoder heard of the trial).
-            None => HandCommand { mode: CommandMode::Hold, ..Default::default() },
+            None => (HandCommand { mode: CommandMode::Hold, ..Default::default() }, None),
             Some(f) => {
                 let out = policy.step(&ready.hand, &f);
-                let mut o = PolicyOutput {
+                let output = PolicyOutput {
                     model_id: model_id.clone(),
                     predicted: out.predicted,
                     attention: out.attention,
                     hidden: out.hidden,
                     ..Default::default()
                 };
-                outputs.publish(tick, &mut o).await?;
-                HandCommand { mode: CommandMode::Position, target_rad: out.target_rad, ..Default::default() }
+                let command = HandCommand {
+                    mode: CommandMode::Position,
+                    target_rad: out.target_rad,
+                    ..Default::default()
+                };
+                (command, Some(output))
             }
         };
+        // The command first: the world (in lockstep) waits for it; the output is for the
+        // record and the live view.
         commands.publish(tick, &mut command).await?;
+        if let Some(mut output) = output {
+            outputs.publish(tick, &mut output).await?;
+        }
     }
     node.close().await;
     Ok(())
