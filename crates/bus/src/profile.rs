@@ -409,6 +409,19 @@ pub struct BusOverrides {
     pub catalog: Option<PathBuf>,
 }
 
+impl BusOverrides {
+    /// A rig id of its own on a hub of its own at `endpoint` (e.g. `tcp/127.0.0.1:<free port>`),
+    /// every session connecting there: for tests and benchmarks that must meet no other rig.
+    pub fn own_hub(rig_id: &str, endpoint: &str) -> Self {
+        Self {
+            rig_id: Some(rig_id.to_owned()),
+            connect: vec![endpoint.to_owned()],
+            hub_listen: vec![endpoint.to_owned()],
+            ..Default::default()
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

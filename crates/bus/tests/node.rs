@@ -13,14 +13,7 @@ fn free_port() -> u16 {
 
 fn profile(rig: &str, port: u16) -> RigProfile {
     let mut p = RigProfile::load("sim").unwrap();
-    let hub = format!("tcp/127.0.0.1:{port}");
-    p.apply(&BusOverrides {
-        rig_id: Some(rig.into()),
-        connect: vec![hub.clone()],
-        hub_listen: vec![hub],
-        ..Default::default()
-    })
-    .unwrap();
+    p.apply(&BusOverrides::own_hub(rig, &format!("tcp/127.0.0.1:{port}"))).unwrap();
     p
 }
 

@@ -231,12 +231,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
     let mut profile = bus.profile()?;
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    profile.apply(&blindswitch_bus::BusOverrides {
-        rig_id: Some("bench-sim".into()),
-        connect: vec![endpoint.clone()],
-        hub_listen: vec![endpoint.clone()],
-        ..Default::default()
-    })?;
+    profile.apply(&blindswitch_bus::BusOverrides::own_hub("bench-sim", &endpoint))?;
     let hub = blindswitch_bus::Hub::start(&profile).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let world_node = Node::start(&profile, blindswitch_world::SERVICE).await?;
@@ -581,11 +576,8 @@ async fn hand_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<(
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     profile.apply(&blindswitch_bus::BusOverrides {
-        rig_id: Some("bench-hand".into()),
-        connect: vec![endpoint.clone()],
-        hub_listen: vec![endpoint],
         zenoh_config: bus.zenoh_config.clone(),
-        ..Default::default()
+        ..blindswitch_bus::BusOverrides::own_hub("bench-hand", &endpoint)
     })?;
     profile.set(&format!("hand.bus=\"cannelloni:{at}\""))?;
     let hub = blindswitch_bus::Hub::start(&profile).await?;

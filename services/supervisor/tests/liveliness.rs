@@ -11,14 +11,7 @@ use blindswitch_supervisor::liveliness::Liveliness;
 fn profile(rig: &str) -> RigProfile {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let mut p = RigProfile::load("sim").unwrap();
-    let hub = format!("tcp/127.0.0.1:{port}");
-    p.apply(&BusOverrides {
-        rig_id: Some(rig.into()),
-        connect: vec![hub.clone()],
-        hub_listen: vec![hub],
-        ..Default::default()
-    })
-    .unwrap();
+    p.apply(&BusOverrides::own_hub(rig, &format!("tcp/127.0.0.1:{port}"))).unwrap();
     p
 }
 
