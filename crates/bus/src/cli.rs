@@ -185,7 +185,7 @@ pub fn service_runtime(workers: Workers, priority: Priority) -> std::io::Result<
 /// The calling thread's nice value (on Linux a thread's own, inherited by the threads it
 /// starts).
 #[allow(unsafe_code, reason = "getpriority has no safe wrapper in nix")]
-pub fn nice_value() -> i32 {
+fn nice_value() -> i32 {
     // SAFETY: getpriority takes plain integers and touches no memory of ours. (It returns -1
     // on error too; for the calling thread it cannot fail.)
     unsafe { libc::getpriority(libc::PRIO_PROCESS, 0) }

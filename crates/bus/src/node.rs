@@ -448,16 +448,6 @@ impl RawQueue {
         }
     }
 
-    /// The next sample if one is waiting.
-    pub fn try_recv(&self) -> Option<RawSample> {
-        loop {
-            match self.rx.try_recv().ok()? {
-                RawItem::Sample(sample) => return Some(sample),
-                RawItem::Wake => {}
-            }
-        }
-    }
-
     /// A handle that ends the drainer's wait from another thread, queued behind the samples
     /// already in: whatever the drainer finds to do on waking (a file to open or close) then
     /// falls exactly between the samples that came before the wake and those after.

@@ -134,10 +134,16 @@ const SETTLE: Duration = Duration::from_millis(200);
 pub struct Capture {
     control: mpsc::SyncSender<Command>,
     waker: RawWaker,
+    bounds: Bounds,
+    settled: tokio::time::Instant,
+}
+
+/// How each file is written, when it is split, and how much of it is kept.
+#[derive(Clone)]
+struct Bounds {
     options: WriterOptions,
     split_bytes: u64,
     keep_bytes: u64,
-    settled: tokio::time::Instant,
 }
 
 enum Command {
@@ -173,19 +179,13 @@ impl Capture {
         let (control, commands) = mpsc::sync_channel(4);
         let flush_every = Duration::from_millis(settings.flush_interval_ms.max(1));
         let counters = node.counters().clone();
-        let exclude = settings.exclude.clone();
         std::thread::Builder::new()
             .name("recorder-writer".into())
-            .spawn(move || write_loop(&queue, &commands, flush_every, &counters, &exclude))
+            .spawn(move || write_loop(&queue, &commands, flush_every, &counters))
             .context("cannot start the writer thread")?;
-        Ok(Capture {
-            control,
-            waker,
-            options,
-            split_bytes: settings.split_mb << 20,
-            keep_bytes: settings.keep_mb << 20,
-            settled,
-        })
+        let bounds =
+            Bounds { options, split_bytes: settings.split_mb << 20, keep_bytes: settings.keep_mb << 20 };
+        Ok(Capture { control, waker, bounds, settled })
     }
 
     /// Returns once the subscription has had time to reach the publishers (200 ms from
@@ -197,7 +197,7 @@ impl Capture {
     /// Starts writing into a new file at `path` (closing the one open, if any): every message
     /// that arrives from now on goes into it.
     pub fn open(&self, path: &Path) -> anyhow::Result<()> {
-        let writer = RecordingWriter::create(path, &self.options)
+        let writer = RecordingWriter::create(path, &self.bounds.options)
             .with_context(|| format!("cannot start the recording {}", path.display()))?;
         let file = OpenFile {
             report: RecorderReport {
@@ -206,9 +206,7 @@ impl Capture {
                 ..Default::default()
             },
             writer,
-            options: self.options.clone(),
-            split_bytes: self.split_bytes,
-            keep_bytes: self.keep_bytes,
+            bounds: self.bounds.clone(),
             last_flush: blindswitch_bus::clock::wall_instant(),
             failed: None,
         };
@@ -254,9 +252,7 @@ impl Drop for Capture {
 struct OpenFile {
     writer: RecordingWriter,
     report: RecorderReport,
-    options: WriterOptions,
-    split_bytes: u64,
-    keep_bytes: u64,
+    bounds: Bounds,
     last_flush: std::time::Instant,
     /// The first write error: the file takes nothing more and its close reports it.
     failed: Option<anyhow::Error>,
@@ -291,16 +287,16 @@ impl OpenFile {
     fn flush_and_split(&mut self) -> anyhow::Result<()> {
         self.writer.flush()?;
         let size = std::fs::metadata(self.writer.path()).map(|m| m.len()).unwrap_or(0);
-        if self.split_bytes > 0 && size >= self.split_bytes {
+        if self.bounds.split_bytes > 0 && size >= self.bounds.split_bytes {
             let next = part_path(&self.report.path, self.report.parts.len());
             let full = std::mem::replace(
                 &mut self.writer,
-                RecordingWriter::create(&next, &self.options).context("cannot start the next part")?,
+                RecordingWriter::create(&next, &self.bounds.options).context("cannot start the next part")?,
             );
             full.finish()?;
             tracing::info!(part = %next.display(), "recording split");
             self.report.parts.push(next);
-            keep_within(self.keep_bytes, &mut self.report);
+            keep_within(self.bounds.keep_bytes, &mut self.report);
         }
         Ok(())
     }
@@ -325,7 +321,6 @@ fn write_loop(
     commands: &mpsc::Receiver<Command>,
     flush_every: Duration,
     counters: &blindswitch_bus::Counters,
-    exclude: &[String],
 ) {
     let mut file: Option<OpenFile> = None;
     let mut warned_keys = HashSet::new();
@@ -334,7 +329,8 @@ fn write_loop(
     loop {
         let sample = queue.recv_timeout(tick);
         let woken = sample.is_none();
-        if let Some(sample) = sample.filter(|s| !excluded(&s.key, exclude)) {
+        // Excluded topics were never subscribed to ([`selectors`]).
+        if let Some(sample) = sample {
             if let Some(f) = &mut file {
                 f.take(sample, &mut warned_keys, counters);
             }
@@ -396,10 +392,6 @@ fn keep_within(keep_bytes: u64, report: &mut RecorderReport) {
         }
         report.deleted.push(oldest);
     }
-}
-
-fn excluded(key: &str, exclude: &[String]) -> bool {
-    !exclude.is_empty() && Topic::from_key(key).is_some_and(|(_, t)| exclude.iter().any(|e| *e == t.path()))
 }
 
 fn record(

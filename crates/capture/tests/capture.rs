@@ -14,6 +14,36 @@ fn profile(rig: &str) -> RigProfile {
     p
 }
 
+/// A hub, a node on it, a capture on the node and a folder for its files.
+struct Rig {
+    hub: Hub,
+    node: Node,
+    capture: Capture,
+    dir: tempfile::TempDir,
+}
+
+impl Rig {
+    async fn start(rig: &str, settings: &RecorderSettings) -> Rig {
+        let p = profile(rig);
+        let hub = Hub::start(&p).await.unwrap();
+        let node = Node::start(&p, "capturer").await.unwrap();
+        let capture = Capture::start(&node, &p, settings).await.unwrap();
+        Rig { hub, node, capture, dir: tempfile::tempdir().unwrap() }
+    }
+
+    async fn stop(self) {
+        drop(self.capture);
+        self.node.close().await;
+        self.hub.close().await;
+    }
+}
+
+/// Zenoh hands a message to its subscribers after publish returns: time for what was published
+/// to land before the next step.
+async fn land() {
+    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+}
+
 /// The stamps of a file's hand states, and how many tactile frames it holds.
 fn contents(path: &std::path::Path) -> (Vec<u64>, usize) {
     let recording = blindswitch_recording::read(path).unwrap();
@@ -30,16 +60,10 @@ fn contents(path: &std::path::Path) -> (Vec<u64>, usize) {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn each_file_holds_exactly_what_came_while_it_was_open_and_no_excluded_topic() {
-    let p = profile("t-capture");
-    let hub = Hub::start(&p).await.unwrap();
-    let node = Node::start(&p, "capturer").await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
     let settings = RecorderSettings { exclude: vec!["tactile/raw".into()], ..Default::default() };
-    let capture = Capture::start(&node, &p, &settings).await.unwrap();
+    let rig = Rig::start("t-capture", &settings).await;
+    let (node, capture, dir) = (&rig.node, &rig.capture, &rig.dir);
     capture.settle().await;
-    // Zenoh hands a message to its subscribers after publish returns: each batch is given
-    // time to land before the next step.
-    let land = || tokio::time::sleep(std::time::Duration::from_millis(300));
     let hands = node.publisher::<HandState>(Topic::HandState).await.unwrap();
     let frames = node.publisher::<TactileFrame>(Topic::TactileRaw).await.unwrap();
     let mut state = HandState::default();
@@ -67,18 +91,13 @@ async fn each_file_holds_exactly_what_came_while_it_was_open_and_no_excluded_top
     assert!(capture.close().await.is_err(), "nothing is open");
     assert_eq!(contents(&first), ((10..20).collect(), 0));
     assert_eq!(contents(&second), ((30..35).collect(), 0));
-    drop(capture);
-    node.close().await;
-    hub.close().await;
+    rig.stop().await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_file_that_cannot_be_created_is_an_error_naming_it_and_the_capture_goes_on() {
-    let p = profile("t-capture-err");
-    let hub = Hub::start(&p).await.unwrap();
-    let node = Node::start(&p, "capturer").await.unwrap();
-    let dir = tempfile::tempdir().unwrap();
-    let capture = Capture::start(&node, &p, &RecorderSettings::default()).await.unwrap();
+    let rig = Rig::start("t-capture-err", &RecorderSettings::default()).await;
+    let (node, capture, dir) = (&rig.node, &rig.capture, &rig.dir);
     // A folder that is a file: no recording can be made under it.
     std::fs::write(dir.path().join("not-a-folder"), b"").unwrap();
     let impossible = dir.path().join("not-a-folder").join("trial.mcap");
@@ -89,10 +108,8 @@ async fn a_file_that_cannot_be_created_is_an_error_naming_it_and_the_capture_goe
     capture.open(&path).unwrap();
     let hands = node.publisher::<HandState>(Topic::HandState).await.unwrap();
     hands.publish(7, &mut HandState::default()).await.unwrap();
-    tokio::time::sleep(std::time::Duration::from_millis(300)).await;
+    land().await;
     capture.close().await.unwrap();
     assert_eq!(contents(&path), (vec![7], 0));
-    drop(capture);
-    node.close().await;
-    hub.close().await;
+    rig.stop().await;
 }
