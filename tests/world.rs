@@ -255,3 +255,26 @@ fn sim_snapshot_is_rendered_by_mujoco_offscreen_and_shows_the_lid_move() {
     let moved = open.iter().filter(|i| shut.binary_search(i).is_err()).count();
     assert!(moved > open.len() / 2, "{moved} of {} lid pixels moved", open.len());
 }
+
+#[test]
+fn bench_sim_times_every_run_of_both_modes_and_the_world_misses_no_tick() {
+    let rig = TestRig::new("it-bench-sim", 200);
+    let out = rig.run(&["bench", "sim", "--runs", "3", "--seconds", "2", "--json"]);
+    let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
+    assert_eq!(report["runs"], 3, "{report}");
+    assert_eq!(report["deadline_misses"], 0, "in lockstep with a commander that answers every tick: {report}");
+    for mode in ["alone", "lockstep"] {
+        let runs: Vec<f64> = report[format!("{mode}_rtf_runs")]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r.as_f64().unwrap())
+            .collect();
+        assert_eq!(runs.len(), 3, "{mode}: {report}");
+        assert!(runs.iter().all(|r| r.is_finite() && *r > 0.0), "{mode}: {report}");
+        // The reported figure is the middle run.
+        let mut sorted = runs.clone();
+        sorted.sort_by(f64::total_cmp);
+        assert_eq!(report[format!("{mode}_rtf")].as_f64().unwrap(), sorted[1], "{mode}: {report}");
+    }
+}

@@ -104,11 +104,14 @@ enum Which {
     #[command(hide = true)]
     BusEcho,
     /// Sim seconds per wall second of a 90 s trial: the world alone, and world in lockstep
-    /// with a command source in another process.
+    /// with a command source in another process; the median of several runs of each.
     Sim {
         /// Sim seconds per run.
         #[arg(long, default_value_t = 90.0)]
         seconds: f64,
+        /// Runs of each mode (the lockstep runs follow each other in one session).
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..))]
+        runs: u32,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -123,6 +126,10 @@ enum Which {
         /// Wall time to spend on each tick before answering, in milliseconds (a slow policy).
         #[arg(long, default_value_t = 0)]
         think_ms: u64,
+        /// Time the ticks after the world's free start in spans of this many ticks, and
+        /// report each span's wall time (`bench sim`).
+        #[arg(long)]
+        span_ticks: Option<u64>,
     },
 }
 
@@ -136,11 +143,13 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
         }
         Which::Infer { steps, json } => crate::bench_model::infer_bench(steps, json),
         Which::BusEcho => bus_echo(bus).await,
-        Which::Sim { seconds, json } => sim_bench(bus, seconds, json).await,
+        Which::Sim { seconds, runs, json } => sim_bench(bus, seconds, runs, json).await,
         Which::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
         Which::Fuzz(args) => crate::fuzz::run(args),
         Which::Soak(args) => crate::soak::soak(bus, args).await,
-        Which::SimCommander { ticks, think_ms } => sim_commander(bus, ticks, think_ms).await,
+        Which::SimCommander { ticks, think_ms, span_ticks } => {
+            sim_commander(bus, ticks, think_ms, span_ticks).await
+        }
     }
 }
 
@@ -156,7 +165,13 @@ fn grasp_posture() -> anyhow::Result<[f64; 16]> {
     Ok(blindswitch_sim::Scene::new(bottle)?.placement.grasp_rad)
 }
 
-async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyhow::Result<()> {
+async fn sim_commander(
+    bus: &BusArgs,
+    ticks: Option<u64>,
+    think_ms: u64,
+    span_ticks: Option<u64>,
+) -> anyhow::Result<()> {
+    use blindswitch_schemas::timing::TICK_NS;
     use blindswitch_schemas::{CommandMode, HandCommand, HandState};
     let profile = bus.profile()?;
     let node = Node::start(&profile, "commander").await?;
@@ -169,21 +184,39 @@ async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyh
     let mut first_tick = None;
     let mut last_tick = None;
     let mut gaps: Vec<u64> = Vec::new();
+    // The spans timed for `bench sim`, from the first tick past the world's free start: in
+    // sim time and in this process's wall time, so that the benchmark needs no watcher of its
+    // own on the bus and the world serves the same subscribers as without it. Each is a line
+    // as soon as it ends, so the benchmark can stop both sides once it has enough.
+    let mut span_start: Option<(u64, Instant)> = None;
     while ticks.is_none_or(|n| answered < n) {
         let state = tokio::select! {
             s = states.recv() => s?,
             _ = cancel.cancelled() => break,
         };
-        let tick =
-            state.stamp_ns / blindswitch_schemas::timing::TICK_NS * blindswitch_schemas::timing::TICK_NS;
+        let tick = state.stamp_ns / TICK_NS * TICK_NS;
         if last_tick == Some(tick) {
             continue;
         }
         if let Some(last) = last_tick {
-            gaps.push(tick.saturating_sub(last) / blindswitch_schemas::timing::TICK_NS);
+            gaps.push(tick.saturating_sub(last) / TICK_NS);
         }
         first_tick.get_or_insert(tick);
         last_tick = Some(tick);
+        if let Some(every) = span_ticks {
+            match span_start {
+                None if tick > 2 * TICK_NS => span_start = Some((tick, Instant::now())),
+                Some((from, at)) if tick - from >= every * TICK_NS => {
+                    let now = Instant::now();
+                    println!(
+                        "{}",
+                        serde_json::json!({"span_sim_ns": tick - from, "span_wall_s": (now - at).as_secs_f64()})
+                    );
+                    span_start = Some((tick, now));
+                }
+                _ => {}
+            }
+        }
         if think_ms > 0 {
             tokio::time::sleep(Duration::from_millis(think_ms)).await;
         }
@@ -205,29 +238,39 @@ async fn sim_commander(bus: &BusArgs, ticks: Option<u64>, think_ms: u64) -> anyh
     Ok(())
 }
 
-async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()> {
-    use blindswitch_schemas::HandState;
+async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow::Result<()> {
+    use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
     let sim_ns = (seconds * 1e9) as u64;
+    let sim_ticks = sim_ns.div_ceil(TICK_NS).max(1);
+    let progress = crate::progress::bar(2 * runs as usize, "bench sim");
+    progress.set_message("world alone");
 
     // (a) The world alone: physics, the hand driver at 333 Hz, the skin at 100 Hz, scripted
-    // 10 Hz commands; no bus.
+    // 10 Hz commands; no bus. One rig, `runs` spans of `seconds` one after the other.
     let catalog = blindswitch_sim::Catalog::embedded();
     let bottle = catalog.get("trained-a").context("trained-a is not in the catalog")?;
     let scene = blindswitch_sim::Scene::new(bottle)?;
     let base = scene.placement.grasp_rad;
     let world = blindswitch_sim::World::with_scene(scene, 0.0, 0)?;
     let mut rig = blindswitch_sim::Rig::new(world, Default::default(), Default::default());
-    let t0 = Instant::now();
-    while rig.time_ns() < sim_ns {
-        if rig.time_ns() % blindswitch_schemas::timing::TICK_NS == 0 {
-            rig.set_targets(&scripted(&base, rig.time_ns()));
+    let mut alone = Vec::new();
+    for _ in 0..runs {
+        let until = rig.time_ns() + sim_ticks * TICK_NS;
+        let t0 = Instant::now();
+        while rig.time_ns() < until {
+            if rig.time_ns() % TICK_NS == 0 {
+                rig.set_targets(&scripted(&base, rig.time_ns()));
+            }
+            rig.advance(FRAME_NS)?;
+            let _ = rig.world_mut().tactile();
         }
-        rig.advance(blindswitch_schemas::timing::FRAME_NS)?;
-        let _ = rig.world_mut().tactile();
+        alone.push((sim_ticks * TICK_NS) as f64 * 1e-9 / t0.elapsed().as_secs_f64());
+        progress.inc(1);
     }
-    let alone_s = t0.elapsed().as_secs_f64();
 
-    // (b) world in lockstep on the bus, with the commander in another process.
+    // (b) world in lockstep on the bus, with the commander in another process, which times
+    // `runs` spans of `seconds` (so the world has no subscriber of the benchmark's own).
+    progress.set_message("world in lockstep");
     let mut profile = bus.profile()?;
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -247,52 +290,84 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<()
             });
         let _ = done.send(report);
     })?;
-    let watcher = Node::start(&profile, "bench").await?;
-    let mut states = watcher.subscribe_latest::<HandState>(Topic::HandState).await?;
-
-    let mut child = spawn_helper(
+    let span = sim_ticks.to_string();
+    let (mut child, mut lines) = spawn_helper(
         "commander",
-        &["bench", "sim-commander", "--rig", &bus.rig, "--rig-id", "bench-sim", "--connect", &endpoint],
+        &[
+            "bench",
+            "sim-commander",
+            "--rig",
+            &bus.rig,
+            "--rig-id",
+            "bench-sim",
+            "--connect",
+            &endpoint,
+            "--span-ticks",
+            &span,
+        ],
     )
     .await?;
-    // Wait until world is in lockstep (it waits once it has seen a command), then time
-    // `seconds` of sim time.
-    let first = loop {
-        let s = states.recv().await?;
-        if s.stamp_ns > 2 * blindswitch_schemas::timing::TICK_NS {
-            break s.stamp_ns;
-        }
-    };
-    let t0 = Instant::now();
-    loop {
-        let s = states.recv().await?;
-        if s.stamp_ns >= first + sim_ns {
-            break;
-        }
+    let mut lockstep = Vec::new();
+    while lockstep.len() < runs as usize {
+        let line = lines.next_line().await.context("cannot read the commander's spans")?;
+        let line = line.context("the commander ended before it had timed every span")?;
+        let span: serde_json::Value = serde_json::from_str(&line)
+            .with_context(|| format!("the commander's span is not JSON: {line}"))?;
+        let sim =
+            span["span_sim_ns"].as_u64().with_context(|| format!("a span without span_sim_ns: {line}"))?;
+        let wall =
+            span["span_wall_s"].as_f64().with_context(|| format!("a span without span_wall_s: {line}"))?;
+        lockstep.push(sim as f64 * 1e-9 / wall);
+        progress.inc(1);
     }
-    let lockstep_s = t0.elapsed().as_secs_f64();
+    // Killed, not stopped: a commander leaving the bus while the world still publishes to it
+    // has Zenoh log every sample that arrives after its subscriber went.
     let _ = child.start_kill();
     cancel.cancel();
     let report = world.await.context("the world thread ended without a report")??;
-    watcher.close().await;
     hub.close().await;
+    progress.finish_and_clear();
 
-    let rtf_alone = seconds / alone_s;
-    let rtf_lockstep = seconds / lockstep_s;
+    let (alone_rtf, lockstep_rtf) = (Spread::of(&alone), Spread::of(&lockstep));
     if json {
         println!(
             "{}",
-            serde_json::json!({"sim_s": seconds, "alone_wall_s": alone_s, "alone_rtf": rtf_alone,
-                "lockstep_wall_s": lockstep_s, "lockstep_rtf": rtf_lockstep, "deadline_misses": report.deadline_misses})
+            serde_json::json!({"sim_s": seconds, "runs": runs,
+                "alone_rtf": alone_rtf.median, "alone_rtf_runs": alone,
+                "lockstep_rtf": lockstep_rtf.median, "lockstep_rtf_runs": lockstep,
+                "deadline_misses": report.deadline_misses})
         );
     } else {
-        println!("sim real-time factor: {seconds} s of sim time (trained-a, scripted 10 Hz commands)");
-        println!("{:<34} {:>10} {:>8}", "mode", "wall_s", "rtf");
-        println!("{:<34} {:>10.3} {:>7.1}x", "(a) world alone", alone_s, rtf_alone);
-        println!("{:<34} {:>10.3} {:>7.1}x", "(b) lockstep, commander process", lockstep_s, rtf_lockstep);
+        println!(
+            "sim real-time factor: {runs} runs of {seconds} s of sim time each (trained-a, scripted 10 Hz commands)"
+        );
+        println!("{:<34} {:>8} {:>8} {:>8}", "mode", "median", "min", "max");
+        for (mode, rtf) in [("(a) world alone", alone_rtf), ("(b) lockstep, commander process", lockstep_rtf)]
+        {
+            println!("{mode:<34} {:>7.1}x {:>7.1}x {:>7.1}x", rtf.median, rtf.min, rtf.max);
+        }
         println!("deadline misses in (b): {}", report.deadline_misses);
     }
     Ok(())
+}
+
+/// Median and range of a benchmark's runs.
+#[derive(Debug, Clone, Copy)]
+struct Spread {
+    median: f64,
+    min: f64,
+    max: f64,
+}
+
+impl Spread {
+    /// Of a non-empty list.
+    fn of(values: &[f64]) -> Spread {
+        let mut sorted = values.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let n = sorted.len();
+        let median = if n % 2 == 1 { sorted[n / 2] } else { (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0 };
+        Spread { median, min: sorted[0], max: sorted[n - 1] }
+    }
 }
 
 fn raw_key(profile: &RigProfile, dir: &str) -> String {
@@ -358,7 +433,11 @@ fn stats(path: &'static str, size: usize, mut samples: Vec<Duration>, lost: usiz
 }
 
 /// Starts this program with `args` in another process and waits for it to print `ready`.
-async fn spawn_helper(what: &str, args: &[&str]) -> anyhow::Result<tokio::process::Child> {
+/// A helper process started from this program, and the lines of its stdout after "ready".
+async fn spawn_helper(
+    what: &str,
+    args: &[&str],
+) -> anyhow::Result<(tokio::process::Child, tokio::io::Lines<BufReader<tokio::process::ChildStdout>>)> {
     let exe =
         std::env::current_exe().with_context(|| format!("cannot find this program to start the {what}"))?;
     let mut child = Command::new(exe)
@@ -371,7 +450,7 @@ async fn spawn_helper(what: &str, args: &[&str]) -> anyhow::Result<tokio::proces
     let stdout = child.stdout.take().with_context(|| format!("the {what} has no stdout"))?;
     let mut lines = BufReader::new(stdout).lines();
     match tokio::time::timeout(Duration::from_secs(30), lines.next_line()).await {
-        Ok(Ok(Some(line))) if line == "ready" => Ok(child),
+        Ok(Ok(Some(line))) if line == "ready" => Ok((child, lines)),
         other => bail!("the {what} did not get ready: {other:?}"),
     }
 }
@@ -443,7 +522,7 @@ async fn bus_bench(
     };
     let node = Node::start(&profile, "bench").await?;
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
-    let mut child = spawn_helper("echo process", &args).await?;
+    let (mut child, _lines) = spawn_helper("echo process", &args).await?;
 
     let pings = node.publisher::<Ping>(Topic::BenchPing).await?;
     let mut pongs = node.subscribe_queue::<Ping>(Topic::BenchPong, 1024).await?;
