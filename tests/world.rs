@@ -262,7 +262,10 @@ fn bench_sim_times_every_run_of_both_modes_and_the_world_misses_no_tick() {
     let out = rig.run(&["bench", "sim", "--runs", "3", "--seconds", "2", "--json"]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(report["runs"], 3, "{report}");
-    assert_eq!(report["deadline_misses"], 0, "in lockstep with a commander that answers every tick: {report}");
+    assert_eq!(
+        report["deadline_misses"], 0,
+        "in lockstep with a commander that answers every tick: {report}"
+    );
     for mode in ["alone", "lockstep"] {
         let runs: Vec<f64> = report[format!("{mode}_rtf_runs")]
             .as_array()
