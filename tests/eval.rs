@@ -73,6 +73,8 @@ fn a_full_trial_ends_stored_recorded_and_queryable() {
     let p = protocol(&rig, "one", &[("trained-a", 0.0)]);
     let out = rig.run(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
     assert!(out.contains("Table I"), "{out}");
+    // Beside the figures, what the host took of the machine meanwhile (a VM's steal).
+    assert!(!cfg!(target_os = "linux") || out.contains("the host took"), "{out}");
 
     // The live supervisor answers the result query, with filters.
     let rows = results(&rig, &[]);

@@ -259,6 +259,7 @@ fn sim_snapshot_is_rendered_by_mujoco_offscreen_and_shows_the_lid_move() {
 #[test]
 fn bench_sim_times_every_run_of_both_modes_and_the_world_misses_no_tick() {
     let rig = TestRig::new("it-bench-sim", 200);
+    // JSON on stdout alone: what the host took goes to stderr.
     let out = rig.run(&["bench", "sim", "--runs", "3", "--seconds", "2", "--json"]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(report["runs"], 3, "{report}");

@@ -134,6 +134,24 @@ enum Which {
 }
 
 pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
+    // The benchmarks that time something say what the host took meanwhile.
+    let timed = match &args.which {
+        Which::Bus { json, .. }
+        | Which::Train { json, .. }
+        | Which::Infer { json, .. }
+        | Which::Sim { json, .. }
+        | Which::Hand { json, .. } => Some(*json),
+        Which::BusEcho | Which::Fuzz(_) | Which::Soak(_) | Which::SimCommander { .. } => None,
+    };
+    let start = crate::host::CpuTimes::now();
+    let result = run(bus, args).await;
+    if let (Ok(()), Some(json)) = (&result, timed) {
+        crate::host::report_since(start, json);
+    }
+    result
+}
+
+async fn run(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
         Which::Bus { count, warmup, sizes, transport, json } => {
             bus_bench(bus, count, warmup, &sizes, transport, json).await

@@ -82,6 +82,7 @@ impl Latency {
 
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let started = blindswitch_bus::clock::wall_instant();
+    let cpu_start = crate::host::CpuTimes::now();
     let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
         SHIPPED.iter().map(PathBuf::from).collect()
     } else {
@@ -210,6 +211,9 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             p(0.5) / 1e3,
             p(0.99) / 1e3
         );
+    }
+    if let Some(steal) = crate::host::Steal::since(cpu_start) {
+        println!("{steal}");
     }
     if args.external {
         // The supervisor on the bus stored them where its own profile says.

@@ -12,6 +12,7 @@ mod dataset;
 mod eval;
 mod foxglove;
 mod fuzz;
+mod host;
 mod judge;
 mod lanes;
 mod metrics;
