@@ -217,6 +217,32 @@ impl Node {
         Ok(self.typed(key, Rx::Queue { _sub: sub, rx }))
     }
 
+    /// A typed subscriber that hands every well-formed message to `handle` on Zenoh's receive
+    /// thread, as it arrives: no queue and no wakeup of another thread in between, for a
+    /// service whose whole work on a message is short (the encoder). `handle` must not wait
+    /// on anything slow: while it runs, this session reads nothing more. Malformed messages
+    /// are dropped and counted, as for every subscriber.
+    pub async fn subscribe_callback<M: Message>(
+        &self,
+        topic: Topic,
+        handle: impl Fn(M) + Send + Sync + 'static,
+    ) -> Result<CallbackSubscriber, BusError> {
+        check_type::<M>(topic)?;
+        let key = self.rig.topic_key(topic);
+        let (counters, clock, k) = (self.counters.clone(), self.clock.clone(), key.clone());
+        let sub = self
+            .session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                if let Some(message) = accept::<M>(&sample, &k, &counters, &clock) {
+                    handle(message);
+                }
+            })
+            .await
+            .map_err(BusError::zenoh(format!("subscribe to {key}")))?;
+        Ok(CallbackSubscriber { _sub: sub })
+    }
+
     /// Every sample on any of `selectors` (e.g. the whole rig, or a list of topic keys),
     /// undecoded, through one bounded queue that a plain thread can drain. Full queue: the
     /// sample is dropped and counted.
@@ -326,6 +352,21 @@ impl<M: Message> Publisher<M> {
         self.put(message).await
     }
 
+    /// [`Publisher::publish`] from a thread that may not await: a callback of
+    /// [`Node::subscribe_callback`]. It blocks while the transmit queue is full.
+    pub fn publish_blocking(&self, stamp_ns: u64, message: &mut M) -> Result<(), BusError> {
+        use zenoh::Wait;
+        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
+        message.set_header(stamp_ns, seq, &self.source);
+        let bytes = encode(message)?;
+        self.inner
+            .put(bytes)
+            .wait()
+            .map_err(BusError::zenoh(format!("publish on {}", self.inner.key_expr())))?;
+        self.counters.add_published();
+        Ok(())
+    }
+
     /// Publishes the message as it is, header included (for forwarding and echoing).
     pub async fn put(&self, message: &M) -> Result<(), BusError> {
         let bytes = encode(message)?;
@@ -382,19 +423,31 @@ impl<M: Message> Subscriber<M> {
     }
 
     fn accept(&self, sample: &Sample) -> Option<M> {
-        match decode_sample::<M>(&sample.encoding().to_string(), &sample.payload().to_bytes()) {
-            Ok(message) => {
-                self.counters.add_received();
-                self.clock.observe(message.stamp_ns());
-                Some(message)
-            }
-            Err(error) => {
-                self.counters.add_malformed();
-                tracing::warn!(key = %self.key, %error, "dropped a malformed message");
-                None
-            }
+        accept(sample, &self.key, &self.counters, &self.clock)
+    }
+}
+
+/// A sample decoded as `M` and counted as received (the clock sees its stamp), or counted and
+/// logged as malformed and dropped.
+fn accept<M: Message>(sample: &Sample, key: &str, counters: &Counters, clock: &Clock) -> Option<M> {
+    match decode_sample::<M>(&sample.encoding().to_string(), &sample.payload().to_bytes()) {
+        Ok(message) => {
+            counters.add_received();
+            clock.observe(message.stamp_ns());
+            Some(message)
+        }
+        Err(error) => {
+            counters.add_malformed();
+            tracing::warn!(%key, %error, "dropped a malformed message");
+            None
         }
     }
+}
+
+/// A subscription whose messages go to a callback on Zenoh's receive thread; undeclared when
+/// dropped.
+pub struct CallbackSubscriber {
+    _sub: zenoh::pubsub::Subscriber<()>,
 }
 
 /// Decodes a sample as `M`, refusing one whose declared encoding names another type.

@@ -121,6 +121,60 @@ async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
 }
 
 #[tokio::test(flavor = "multi_thread")]
+async fn a_callback_subscriber_gets_every_good_message_in_order_and_can_publish_from_the_callback() {
+    let port = free_port();
+    let p = profile("t-callback", port);
+    let hub = Hub::start(&p).await.unwrap();
+    let a = Node::start(&p, "alpha").await.unwrap();
+    let b = Node::start(&p, "beta").await.unwrap();
+    // beta answers every HandState with a HandCommand stamped like it, from Zenoh's receive
+    // thread (as the encoder answers frames with features).
+    let seen = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+    let answers = b.publisher::<HandCommand>(Topic::HandCommand).await.unwrap();
+    let log = seen.clone();
+    let _sub = b
+        .subscribe_callback::<HandState>(Topic::HandState, move |state| {
+            log.lock().unwrap().push(state.stamp_ns);
+            let mut answer = HandCommand { target_rad: state.position_rad, ..Default::default() };
+            answers.publish_blocking(state.stamp_ns, &mut answer).unwrap();
+        })
+        .await
+        .unwrap();
+    let mut replies = a.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await.unwrap();
+    let states = a.publisher::<HandState>(Topic::HandState).await.unwrap();
+    let key = p.rig.topic_key(Topic::HandState);
+    let raw = a.session().declare_publisher(key).await.unwrap();
+    let mut first = HandState::default();
+    until_received(async || states.publish(1, &mut first).await.unwrap(), || replies.try_recv()).await;
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    while replies.try_recv().is_some() {}
+    let before = b.counters().snapshot();
+    let from = seen.lock().unwrap().len();
+
+    for stamp in 10..60u64 {
+        if stamp == 30 {
+            raw.put(vec![0u8, 1, 0, 0, 0xff]).await.unwrap(); // truncated: dropped and counted
+        }
+        let mut state = HandState { position_rad: [stamp as f64 * 1e-3; 16], ..Default::default() };
+        states.publish(stamp, &mut state).await.unwrap();
+    }
+    for stamp in 10..60u64 {
+        let reply = tokio::time::timeout(Duration::from_secs(2), replies.recv()).await.unwrap().unwrap();
+        assert_eq!((reply.stamp_ns, reply.target_rad[0]), (stamp, stamp as f64 * 1e-3));
+        assert_eq!(reply.source, "t-callback/beta");
+    }
+    assert_eq!(seen.lock().unwrap()[from..], (10..60).collect::<Vec<u64>>()[..], "every message, in order");
+    let after = b.counters().snapshot();
+    assert_eq!(after.malformed - before.malformed, 1);
+    assert_eq!(after.received - before.received, 50);
+    assert_eq!(after.published - before.published, 50);
+    assert_eq!(b.clock().now_ns(), 59, "the clock follows the callback's messages too");
+    a.close().await;
+    b.close().await;
+    hub.close().await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
 async fn a_latest_value_subscriber_skips_stale_messages() {
     let port = free_port();
     let p = profile("t-latest", port);

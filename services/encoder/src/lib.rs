@@ -10,6 +10,7 @@
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
@@ -126,38 +127,32 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             model.thumb.features()
         );
     }
-    let mut encoder = Encoder::new(model);
-    // The frames of the last frame cycle: a trial's first frame (world publishes it with
-    // the reset, before `encoder/start` is called) may arrive before the start does.
-    let mut recent: VecDeque<TactileFrame> = VecDeque::with_capacity(RECENT_FRAMES);
-    let mut frames = node.subscribe_queue::<TactileFrame>(Topic::TactileRaw, 256).await?;
-    let features = node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?;
+    // The frames are encoded on Zenoh's receive thread as they arrive, and their features
+    // published from there: a frame handed to this service's own thread would wait for that
+    // thread to wake, which on a busy 2-core machine is the loop's largest single delay. The
+    // start query (and the frames it replays) takes the same lock, so features still go out
+    // in frame order.
+    let state = Arc::new(Mutex::new(Frames {
+        encoder: Encoder::new(model),
+        recent: VecDeque::with_capacity(RECENT_FRAMES),
+        features: node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?,
+        model_id: ack.model_id.clone(),
+    }));
+    let on_frame = state.clone();
+    let _frames = node
+        .subscribe_callback::<TactileFrame>(Topic::TactileRaw, move |frame| {
+            lock(&on_frame).frame(frame);
+        })
+        .await?;
     let start = Server::declare(&node, ENCODER_START).await?;
     tracing::info!(model = %ack.model_id, "encoder is ready");
     loop {
         tokio::select! {
-            frame = frames.recv() => {
-                let frame = frame?;
-                if let Some(mut msg) = encoder.features(&frame, &ack.model_id) {
-                    features.publish(frame.stamp_ns, &mut msg).await?;
-                }
-                if recent.len() == RECENT_FRAMES {
-                    recent.pop_front();
-                }
-                recent.push_back(frame);
-            }
             call = start.next() => {
                 let call = call?;
                 let req = &call.body;
                 tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "new baseline");
-                encoder.start(req.start_ns);
-                // Frames of the trial that came before its start feed the new baseline now,
-                // in order, as if they had come after it.
-                for frame in recent.iter().filter(|f| f.stamp_ns >= req.start_ns) {
-                    if let Some(mut msg) = encoder.features(frame, &ack.model_id) {
-                        features.publish(frame.stamp_ns, &mut msg).await?;
-                    }
-                }
+                lock(&state).start(req.start_ns);
                 call.reply(&ack).await;
             }
             _ = cancel.cancelled() => break,
@@ -165,6 +160,55 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     }
     node.close().await;
     Ok(())
+}
+
+/// What the encoder holds between frames: the model and its baseline, the frames of the last
+/// frame cycle (a trial's first frame, which world publishes with the reset before
+/// `encoder/start` is called, may arrive before the start does), and where features go.
+struct Frames {
+    encoder: Encoder,
+    recent: VecDeque<TactileFrame>,
+    features: blindswitch_bus::Publisher<TactileFeatures>,
+    model_id: String,
+}
+
+impl Frames {
+    fn frame(&mut self, frame: TactileFrame) {
+        if let Some(mut msg) = self.encoder.features(&frame, &self.model_id) {
+            self.publish(frame.stamp_ns, &mut msg);
+        }
+        if self.recent.len() == RECENT_FRAMES {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(frame);
+    }
+
+    /// A new baseline from `start_ns`: the trial's frames that came before the start feed it
+    /// now, in order, as if they had come after it.
+    fn start(&mut self, start_ns: u64) {
+        self.encoder.start(start_ns);
+        let early: Vec<TactileFrame> =
+            self.recent.iter().filter(|f| f.stamp_ns >= start_ns).cloned().collect();
+        for frame in early {
+            if let Some(mut msg) = self.encoder.features(&frame, &self.model_id) {
+                self.publish(frame.stamp_ns, &mut msg);
+            }
+        }
+    }
+
+    fn publish(&self, stamp_ns: u64, msg: &mut TactileFeatures) {
+        // Only a closed session fails here (the service is stopping); the frame's features
+        // are then of no use to anyone.
+        if let Err(e) = self.features.publish_blocking(stamp_ns, msg) {
+            tracing::warn!(stamp_ns, error = %e, "features not published");
+        }
+    }
+}
+
+fn lock(frames: &Mutex<Frames>) -> std::sync::MutexGuard<'_, Frames> {
+    // A panic inside the encoder would poison the lock; the state is still whole (a frame is
+    // applied or not), so the next frame goes on with it.
+    frames.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 #[cfg(test)]
