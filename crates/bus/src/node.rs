@@ -230,10 +230,14 @@ impl Node {
         check_type::<M>(topic)?;
         let key = self.rig.topic_key(topic);
         let (counters, clock, k) = (self.counters.clone(), self.clock.clone(), key.clone());
+        // The callback runs on Zenoh's thread: what it logs carries the subscriber's span
+        // (the service, in `up` several in one process).
+        let span = tracing::Span::current();
         let sub = self
             .session
             .declare_subscriber(key.clone())
             .callback(move |sample| {
+                let _in = span.enter();
                 if let Some(message) = accept::<M>(&sample, &k, &counters, &clock) {
                     handle(message);
                 }
