@@ -351,8 +351,7 @@ pub struct Publisher<M> {
 impl<M: Message> Publisher<M> {
     /// Sets the header (`stamp_ns`, the next `seq`, this node's `source`) and publishes.
     pub async fn publish(&self, stamp_ns: u64, message: &mut M) -> Result<(), BusError> {
-        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
-        message.set_header(stamp_ns, seq, &self.source);
+        self.stamp(stamp_ns, message);
         self.put(message).await
     }
 
@@ -360,15 +359,19 @@ impl<M: Message> Publisher<M> {
     /// [`Node::subscribe_callback`]. It blocks while the transmit queue is full.
     pub fn publish_blocking(&self, stamp_ns: u64, message: &mut M) -> Result<(), BusError> {
         use zenoh::Wait;
-        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
-        message.set_header(stamp_ns, seq, &self.source);
-        let bytes = encode(message)?;
+        self.stamp(stamp_ns, message);
         self.inner
-            .put(bytes)
+            .put(encode(message)?)
             .wait()
             .map_err(BusError::zenoh(format!("publish on {}", self.inner.key_expr())))?;
         self.counters.add_published();
         Ok(())
+    }
+
+    /// The header every published message gets: its stamp, the next `seq`, this node's source.
+    fn stamp(&self, stamp_ns: u64, message: &mut M) {
+        let seq = self.seq.fetch_add(1, Ordering::Relaxed);
+        message.set_header(stamp_ns, seq, &self.source);
     }
 
     /// Publishes the message as it is, header included (for forwarding and echoing).

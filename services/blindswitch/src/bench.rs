@@ -346,7 +346,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow
     hub.close().await;
     progress.finish_and_clear();
 
-    let (alone_rtf, lockstep_rtf) = (Spread::of(&alone), Spread::of(&lockstep));
+    let (alone_rtf, lockstep_rtf) = (RunRange::of(&alone), RunRange::of(&lockstep));
     if json {
         println!(
             "{}",
@@ -369,22 +369,22 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow
     Ok(())
 }
 
-/// Median and range of a benchmark's runs.
+/// Median and range of a benchmark's runs (the bus's `Spread` is median and p99 of samples).
 #[derive(Debug, Clone, Copy)]
-struct Spread {
+struct RunRange {
     median: f64,
     min: f64,
     max: f64,
 }
 
-impl Spread {
+impl RunRange {
     /// Of a non-empty list.
-    fn of(values: &[f64]) -> Spread {
+    fn of(values: &[f64]) -> RunRange {
         let mut sorted = values.to_vec();
         sorted.sort_by(f64::total_cmp);
         let n = sorted.len();
         let median = if n % 2 == 1 { sorted[n / 2] } else { (sorted[n / 2 - 1] + sorted[n / 2]) / 2.0 };
-        Spread { median, min: sorted[0], max: sorted[n - 1] }
+        RunRange { median, min: sorted[0], max: sorted[n - 1] }
     }
 }
 

@@ -175,7 +175,7 @@ struct Frames {
 impl Frames {
     fn frame(&mut self, frame: TactileFrame) {
         if let Some(mut msg) = self.encoder.features(&frame, &self.model_id) {
-            self.publish(frame.stamp_ns, &mut msg);
+            publish(&self.features, frame.stamp_ns, &mut msg);
         }
         if self.recent.len() == RECENT_FRAMES {
             self.recent.pop_front();
@@ -187,21 +187,19 @@ impl Frames {
     /// now, in order, as if they had come after it.
     fn start(&mut self, start_ns: u64) {
         self.encoder.start(start_ns);
-        let early: Vec<TactileFrame> =
-            self.recent.iter().filter(|f| f.stamp_ns >= start_ns).cloned().collect();
-        for frame in early {
-            if let Some(mut msg) = self.encoder.features(&frame, &self.model_id) {
-                self.publish(frame.stamp_ns, &mut msg);
+        for frame in self.recent.iter().filter(|f| f.stamp_ns >= start_ns) {
+            if let Some(mut msg) = self.encoder.features(frame, &self.model_id) {
+                publish(&self.features, frame.stamp_ns, &mut msg);
             }
         }
     }
+}
 
-    fn publish(&self, stamp_ns: u64, msg: &mut TactileFeatures) {
-        // Only a closed session fails here (the service is stopping); the frame's features
-        // are then of no use to anyone.
-        if let Err(e) = self.features.publish_blocking(stamp_ns, msg) {
-            tracing::warn!(stamp_ns, error = %e, "features not published");
-        }
+fn publish(features: &blindswitch_bus::Publisher<TactileFeatures>, stamp_ns: u64, msg: &mut TactileFeatures) {
+    // Only a closed session fails here (the service is stopping); the frame's features are
+    // then of no use to anyone.
+    if let Err(e) = features.publish_blocking(stamp_ns, msg) {
+        tracing::warn!(stamp_ns, error = %e, "features not published");
     }
 }
 
