@@ -20,6 +20,7 @@
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use blindswitch_allegro::{KP, PWM_PER_TORQUE};
@@ -280,60 +281,60 @@ impl Policy {
     }
 }
 
+#[derive(Debug, Clone, Copy)]
 enum Mode {
     Idle,
     Running { start_ns: u64 },
 }
 
-/// Runs the policy until `cancel` fires.
-pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
-    let settings: PolicySettings = profile.section(SERVICE)?;
-    let (model, file_id) = Model::load_identified(&settings.model)
-        .with_context(|| format!("cannot load the model {}", settings.model.display()))?;
-    let model_id = settings.identify(&file_id);
-    let ack = TrialAck {
-        model_id: model_id.clone(),
-        model_name: model.meta.name.clone(),
-        variant: model.meta.variant.clone(),
-    };
-    let mut policy = Policy::new(model, settings.targets);
-    let mut states = node.subscribe_queue::<HandState>(Topic::HandState, 256).await?;
-    let mut features = node.subscribe_queue::<TactileFeatures>(Topic::TactileFeatures, 256).await?;
-    let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
-    let outputs = node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?;
-    let start = Server::declare(&node, POLICY_START).await?;
-    let stop = Server::declare(&node, POLICY_STOP).await?;
-    tracing::info!(model = %model_id, inputs = policy.model().meta.lstm.inputs(), "policy is ready");
-    let mut mode = Mode::Idle;
-    let mut pending = Pending::default();
-    loop {
-        tokio::select! {
-            s = states.recv() => pending.state(s?),
-            f = features.recv() => pending.features(f?),
-            call = start.next() => {
-                let call = call?;
-                let req = &call.body;
-                tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
-                policy.reset();
-                mode = Mode::Running { start_ns: req.start_ns };
-                pending.start(req.start_ns);
-                call.reply(&ack).await;
-            }
-            call = stop.next() => {
-                let call = call?;
-                mode = Mode::Idle;
-                pending.stop();
-                call.reply(&ack).await;
-            }
-            _ = cancel.cancelled() => break,
-        }
-        let Mode::Running { start_ns } = mode else { continue };
-        let warmup_end = start_ns + u64::from(settings.warmup_ticks) * TICK_NS;
-        let Some(ready) = pending.next(warmup_end) else { continue };
+/// The policy in the loop: the model, the trial it runs and the ticks waiting for their other
+/// half, with where commands and outputs go. Both subscribers' callbacks and the start and
+/// stop queries take it under one lock, so a tick is answered by whichever of its two
+/// messages completes it, on the thread that delivered that message.
+struct Closed {
+    policy: Policy,
+    mode: Mode,
+    pending: Pending,
+    warmup_ticks: u32,
+    model_id: String,
+    commands: blindswitch_bus::Publisher<HandCommand>,
+    outputs: blindswitch_bus::Publisher<PolicyOutput>,
+}
+
+impl Closed {
+    fn state(&mut self, s: HandState) {
+        self.pending.state(s);
+        self.answer();
+    }
+
+    fn features(&mut self, f: TactileFeatures) {
+        self.pending.features(f);
+        self.answer();
+    }
+
+    /// A new trial from `start_ns`. Its first tick's state may already be in (world publishes
+    /// it with the reset, before the supervisor starts the policy): it is answered now.
+    fn start(&mut self, start_ns: u64) {
+        self.policy.reset();
+        self.mode = Mode::Running { start_ns };
+        self.pending.start(start_ns);
+        self.answer();
+    }
+
+    fn stop(&mut self) {
+        self.mode = Mode::Idle;
+        self.pending.stop();
+    }
+
+    /// Steps and publishes the tick that is complete, if one is.
+    fn answer(&mut self) {
+        let Mode::Running { start_ns } = self.mode else { return };
+        let warmup_end = start_ns + u64::from(self.warmup_ticks) * TICK_NS;
+        let Some(ready) = self.pending.next(warmup_end) else { return };
         if ready.given_up > 0 {
             tracing::warn!(
                 given_up = ready.given_up,
-                skipped = pending.given_up,
+                skipped = self.pending.given_up,
                 tick_ns = ready.hand.stamp_ns,
                 "ticks whose features never came are given up (the encoder runs behind)"
             );
@@ -344,9 +345,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             // this tick exist were made before the encoder heard of the trial).
             None => (HandCommand { mode: CommandMode::Hold, ..Default::default() }, None),
             Some(f) => {
-                let out = policy.step(&ready.hand, &f);
+                let out = self.policy.step(&ready.hand, &f);
                 let output = PolicyOutput {
-                    model_id: model_id.clone(),
+                    model_id: self.model_id.clone(),
                     predicted: out.predicted,
                     attention: out.attention,
                     hidden: out.hidden,
@@ -361,10 +362,77 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
         };
         // The command first: the world (in lockstep) waits for it; the output is for the
-        // record and the live view.
-        commands.publish(tick, &mut command).await?;
+        // record and the live view. Only a closed session fails here (the service is
+        // stopping), and then the tick is of no use to anyone.
+        if let Err(e) = self.commands.publish_blocking(tick, &mut command) {
+            tracing::warn!(tick_ns = tick, error = %e, "command not published");
+        }
         if let Some(mut output) = output {
-            outputs.publish(tick, &mut output).await?;
+            if let Err(e) = self.outputs.publish_blocking(tick, &mut output) {
+                tracing::warn!(tick_ns = tick, error = %e, "policy output not published");
+            }
+        }
+    }
+}
+
+fn lock(closed: &Mutex<Closed>) -> std::sync::MutexGuard<'_, Closed> {
+    // A panic inside a step would poison the lock; the state is still whole (a tick is
+    // answered or not), so the next message goes on with it.
+    closed.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Runs the policy until `cancel` fires.
+pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
+    let settings: PolicySettings = profile.section(SERVICE)?;
+    let (model, file_id) = Model::load_identified(&settings.model)
+        .with_context(|| format!("cannot load the model {}", settings.model.display()))?;
+    let model_id = settings.identify(&file_id);
+    let ack = TrialAck {
+        model_id: model_id.clone(),
+        model_name: model.meta.name.clone(),
+        variant: model.meta.variant.clone(),
+    };
+    let inputs = model.meta.lstm.inputs();
+    // A tick is stepped and its command published on Zenoh's receive thread, from the
+    // callback of whichever message completes it: handing it to this service's own thread
+    // would cost a thread wakeup, on a busy 2-core machine the loop's largest single delay
+    // (as in the encoder). A step takes a few microseconds.
+    let closed = Arc::new(Mutex::new(Closed {
+        policy: Policy::new(model, settings.targets),
+        mode: Mode::Idle,
+        pending: Pending::default(),
+        warmup_ticks: settings.warmup_ticks,
+        model_id: model_id.clone(),
+        commands: node.publisher::<HandCommand>(Topic::HandCommand).await?,
+        outputs: node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?,
+    }));
+    let on_state = closed.clone();
+    let _states =
+        node.subscribe_callback::<HandState>(Topic::HandState, move |s| lock(&on_state).state(s)).await?;
+    let on_features = closed.clone();
+    let _features = node
+        .subscribe_callback::<TactileFeatures>(Topic::TactileFeatures, move |f| {
+            lock(&on_features).features(f)
+        })
+        .await?;
+    let start = Server::declare(&node, POLICY_START).await?;
+    let stop = Server::declare(&node, POLICY_STOP).await?;
+    tracing::info!(model = %model_id, inputs, "policy is ready");
+    loop {
+        tokio::select! {
+            call = start.next() => {
+                let call = call?;
+                let req = &call.body;
+                tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
+                lock(&closed).start(req.start_ns);
+                call.reply(&ack).await;
+            }
+            call = stop.next() => {
+                let call = call?;
+                lock(&closed).stop();
+                call.reply(&ack).await;
+            }
+            _ = cancel.cancelled() => break,
         }
     }
     node.close().await;
