@@ -447,9 +447,13 @@ gemm_copies!(gemm_tn_acc_copy:
     gemm_tn_acc_avx512 = gemm_tn_chunks::<10, 32>,
     gemm_tn_acc_avx2 = gemm_tn_chunks::<4, 16>);
 
-/// Rows of the shared dimension per chunk: 256 rows of a 400-wide `b` and a 152-wide `a` are
-/// 560 KB, which stays in a 1 MB L2 while the tiles of `c` pass over it.
-const KC: usize = 256;
+/// Rows of the shared dimension per chunk: a column block of `b` (128 rows of 16, 8 KB) and
+/// the cache lines of `a` one tile reads beside it (128, 8 KB) stay in a 32 KB L1 while every
+/// row block passes over the column block, and the chunk's 280 KB of `a` and `b` in L2. At
+/// 256 rows the two filled L1 on their own (and the chunk half of a Zen 3's 512 KB L2):
+/// `bench train` variant I 0.117-0.128 s an epoch there against 0.110-0.117 at 128 (9
+/// interleaved pairs, AVX2); 64 rows, or `a` packed per row block, measured no better.
+const KC: usize = 128;
 
 /// [`gemm_tn_acc`] over chunks of `KC` shared rows; within a chunk, column blocks of `W`
 /// (then 16, then the last few as one block), and within a column block every row block of `R`.

@@ -31,8 +31,8 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
 
-/// The threads a process running only this service uses. One message loop: a frame in, its
-/// features out.
+/// The threads a process running only this service uses: one, for the start query (frames are
+/// encoded on Zenoh's receive thread).
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// Its process's priority: on the loop's path.

@@ -17,6 +17,9 @@
 //! in order, each answered as soon as its features are in, and a tick still waiting when a
 //! newer one is complete is given up (logged and counted), never stepped out of order.
 //! Outside a trial it answers nothing, so world waits for the next trial in lockstep.
+//! A tick is answered on Zenoh's receive thread, by the callback of the message that
+//! completes it: no thread of this service has to wake between a tick's features and its
+//! command.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -42,8 +45,8 @@ pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::POLICY;
 
-/// The threads a process running only this service uses. One message loop: a tick's features
-/// in, its command out.
+/// The threads a process running only this service uses: one, for the start and stop queries
+/// (the ticks are answered on Zenoh's receive thread).
 pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
 
 /// Its process's priority: on the loop's path.
