@@ -294,7 +294,7 @@ enum Mode {
 /// half, with where commands and outputs go. Both subscribers' callbacks and the start and
 /// stop queries take it under one lock, so a tick is answered by whichever of its two
 /// messages completes it, on the thread that delivered that message.
-struct Closed {
+struct TickLoop {
     policy: Policy,
     mode: Mode,
     pending: Pending,
@@ -304,7 +304,7 @@ struct Closed {
     outputs: blindswitch_bus::Publisher<PolicyOutput>,
 }
 
-impl Closed {
+impl TickLoop {
     fn state(&mut self, s: HandState) {
         self.pending.state(s);
         self.answer();
@@ -378,10 +378,10 @@ impl Closed {
     }
 }
 
-fn lock(closed: &Mutex<Closed>) -> std::sync::MutexGuard<'_, Closed> {
+fn lock(ticks: &Mutex<TickLoop>) -> std::sync::MutexGuard<'_, TickLoop> {
     // A panic inside a step would poison the lock; the state is still whole (a tick is
     // answered or not), so the next message goes on with it.
-    closed.lock().unwrap_or_else(|e| e.into_inner())
+    ticks.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 /// Runs the policy until `cancel` fires.
@@ -400,7 +400,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // callback of whichever message completes it: handing it to this service's own thread
     // would cost a thread wakeup, on a busy 2-core machine the loop's largest single delay
     // (as in the encoder). A step takes a few microseconds.
-    let closed = Arc::new(Mutex::new(Closed {
+    let ticks = Arc::new(Mutex::new(TickLoop {
         policy: Policy::new(model, settings.targets),
         mode: Mode::Idle,
         pending: Pending::default(),
@@ -409,10 +409,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         commands: node.publisher::<HandCommand>(Topic::HandCommand).await?,
         outputs: node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?,
     }));
-    let on_state = closed.clone();
+    let on_state = ticks.clone();
     let _states =
         node.subscribe_callback::<HandState>(Topic::HandState, move |s| lock(&on_state).state(s)).await?;
-    let on_features = closed.clone();
+    let on_features = ticks.clone();
     let _features = node
         .subscribe_callback::<TactileFeatures>(Topic::TactileFeatures, move |f| {
             lock(&on_features).features(f)
@@ -427,12 +427,12 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 let call = call?;
                 let req = &call.body;
                 tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
-                lock(&closed).start(req.start_ns);
+                lock(&ticks).start(req.start_ns);
                 call.reply(&ack).await;
             }
             call = stop.next() => {
                 let call = call?;
-                lock(&closed).stop();
+                lock(&ticks).stop();
                 call.reply(&ack).await;
             }
             _ = cancel.cancelled() => break,
