@@ -4,11 +4,13 @@
 //! [`gemm_acc`], which reads the weights in place instead of packing them on every call, and
 //! the whole-sequence weight gradients on [`gemm_tn_acc`]; the autoencoders' training runs on
 //! `matrixmultiply::sgemm` ([`gemm`], which picks its kernels at run time); online inference,
-//! one row at a time, runs on [`vec_mat`]; all use [`lstm_cell`] and the activations below. Their loops are compiled more than once (portable,
-//! AVX2/FMA and where it pays AVX-512, picked at run time: the multiversioning pattern), and
-//! every copy computes the same bits, so a seed trains the same model on any x86-64 machine
-//! as far as these kernels go. Every entry point checks the slice sizes first, so a
-//! shape mistake is a panic with the shapes, never memory unsafety.
+//! one row at a time, runs on [`vec_mat`]; all use [`lstm_cell`] and the activations below.
+//! Their loops are compiled more than once (portable, AVX2/FMA and where it pays AVX-512,
+//! picked at run time: the multiversioning pattern; the AVX2 copies of the two in-place
+//! products are written in intrinsics, in the module `avx2`), and every copy computes the
+//! same bits, so a seed trains the same model on any x86-64 machine as far as these kernels
+//! go. Every entry point checks the slice sizes first, so a shape mistake is a panic with the
+//! shapes, never memory unsafety.
 //!
 //! The activations use a polynomial `exp` (Cephes' `expf`, within 2 ulp of the library's over
 //! the range used) because the library call does not vectorise: with it, the 400 gate
@@ -43,14 +45,12 @@ macro_rules! multiversion {
     };
 }
 
-/// For a `gemm` kernel with leading dimensions: `$avx512` and `$avx2`, copies of the inline
-/// functions `$wide` and `$narrow` compiled for those instruction sets, and `$dispatch`, which
-/// calls the copy this CPU runs (the portable `$narrow` on a CPU with neither).
+/// For a `gemm` kernel with leading dimensions: `$avx512`, a copy of the inline function
+/// `$wide` compiled for AVX-512, and `$dispatch`, which calls the copy this CPU runs: that one,
+/// the AVX2 kernel `$avx2` (written with intrinsics, see [`avx2`]), or the portable `$portable`.
 macro_rules! gemm_copies {
-    ($dispatch:ident: $avx512:ident = $wide:path, $avx2:ident = $narrow:path) => {
+    ($dispatch:ident: $avx512:ident = $wide:path, $avx2:path, $portable:path) => {
         multiversion!($avx512, "avx512f,fma", $wide,
-            (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
-        multiversion!($avx2, "avx2,fma", $narrow,
             (m: usize, k: usize, n: usize, a: &[f32], lda: usize, b: &[f32], ldb: usize, c: &mut [f32], ldc: usize));
         #[allow(clippy::too_many_arguments, reason = "the BLAS gemm signature with leading dimensions")]
         fn $dispatch(
@@ -69,7 +69,7 @@ macro_rules! gemm_copies {
                     return;
                 }
             }
-            $narrow(m, k, n, a, lda, b, ldb, c, ldc);
+            $portable(m, k, n, a, lda, b, ldb, c, ldc);
         }
     };
 }
@@ -294,7 +294,8 @@ pub fn gemm_acc(
 // 2 registers of 8, half the 16 ymm registers, the rest for loads.
 gemm_copies!(gemm_acc_copy:
     gemm_acc_avx512 = gemm_acc_blocks::<10, 32>,
-    gemm_acc_avx2 = gemm_acc_blocks::<4, 16>);
+    avx2::gemm_acc,
+    gemm_acc_blocks::<4, 16>);
 
 /// Column blocks of `W`, then of 16, then the last few columns as one block of their width
 /// ([`by_width!`]; a column at a time would be one dependent chain per value, latency-bound:
@@ -323,15 +324,33 @@ fn gemm_acc_blocks<const R: usize, const W: usize>(
         j += 16;
     }
     if j < n {
-        let mut i = 0;
-        while i + R <= m {
-            by_width!(n - j, gemm_acc_tile::<R>(k, i, j, a, lda, b, ldb, c, ldc));
-            i += R;
-        }
-        while i < m {
-            by_width!(n - j, gemm_acc_tile::<1>(k, i, j, a, lda, b, ldb, c, ldc));
-            i += 1;
-        }
+        gemm_acc_narrow::<R>(m, k, n, j, a, lda, b, ldb, c, ldc);
+    }
+}
+
+/// Columns `j..n` (fewer than 16) of [`gemm_acc`] as one block of their width, `R` rows at a time.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_acc_narrow<const R: usize>(
+    m: usize,
+    k: usize,
+    n: usize,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut i = 0;
+    while i + R <= m {
+        by_width!(n - j, gemm_acc_tile::<R>(k, i, j, a, lda, b, ldb, c, ldc));
+        i += R;
+    }
+    while i < m {
+        by_width!(n - j, gemm_acc_tile::<1>(k, i, j, a, lda, b, ldb, c, ldc));
+        i += 1;
     }
 }
 
@@ -445,14 +464,18 @@ pub fn gemm_tn_acc(
 
 gemm_copies!(gemm_tn_acc_copy:
     gemm_tn_acc_avx512 = gemm_tn_chunks::<10, 32>,
-    gemm_tn_acc_avx2 = gemm_tn_chunks::<4, 16>);
+    avx2::gemm_tn_acc,
+    gemm_tn_chunks::<4, 16>);
 
-/// Rows of the shared dimension per chunk: a column block of `b` (128 rows of 16, 8 KB) and
-/// the cache lines of `a` one tile reads beside it (128, 8 KB) stay in a 32 KB L1 while every
-/// row block passes over the column block, and the chunk's 280 KB of `a` and `b` in L2. At
-/// 256 rows the two filled L1 on their own (and the chunk half of a Zen 3's 512 KB L2):
-/// `bench train` variant I 0.117-0.128 s an epoch there against 0.110-0.117 at 128 (9
-/// interleaved pairs, AVX2); 64 rows, or `a` packed per row block, measured no better.
+/// Rows of the shared dimension per chunk (of the weight gradients, and in the AVX2 copy of
+/// the per-step products too): a column block of `b` (128 rows of 16, 8 KB) and the cache
+/// lines of `a` one tile reads beside it (128, 8 KB) stay in a 32 KB L1 while every row block
+/// passes over the column block, and the chunk's 280 KB of `a` and `b` in L2. At 256 rows the
+/// two filled L1 on their own (and the chunk half of a Zen 3's 512 KB L2): `bench train`
+/// variant I 0.117-0.128 s an epoch there against 0.110-0.117 at 128 (9 interleaved pairs,
+/// AVX2); 64 rows, or `a` packed per row block, measured no better. In the per-step input
+/// gradient (20 x 400 x 152), chunks of 128 instead of the whole 400 rows took the product
+/// from 31.9-32.4 us to 27.4-28.3 (best of 20,000, AVX2 intrinsics tiles).
 const KC: usize = 128;
 
 /// [`gemm_tn_acc`] over chunks of `KC` shared rows; within a chunk, column blocks of `W`
@@ -483,17 +506,36 @@ fn gemm_tn_chunks<const R: usize, const W: usize>(
             j += 16;
         }
         if j < n {
-            let mut i = 0;
-            while i + R <= m {
-                by_width!(n - j, gemm_tn_tile::<R>(p0..p1, i, j, a, lda, b, ldb, c, ldc));
-                i += R;
-            }
-            while i < m {
-                by_width!(n - j, gemm_tn_tile::<1>(p0..p1, i, j, a, lda, b, ldb, c, ldc));
-                i += 1;
-            }
+            gemm_tn_narrow::<R>(m, p0..p1, n, j, a, lda, b, ldb, c, ldc);
         }
         p0 = p1;
+    }
+}
+
+/// Columns `j..n` (fewer than 16) of [`gemm_tn_acc`] over the shared rows `p`, as one block
+/// of their width, `R` rows at a time.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+fn gemm_tn_narrow<const R: usize>(
+    m: usize,
+    p: std::ops::Range<usize>,
+    n: usize,
+    j: usize,
+    a: &[f32],
+    lda: usize,
+    b: &[f32],
+    ldb: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let mut i = 0;
+    while i + R <= m {
+        by_width!(n - j, gemm_tn_tile::<R>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
+        i += R;
+    }
+    while i < m {
+        by_width!(n - j, gemm_tn_tile::<1>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
+        i += 1;
     }
 }
 
@@ -554,6 +596,283 @@ fn gemm_tn_tile<const R: usize, const W: usize>(
     }
     for (r, acc_r) in acc.iter().enumerate() {
         c[(i + r) * ldc + j..(i + r) * ldc + j + W].copy_from_slice(acc_r);
+    }
+}
+
+/// The AVX2 copies of the in-place kernels, with their tiles written in intrinsics.
+///
+/// Through the generic code, a tile of more than 4 rows of 16 columns came out with every
+/// FMA reading its row of `b` from memory (three loads a cycle, the load ports' limit), so
+/// the generic AVX2 copy was 4 x 16: 8 accumulators, exactly the chains that two FMA units of
+/// latency 4 need, and nothing to cover a late load. Here a tile of 16 columns is [`ROWS`]
+/// rows with the row of `b` loaded once per step of the shared dimension into two registers:
+/// 10 accumulators, 2 of `b` and one broadcast of `a`, 13 of the 16 ymm registers. A block
+/// of 8 columns left over (the 152-wide input gradient) is tiles of `2 * ROWS` rows of one
+/// register, again 10 chains; rows left below a tile's height get one tile of their count,
+/// the last columns below 8 the generic tiles. Both kernels work through the shared
+/// dimension in chunks of [`super::KC`] rows, so that a column block of `b` stays in L1 while
+/// the row blocks pass over it (the 400-deep input gradient's block is 25 KB whole).
+///
+/// Each accumulator is still one FMA chain over the shared dimension in order, starting from
+/// `c` (`_mm256_fmadd_ps` rounds once, as `f32::mul_add` does, and a chunk boundary stores and
+/// reloads the same `f32`), so the bits are the portable loop's.
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use std::arch::x86_64::{
+        __m256, _mm256_broadcast_ss, _mm256_fmadd_ps, _mm256_loadu_ps, _mm256_storeu_ps,
+    };
+    use std::ops::Range;
+
+    use super::KC;
+
+    /// Rows of `c` per tile of 16 columns. (6 measured the same for the weight gradients,
+    /// and leaves 2 of a shard's 20 rows to a smaller tile in the per-step products.)
+    const ROWS: usize = 5;
+
+    /// Calls `$tile::<R, $v>(args)` with `R` the literal equal to `$rows` (1 to `ROWS`).
+    macro_rules! by_rows {
+        ($rows:expr, $tile:ident::<$v:ident>($($arg:expr),*)) => {
+            match $rows {
+                1 => $tile::<1, $v>($($arg),*),
+                2 => $tile::<2, $v>($($arg),*),
+                3 => $tile::<3, $v>($($arg),*),
+                4 => $tile::<4, $v>($($arg),*),
+                5 => $tile::<5, $v>($($arg),*),
+                r => unreachable!("a tile is 1 to {ROWS} rows, not {r}"),
+            }
+        };
+    }
+
+    /// [`super::gemm_acc`] on AVX2 and FMA: column blocks of 16 (then one of 8), and within
+    /// each, chunk after chunk of the shared dimension, every row block.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    pub(super) fn gemm_acc(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        if k == 0 {
+            return;
+        }
+        let mut j = 0;
+        while j + 8 <= n {
+            let v = if j + 16 <= n { 2 } else { 1 };
+            let mut p0 = 0;
+            while p0 < k {
+                let p1 = (p0 + KC).min(k);
+                if v == 2 {
+                    acc_column::<2>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                } else {
+                    acc_column::<1>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                }
+                p0 = p1;
+            }
+            j += 8 * v;
+        }
+        if j < n {
+            super::gemm_acc_narrow::<4>(m, k, n, j, a, lda, b, ldb, c, ldc);
+        }
+    }
+
+    /// [`super::gemm_tn_acc`] on AVX2 and FMA: chunks of the shared dimension, and within a
+    /// chunk column blocks of 16 (then one of 8), and within each every row block.
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    pub(super) fn gemm_tn_acc(
+        m: usize,
+        k: usize,
+        n: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        let mut p0 = 0;
+        while p0 < k {
+            let p1 = (p0 + KC).min(k);
+            let mut j = 0;
+            while j + 16 <= n {
+                tn_column::<2>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                j += 16;
+            }
+            if j + 8 <= n {
+                tn_column::<1>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                j += 8;
+            }
+            if j < n {
+                super::gemm_tn_narrow::<4>(m, p0..p1, n, j, a, lda, b, ldb, c, ldc);
+            }
+            p0 = p1;
+        }
+    }
+
+    /// Every tile of [`gemm_acc`]'s column block of `V` registers at `j`, over the shared
+    /// rows `p` (not empty).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    fn acc_column<const V: usize>(
+        m: usize,
+        p: Range<usize>,
+        j: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        let mut i = 0;
+        while i < m {
+            if V == 1 && m - i >= 2 * ROWS {
+                acc_tile::<{ 2 * ROWS }, 1>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
+                i += 2 * ROWS;
+                continue;
+            }
+            let r = (m - i).min(ROWS);
+            by_rows!(r, acc_tile::<V>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
+            i += r;
+        }
+    }
+
+    /// Every tile of [`gemm_tn_acc`]'s column block of `V` registers at `j`, over the shared
+    /// rows `p` (not empty).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    fn tn_column<const V: usize>(
+        m: usize,
+        p: Range<usize>,
+        j: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        let mut i = 0;
+        while i < m {
+            if V == 1 && m - i >= 2 * ROWS {
+                tn_tile::<{ 2 * ROWS }, 1>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
+                i += 2 * ROWS;
+                continue;
+            }
+            let r = (m - i).min(ROWS);
+            by_rows!(r, tn_tile::<V>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
+            i += r;
+        }
+    }
+
+    /// The `R x 8V` tile of [`gemm_acc`] at (`i`, `j`) over the shared rows `p` (not empty).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    fn acc_tile<const R: usize, const V: usize>(
+        p: Range<usize>,
+        i: usize,
+        j: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        // Rows i..i+R of `a` up to column p.end, rows p of `b` and rows i..i+R of `c` at
+        // columns j..j+8V: inside the slices by the entry checks of `gemm_acc`, checked again
+        // because the tile reads by pointer.
+        assert!(
+            (i + R - 1) * lda + p.end <= a.len()
+                && (p.end - 1) * ldb + j + 8 * V <= b.len()
+                && (i + R - 1) * ldc + j + 8 * V <= c.len(),
+            "gemm_acc: a tile at ({i}, {j}) outside the slices"
+        );
+        let (a0, b0) = (&a[i * lda + p.start..], &b[p.start * ldb + j..]);
+        // SAFETY: the assert bounds every read and write of the tile; the CPU has AVX2 and FMA.
+        unsafe {
+            tile::<R, V>(p.len(), a0.as_ptr(), lda, 1, b0.as_ptr(), ldb, c[i * ldc + j..].as_mut_ptr(), ldc)
+        }
+    }
+
+    /// The `R x 8V` tile of [`gemm_tn_acc`] at (`i`, `j`) over the shared rows `p` (not empty).
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
+    fn tn_tile<const R: usize, const V: usize>(
+        p: Range<usize>,
+        i: usize,
+        j: usize,
+        a: &[f32],
+        lda: usize,
+        b: &[f32],
+        ldb: usize,
+        c: &mut [f32],
+        ldc: usize,
+    ) {
+        // Rows p of `a` (columns i..i+R) and of `b` (columns j..j+8V), rows i..i+R of `c`.
+        assert!(
+            (p.end - 1) * lda + i + R <= a.len()
+                && (p.end - 1) * ldb + j + 8 * V <= b.len()
+                && (i + R - 1) * ldc + j + 8 * V <= c.len(),
+            "gemm_tn_acc: a tile at ({i}, {j}) outside the slices"
+        );
+        let (a0, b0) = (&a[p.start * lda + i..], &b[p.start * ldb + j..]);
+        // SAFETY: the assert bounds every read and write of the tile; the CPU has AVX2 and FMA.
+        unsafe {
+            tile::<R, V>(p.len(), a0.as_ptr(), 1, lda, b0.as_ptr(), ldb, c[i * ldc + j..].as_mut_ptr(), ldc)
+        }
+    }
+
+    /// `c[r][0..8V] += sum over p of a(r, p) * b[p][0..8V]` for `r` in `0..R`, one FMA chain
+    /// per value over `p` in order, where `a(r, p)` is `a[r * a_row + p * a_step]` (so `a` is
+    /// read as stored, `a_step` 1, or transposed, `a_row` 1).
+    ///
+    /// # Safety
+    /// The CPU has AVX2 and FMA; `a`, `b` and `c` are valid for every index the loop reaches.
+    #[target_feature(enable = "avx2,fma")]
+    #[inline]
+    #[allow(clippy::too_many_arguments, reason = "the tile's pointers and strides")]
+    unsafe fn tile<const R: usize, const V: usize>(
+        k: usize,
+        a: *const f32,
+        a_row: usize,
+        a_step: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+    ) {
+        // SAFETY (every pointer below): inside the caller's bounds, by this function's contract.
+        unsafe {
+            let mut acc: [[__m256; V]; R] =
+                std::array::from_fn(|r| std::array::from_fn(|v| _mm256_loadu_ps(c.add(r * ldc + 8 * v))));
+            for p in 0..k {
+                let br = b.add(p * ldb);
+                let bv: [__m256; V] = std::array::from_fn(|v| _mm256_loadu_ps(br.add(8 * v)));
+                let ap = a.add(p * a_step);
+                for (r, acc_r) in acc.iter_mut().enumerate() {
+                    let av = _mm256_broadcast_ss(&*ap.add(r * a_row));
+                    for (s, bv) in acc_r.iter_mut().zip(&bv) {
+                        *s = _mm256_fmadd_ps(av, *bv, *s);
+                    }
+                }
+            }
+            for (r, acc_r) in acc.iter().enumerate() {
+                for (v, s) in acc_r.iter().enumerate() {
+                    _mm256_storeu_ps(c.add(r * ldc + 8 * v), *s);
+                }
+            }
+        }
     }
 }
 
@@ -663,12 +982,53 @@ pub fn lstm_cell(z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h
     }
 }
 
+/// Units the cell loops' vector bodies take at once (8 under AVX2). The units past the last
+/// multiple of it go through the same loop again on copies padded with zeros to exactly
+/// `CELL_LANES`, which the compiler vectorises too. (As a scalar tail, the last 4 of 100 units
+/// ran one unit at a time: the cell and its gradient fell from 7.5% and 4.2% of a `bench
+/// train` profile to 6.3% and 3.9% with the padded block.)
+const CELL_LANES: usize = 8;
+
 #[inline(always)]
 fn lstm_cell_portable(z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f32], h: &mut [f32]) {
     let n = c_prev.len();
+    let full = n - n % CELL_LANES;
     let (zi, rest) = z.split_at_mut(n);
     let (zf, rest) = rest.split_at_mut(n);
     let (zg, zo) = rest.split_at_mut(n);
+    cell_units(
+        [&mut zi[..full], &mut zf[..full], &mut zg[..full], &mut zo[..full]],
+        &c_prev[..full],
+        [&mut c[..full], &mut tc[..full], &mut h[..full]],
+    );
+    if full < n {
+        let t = n - full;
+        let pad = |src: &[f32]| {
+            let mut b = [0.0f32; CELL_LANES];
+            b[..t].copy_from_slice(src);
+            b
+        };
+        let mut g = [pad(&zi[full..]), pad(&zf[full..]), pad(&zg[full..]), pad(&zo[full..])];
+        let cp = pad(&c_prev[full..]);
+        let mut out = [[0.0f32; CELL_LANES]; 3];
+        let [gi, gf, gg, go] = &mut g;
+        let [oc, ot, oh] = &mut out;
+        cell_units([gi, gf, gg, go], &cp, [oc, ot, oh]);
+        for (dst, b) in [&mut *zi, zf, zg, zo, c, tc, h].into_iter().zip(g.iter().chain(&out)) {
+            dst[full..].copy_from_slice(&b[..t]);
+        }
+    }
+}
+
+/// The cell over equally long slices: `gates` (`i f g o`) activated in place, `out` = `c`,
+/// `tanh(c)`, `h`.
+#[inline(always)]
+fn cell_units(gates: [&mut [f32]; 4], c_prev: &[f32], out: [&mut [f32]; 3]) {
+    let [zi, zf, zg, zo] = gates;
+    let [c, tc, h] = out;
+    let n = c_prev.len();
+    let (zi, zf, zg, zo, c, tc, h) =
+        (&mut zi[..n], &mut zf[..n], &mut zg[..n], &mut zo[..n], &mut c[..n], &mut tc[..n], &mut h[..n]);
     for j in 0..n {
         let ig = sigmoid(zi[j]);
         let fg = sigmoid(zf[j]);
@@ -728,12 +1088,47 @@ fn lstm_cell_grad_portable(
     dz: &mut [f32],
 ) {
     let n = c_prev.len();
+    let full = n - n % CELL_LANES;
     let (gi, rest) = gates.split_at(n);
     let (gf, rest) = rest.split_at(n);
     let (gg, go) = rest.split_at(n);
     let (dzi, rest) = dz.split_at_mut(n);
     let (dzf, rest) = rest.split_at_mut(n);
     let (dzg, dzo) = rest.split_at_mut(n);
+    let ins = [gi, gf, gg, go, c_prev, tc, dh_loss, dh_next];
+    cell_grad_units(
+        ins.map(|v| &v[..full]),
+        &mut dc[..full],
+        [&mut dzi[..full], &mut dzf[..full], &mut dzg[..full], &mut dzo[..full]],
+    );
+    if full < n {
+        let t = n - full;
+        let pad = |src: &[f32]| {
+            let mut b = [0.0f32; CELL_LANES];
+            b[..t].copy_from_slice(&src[full..]);
+            b
+        };
+        let ins = ins.map(pad);
+        let mut dcp = pad(dc);
+        let mut dzp = [[0.0f32; CELL_LANES]; 4];
+        let [di, df, dg, dout] = &mut dzp;
+        cell_grad_units(ins.each_ref().map(|b| &b[..]), &mut dcp, [di, df, dg, dout]);
+        for (dst, b) in [dzi, dzf, dzg, dzo, dc].into_iter().zip(dzp.iter().chain([&dcp])) {
+            dst[full..].copy_from_slice(&b[..t]);
+        }
+    }
+}
+
+/// The cell's gradient over equally long slices: `ins` = the gates `i f g o`, `c_prev`,
+/// `tanh(c)`, `dh_loss`, `dh_next`; `dc` in and out; `dz` = the gates' `i f g o` gradient.
+#[inline(always)]
+fn cell_grad_units(ins: [&[f32]; 8], dc: &mut [f32], dz: [&mut [f32]; 4]) {
+    let [gi, gf, gg, go, c_prev, tc, dh_loss, dh_next] = ins;
+    let [dzi, dzf, dzg, dzo] = dz;
+    let n = dc.len();
+    let (gi, gf, gg, go, c_prev, tc, dh_loss, dh_next) =
+        (&gi[..n], &gf[..n], &gg[..n], &go[..n], &c_prev[..n], &tc[..n], &dh_loss[..n], &dh_next[..n]);
+    let (dzi, dzf, dzg, dzo) = (&mut dzi[..n], &mut dzf[..n], &mut dzg[..n], &mut dzo[..n]);
     for j in 0..n {
         let dh = dh_loss[j] + dh_next[j];
         let (ig, fg, g, og) = (gi[j], gf[j], gg[j], go[j]);
@@ -809,12 +1204,7 @@ mod tests {
     type Kernel = fn(usize, usize, usize, &[f32], usize, &[f32], usize, &mut [f32], usize);
     /// Checks an in-place kernel (`a` stored `m x k`, or `k x m` with `trans_a`) against the
     /// plain fused loop bit for bit, in its vector and its portable copy, and against sgemm.
-    fn check_in_place_kernel(
-        trans_a: bool,
-        shapes: &[(usize, usize, usize)],
-        vector: Kernel,
-        portable: Kernel,
-    ) {
+    fn check_in_place_kernel(trans_a: bool, shapes: &[(usize, usize, usize)], copies: &[(&str, Kernel)]) {
         for &(m, k, n) in shapes {
             let (lda, ldb, ldc) = (if trans_a { m + 3 } else { k + 3 }, n + 5, n + 2);
             let a_rows = if trans_a { k.max(1) } else { m };
@@ -833,11 +1223,11 @@ mod tests {
                 }
             }
             let mut c = c0.clone();
-            vector(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
-            assert_eq!(c, want, "{m}x{k}x{n}: the vector copy");
-            let mut c = c0.clone();
-            portable(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
-            assert_eq!(c, want, "{m}x{k}x{n}: the portable copy");
+            for (name, copy) in copies {
+                c.copy_from_slice(&c0);
+                copy(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
+                assert_eq!(c, want, "{m}x{k}x{n}: {name}");
+            }
             let mut gemm_c: Vec<f32> = (0..m * n).map(|x| c0[(x / n) * ldc + x % n]).collect();
             let packed_a: Vec<f32> = if trans_a {
                 (0..k * m).map(|x| a[(x / m) * lda + x % m]).collect()
@@ -856,35 +1246,134 @@ mod tests {
 
     #[test]
     fn gemm_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
-        // Odd sizes reach every tail: rows beyond the blocks of 10 and 4, columns beyond the
-        // blocks of 32 and 16; the strides read a sub-matrix, as the backward pass does.
-        let shapes = [(20, 152, 400), (20, 400, 100), (7, 19, 83), (1, 3, 1), (5, 64, 4), (3, 0, 5)];
-        check_in_place_kernel(false, &shapes, gemm_acc, gemm_acc_blocks::<4, 16>);
+        // Odd sizes reach every tail: rows beyond the blocks of 10, 5 and 4, columns beyond the
+        // blocks of 32, 16 and 8; the strides read a sub-matrix, as the backward pass does.
+        // (20 x 400 x 152 is the input gradient, with a block of 8 columns after the 16s.)
+        let shapes = [
+            (20, 152, 400),
+            (20, 400, 152),
+            (20, 400, 100),
+            (23, 300, 9),
+            (7, 19, 83),
+            (1, 3, 1),
+            (5, 64, 4),
+            (3, 0, 5),
+        ];
+        // The AVX2 copy by name too, since a CPU with AVX-512 dispatches past it.
+        #[allow(clippy::too_many_arguments, reason = "a Kernel")]
+        fn avx2_copy(
+            m: usize,
+            k: usize,
+            n: usize,
+            a: &[f32],
+            lda: usize,
+            b: &[f32],
+            ldb: usize,
+            c: &mut [f32],
+            ldc: usize,
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                return unsafe { avx2::gemm_acc(m, k, n, a, lda, b, ldb, c, ldc) };
+            }
+            gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+        }
+        let copies: [(&str, Kernel); 3] = [
+            ("the dispatched copy", gemm_acc),
+            ("the AVX2 copy", avx2_copy),
+            ("the portable copy", gemm_acc_blocks::<4, 16>),
+        ];
+        check_in_place_kernel(false, &shapes, &copies);
     }
 
     #[test]
     fn gemm_tn_acc_gives_the_bits_of_the_plain_fused_loop_for_every_shape_and_stride() {
         // Shared dimensions over one chunk and not a multiple of it, and the shapes of the
         // weight gradients (152 x 400, 100 x 52, 64 x 4).
-        let shapes = [(152, 600, 400), (100, 257, 52), (64, 300, 4), (7, 19, 83), (1, 3, 1), (3, 0, 5)];
-        check_in_place_kernel(true, &shapes, gemm_tn_acc, gemm_tn_chunks::<4, 16>);
+        let shapes = [
+            (152, 600, 400),
+            (100, 257, 52),
+            (64, 300, 4),
+            (23, 300, 9),
+            (12, 130, 24),
+            (7, 19, 83),
+            (1, 3, 1),
+            (3, 0, 5),
+        ];
+        #[allow(clippy::too_many_arguments, reason = "a Kernel")]
+        fn avx2_copy(
+            m: usize,
+            k: usize,
+            n: usize,
+            a: &[f32],
+            lda: usize,
+            b: &[f32],
+            ldb: usize,
+            c: &mut [f32],
+            ldc: usize,
+        ) {
+            #[cfg(target_arch = "x86_64")]
+            if has_avx2() {
+                // SAFETY: the CPU has AVX2 and FMA.
+                return unsafe { avx2::gemm_tn_acc(m, k, n, a, lda, b, ldb, c, ldc) };
+            }
+            gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+        }
+        let copies: [(&str, Kernel); 3] = [
+            ("the dispatched copy", gemm_tn_acc),
+            ("the AVX2 copy", avx2_copy),
+            ("the portable copy", gemm_tn_chunks::<4, 16>),
+        ];
+        check_in_place_kernel(true, &shapes, &copies);
     }
 
     #[test]
-    fn lstm_cell_gives_the_bits_of_the_portable_loop() {
-        let n = 100;
-        let z0: Vec<f32> = (0..4 * n).map(|i| (i as f32 * 0.173).sin() * 6.0).collect();
-        let c_prev: Vec<f32> = (0..n).map(|i| (i as f32 * 0.41).cos() * 2.0).collect();
-        let run = |vector: bool| {
-            let (mut z, mut c, mut tc, mut h) = (z0.clone(), vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-            if vector {
-                lstm_cell(&mut z, &c_prev, &mut c, &mut tc, &mut h);
-            } else {
-                lstm_cell_portable(&mut z, &c_prev, &mut c, &mut tc, &mut h);
+    fn lstm_cell_and_its_gradient_give_the_bits_of_one_unit_at_a_time() {
+        // Widths with and without a padded last block, and one that is only that block.
+        for n in [100, 8, 3, 17] {
+            let z0: Vec<f32> = (0..4 * n).map(|i| (i as f32 * 0.173).sin() * 6.0).collect();
+            let c_prev: Vec<f32> = (0..n).map(|i| (i as f32 * 0.41).cos() * 2.0).collect();
+            let (mut gates, mut c, mut tc, mut h) = (z0.clone(), vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            for j in 0..n {
+                let (ig, fg) = (sigmoid(z0[j]), sigmoid(z0[n + j]));
+                let (gg, og) = (tanh(z0[2 * n + j]), sigmoid(z0[3 * n + j]));
+                (gates[j], gates[n + j], gates[2 * n + j], gates[3 * n + j]) = (ig, fg, gg, og);
+                c[j] = fg * c_prev[j] + ig * gg;
+                tc[j] = tanh(c[j]);
+                h[j] = og * tc[j];
             }
-            (z, c, tc, h)
-        };
-        assert_eq!(run(true), run(false));
+            let want = (gates.clone(), c, tc.clone(), h);
+            type Cell = fn(&mut [f32], &[f32], &mut [f32], &mut [f32], &mut [f32]);
+            for (name, cell) in [("dispatched", lstm_cell as Cell), ("portable", lstm_cell_portable)] {
+                let (mut z, mut c, mut tc, mut h) = (z0.clone(), vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+                cell(&mut z, &c_prev, &mut c, &mut tc, &mut h);
+                assert_eq!((z, c, tc, h), want, "n={n}: the {name} cell");
+            }
+
+            let dh_loss: Vec<f32> = (0..n).map(|i| (i as f32 * 0.29).sin()).collect();
+            let dh_next: Vec<f32> = (0..n).map(|i| (i as f32 * 0.53).cos()).collect();
+            let dc0: Vec<f32> = (0..n).map(|i| (i as f32 * 0.37).sin() * 0.5).collect();
+            let (mut want_dc, mut want_dz) = (dc0.clone(), vec![0.0; 4 * n]);
+            for j in 0..n {
+                let dh = dh_loss[j] + dh_next[j];
+                let (ig, fg, g, og) = (gates[j], gates[n + j], gates[2 * n + j], gates[3 * n + j]);
+                let d = dc0[j] + dh * og * (1.0 - tc[j] * tc[j]);
+                want_dz[j] = d * g * ig * (1.0 - ig);
+                want_dz[n + j] = d * c_prev[j] * fg * (1.0 - fg);
+                want_dz[2 * n + j] = d * ig * (1.0 - g * g);
+                want_dz[3 * n + j] = dh * tc[j] * og * (1.0 - og);
+                want_dc[j] = d * fg;
+            }
+            type Grad = fn(&[f32], &[f32], &[f32], &[f32], &[f32], &mut [f32], &mut [f32]);
+            for (name, grad) in
+                [("dispatched", lstm_cell_grad as Grad), ("portable", lstm_cell_grad_portable)]
+            {
+                let (mut dc, mut dz) = (dc0.clone(), vec![0.0; 4 * n]);
+                grad(&gates, &c_prev, &tc, &dh_loss, &dh_next, &mut dc, &mut dz);
+                assert_eq!((dc, dz), (want_dc.clone(), want_dz.clone()), "n={n}: the {name} gradient");
+            }
+        }
     }
 
     #[test]

@@ -389,18 +389,30 @@ impl AttnLstm {
             sized(&mut ws.dy, rows * i_n);
             sized(&mut ws.dh_all, rows * h_n);
         }
+        // A row's terms are computed apart from their sum, so that the divisions vectorise and
+        // only the additions, in the same order as one loop, stay a chain (the single loop,
+        // one division after another on the chain's path, was 3% of an epoch).
+        let mut terms = vec![0.0f64; i_n];
+        let weights = &cfg.channel_weights[..i_n];
         for r in 0..rows {
             let m = batch.loss_mask[r];
             if m == 0.0 {
                 continue;
             }
-            for o in 0..i_n {
-                let e = ws.y[r * i_n + o] - batch.targets[r * i_n + o];
-                let w = cfg.channel_weights[o] * m;
-                parts.mse += f64::from(w * e * e) / f64::from(cfg.mse_norm);
-                if want_grad {
-                    ws.dy[r * i_n + o] = 2.0 * w * e / cfg.mse_norm;
+            let (y, target) = (&ws.y[r * i_n..(r + 1) * i_n], &batch.targets[r * i_n..(r + 1) * i_n]);
+            for (((term, y), t), cw) in terms.iter_mut().zip(y).zip(target).zip(weights) {
+                let (e, w) = (y - t, cw * m);
+                *term = f64::from(w * e * e) / f64::from(cfg.mse_norm);
+            }
+            if want_grad {
+                let dy = &mut ws.dy[r * i_n..(r + 1) * i_n];
+                for (((d, y), t), cw) in dy.iter_mut().zip(y).zip(target).zip(weights) {
+                    let (e, w) = (y - t, cw * m);
+                    *d = 2.0 * w * e / cfg.mse_norm;
                 }
+            }
+            for term in &terms {
+                parts.mse += term;
             }
         }
         let scale = cfg.gamma / cfg.constraint_norm;

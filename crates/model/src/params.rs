@@ -80,6 +80,19 @@ impl Params {
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
     }
+
+    /// The first 16 hex digits of the SHA-256 of every value's little-endian bytes in order:
+    /// two trainings gave the same bits exactly when their digests are equal (`bench train`
+    /// prints it, so two builds or two machines can be compared).
+    pub fn digest(&self) -> String {
+        use sha2::Digest;
+        let mut h = sha2::Sha256::new();
+        for v in &self.data {
+            h.update(v.to_le_bytes());
+        }
+        let full = format!("{:x}", h.finalize());
+        full[..16].to_string()
+    }
 }
 
 /// Adam (Kingma and Ba), with the usual defaults and optional global gradient-norm clipping.
@@ -127,5 +140,23 @@ impl Adam {
             *p -= step * *m / (v.sqrt() + self.eps);
         }
         norm
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn digest_tells_apart_parameters_one_ulp_apart() {
+        let shapes = [("lstm.w".to_string(), vec![3, 4]), ("lstm.b".to_string(), vec![4])];
+        let mut p = Params::zeros(&shapes);
+        p.data.iter_mut().enumerate().for_each(|(i, v)| *v = i as f32 * 0.25);
+        let q = p.clone();
+        assert_eq!(p.digest(), q.digest());
+        assert_eq!(p.digest().len(), 16);
+        let mut r = p.clone();
+        r.data[7] = f32::from_bits(r.data[7].to_bits() + 1);
+        assert_ne!(p.digest(), r.digest());
     }
 }

@@ -97,22 +97,25 @@ pub fn train_bench(
             }
         }
         times.sort_by(f64::total_cmp);
-        rows.push((name, arch.inputs(), times[times.len() / 2], times[0]));
+        rows.push((name, arch.inputs(), times[times.len() / 2], times[0], model.params.digest()));
     }
     if json {
         let v: Vec<_> = rows
             .iter()
-            .map(|(n, i, med, min)| serde_json::json!({"variant": n, "inputs": i, "median_s": med, "min_s": min}))
+            .map(|(n, i, med, min, digest)| {
+                serde_json::json!({"variant": n, "inputs": i, "median_s": med, "min_s": min, "params_digest": digest})
+            })
             .collect();
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("one training epoch (forward + backward + Adam), batch {batch} x {steps} steps, {shards} shards, {epochs} epochs");
         println!(
-            "variant  inputs  median s/epoch  best s/epoch   (PyTorch 2.15 eager: 0.63 s; target <= 0.2 s)"
+            "variant  inputs  median s/epoch  best s/epoch  params after      (PyTorch 2.15 eager: 0.63 s; target <= 0.09 s)"
         );
-        for (n, i, med, min) in rows {
-            println!("{n:<8} {i:>6}  {med:>14.4}  {min:>12.4}");
+        for (n, i, med, min, digest) in rows {
+            println!("{n:<8} {i:>6}  {med:>14.4}  {min:>12.4}  {digest}");
         }
+        println!("(params after: a digest of the weights after the last epoch; equal digests, equal bits)");
     }
     Ok(())
 }
