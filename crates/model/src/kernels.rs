@@ -467,15 +467,14 @@ gemm_copies!(gemm_tn_acc_copy:
     avx2::gemm_tn_acc,
     gemm_tn_chunks::<4, 16>);
 
-/// Rows of the shared dimension per chunk (of the weight gradients, and in the AVX2 copy of
-/// the per-step products too): a column block of `b` (128 rows of 16, 8 KB) and the cache
+/// Rows of the shared dimension per chunk of the weight gradients (the AVX2 copies have their
+/// own, `avx2::KC`): a column block of `b` (128 rows of 16, 8 KB) and the cache
 /// lines of `a` one tile reads beside it (128, 8 KB) stay in a 32 KB L1 while every row block
 /// passes over the column block, and the chunk's 280 KB of `a` and `b` in L2. At 256 rows the
 /// two filled L1 on their own (and the chunk half of a Zen 3's 512 KB L2): `bench train`
 /// variant I 0.117-0.128 s an epoch there against 0.110-0.117 at 128 (9 interleaved pairs,
-/// AVX2); 64 rows, or `a` packed per row block, measured no better. In the per-step input
-/// gradient (20 x 400 x 152), chunks of 128 instead of the whole 400 rows took the product
-/// from 31.9-32.4 us to 27.4-28.3 (best of 20,000, AVX2 intrinsics tiles).
+/// AVX2 through these generic tiles); 64 rows, or `a` packed per row block, measured no
+/// better.
 const KC: usize = 128;
 
 /// [`gemm_tn_acc`] over chunks of `KC` shared rows; within a chunk, column blocks of `W`
@@ -610,8 +609,8 @@ fn gemm_tn_tile<const R: usize, const W: usize>(
 /// of 8 columns left over (the 152-wide input gradient) is tiles of `2 * ROWS` rows of one
 /// register, again 10 chains; rows left below a tile's height get one tile of their count,
 /// the last columns below 8 the generic tiles. Both kernels work through the shared
-/// dimension in chunks of [`super::KC`] rows, so that a column block of `b` stays in L1 while
-/// the row blocks pass over it (the 400-deep input gradient's block is 25 KB whole).
+/// dimension in chunks of [`KC`] rows, so that a column block of `b` stays in L1 while the
+/// row blocks pass over it (the 400-deep input gradient's block is 25 KB whole).
 ///
 /// Each accumulator is still one FMA chain over the shared dimension in order, starting from
 /// `c` (`_mm256_fmadd_ps` rounds once, as `f32::mul_add` does, and a chunk boundary stores and
@@ -623,7 +622,11 @@ mod avx2 {
     };
     use std::ops::Range;
 
-    use super::KC;
+    /// Shared rows per chunk in both kernels here: the tiles' own [`super::KC`]. With these
+    /// tiles 64 rows beat 128 on the weight gradient, 18.5-19.1 ms against 19.5-20.1 (best of
+    /// 30, interleaved), and matched it on the per-step products (26.7-27.5 us against
+    /// 27.0-28.0 for 20 x 152 x 400); the generic copies keep 128, measured with theirs.
+    const KC: usize = 64;
 
     /// Rows of `c` per tile of 16 columns. (6 measured the same for the weight gradients,
     /// and leaves 2 of a shard's 20 rows to a smaller tile in the per-step products.)
@@ -644,7 +647,8 @@ mod avx2 {
     }
 
     /// [`super::gemm_acc`] on AVX2 and FMA: column blocks of 16 (then one of 8), and within
-    /// each, chunk after chunk of the shared dimension, every row block.
+    /// each, chunk after chunk of the shared dimension, every row block. (Without the chunks
+    /// the 20 x 400 x 152 input gradient took 31.9-32.4 us, with them 27.4-28.3.)
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
     pub(super) fn gemm_acc(
