@@ -632,15 +632,15 @@ mod avx2 {
     /// and leaves 2 of a shard's 20 rows to a smaller tile in the per-step products.)
     const ROWS: usize = 5;
 
-    /// Calls `$tile::<R, $v>(args)` with `R` the literal equal to `$rows` (1 to `ROWS`).
+    /// Calls `tile_at::<R, $v, $tn>(args)` with `R` the literal equal to `$rows` (1 to `ROWS`).
     macro_rules! by_rows {
-        ($rows:expr, $tile:ident::<$v:ident>($($arg:expr),*)) => {
+        ($rows:expr, tile_at::<$v:ident, $tn:ident>($($arg:expr),*)) => {
             match $rows {
-                1 => $tile::<1, $v>($($arg),*),
-                2 => $tile::<2, $v>($($arg),*),
-                3 => $tile::<3, $v>($($arg),*),
-                4 => $tile::<4, $v>($($arg),*),
-                5 => $tile::<5, $v>($($arg),*),
+                1 => tile_at::<1, $v, $tn>($($arg),*),
+                2 => tile_at::<2, $v, $tn>($($arg),*),
+                3 => tile_at::<3, $v, $tn>($($arg),*),
+                4 => tile_at::<4, $v, $tn>($($arg),*),
+                5 => tile_at::<5, $v, $tn>($($arg),*),
                 r => unreachable!("a tile is 1 to {ROWS} rows, not {r}"),
             }
         };
@@ -672,9 +672,9 @@ mod avx2 {
             while p0 < k {
                 let p1 = (p0 + KC).min(k);
                 if v == 2 {
-                    acc_column::<2>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                    column::<2, false>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
                 } else {
-                    acc_column::<1>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                    column::<1, false>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
                 }
                 p0 = p1;
             }
@@ -705,11 +705,11 @@ mod avx2 {
             let p1 = (p0 + KC).min(k);
             let mut j = 0;
             while j + 16 <= n {
-                tn_column::<2>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                column::<2, true>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
                 j += 16;
             }
             if j + 8 <= n {
-                tn_column::<1>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
+                column::<1, true>(m, p0..p1, j, a, lda, b, ldb, c, ldc);
                 j += 8;
             }
             if j < n {
@@ -719,12 +719,12 @@ mod avx2 {
         }
     }
 
-    /// Every tile of [`gemm_acc`]'s column block of `V` registers at `j`, over the shared
-    /// rows `p` (not empty).
+    /// Every tile of the column block of `V` registers at `j` over the shared rows `p` (not
+    /// empty): of [`gemm_acc`], or with `TN` of [`gemm_tn_acc`].
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-    fn acc_column<const V: usize>(
+    fn column<const V: usize, const TN: bool>(
         m: usize,
         p: Range<usize>,
         j: usize,
@@ -738,50 +738,23 @@ mod avx2 {
         let mut i = 0;
         while i < m {
             if V == 1 && m - i >= 2 * ROWS {
-                acc_tile::<{ 2 * ROWS }, 1>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
+                tile_at::<{ 2 * ROWS }, 1, TN>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
                 i += 2 * ROWS;
                 continue;
             }
             let r = (m - i).min(ROWS);
-            by_rows!(r, acc_tile::<V>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
+            by_rows!(r, tile_at::<V, TN>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
             i += r;
         }
     }
 
-    /// Every tile of [`gemm_tn_acc`]'s column block of `V` registers at `j`, over the shared
-    /// rows `p` (not empty).
+    /// The `R x 8V` tile at (`i`, `j`) over the shared rows `p` (not empty): of [`gemm_acc`]
+    /// (`a` is `m x k`, row `i + r` read from column `p.start`), or with `TN` of
+    /// [`gemm_tn_acc`] (`a` is `k x m`, rows `p` read from column `i`).
     #[target_feature(enable = "avx2,fma")]
     #[inline]
     #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-    fn tn_column<const V: usize>(
-        m: usize,
-        p: Range<usize>,
-        j: usize,
-        a: &[f32],
-        lda: usize,
-        b: &[f32],
-        ldb: usize,
-        c: &mut [f32],
-        ldc: usize,
-    ) {
-        let mut i = 0;
-        while i < m {
-            if V == 1 && m - i >= 2 * ROWS {
-                tn_tile::<{ 2 * ROWS }, 1>(p.clone(), i, j, a, lda, b, ldb, c, ldc);
-                i += 2 * ROWS;
-                continue;
-            }
-            let r = (m - i).min(ROWS);
-            by_rows!(r, tn_tile::<V>(p.clone(), i, j, a, lda, b, ldb, c, ldc));
-            i += r;
-        }
-    }
-
-    /// The `R x 8V` tile of [`gemm_acc`] at (`i`, `j`) over the shared rows `p` (not empty).
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-    fn acc_tile<const R: usize, const V: usize>(
+    fn tile_at<const R: usize, const V: usize, const TN: bool>(
         p: Range<usize>,
         i: usize,
         j: usize,
@@ -792,48 +765,33 @@ mod avx2 {
         c: &mut [f32],
         ldc: usize,
     ) {
-        // Rows i..i+R of `a` up to column p.end, rows p of `b` and rows i..i+R of `c` at
-        // columns j..j+8V: inside the slices by the entry checks of `gemm_acc`, checked again
-        // because the tile reads by pointer.
+        // (first value read, one past the last, row stride, step stride) of `a`.
+        let (a_start, a_end, a_row, a_step) = if TN {
+            (p.start * lda + i, (p.end - 1) * lda + i + R, 1, lda)
+        } else {
+            (i * lda + p.start, (i + R - 1) * lda + p.end, lda, 1)
+        };
+        // Inside the slices by the entry checks of `gemm_acc` and `gemm_tn_acc`, checked again
+        // because the tile reads and writes by pointer.
         assert!(
-            (i + R - 1) * lda + p.end <= a.len()
+            a_end <= a.len()
                 && (p.end - 1) * ldb + j + 8 * V <= b.len()
                 && (i + R - 1) * ldc + j + 8 * V <= c.len(),
-            "gemm_acc: a tile at ({i}, {j}) outside the slices"
+            "an AVX2 tile at ({i}, {j}) outside the slices"
         );
-        let (a0, b0) = (&a[i * lda + p.start..], &b[p.start * ldb + j..]);
+        let (a0, b0) = (&a[a_start..], &b[p.start * ldb + j..]);
         // SAFETY: the assert bounds every read and write of the tile; the CPU has AVX2 and FMA.
         unsafe {
-            tile::<R, V>(p.len(), a0.as_ptr(), lda, 1, b0.as_ptr(), ldb, c[i * ldc + j..].as_mut_ptr(), ldc)
-        }
-    }
-
-    /// The `R x 8V` tile of [`gemm_tn_acc`] at (`i`, `j`) over the shared rows `p` (not empty).
-    #[target_feature(enable = "avx2,fma")]
-    #[inline]
-    #[allow(clippy::too_many_arguments, reason = "as gemm_acc")]
-    fn tn_tile<const R: usize, const V: usize>(
-        p: Range<usize>,
-        i: usize,
-        j: usize,
-        a: &[f32],
-        lda: usize,
-        b: &[f32],
-        ldb: usize,
-        c: &mut [f32],
-        ldc: usize,
-    ) {
-        // Rows p of `a` (columns i..i+R) and of `b` (columns j..j+8V), rows i..i+R of `c`.
-        assert!(
-            (p.end - 1) * lda + i + R <= a.len()
-                && (p.end - 1) * ldb + j + 8 * V <= b.len()
-                && (i + R - 1) * ldc + j + 8 * V <= c.len(),
-            "gemm_tn_acc: a tile at ({i}, {j}) outside the slices"
-        );
-        let (a0, b0) = (&a[p.start * lda + i..], &b[p.start * ldb + j..]);
-        // SAFETY: the assert bounds every read and write of the tile; the CPU has AVX2 and FMA.
-        unsafe {
-            tile::<R, V>(p.len(), a0.as_ptr(), 1, lda, b0.as_ptr(), ldb, c[i * ldc + j..].as_mut_ptr(), ldc)
+            tile::<R, V>(
+                p.len(),
+                a0.as_ptr(),
+                a_row,
+                a_step,
+                b0.as_ptr(),
+                ldb,
+                c[i * ldc + j..].as_mut_ptr(),
+                ldc,
+            )
         }
     }
 
