@@ -1221,31 +1221,16 @@ mod tests {
             (5, 64, 4),
             (3, 0, 5),
         ];
+        let mut copies: Vec<(&str, Kernel)> =
+            vec![("the dispatched copy", gemm_acc), ("the portable copy", gemm_acc_blocks::<4, 16>)];
         // The AVX2 copy by name too, since a CPU with AVX-512 dispatches past it.
-        #[allow(clippy::too_many_arguments, reason = "a Kernel")]
-        fn avx2_copy(
-            m: usize,
-            k: usize,
-            n: usize,
-            a: &[f32],
-            lda: usize,
-            b: &[f32],
-            ldb: usize,
-            c: &mut [f32],
-            ldc: usize,
-        ) {
-            #[cfg(target_arch = "x86_64")]
-            if has_avx2() {
-                // SAFETY: the CPU has AVX2 and FMA.
-                return unsafe { avx2::gemm_acc(m, k, n, a, lda, b, ldb, c, ldc) };
-            }
-            gemm_acc_blocks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY (the call in the closure): the CPU has AVX2 and FMA.
+            copies.push(("the AVX2 copy", |m, k, n, a, lda, b, ldb, c, ldc| unsafe {
+                avx2::gemm_acc(m, k, n, a, lda, b, ldb, c, ldc)
+            }));
         }
-        let copies: [(&str, Kernel); 3] = [
-            ("the dispatched copy", gemm_acc),
-            ("the AVX2 copy", avx2_copy),
-            ("the portable copy", gemm_acc_blocks::<4, 16>),
-        ];
         check_in_place_kernel(false, &shapes, &copies);
     }
 
@@ -1263,30 +1248,16 @@ mod tests {
             (1, 3, 1),
             (3, 0, 5),
         ];
-        #[allow(clippy::too_many_arguments, reason = "a Kernel")]
-        fn avx2_copy(
-            m: usize,
-            k: usize,
-            n: usize,
-            a: &[f32],
-            lda: usize,
-            b: &[f32],
-            ldb: usize,
-            c: &mut [f32],
-            ldc: usize,
-        ) {
-            #[cfg(target_arch = "x86_64")]
-            if has_avx2() {
-                // SAFETY: the CPU has AVX2 and FMA.
-                return unsafe { avx2::gemm_tn_acc(m, k, n, a, lda, b, ldb, c, ldc) };
-            }
-            gemm_tn_chunks::<4, 16>(m, k, n, a, lda, b, ldb, c, ldc);
+        let mut copies: Vec<(&str, Kernel)> =
+            vec![("the dispatched copy", gemm_tn_acc), ("the portable copy", gemm_tn_chunks::<4, 16>)];
+        // The AVX2 copy by name too, since a CPU with AVX-512 dispatches past it.
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY (the call in the closure): the CPU has AVX2 and FMA.
+            copies.push(("the AVX2 copy", |m, k, n, a, lda, b, ldb, c, ldc| unsafe {
+                avx2::gemm_tn_acc(m, k, n, a, lda, b, ldb, c, ldc)
+            }));
         }
-        let copies: [(&str, Kernel); 3] = [
-            ("the dispatched copy", gemm_tn_acc),
-            ("the AVX2 copy", avx2_copy),
-            ("the portable copy", gemm_tn_chunks::<4, 16>),
-        ];
         check_in_place_kernel(true, &shapes, &copies);
     }
 
