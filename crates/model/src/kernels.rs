@@ -290,8 +290,9 @@ pub fn gemm_acc(
     gemm_acc_copy(m, k, n, a, lda, b, ldb, c, ldc);
 }
 
-// AVX-512: 10 rows x 2 registers of 16, 20 of the 32 zmm registers accumulate. AVX2: 4 rows x
-// 2 registers of 8, half the 16 ymm registers, the rest for loads.
+// AVX-512: 10 rows x 2 registers of 16, 20 of the 32 zmm registers accumulate. AVX2: the
+// intrinsics tiles of `avx2`. Portable: 4 rows x 16 columns (2 registers of 8 where the
+// compiler vectorises it, half the 16 ymm registers, the rest for loads).
 gemm_copies!(gemm_acc_copy:
     gemm_acc_avx512 = gemm_acc_blocks::<10, 32>,
     avx2::gemm_acc,
@@ -622,10 +623,10 @@ mod avx2 {
     };
     use std::ops::Range;
 
-    /// Shared rows per chunk in both kernels here: the tiles' own [`super::KC`]. With these
-    /// tiles 64 rows beat 128 on the weight gradient, 18.5-19.1 ms against 19.5-20.1 (best of
-    /// 30, interleaved), and matched it on the per-step products (26.7-27.5 us against
-    /// 27.0-28.0 for 20 x 152 x 400); the generic copies keep 128, measured with theirs.
+    /// Shared rows per chunk in both kernels here (the generic copies' [`super::KC`] is 128,
+    /// measured with their tiles). With these tiles 64 rows beat 128 on the weight gradient,
+    /// 18.5-19.1 ms against 19.5-20.1 (best of 30, interleaved), and matched it on the
+    /// per-step products (26.7-27.5 us against 27.0-28.0 for 20 x 152 x 400).
     const KC: usize = 64;
 
     /// Rows of `c` per tile of 16 columns. (6 measured the same for the weight gradients,
@@ -1165,7 +1166,7 @@ mod tests {
 
     type Kernel = fn(usize, usize, usize, &[f32], usize, &[f32], usize, &mut [f32], usize);
     /// Checks an in-place kernel (`a` stored `m x k`, or `k x m` with `trans_a`) against the
-    /// plain fused loop bit for bit, in its vector and its portable copy, and against sgemm.
+    /// plain fused loop bit for bit, in each of `copies`, and against sgemm.
     fn check_in_place_kernel(trans_a: bool, shapes: &[(usize, usize, usize)], copies: &[(&str, Kernel)]) {
         for &(m, k, n) in shapes {
             let (lda, ldb, ldc) = (if trans_a { m + 3 } else { k + 3 }, n + 5, n + 2);
