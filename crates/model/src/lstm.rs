@@ -391,7 +391,7 @@ impl AttnLstm {
         }
         // A row's terms are computed apart from their sum, so that the divisions vectorise and
         // only the additions, in the order of the one loop this was, stay a chain (`loss`, the
-        // backward pass's glue inlined in it, fell from 3.3% to 2.6% of a `bench train` profile).
+        // backward pass's glue inlined in it, fell from 3.4% to 2.6% of a `bench train` profile).
         let mut terms = vec![0.0f64; i_n];
         let weights = &cfg.channel_weights[..i_n];
         for r in 0..rows {
