@@ -1166,8 +1166,21 @@ mod tests {
 
     type Kernel = fn(usize, usize, usize, &[f32], usize, &[f32], usize, &mut [f32], usize);
     /// Checks an in-place kernel (`a` stored `m x k`, or `k x m` with `trans_a`) against the
-    /// plain fused loop bit for bit, in each of `copies`, and against sgemm.
-    fn check_in_place_kernel(trans_a: bool, shapes: &[(usize, usize, usize)], copies: &[(&str, Kernel)]) {
+    /// plain fused loop bit for bit, in its dispatched, its portable and (where the CPU has
+    /// AVX2, since a CPU with AVX-512 dispatches past it) its AVX2 copy, and against sgemm.
+    /// `avx2` may assume AVX2 and FMA: it is called only on a CPU with both.
+    fn check_in_place_kernel(
+        trans_a: bool,
+        shapes: &[(usize, usize, usize)],
+        dispatched: Kernel,
+        portable: Kernel,
+        avx2: Kernel,
+    ) {
+        let mut copies: Vec<(&str, Kernel)> =
+            vec![("the dispatched copy", dispatched), ("the portable copy", portable)];
+        if has_avx2() {
+            copies.push(("the AVX2 copy", avx2));
+        }
         for &(m, k, n) in shapes {
             let (lda, ldb, ldc) = (if trans_a { m + 3 } else { k + 3 }, n + 5, n + 2);
             let a_rows = if trans_a { k.max(1) } else { m };
@@ -1186,7 +1199,7 @@ mod tests {
                 }
             }
             let mut c = c0.clone();
-            for (name, copy) in copies {
+            for (name, copy) in &copies {
                 c.copy_from_slice(&c0);
                 copy(m, k, n, &a, lda, &b, ldb, &mut c, ldc);
                 assert_eq!(c, want, "{m}x{k}x{n}: {name}");
@@ -1222,17 +1235,13 @@ mod tests {
             (5, 64, 4),
             (3, 0, 5),
         ];
-        let mut copies: Vec<(&str, Kernel)> =
-            vec![("the dispatched copy", gemm_acc), ("the portable copy", gemm_acc_blocks::<4, 16>)];
-        // The AVX2 copy by name too, since a CPU with AVX-512 dispatches past it.
+        // SAFETY (the call in the closure): the check calls it only on a CPU with AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY (the call in the closure): the CPU has AVX2 and FMA.
-            copies.push(("the AVX2 copy", |m, k, n, a, lda, b, ldb, c, ldc| unsafe {
-                avx2::gemm_acc(m, k, n, a, lda, b, ldb, c, ldc)
-            }));
-        }
-        check_in_place_kernel(false, &shapes, &copies);
+        let avx2: Kernel =
+            |m, k, n, a, lda, b, ldb, c, ldc| unsafe { avx2::gemm_acc(m, k, n, a, lda, b, ldb, c, ldc) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2: Kernel = gemm_acc_blocks::<4, 16>;
+        check_in_place_kernel(false, &shapes, gemm_acc, gemm_acc_blocks::<4, 16>, avx2);
     }
 
     #[test]
@@ -1249,17 +1258,13 @@ mod tests {
             (1, 3, 1),
             (3, 0, 5),
         ];
-        let mut copies: Vec<(&str, Kernel)> =
-            vec![("the dispatched copy", gemm_tn_acc), ("the portable copy", gemm_tn_chunks::<4, 16>)];
-        // The AVX2 copy by name too, since a CPU with AVX-512 dispatches past it.
+        // SAFETY (the call in the closure): the check calls it only on a CPU with AVX2 and FMA.
         #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY (the call in the closure): the CPU has AVX2 and FMA.
-            copies.push(("the AVX2 copy", |m, k, n, a, lda, b, ldb, c, ldc| unsafe {
-                avx2::gemm_tn_acc(m, k, n, a, lda, b, ldb, c, ldc)
-            }));
-        }
-        check_in_place_kernel(true, &shapes, &copies);
+        let avx2: Kernel =
+            |m, k, n, a, lda, b, ldb, c, ldc| unsafe { avx2::gemm_tn_acc(m, k, n, a, lda, b, ldb, c, ldc) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let avx2: Kernel = gemm_tn_chunks::<4, 16>;
+        check_in_place_kernel(true, &shapes, gemm_tn_acc, gemm_tn_chunks::<4, 16>, avx2);
     }
 
     #[test]
