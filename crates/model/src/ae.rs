@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::kernels::{add_column_sums, gemm, sigmoid_in_place, tanh_in_place, vec_mat, Op};
+use crate::kernels::{add_column_sums, gemm, sigmoid_in_place, tanh_in_place, vec_mat, Op, PackedMat};
 use crate::params::Params;
 
 /// A layer's nonlinearity.
@@ -162,13 +162,37 @@ impl Mlp {
         dout
     }
 
-    /// One row, for online use.
-    pub fn forward_one(&self, p: &[f32], x: &[f32], out: &mut Vec<f32>) {
+    /// The layers packed for one row at a time.
+    fn online(&self, p: &[f32]) -> OnlineEncoder {
+        let layers = self
+            .layers
+            .iter()
+            .map(|l| (PackedMat::pack(&p[l.w.clone()], l.inputs, l.outputs), p[l.b.clone()].to_vec(), l.act))
+            .collect();
+        OnlineEncoder { layers }
+    }
+}
+
+/// An encoder laid out for one row at a time, the encoder service's per-frame path (see
+/// [`PackedMat`]), made by [`Autoencoder::online`]: it encodes with the weights as they were
+/// then.
+#[derive(Debug, Clone)]
+pub struct OnlineEncoder {
+    /// Per layer: weights, bias, activation.
+    layers: Vec<(PackedMat, Vec<f32>, Act)>,
+}
+
+impl OnlineEncoder {
+    /// Features of one row.
+    ///
+    /// # Panics
+    /// If `x` is not as wide as the encoder's input.
+    pub fn encode(&self, x: &[f32], out: &mut Vec<f32>) {
         let mut cur = x.to_vec();
-        for l in &self.layers {
-            let mut next = vec![0.0; l.outputs];
-            vec_mat(&cur, &p[l.w.clone()], &p[l.b.clone()], &mut next);
-            l.act.apply(&mut next);
+        for (w, b, act) in &self.layers {
+            let mut next = vec![0.0; w.cols()];
+            vec_mat(&cur, w, b, &mut next);
+            act.apply(&mut next);
             cur = next;
         }
         *out = cur;
@@ -217,9 +241,9 @@ impl Autoencoder {
         self.encoder.forward(&self.params.data, x, rows).pop().unwrap_or_default()
     }
 
-    /// Features of one row.
-    pub fn encode_one(&self, x: &[f32], out: &mut Vec<f32>) {
-        self.encoder.forward_one(&self.params.data, x, out);
+    /// The encoder for one row at a time, with the weights as they are now.
+    pub fn online(&self) -> OnlineEncoder {
+        self.encoder.online(&self.params.data)
     }
 
     /// Reconstruction MSE (mean over values) of `rows` rows and, with `grad`, its gradient.

@@ -186,11 +186,77 @@ pub fn add_column_sums(a: &[f32], rows: usize, cols: usize, out: &mut [f32]) {
     }
 }
 
-/// `out = bias + x * w` for one row: `x` has `k` values, `w` is `k x n` row-major.
-pub fn vec_mat(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
+/// A `k x n` weight matrix laid out for [`vec_mat`], the batch-1 product of online inference:
+/// the columns in blocks (see [`column_blocks`]), each block's `k` rows stored one after
+/// another. Row-major, a block's rows are `n` values apart, and the product read the 152 x 400
+/// gate weights at strides of 1.6 KB; packed, it reads them in one sequential stream (the
+/// gate product 2.7 us against 4.3, same bits).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PackedMat {
+    k: usize,
+    n: usize,
+    data: Vec<f32>,
+}
+
+impl PackedMat {
+    /// Packs the row-major `k x n` matrix `w`.
+    ///
+    /// # Panics
+    /// If `w` does not have `k * n` values.
+    pub fn pack(w: &[f32], k: usize, n: usize) -> Self {
+        assert_eq!(w.len(), k * n, "PackedMat: w has {} values, it is {k}x{n}", w.len());
+        let mut data = Vec::with_capacity(k * n.next_multiple_of(8));
+        for (j, width) in column_blocks(n) {
+            for row in w.chunks_exact(n) {
+                data.extend_from_slice(&row[j..j + width]);
+                data.resize(data.len() + stored_width(width) - width, 0.0);
+            }
+        }
+        Self { k, n, data }
+    }
+
+    /// Rows (the length of the input).
+    pub fn rows(&self) -> usize {
+        self.k
+    }
+
+    /// Columns (the length of the output).
+    pub fn cols(&self) -> usize {
+        self.n
+    }
+}
+
+/// The column blocks of a [`PackedMat`] as (first column, width), in storage order: as many
+/// of 64 as fit (8 ymm accumulators, the 8 independent chains two FMA units of latency 4
+/// need), then one each of 32, 16 and 8 where they fit, then the last few.
+fn column_blocks(n: usize) -> impl Iterator<Item = (usize, usize)> {
+    let wide = n / 64 * 64;
+    let mut j = wide;
+    // A width of 0 stands for whatever is left.
+    let tails = [32, 16, 8, 0].map(|width| {
+        let width = match width {
+            0 => n - j,
+            w if n - j >= w => w,
+            _ => 0,
+        };
+        j += width;
+        (j - width, width)
+    });
+    (0..wide).step_by(64).map(|j| (j, 64)).chain(tails.into_iter().filter(|&(_, width)| width > 0))
+}
+
+/// The values a block's row is stored in: the last few columns are padded with zeros to a
+/// block of 8, so they run as one vector chain, not as a loop that stores and reloads its
+/// outputs on every row (10% of a step for the head's last 4 columns).
+fn stored_width(width: usize) -> usize {
+    width.next_multiple_of(8)
+}
+
+/// `out = bias + x * w` for one row: `x` has `w.rows()` values, `out` and `bias` `w.cols()`.
+pub fn vec_mat(x: &[f32], w: &PackedMat, bias: &[f32], out: &mut [f32]) {
     let n = out.len();
+    assert_eq!((x.len(), n), (w.k, w.n), "vec_mat: x and out for a {}x{} matrix", w.k, w.n);
     assert_eq!(bias.len(), n, "vec_mat: bias");
-    assert_eq!(w.len(), x.len() * n, "vec_mat: w is not {}x{n}", x.len());
     // No AVX-512 copy: a step is too short for it. The zmm units run slowly for the first
     // microseconds of a burst, and with one the step took 7.4 us against 5.2 under AVX2.
     if has_avx2() {
@@ -201,58 +267,41 @@ pub fn vec_mat(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-fn vec_mat_avx2(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
-    // 4 ymm accumulators: four independent chains hide the FMA latency.
-    vec_mat_portable(x, w, bias, out);
-}
+multiversion!(vec_mat_avx2, vec_mat_portable, (x: &[f32], w: &PackedMat, bias: &[f32], out: &mut [f32]));
 
-/// Output blocks of 64, then 32 and 16 (then the last few), accumulate in registers across
-/// the whole `k` loop; the compiler vectorises the fixed-size inner loop (8-wide under AVX2).
-/// 64 is 8 ymm accumulators: the 8 independent chains that two FMA units of latency 4 need.
-/// (Blocks of 32, 4 chains, left half the FMA slots empty: `bench infer` variant I 5.0-6.1 us
-/// a step, 70% of it here.)
+/// Each block accumulates in registers across the whole `k` loop; the compiler vectorises the
+/// fixed-size inner loops (8-wide under AVX2). (Blocks of 32, 4 chains, left half the FMA
+/// slots empty: `bench infer` variant I 5.0-6.1 us a step, 70% of it here.) Every output is
+/// one FMA chain over `k` in order, starting from its bias.
 #[inline(always)]
-fn vec_mat_portable(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32]) {
-    let n = out.len();
-    let mut j = 0;
-    while j + 64 <= n {
-        vec_mat_block::<64>(x, w, bias, out, j);
-        j += 64;
-    }
-    if j + 32 <= n {
-        vec_mat_block::<32>(x, w, bias, out, j);
-        j += 32;
-    }
-    if j + 16 <= n {
-        vec_mat_block::<16>(x, w, bias, out, j);
-        j += 16;
-    }
-    if j < n {
-        out[j..].copy_from_slice(&bias[j..]);
-        for (kk, &xv) in x.iter().enumerate() {
-            let row = &w[kk * n + j..kk * n + n];
-            for (o, wv) in out[j..].iter_mut().zip(row) {
-                *o = xv.mul_add(*wv, *o);
-            }
+fn vec_mat_portable(x: &[f32], w: &PackedMat, bias: &[f32], out: &mut [f32]) {
+    let k = w.k;
+    let mut rest = &w.data[..];
+    for (j, width) in column_blocks(w.n) {
+        let (block, tail) = rest.split_at(k * stored_width(width));
+        rest = tail;
+        let (out, bias) = (&mut out[j..j + width], &bias[j..j + width]);
+        match stored_width(width) {
+            64 => vec_mat_block::<64>(x, block, bias, out),
+            32 => vec_mat_block::<32>(x, block, bias, out),
+            16 => vec_mat_block::<16>(x, block, bias, out),
+            _ => vec_mat_block::<8>(x, block, bias, out),
         }
     }
 }
 
-/// Outputs `j..j + B` of [`vec_mat`].
+/// One block of [`vec_mat`]: `block` is its `k` rows of `B` values one after another, of which
+/// the first `out.len()` are columns (the rest padding).
 #[inline(always)]
-fn vec_mat_block<const B: usize>(x: &[f32], w: &[f32], bias: &[f32], out: &mut [f32], j: usize) {
-    let n = out.len();
+fn vec_mat_block<const B: usize>(x: &[f32], block: &[f32], bias: &[f32], out: &mut [f32]) {
     let mut acc = [0.0f32; B];
-    acc.copy_from_slice(&bias[j..j + B]);
-    for (kk, &xv) in x.iter().enumerate() {
-        let row = &w[kk * n + j..kk * n + j + B];
+    acc[..bias.len()].copy_from_slice(bias);
+    for (&xv, row) in x.iter().zip(block.chunks_exact(B)) {
         for (a, wv) in acc.iter_mut().zip(row) {
             *a = xv.mul_add(*wv, *a);
         }
     }
-    out[j..j + B].copy_from_slice(&acc);
+    out.copy_from_slice(&acc[..out.len()]);
 }
 
 /// `c += a * b` for a few rows of `a` against a matrix `b` that stays in cache, all row-major
@@ -1324,21 +1373,41 @@ mod tests {
     }
 
     #[test]
-    fn vec_mat_matches_gemm_for_odd_widths() {
-        for n in [4, 32, 45, 52, 64, 100, 400] {
+    fn column_blocks_cover_each_column_once_in_order() {
+        for n in [0, 1, 7, 8, 15, 16, 31, 32, 48, 63, 64, 100, 127, 400] {
+            let blocks: Vec<_> = column_blocks(n).collect();
+            let mut next = 0;
+            for &(j, width) in &blocks {
+                assert_eq!(j, next, "n={n}: {blocks:?}");
+                assert!(width > 0 && stored_width(width) <= 64, "n={n}: {blocks:?}");
+                next += width;
+            }
+            assert_eq!(next, n, "n={n}: {blocks:?}");
+        }
+        assert_eq!(column_blocks(400).collect::<Vec<_>>().len(), 7, "6 of 64 and one of 16");
+        assert_eq!(column_blocks(52).collect::<Vec<_>>(), [(0, 32), (32, 16), (48, 4)]);
+    }
+
+    #[test]
+    fn vec_mat_gives_the_plain_loops_bits() {
+        for n in [1, 4, 8, 10, 13, 32, 45, 52, 57, 64, 100, 128, 400] {
             let k = 19;
             let x: Vec<f32> = (0..k).map(|i| (i as f32).sin()).collect();
             let w: Vec<f32> = (0..k * n).map(|i| (i as f32 * 0.13).cos()).collect();
             let bias: Vec<f32> = (0..n).map(|i| i as f32 * 0.01).collect();
-            let mut out = vec![0.0; n];
-            vec_mat(&x, &w, &bias, &mut out);
-            let mut portable = vec![0.0; n];
-            vec_mat_portable(&x, &w, &bias, &mut portable);
-            assert_eq!(out, portable, "n={n}: the vector copy gives the portable loop's bits");
             let mut want = bias.clone();
-            gemm(1, k, n, 1.0, &x, Op::N, &w, Op::N, 1.0, &mut want);
-            for (a, b) in out.iter().zip(&want) {
-                assert!((a - b).abs() < 1e-4, "n={n}: {a} vs {b}");
+            for (kk, &xv) in x.iter().enumerate() {
+                for (o, wv) in want.iter_mut().zip(&w[kk * n..(kk + 1) * n]) {
+                    *o = xv.mul_add(*wv, *o);
+                }
+            }
+            let packed = PackedMat::pack(&w, k, n);
+            assert_eq!((packed.rows(), packed.cols()), (k, n));
+            type VecMat = fn(&[f32], &PackedMat, &[f32], &mut [f32]);
+            for (name, vec_mat) in [("dispatched", vec_mat as VecMat), ("portable", vec_mat_portable)] {
+                let mut out = vec![0.0; n];
+                vec_mat(&x, &packed, &bias, &mut out);
+                assert_eq!(out, want, "n={n}: the {name} copy");
             }
         }
     }

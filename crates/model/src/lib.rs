@@ -17,7 +17,7 @@ pub mod kernels;
 pub mod lstm;
 pub mod params;
 
-pub use ae::{AeArch, Autoencoder};
+pub use ae::{AeArch, Autoencoder, OnlineEncoder};
 pub use file::{AeFile, AeMeta, Model, ModelFileError, ModelMeta, TrainingRecord};
 pub use lstm::{AttnLstm, Batch, LossConfig, LossParts, LstmArch, Online, Workspace};
 pub use params::{Adam, Params};

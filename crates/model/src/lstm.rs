@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::kernels::{
     add_column_sums, gemm_acc, gemm_tn_acc, lstm_cell, lstm_cell_grad, tanh_in_place, transpose, vec_mat,
+    PackedMat,
 };
 use crate::params::Params;
 
@@ -551,18 +552,32 @@ impl AttnLstm {
         &ws.y
     }
 
-    /// A fresh online state (zero hidden and cell state, as at the start of a trial).
+    /// A fresh online state (zero hidden and cell state, as at the start of a trial), with
+    /// the weights as they are now, packed for batch-1 products: a run steps with the model
+    /// it began with, whatever happens to `params` after.
     pub fn online(&self) -> Online {
-        let (i_n, h_n) = (self.arch.inputs(), self.arch.hidden);
+        let (i_n, h_n, a_n) = (self.arch.inputs(), self.arch.hidden, self.arch.attention_hidden);
+        let m_n = self.arch.modalities.len();
         let k = h_n + i_n;
+        let p = &self.params.data;
+        let idx = &self.idx;
+        let dense = |w: &std::ops::Range<usize>, b: &std::ops::Range<usize>, rows: usize, cols: usize| {
+            Dense { w: PackedMat::pack(&p[w.clone()], rows, cols), b: p[b.clone()].to_vec() }
+        };
         Online {
+            attention: self
+                .arch
+                .attention
+                .then(|| [dense(&idx.w1, &idx.b1, k, a_n), dense(&idx.w2, &idx.b2, a_n, m_n)]),
+            gates: dense(&idx.w, &idx.b, k, 4 * h_n),
+            head: dense(&idx.wy, &idx.by, h_n, i_n),
             h: vec![0.0; h_n],
             c: vec![0.0; h_n],
             xa: vec![0.0; k],
             xl: vec![0.0; k],
-            u: vec![0.0; self.arch.attention_hidden],
-            alpha: vec![1.0; self.arch.modalities.len()],
-            s: vec![0.0; self.arch.modalities.len()],
+            u: vec![0.0; a_n],
+            alpha: vec![1.0; m_n],
+            s: vec![0.0; m_n],
             z: vec![0.0; 4 * h_n],
             c_prev: vec![0.0; h_n],
             tc: vec![0.0; h_n],
@@ -571,18 +586,17 @@ impl AttnLstm {
     }
 
     /// One online step, batch 1: takes `x(t)`, advances the state, and leaves the prediction
-    /// of `x(t + 2)`, the attention weights and the new hidden state in `state`.
+    /// of `x(t + 2)`, the attention weights and the new hidden state in `state`. The weights
+    /// are the state's (see [`AttnLstm::online`]).
     pub fn step(&self, state: &mut Online, x: &[f32]) {
         let (i_n, h_n) = (self.arch.inputs(), self.arch.hidden);
         assert_eq!(x.len(), i_n, "step: input size");
-        let p = &self.params.data;
-        let idx = &self.idx;
         state.xa[..h_n].copy_from_slice(&state.h);
         state.xa[h_n..].copy_from_slice(x);
-        let xl = if self.arch.attention {
-            vec_mat(&state.xa, &p[idx.w1.clone()], &p[idx.b1.clone()], &mut state.u);
+        let xl = if let Some([w1, w2]) = &state.attention {
+            w1.apply(&state.xa, &mut state.u);
             tanh_in_place(&mut state.u);
-            vec_mat(&state.u, &p[idx.w2.clone()], &p[idx.b2.clone()], &mut state.s);
+            w2.apply(&state.u, &mut state.s);
             softmax(&state.s, &mut state.alpha);
             for a in &mut state.alpha {
                 *a = self.arch.attention_weight(*a);
@@ -595,16 +609,37 @@ impl AttnLstm {
         } else {
             &state.xa
         };
-        vec_mat(xl, &p[idx.w.clone()], &p[idx.b.clone()], &mut state.z);
+        state.gates.apply(xl, &mut state.z);
         state.c_prev.copy_from_slice(&state.c);
         lstm_cell(&mut state.z, &state.c_prev, &mut state.c, &mut state.tc, &mut state.h);
-        vec_mat(&state.h, &p[idx.wy.clone()], &p[idx.by.clone()], &mut state.y);
+        state.head.apply(&state.h, &mut state.y);
     }
 }
 
-/// The recurrent state of an online run, plus its last outputs.
+/// A layer of the online step: its weights packed for [`vec_mat`], and its bias.
+#[derive(Debug, Clone)]
+struct Dense {
+    w: PackedMat,
+    b: Vec<f32>,
+}
+
+impl Dense {
+    /// `out = b + x w`.
+    fn apply(&self, x: &[f32], out: &mut [f32]) {
+        vec_mat(x, &self.w, &self.b, out);
+    }
+}
+
+/// The recurrent state of an online run, plus its last outputs and the weights it steps
+/// with (copied and packed by [`AttnLstm::online`]).
 #[derive(Debug, Clone)]
 pub struct Online {
+    /// Attention `W1` and `W2` (none without attention).
+    attention: Option<[Dense; 2]>,
+    /// The gates' `W`.
+    gates: Dense,
+    /// The head's `Wy`.
+    head: Dense,
     /// Hidden state `h(t)`.
     pub h: Vec<f32>,
     /// Cell state `c(t)`.

@@ -52,8 +52,8 @@ fn outputs(m: &Model) -> Vec<u32> {
     let whole: Vec<f32> = (0..1104).map(|i| 0.5 + 0.3 * (i as f32 * 0.1).sin()).collect();
     let thumb = whole[..186].to_vec();
     let (mut fw, mut ft) = (Vec::new(), Vec::new());
-    m.whole.encode_one(&whole, &mut fw);
-    m.thumb.encode_one(&thumb, &mut ft);
+    m.whole.online().encode(&whole, &mut fw);
+    m.thumb.online().encode(&thumb, &mut ft);
     let mut state = m.lstm.online();
     let mut out: Vec<u32> = fw.iter().chain(&ft).map(|v| v.to_bits()).collect();
     for t in 0..5 {

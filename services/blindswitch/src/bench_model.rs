@@ -155,7 +155,7 @@ pub fn infer_bench(steps: usize, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("one online step, batch 1 (attention + LSTM + head), {steps} steps");
-        println!("variant  inputs  median us  p99 us   (PyTorch 2.15 eager: 87 us; target <= 10 us)");
+        println!("variant  inputs  median us  p99 us   (PyTorch 2.15 eager: 87 us; target <= 5 us)");
         for (n, i, med, p99) in rows {
             println!("{n:<8} {i:>6}  {med:>9.2}  {p99:>6.2}");
         }

@@ -17,7 +17,7 @@ use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_inputs::scale_tactile;
 use blindswitch_inputs::Baseline;
-use blindswitch_model::Model;
+use blindswitch_model::{Model, OnlineEncoder};
 use blindswitch_schemas::control::{TrialAck, ENCODER_START};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::layout::thumb_values;
@@ -67,6 +67,8 @@ pub fn load_model(path: &Path) -> anyhow::Result<(Model, TrialAck)> {
 #[derive(Debug)]
 pub struct Encoder {
     model: Model,
+    whole: OnlineEncoder,
+    thumb: OnlineEncoder,
     baseline: Baseline,
     start_ns: u64,
     scaled: Vec<f32>,
@@ -75,7 +77,8 @@ pub struct Encoder {
 impl Encoder {
     /// An encoder for a model; its baseline comes from the first frames it sees.
     pub fn new(model: Model) -> Self {
-        Self { model, baseline: Baseline::default(), start_ns: 0, scaled: Vec::new() }
+        let (whole, thumb) = (model.whole.online(), model.thumb.online());
+        Self { model, whole, thumb, baseline: Baseline::default(), start_ns: 0, scaled: Vec::new() }
     }
 
     /// Starts a trial: a new baseline from the frames stamped `start_ns` or later.
@@ -97,8 +100,8 @@ impl Encoder {
         let array: &[f32; 1104] = self.scaled.as_slice().try_into().ok()?;
         let thumb_in = thumb_values(array);
         let (mut w, mut t) = (Vec::new(), Vec::new());
-        self.model.whole.encode_one(&self.scaled, &mut w);
-        self.model.thumb.encode_one(&thumb_in, &mut t);
+        self.whole.encode(&self.scaled, &mut w);
+        self.thumb.encode(&thumb_in, &mut t);
         Some((w.as_slice().try_into().ok()?, t.as_slice().try_into().ok()?))
     }
 
@@ -286,8 +289,8 @@ mod tests {
             .collect();
         let array: &[f32; 1104] = scaled.as_slice().try_into().unwrap();
         let (mut ew, mut et) = (Vec::new(), Vec::new());
-        m.whole.encode_one(&scaled, &mut ew);
-        m.thumb.encode_one(&thumb_values(array), &mut et);
+        m.whole.online().encode(&scaled, &mut ew);
+        m.thumb.online().encode(&thumb_values(array), &mut et);
         assert_eq!(w.to_vec(), ew);
         assert_eq!(t.to_vec(), et);
         // A new trial takes a new baseline: the pressed frame is then "no contact".
@@ -297,7 +300,7 @@ mod tests {
         let zero: Vec<f32> =
             (0..1104).map(|v| m.meta.bounds.tactile.scale(tactile_channel(v), 0.0)).collect();
         let mut ez = Vec::new();
-        m.whole.encode_one(&zero, &mut ez);
+        m.whole.online().encode(&zero, &mut ez);
         assert_eq!(w2.to_vec(), ez);
     }
 }
