@@ -161,3 +161,31 @@ fn online_step_matches_the_batched_forward_pass() {
         }
     }
 }
+
+#[test]
+fn an_online_run_steps_with_the_weights_it_began_with() {
+    let arch = LstmArch {
+        modalities: vec![(Modality::TactileWhole, 10), (Modality::Joints, 16), (Modality::Torques, 16)],
+        hidden: 20,
+        attention: true,
+        attention_hidden: 8,
+        attention_floor: 0.0,
+        attention_gain: 1.0,
+    };
+    let mut model = AttnLstm::new(arch.clone(), arch.init(3));
+    let pristine = model.clone();
+    let mut begun = model.online();
+    for v in &mut model.params.data {
+        *v *= 1.5;
+    }
+    let mut after = model.online();
+    let mut reference = pristine.online();
+    let x: Vec<f32> = (0..arch.inputs()).map(|i| 0.2 + 0.01 * i as f32).collect();
+    for t in 0..3 {
+        model.step(&mut begun, &x);
+        model.step(&mut after, &x);
+        pristine.step(&mut reference, &x);
+        assert_eq!((&begun.y, &begun.h), (&reference.y, &reference.h), "step {t}: the weights at the start");
+        assert_ne!(after.y, reference.y, "step {t}: a run begun after the change steps with the new weights");
+    }
+}
