@@ -1033,7 +1033,10 @@ fn lstm_cell_portable(z: &mut [f32], c_prev: &[f32], c: &mut [f32], tc: &mut [f3
 }
 
 /// The cell over equally long slices: `gates` (`i f g o`) activated in place, `out` = `c`,
-/// `tanh(c)`, `h`.
+/// `tanh(c)`, `h`. Each gate is a pass of its own, then the cell state: a pass's iterations
+/// are short and independent, so the compiler interleaves several vectors of them, where one
+/// loop doing a unit's four gates and its state was a dependency chain two `exp`s and two
+/// divisions deep (20 rows of 100 units: 8.5 us against 10.1, the same bits).
 #[inline(always)]
 fn cell_units(gates: [&mut [f32]; 4], c_prev: &[f32], out: [&mut [f32]; 3]) {
     let [zi, zf, zg, zo] = gates;
@@ -1041,20 +1044,20 @@ fn cell_units(gates: [&mut [f32]; 4], c_prev: &[f32], out: [&mut [f32]; 3]) {
     let n = c_prev.len();
     let (zi, zf, zg, zo, c, tc, h) =
         (&mut zi[..n], &mut zf[..n], &mut zg[..n], &mut zo[..n], &mut c[..n], &mut tc[..n], &mut h[..n]);
+    for gate in [&mut *zi, &mut *zf, &mut *zo] {
+        for v in gate.iter_mut() {
+            *v = sigmoid(*v);
+        }
+    }
+    for v in zg.iter_mut() {
+        *v = tanh(*v);
+    }
     for j in 0..n {
-        let ig = sigmoid(zi[j]);
-        let fg = sigmoid(zf[j]);
-        let gg = tanh(zg[j]);
-        let og = sigmoid(zo[j]);
-        zi[j] = ig;
-        zf[j] = fg;
-        zg[j] = gg;
-        zo[j] = og;
-        let cc = fg * c_prev[j] + ig * gg;
+        let cc = zf[j] * c_prev[j] + zi[j] * zg[j];
         let t = tanh(cc);
         c[j] = cc;
         tc[j] = t;
-        h[j] = og * t;
+        h[j] = zo[j] * t;
     }
 }
 
@@ -1107,24 +1110,26 @@ fn lstm_cell_grad_portable(
     let (dzi, rest) = dz.split_at_mut(n);
     let (dzf, rest) = rest.split_at_mut(n);
     let (dzg, dzo) = rest.split_at_mut(n);
+    // `cell_grad_units` takes its length from `dc`. (No `array::map` here: it was not inlined
+    // into the target-feature copy, and its calls took a fifth of the gradient's time.)
     let ins = [gi, gf, gg, go, c_prev, tc, dh_loss, dh_next];
     cell_grad_units(
-        ins.map(|v| &v[..full]),
+        ins,
         &mut dc[..full],
         [&mut dzi[..full], &mut dzf[..full], &mut dzg[..full], &mut dzo[..full]],
     );
     if full < n {
         let t = n - full;
-        let pad = |src: &[f32]| {
-            let mut b = [0.0f32; CELL_LANES];
-            b[..t].copy_from_slice(&src[full..]);
-            b
-        };
-        let ins = ins.map(pad);
-        let mut dcp = pad(dc);
+        let mut padded = [[0.0f32; CELL_LANES]; 8];
+        for (p, src) in padded.iter_mut().zip(ins) {
+            p[..t].copy_from_slice(&src[full..]);
+        }
+        let mut dcp = [0.0f32; CELL_LANES];
+        dcp[..t].copy_from_slice(&dc[full..]);
         let mut dzp = [[0.0f32; CELL_LANES]; 4];
+        let [a, b, c, d, e, f, g, h] = &padded;
         let [di, df, dg, dout] = &mut dzp;
-        cell_grad_units(ins.each_ref().map(|b| &b[..]), &mut dcp, [di, df, dg, dout]);
+        cell_grad_units([a, b, c, d, e, f, g, h], &mut dcp, [di, df, dg, dout]);
         for (dst, b) in [dzi, dzf, dzg, dzo, dc].into_iter().zip(dzp.iter().chain([&dcp])) {
             dst[full..].copy_from_slice(&b[..t]);
         }

@@ -473,6 +473,8 @@ impl AttnLstm {
         let dxl_n = if self.arch.attention { k } else { h_n };
         let mut du = vec![0.0f32; bn * a_n];
         let zero = vec![0.0f32; h_n];
+        // The modalities' gradients below sit in an array of 8 (model files allow at most 8).
+        assert!(m_n <= 8, "backward: {m_n} modalities, at most 8");
         for t in (0..tn).rev() {
             let r0 = t * bn;
             for b in 0..bn {
@@ -502,8 +504,15 @@ impl AttnLstm {
                     let dxw = &ws.dxl[b * k + h_n..(b + 1) * k];
                     let mut dalpha = [0.0f32; 8];
                     let keep = self.arch.attention_gain * (1.0 - self.arch.attention_floor);
-                    for j in 0..i_n {
-                        dalpha[self.modality_of[j]] += keep * dxw[j] * x[j];
+                    // A modality's channels are one run, summed in a register: summed into
+                    // `dalpha[modality_of[j]]`, every addition waited on the store before it
+                    // (a third of this function's time in a profile). Same order, same bits.
+                    let mut j0 = 0;
+                    for (da, &(_, width)) in dalpha.iter_mut().zip(&self.arch.modalities) {
+                        let run = j0..j0 + width;
+                        *da =
+                            dxw[run.clone()].iter().zip(&x[run]).fold(0.0, |acc, (d, v)| acc + keep * d * v);
+                        j0 += width;
                     }
                     let al = &ws.alpha[r * m_n..(r + 1) * m_n];
                     let dot: f32 = (0..m_n).map(|m| al[m] * dalpha[m]).sum();
