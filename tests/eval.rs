@@ -75,6 +75,9 @@ fn a_full_trial_ends_stored_recorded_and_queryable() {
     assert!(out.contains("Table I"), "{out}");
     // Beside the figures, what the host took of the machine meanwhile (a VM's steal).
     assert!(!cfg!(target_os = "linux") || out.contains("the host took"), "{out}");
+    // ... and the encoder's and the policy's step times, timed inside each and asked of them.
+    let steps = out.lines().find(|l| l.contains("us per frame")).unwrap_or_else(|| panic!("{out}"));
+    assert!(steps.contains("the policy on the bus") && steps.contains("us per tick"), "{steps}");
 
     // The live supervisor answers the result query, with filters.
     let rows = results(&rig, &[]);

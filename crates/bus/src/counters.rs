@@ -1,6 +1,8 @@
 //! Message counters of a service, answered as JSON on `bs/<rig>/<service>/stats`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
@@ -11,10 +13,12 @@ pub struct Counters {
     published: AtomicU64,
     malformed: AtomicU64,
     overflow: AtomicU64,
+    steps: AtomicU64,
+    step_us: Mutex<Samples>,
 }
 
 /// A copy of [`Counters`] at one moment; the JSON shape of the stats query.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct CounterSnapshot {
     /// Messages decoded and handed to the service.
     pub received: u64,
@@ -24,6 +28,14 @@ pub struct CounterSnapshot {
     pub malformed: u64,
     /// Messages dropped because the service's queue was full.
     pub overflow: u64,
+    /// Steps of the service's computation timed (the encoder: a tactile frame to its
+    /// features; the policy: a tick's inputs to its command); 0 for a service that times none.
+    #[serde(default)]
+    pub steps: u64,
+    /// Median and 99th percentile of those steps' wall time, in microseconds, over the newest
+    /// [`Samples::MAX`] of them.
+    #[serde(default)]
+    pub step_us: Spread,
 }
 
 impl Counters {
@@ -43,6 +55,11 @@ impl Counters {
     pub fn add_overflow(&self) {
         self.overflow.fetch_add(1, Ordering::Relaxed);
     }
+    /// Times one step of the service's computation (what [`CounterSnapshot::steps`] says).
+    pub fn add_step(&self, took: Duration) {
+        self.steps.fetch_add(1, Ordering::Relaxed);
+        self.step_us.lock().unwrap_or_else(|e| e.into_inner()).push(took.as_secs_f64() * 1e6);
+    }
     /// The current values.
     pub fn snapshot(&self) -> CounterSnapshot {
         CounterSnapshot {
@@ -50,6 +67,8 @@ impl Counters {
             published: self.published.load(Ordering::Relaxed),
             malformed: self.malformed.load(Ordering::Relaxed),
             overflow: self.overflow.load(Ordering::Relaxed),
+            steps: self.steps.load(Ordering::Relaxed),
+            step_us: self.step_us.lock().unwrap_or_else(|e| e.into_inner()).spread(),
         }
     }
 }
@@ -95,6 +114,24 @@ impl Samples {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn timed_steps_show_in_the_snapshot_and_its_json() {
+        let c = Counters::default();
+        assert_eq!((c.snapshot().steps, c.snapshot().step_us), (0, Spread::default()));
+        for us in 1..=100 {
+            c.add_step(Duration::from_micros(us));
+        }
+        let s = c.snapshot();
+        assert_eq!(s.steps, 100);
+        assert!((s.step_us.median - 51.0).abs() < 1e-6 && (s.step_us.p99 - 99.0).abs() < 1e-6, "{s:?}");
+        let back: CounterSnapshot = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
+        assert_eq!(back, s);
+        // A service of before the step times answers without them.
+        let old: CounterSnapshot =
+            serde_json::from_str(r#"{"received":1,"published":2,"malformed":0,"overflow":0}"#).unwrap();
+        assert_eq!((old.published, old.steps), (2, 0));
+    }
 
     #[test]
     fn samples_give_median_and_p99_and_stay_bounded() {

@@ -145,6 +145,8 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("subscribe to trial events: {e}"))?;
 
     let mut result = Ok(());
+    // Per pass: the model and the step times its encoder and policy report.
+    let mut steps = Vec::new();
     // With --external the policy on the bus is whatever it is: one pass.
     let passes: Vec<Option<&PathBuf>> =
         if args.external { vec![None] } else { models.iter().map(Some).collect() };
@@ -172,6 +174,10 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         let mut exited = || first_exited(&mut [&mut rig_children, &mut children]);
         let r =
             run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel, &mut exited).await;
+        if r.is_ok() {
+            let label = model.map_or("the policy on the bus".to_owned(), |m| model_label(m));
+            steps.push((label, step_times(&session, &rig).await));
+        }
         // A query that failed because a service this eval started died (the run request
         // while the world is gone) is that death, and says so.
         let r = match r {
@@ -212,6 +218,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             p(0.99) / 1e3
         );
     }
+    print_step_times(&steps);
     if let Some(steal) = crate::host::Steal::since(cpu_start) {
         println!("{steal}");
     }
@@ -224,6 +231,43 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         println!("wall time {:.1} s; results in {}", wall, args.db.display());
     }
     Ok(())
+}
+
+/// The encoder's and the policy's step times as they report them (`None` for one that did
+/// not answer): a tactile frame to its features, a tick's inputs to its command, each timed
+/// inside its own process.
+async fn step_times(
+    session: &zenoh::Session,
+    rig: &blindswitch_schemas::keys::RigId,
+) -> [Option<blindswitch_bus::CounterSnapshot>; 2] {
+    let mut out = [None, None];
+    for (slot, name) in out.iter_mut().zip([blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE]) {
+        if let Ok(name) = ServiceName::new(name) {
+            *slot = services::stats(session, rig, &name, Duration::from_secs(2)).await.ok().flatten();
+        }
+    }
+    out
+}
+
+fn model_label(path: &Path) -> String {
+    path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+fn print_step_times(steps: &[(String, [Option<blindswitch_bus::CounterSnapshot>; 2])]) {
+    if steps.is_empty() {
+        return;
+    }
+    println!("step time inside the services (wall, median / p99):");
+    for (label, [encoder, policy]) in steps {
+        let show = |s: &Option<blindswitch_bus::CounterSnapshot>, what: &str| match s {
+            Some(s) if s.steps > 0 => {
+                format!("{:.1} / {:.1} us per {what} ({} {what}s)", s.step_us.median, s.step_us.p99, s.steps)
+            }
+            Some(_) => format!("no {what} timed"),
+            None => "did not answer".to_owned(),
+        };
+        println!("  {label:<14} encoder {}; policy {}", show(encoder, "frame"), show(policy, "tick"));
+    }
 }
 
 /// How long the supervisor's token may be gone before `eval` gives up on it (a hub restart

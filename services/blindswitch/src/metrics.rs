@@ -16,7 +16,8 @@ use crate::eval::{latency_probes, query_results, Latency};
 /// Serve the rig's counters in the Prometheus text format (http://ADDRESS/metrics).
 ///
 /// Each scrape asks every live service for its counters over the bus: received, published,
-/// malformed and overflowed messages; adds the frame-to-command latency of the closed loop
+/// malformed and overflowed messages, and the step times of the services that time theirs
+/// (encoder, policy); adds the frame-to-command latency of the closed loop
 /// as this process sees it (a histogram) and the trials stored by the supervisor per model
 /// and outcome. Read-only: it publishes nothing.
 ///
@@ -138,6 +139,28 @@ async fn scrape(state: &State) -> anyhow::Result<String> {
         family(&mut out, &metric, "counter", help);
         for (name, c) in &counters {
             let _ = writeln!(out, "{metric}{{rig=\"{rig}\",service=\"{name}\"}} {}", get(c));
+        }
+    }
+
+    let timed: Vec<_> = counters.iter().filter(|(_, c)| c.steps > 0).collect();
+    family(&mut out, "blindswitch_service_steps_total", "counter", "Steps of a service's computation timed.");
+    for (name, c) in &timed {
+        let _ =
+            writeln!(out, "blindswitch_service_steps_total{{rig=\"{rig}\",service=\"{name}\"}} {}", c.steps);
+    }
+    family(
+        &mut out,
+        "blindswitch_service_step_seconds",
+        "gauge",
+        "Median and 99th percentile of a service's step (the encoder: a tactile frame to its features; the policy: a tick to its command), timed inside it over its newest steps.",
+    );
+    for (name, c) in &timed {
+        for (q, v) in [("0.5", c.step_us.median), ("0.99", c.step_us.p99)] {
+            let _ = writeln!(
+                out,
+                "blindswitch_service_step_seconds{{rig=\"{rig}\",service=\"{name}\",quantile=\"{q}\"}} {}",
+                v * 1e-6
+            );
         }
     }
 

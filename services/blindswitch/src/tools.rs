@@ -14,7 +14,8 @@ use zenoh::sample::SampleKind;
 /// How long a query waits for answers.
 const QUERY_TIMEOUT: Duration = Duration::from_secs(2);
 
-/// List the live services of a rig, from their liveliness tokens, with their counters.
+/// List the live services of a rig, from their liveliness tokens, with their counters and,
+/// for the encoder and the policy, the time of their steps (timed inside each).
 ///
 /// Examples:
 ///   blindswitch services
@@ -97,18 +98,23 @@ pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
         );
     } else {
         println!(
-            "{:<14} {:>10} {:>10} {:>10} {:>10}",
+            "{:<14} {:>10} {:>10} {:>10} {:>10}  STEP us median/p99",
             "SERVICE", "RECEIVED", "PUBLISHED", "MALFORMED", "OVERFLOW"
         );
         for (name, stats) in rows {
             match stats {
                 Some(s) => println!(
-                    "{:<14} {:>10} {:>10} {:>10} {:>10}",
+                    "{:<14} {:>10} {:>10} {:>10} {:>10}  {}",
                     name.as_str(),
                     s.received,
                     s.published,
                     s.malformed,
-                    s.overflow
+                    s.overflow,
+                    if s.steps > 0 {
+                        format!("{:.1}/{:.1} ({} steps)", s.step_us.median, s.step_us.p99, s.steps)
+                    } else {
+                        "-".to_owned()
+                    }
                 ),
                 None => println!("{:<14} {:>10}", name.as_str(), "(no stats)"),
             }

@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
-use blindswitch_bus::{Node, RigProfile};
+use blindswitch_bus::{Counters, Node, RigProfile};
 use blindswitch_inputs::scale_tactile;
 use blindswitch_inputs::Baseline;
 use blindswitch_model::{Model, OnlineEncoder};
@@ -140,6 +140,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         recent: VecDeque::with_capacity(RECENT_FRAMES),
         features: node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?,
         model_id: ack.model_id.clone(),
+        counters: node.counters().clone(),
     }));
     let on_frame = state.clone();
     let _frames = node
@@ -173,11 +174,17 @@ struct Frames {
     recent: VecDeque<TactileFrame>,
     features: blindswitch_bus::Publisher<TactileFeatures>,
     model_id: String,
+    /// Where each frame's encoding time goes (the stats query's `step_us`).
+    counters: Arc<Counters>,
 }
 
 impl Frames {
     fn frame(&mut self, frame: TactileFrame) {
-        if let Some(mut msg) = self.encoder.features(&frame, &self.model_id) {
+        // Wall time on purpose: how long the machine took, not a decision of the trial.
+        let t0 = blindswitch_bus::clock::wall_instant();
+        let features = self.encoder.features(&frame, &self.model_id);
+        if let Some(mut msg) = features {
+            self.counters.add_step(t0.elapsed());
             publish(&self.features, frame.stamp_ns, &mut msg);
         }
         if self.recent.len() == RECENT_FRAMES {

@@ -302,6 +302,8 @@ struct TickLoop {
     model_id: String,
     commands: blindswitch_bus::Publisher<HandCommand>,
     outputs: blindswitch_bus::Publisher<PolicyOutput>,
+    /// Where each step's time goes (the stats query's `step_us`).
+    counters: Arc<blindswitch_bus::Counters>,
 }
 
 impl TickLoop {
@@ -348,7 +350,10 @@ impl TickLoop {
             // this tick exist were made before the encoder heard of the trial).
             None => (HandCommand { mode: CommandMode::Hold, ..Default::default() }, None),
             Some(f) => {
+                // Wall time on purpose: how long the machine took (the stats query reports it).
+                let t0 = blindswitch_bus::clock::wall_instant();
                 let out = self.policy.step(&ready.hand, &f);
+                self.counters.add_step(t0.elapsed());
                 let output = PolicyOutput {
                     model_id: self.model_id.clone(),
                     predicted: out.predicted,
@@ -408,6 +413,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         model_id: model_id.clone(),
         commands: node.publisher::<HandCommand>(Topic::HandCommand).await?,
         outputs: node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?,
+        counters: node.counters().clone(),
     }));
     let on_state = ticks.clone();
     let _states =
