@@ -518,6 +518,8 @@ fn two_rigs_side_by_side_give_the_same_trials_as_one_rig() {
     let (out, two) = run("it-eval-two-lanes", "2");
     assert!(out.contains("rig it-eval-two-lanes-1: ") && out.contains("rig it-eval-two-lanes-2: "), "{out}");
     assert!(out.contains("on 2 rigs side by side"), "{out}");
+    // Each lane's step times come through, named by its rig.
+    assert!(out.lines().any(|l| l.starts_with("[it-eval-two-lanes-") && l.contains("us per frame")), "{out}");
     assert_eq!(one.len(), 4, "{one:?}");
     assert_eq!(two, one, "the same trials, to the tick, on two rigs as on one");
 }

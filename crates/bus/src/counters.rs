@@ -38,6 +38,25 @@ pub struct CounterSnapshot {
     pub step_us: Spread,
 }
 
+/// One line for logs: the message counts, and the step times where the service times any.
+impl std::fmt::Display for CounterSnapshot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "received {}, published {}, malformed {}, overflow {}",
+            self.received, self.published, self.malformed, self.overflow
+        )?;
+        if self.steps > 0 {
+            write!(
+                f,
+                ", {} steps of median {:.1} us, p99 {:.1} us",
+                self.steps, self.step_us.median, self.step_us.p99
+            )?;
+        }
+        Ok(())
+    }
+}
+
 impl Counters {
     /// Counts one decoded message.
     pub fn add_received(&self) {
@@ -124,6 +143,11 @@ mod tests {
         }
         let s = c.snapshot();
         assert_eq!(s.steps, 100);
+        assert_eq!(
+            s.to_string(),
+            "received 0, published 0, malformed 0, overflow 0, 100 steps of median 51.0 us, p99 99.0 us"
+        );
+        assert!(!Counters::default().snapshot().to_string().contains("steps"));
         assert!((s.step_us.median - 51.0).abs() < 1e-6 && (s.step_us.p99 - 99.0).abs() < 1e-6, "{s:?}");
         let back: CounterSnapshot = serde_json::from_str(&serde_json::to_string(&s).unwrap()).unwrap();
         assert_eq!(back, s);

@@ -287,7 +287,7 @@ impl Node {
     pub async fn close(self) {
         self.stats_task.abort();
         let snapshot = self.counters.snapshot();
-        tracing::info!(service = %self.service, ?snapshot, "leaving the bus");
+        tracing::info!(service = %self.service, %snapshot, "leaving the bus");
         if let Err(e) = self.session.close().await {
             tracing::warn!(service = %self.service, error = %e, "session did not close cleanly");
         }

@@ -63,7 +63,15 @@ pub async fn eval_lanes(
             forwards.spawn(async move {
                 let mut lines = BufReader::new(out).lines();
                 while let Ok(Some(line)) = lines.next_line().await {
-                    let keep = ["aborted:", "already stored", "latency", "wall time", "warning"];
+                    let keep = [
+                        "aborted:",
+                        "already stored",
+                        "latency",
+                        "step time inside",
+                        "; policy ",
+                        "wall time",
+                        "warning",
+                    ];
                     if keep.iter().any(|k| line.contains(k)) {
                         println!("[{lane}] {line}");
                     }
