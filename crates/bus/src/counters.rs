@@ -1,4 +1,4 @@
-//! Message counters of a service, answered as JSON on `bs/<rig>/<service>/stats`.
+//! Message counters (and step times) of a service, answered as JSON on `bs/<rig>/<service>/stats`.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Mutex;
