@@ -230,19 +230,15 @@ impl PackedMat {
 /// of 64 as fit (8 ymm accumulators, the 8 independent chains two FMA units of latency 4
 /// need), then one each of 32, 16 and 8 where they fit, then the last few.
 fn column_blocks(n: usize) -> impl Iterator<Item = (usize, usize)> {
-    let wide = n / 64 * 64;
-    let mut j = wide;
-    // A width of 0 stands for whatever is left.
-    let tails = [32, 16, 8, 0].map(|width| {
-        let width = match width {
-            0 => n - j,
-            w if n - j >= w => w,
-            _ => 0,
-        };
-        j += width;
-        (j - width, width)
-    });
-    (0..wide).step_by(64).map(|j| (j, 64)).chain(tails.into_iter().filter(|&(_, width)| width > 0))
+    let mut j = 0;
+    std::iter::from_fn(move || {
+        (j < n).then(|| {
+            let left = n - j;
+            let width = [64, 32, 16, 8].into_iter().find(|&w| left >= w).unwrap_or(left);
+            j += width;
+            (j - width, width)
+        })
+    })
 }
 
 /// The values a block's row is stored in: the last few columns are padded with zeros to a
