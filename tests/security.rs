@@ -85,8 +85,9 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
     // The viewer reads the hand, but its commands never reach the world and the hand stays.
     let before = hand_positions(&rig, "viewer");
     let received_before = stats(&rig, "world")["received"].as_u64().unwrap();
+    // `topic pub` says so: it exits non-zero, naming the identity (it exited 0 before).
     let out = rig.publish_commands(Some("viewer"), 0, 0.8, 20);
-    assert!(out.status.success(), "topic pub: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(!out.status.success(), "a topic pub the access control denies exited 0");
     std::thread::sleep(SECOND);
     let after = hand_positions(&rig, "viewer");
     assert_eq!(
@@ -245,4 +246,97 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
     for (side, (good, bad)) in ["a from b", "b from a"].iter().zip(received) {
         assert_eq!((good, bad), (N, 0), "{side}: {good} intact samples in order, {bad} bad, of {N}");
     }
+}
+
+/// Finding: a policy outlived its supervisor. SIGKILLed 0.6 s into a run, the supervisor
+/// left a policy that went on commanding the hand (13,836 commands in the next 60 s). Now the
+/// policy watches the supervisor that started its trial and stops once it has been gone for
+/// `OWNER_GRACE` (three ticks).
+#[test]
+fn a_policy_stops_commanding_once_the_supervisor_of_its_trial_is_killed() {
+    let rig = TestRig::new("it-sec-orphan", 200);
+    // In wall time, so that the trial is still running when its supervisor dies (in
+    // lockstep it could end, and the policy be stopped by its supervisor, before the kill).
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
+    let mut supervisor = rig.spawn(&["service", "supervisor"]);
+    let _encoder = rig.spawn(&["service", "encoder"]);
+    let set = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
+    let _policy = rig.spawn(&["--set", &set, "service", "policy"]);
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+    let protocol = rig.protocol("orphan", &[("trained-a", 0.0)], 90.0);
+    let _eval = rig.spawn(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
+    let published = |rig: &TestRig| stats(rig, "policy")["published"].as_u64().unwrap();
+    let running = wait_for(60 * SECOND, || (published(&rig) > 20).then_some(()));
+    assert!(running.is_some(), "the policy never commanded the trial");
+    blindswitch_integration::signal(supervisor.child.id(), "KILL");
+    let _ = supervisor.child.wait();
+    // The grace, the liveliness lease and a loaded machine: then nothing more.
+    std::thread::sleep(3 * SECOND);
+    let after_kill = published(&rig);
+    std::thread::sleep(3 * SECOND);
+    assert_eq!(published(&rig), after_kill, "the policy went on commanding a trial whose supervisor is dead");
+}
+
+/// Finding: the real rig's bus was open (`tcp/0.0.0.0:7447`, no TLS: 20 of 20 `hand/command`
+/// from another host reached the hand). A hub beyond loopback without TLS now refuses to
+/// start, naming the endpoint and the way out; `--insecure-open-bus` starts it with a warning.
+#[test]
+fn a_hub_beyond_loopback_without_tls_refuses_to_start_unless_told_it_is_insecure() {
+    let rig = TestRig::new("it-sec-open", 200);
+    let open = format!("tcp/0.0.0.0:{}", blindswitch_integration::free_port());
+    let out = rig.command(&["hub", "--hub-listen", &open]).output().unwrap();
+    assert!(!out.status.success(), "an open hub started");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&open) && err.contains("--insecure-open-bus") && err.contains("certs init"),
+        "{err}"
+    );
+
+    let mut hub = rig.spawn(&["hub", "--hub-listen", &open, "--insecure-open-bus"]);
+    let up = hub.line_where(20 * SECOND, |l| l.starts_with("hub: listening on"));
+    assert!(up.is_some(), "the hub did not start with --insecure-open-bus");
+    assert!(hub.terminate(), "the hub did not stop cleanly");
+}
+
+/// Finding: a read-only subscriber stalled the loop. A `topic echo tactile/raw` stopped with
+/// SIGSTOP made every publisher through the hub block on its full link: `hand/state` stopped
+/// for 1.1-1.7 s until Zenoh closed that link. The hub now forwards puts as droppable, so the
+/// stopped reader loses its own backlog and nobody else waits.
+#[test]
+fn a_stopped_viewer_costs_the_loop_nothing() {
+    let rig = TestRig::new("it-sec-stall", 200);
+    // Small socket buffers on the hub's side and the stopped reader's, so that its link
+    // fills in a second rather than after the megabytes a kernel buffers by default.
+    let small = |endpoint: &str, option: &str| format!("{endpoint}#{option}=4096");
+    let _hub = rig.spawn(&["hub", "--hub-listen", &small(&rig.hub, "so_sndbuf")]);
+    // In wall time: the world publishes 100 hand states and 100 skin frames a second whoever
+    // reads them, as the real rig does.
+    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
+    rig.wait_live("world");
+    let stopped = rig.spawn(&["--connect", &small(&rig.hub, "so_rcvbuf"), "topic", "echo", "tactile/raw"]);
+    assert!(stopped.line_where(20 * SECOND, |l| l.starts_with('{')).is_some(), "the viewer read nothing");
+    blindswitch_integration::signal(stopped.child.id(), "STOP");
+    // Another reader through the hub times every hand state it gets.
+    let watcher = rig.spawn(&["topic", "echo", "hand/state", "--header-only"]);
+    assert!(watcher.line_where(20 * SECOND, |l| l.starts_with('{')).is_some(), "the watcher read nothing");
+    let (mut last, mut worst, mut seen) = (std::time::Instant::now(), Duration::ZERO, 0u32);
+    let end = last + 20 * SECOND;
+    while std::time::Instant::now() < end {
+        if watcher.line_where(2 * SECOND, |l| l.starts_with('{')).is_some() {
+            let now = std::time::Instant::now();
+            worst = worst.max(now - last);
+            last = now;
+            seen += 1;
+        }
+    }
+    blindswitch_integration::signal(stopped.child.id(), "CONT");
+    eprintln!("{seen} hand states in 20 s beside a stopped viewer, worst gap {worst:?}");
+    assert!(seen > 1000, "only {seen} hand states in 20 s");
+    assert!(
+        worst < Duration::from_millis(100),
+        "the loop stalled {worst:?} behind a stopped viewer (a tick is 100 ms)"
+    );
 }

@@ -156,6 +156,7 @@ impl TestRig {
             .env_remove("BS_HUB_LISTEN")
             .env_remove("BS_TLS_DIR")
             .env_remove("BS_IDENTITY")
+            .env_remove("BS_INSECURE_OPEN_BUS")
             .env("BS_LOG", "info,zenoh=error")
             .stdin(Stdio::null());
         cmd

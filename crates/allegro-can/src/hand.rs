@@ -223,9 +223,10 @@ impl AllegroHand {
         self.temperatures_c
     }
 
-    /// Frames that did not decode, and transport packets that were malformed.
+    /// Frames that did not decode, transport packets that were malformed, and packets from
+    /// a sender that is not the hand's tunnel.
     pub fn dropped(&self) -> u64 {
-        self.decode_errors + self.bus.malformed()
+        self.decode_errors + self.bus.malformed() + self.bus.foreign()
     }
 
     /// Complete position sets received.

@@ -38,6 +38,10 @@ pub struct BusArgs {
     /// supervisor, ... (services always present their own).
     #[arg(long, env = "BS_IDENTITY", global = true)]
     pub identity: Option<String>,
+    /// Let the hub (or a peer) listen beyond loopback without TLS. Anyone who reaches the port
+    /// can then command the hand: for an isolated network only, and logged at every start.
+    #[arg(long, env = "BS_INSECURE_OPEN_BUS", global = true)]
+    pub insecure_open_bus: bool,
     /// The object catalog (the bottles) instead of the profile's, e.g.
     /// deploy/objects/stress.toml.
     #[arg(long, env = "BS_CATALOG", global = true)]
@@ -68,6 +72,7 @@ impl BusArgs {
             tls_dir: self.tls_dir.clone(),
             identity: self.identity.clone(),
             catalog: self.catalog.clone(),
+            insecure_open_bus: self.insecure_open_bus,
         })?;
         for set in &self.sets {
             profile.set(set)?;
@@ -104,6 +109,9 @@ impl BusArgs {
         }
         if let Some(path) = &self.catalog {
             env.push(("BS_CATALOG", path.display().to_string()));
+        }
+        if self.insecure_open_bus {
+            env.push(("BS_INSECURE_OPEN_BUS", "true".to_owned()));
         }
         if !self.sets.is_empty() {
             env.push(("BS_SET", self.sets.join(";")));

@@ -4,7 +4,7 @@ use zenoh::Config;
 
 use crate::access;
 use crate::error::BusError;
-use crate::profile::{HubSettings, ProfileError, TlsSettings, ZenohMode, ZenohSettings};
+use crate::profile::{check_open, HubSettings, ProfileError, TlsSettings, ZenohMode, ZenohSettings};
 
 fn insert(config: &mut Config, key: &str, value: &serde_json::Value) -> Result<(), BusError> {
     config
@@ -34,6 +34,10 @@ pub enum Role {
     /// [`TOOL_CONNECT_TIMEOUT_MS`] for it and fails if none answers. As a peer it would query
     /// before it had met the other peers and see an empty rig; through the hub it sees all.
     Tool,
+    /// A read-only tool that serves what it sees to others (dashboard, Foxglove bridge,
+    /// metrics): a tool that presents the `viewer` identity unless told another, so a bug or
+    /// a request of its own cannot start a run or judge a trial.
+    Observer,
 }
 
 /// The certificate files of one identity in a TLS folder, checked to exist.
@@ -74,8 +78,8 @@ impl CertFiles {
 }
 
 /// The identity a session presents on a secured bus: a service node its own (see
-/// [`access::identity_of_node`]), anything else the profile's `zenoh.tls.identity`, and a tool
-/// without one the operator.
+/// [`access::identity_of_node`]), anything else the profile's `zenoh.tls.identity`, and
+/// without one a tool the operator, an observer the viewer.
 pub fn identity_for(tls: &TlsSettings, role: Role, node: &str) -> Result<String, ProfileError> {
     if role == Role::Service {
         if let Some(identity) = access::identity_of_node(node) {
@@ -85,6 +89,7 @@ pub fn identity_for(tls: &TlsSettings, role: Role, node: &str) -> Result<String,
     match (&tls.identity, role) {
         (Some(identity), _) => Ok(identity.clone()),
         (None, Role::Tool) => Ok(access::OPERATOR.to_owned()),
+        (None, Role::Observer) => Ok(access::VIEWER.to_owned()),
         (None, Role::Service) => Err(ProfileError::Invalid {
             origin: "the secured bus".into(),
             field: "zenoh.tls.identity".into(),
@@ -112,7 +117,7 @@ pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Resul
     let mut config = base(settings.config.as_deref())?;
     // On a secured bus everyone is a client of the hub: it is where the access control is.
     let mode = match (role, &settings.tls) {
-        (Role::Tool, _) | (Role::Service, Some(_)) => ZenohMode::Client,
+        (Role::Tool | Role::Observer, _) | (Role::Service, Some(_)) => ZenohMode::Client,
         (Role::Service, None) => settings.mode.unwrap_or(ZenohMode::Peer),
     };
     if let Some(tls) = &settings.tls {
@@ -121,18 +126,22 @@ pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Resul
         // The hub's certificate must name the host a session dials.
         insert(&mut config, "transport/link/tls/verify_name_on_connect", &true.into())?;
     }
-    if role == Role::Tool || settings.mode.is_some() || settings.config.is_none() || settings.tls.is_some() {
+    let tool = role != Role::Service;
+    if tool || settings.mode.is_some() || settings.config.is_none() || settings.tls.is_some() {
         insert(&mut config, "mode", &mode.as_str().into())?;
     }
     if !settings.connect.is_empty() {
         insert(&mut config, "connect/endpoints", &settings.connect.clone().into())?;
-        if role == Role::Tool {
+        if tool {
             insert(&mut config, "connect/timeout_ms", &TOOL_CONNECT_TIMEOUT_MS.into())?;
             insert(&mut config, "connect/exit_on_failure", &true.into())?;
         }
     }
     // Clients never listen; a peer listens so that the others can reach it directly.
     if mode == ZenohMode::Peer && !settings.listen.is_empty() {
+        if let Some(warning) = check_open(settings, "zenoh.listen", &settings.listen)? {
+            tracing::warn!(node, "{warning}");
+        }
         insert(&mut config, "listen/endpoints", &settings.listen.clone().into())?;
     }
     insert(&mut config, "scouting/multicast/enabled", &settings.multicast.into())?;
@@ -173,6 +182,12 @@ pub fn hub_config(settings: &HubSettings, tls: Option<&TlsSettings>) -> Result<C
         insert(&mut config, "connect/endpoints", &settings.connect.clone().into())?;
     }
     insert(&mut config, "scouting/multicast/enabled", &false.into())?;
+    // What the hub forwards is dropped for a member whose link is full, never waited for:
+    // with the publishers' Block, one stopped reader (a `topic echo` under SIGSTOP) stalled
+    // every topic through the hub for over a second, until Zenoh closed its link. A member
+    // that keeps up never has a full queue (in lockstep the world is at most one tick ahead
+    // of its readers), so the loop loses nothing; the one that stopped loses its own backlog.
+    insert(&mut config, "qos/network", &observers_cannot_stall())?;
     if let Some(tls) = tls {
         let files = CertFiles::of(tls, access::HUB)?;
         insert_tls(&mut config, &files, "listen")?;
@@ -182,16 +197,17 @@ pub fn hub_config(settings: &HubSettings, tls: Option<&TlsSettings>) -> Result<C
     Ok(config)
 }
 
-/// Whether an endpoint listens beyond this machine (not on a loopback address).
-pub fn listens_beyond_loopback(endpoint: &str) -> bool {
-    let address = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
-    let address = address.split('#').next().unwrap_or(address);
-    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
-    let host = host.trim_start_matches('[').trim_end_matches(']');
-    match host.parse::<std::net::IpAddr>() {
-        Ok(ip) => !ip.is_loopback(),
-        Err(_) => host != "localhost",
-    }
+/// The hub's QoS overwrite: every put it forwards under the rig's root is droppable on the
+/// way out (Zenoh drops it for a link whose queue is full and marks that queue congested, so
+/// the next ones drop without waiting either).
+fn observers_cannot_stall() -> serde_json::Value {
+    serde_json::json!([{
+        "id": "observers-cannot-stall-the-loop",
+        "messages": ["put"],
+        "flows": ["egress"],
+        "key_exprs": [format!("{}/**", blindswitch_schemas::keys::ROOT)],
+        "overwrite": { "congestion_control": "drop" },
+    }])
 }
 
 #[cfg(test)]
@@ -199,12 +215,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn loopback_endpoints_are_told_from_the_others() {
-        assert!(!listens_beyond_loopback("tcp/127.0.0.1:7447"));
-        assert!(!listens_beyond_loopback("tcp/[::1]:7447"));
-        assert!(!listens_beyond_loopback("tcp/localhost:7447"));
-        assert!(listens_beyond_loopback("tcp/0.0.0.0:7447"));
-        assert!(listens_beyond_loopback("tcp/198.18.0.1:7447"));
+    fn the_hub_forwards_puts_as_droppable() {
+        let config =
+            hub_config(&HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] }, None)
+                .unwrap();
+        let qos = config.get_json("qos/network").unwrap();
+        assert!(qos.contains("\"drop\"") && qos.contains("egress") && qos.contains("bs/**"), "{qos}");
     }
 
     #[test]
@@ -223,5 +239,8 @@ mod tests {
         let tls = TlsSettings { dir: "tls".into(), identity: None };
         assert_eq!(identity_for(&tls, Role::Tool, "results").unwrap(), "operator");
         assert!(identity_for(&tls, Role::Service, "collect").is_err());
+        assert_eq!(identity_for(&tls, Role::Observer, "dashboard").unwrap(), "viewer");
+        let tls = TlsSettings { dir: "tls".into(), identity: Some("operator".into()) };
+        assert_eq!(identity_for(&tls, Role::Observer, "dashboard").unwrap(), "operator", "--identity wins");
     }
 }

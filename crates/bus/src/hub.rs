@@ -4,7 +4,7 @@
 
 use zenoh::Session;
 
-use crate::config::{hub_config, listens_beyond_loopback};
+use crate::config::hub_config;
 use crate::error::BusError;
 use crate::profile::RigProfile;
 
@@ -21,13 +21,14 @@ impl std::fmt::Debug for Hub {
 
 impl Hub {
     /// Starts the profile's hub on its endpoints: mutual TLS and access control when the
-    /// profile sets `zenoh.tls`. Fails if an endpoint is taken (another hub already runs
+    /// profile sets `zenoh.tls`. Refuses to listen beyond loopback without TLS unless the
+    /// profile was given `--insecure-open-bus` (then warns). Fails if an endpoint is taken (another hub already runs
     /// there: join it instead).
     pub async fn start(profile: &RigProfile) -> Result<Hub, BusError> {
         let settings = &profile.hub;
         let config = hub_config(settings, profile.zenoh.tls.as_ref())?;
-        if let Some(open) = Self::open_warning(profile) {
-            tracing::warn!("{open}");
+        if let Some(warning) = profile.check_open_hub()? {
+            tracing::warn!("{warning}");
         }
         let session = zenoh::open(config).await.map_err(BusError::zenoh(format!(
             "start the hub on {} (is another hub already listening there? then join it)",
@@ -35,19 +36,6 @@ impl Hub {
         )))?;
         tracing::info!(listen = ?settings.listen, secured = profile.secured(), "hub is up");
         Ok(Hub { session })
-    }
-
-    /// A warning when the hub would listen beyond this machine without TLS: anyone who
-    /// reaches the port could then command the hand.
-    pub fn open_warning(profile: &RigProfile) -> Option<String> {
-        let open: Vec<&String> = profile.hub.listen.iter().filter(|e| listens_beyond_loopback(e)).collect();
-        if profile.secured() || open.is_empty() {
-            return None;
-        }
-        Some(format!(
-            "warning: the hub listens on {} without TLS: anyone who reaches that port can command the hand, reset the world and read results. Secure the bus: `blindswitch certs init --dir tls` and a profile with [zenoh.tls] (see deploy/rigs/sim-secure.toml)",
-            open.iter().map(|e| e.as_str()).collect::<Vec<_>>().join(", ")
-        ))
     }
 
     /// Stops the hub. Call it rather than dropping the hub, for the reason [`Node::close`]
@@ -58,27 +46,5 @@ impl Hub {
         if let Err(e) = self.session.close().await {
             tracing::warn!(error = %e, "hub did not close cleanly");
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::profile::BusOverrides;
-
-    #[test]
-    fn a_hub_open_beyond_loopback_without_tls_is_warned_about() {
-        let mut profile = RigProfile::load("sim").unwrap();
-        assert_eq!(Hub::open_warning(&profile), None, "the loopback default is quiet");
-        profile
-            .apply(&BusOverrides { hub_listen: vec!["tcp/0.0.0.0:7447".into()], ..Default::default() })
-            .unwrap();
-        let warning = Hub::open_warning(&profile).expect("an open hub is warned about");
-        assert!(warning.contains("tcp/0.0.0.0:7447") && warning.contains("certs init"), "{warning}");
-        let mut secured = RigProfile::load("sim-secure").unwrap();
-        secured
-            .apply(&BusOverrides { hub_listen: vec!["tls/0.0.0.0:7447".into()], ..Default::default() })
-            .unwrap();
-        assert_eq!(Hub::open_warning(&secured), None, "a secured hub may listen anywhere");
     }
 }

@@ -26,7 +26,7 @@ pub use counters::{CounterSnapshot, Counters, Samples, Spread};
 pub use error::BusError;
 pub use hub::Hub;
 pub use node::{
-    declared_type, decode_sample, open_session, CallbackSubscriber, Node, Publisher, RawQueue, RawSample,
-    RawWaker, Subscriber,
+    declared_type, decode_sample, open_observer_session, open_session, CallbackSubscriber, Node, Publisher,
+    RawQueue, RawSample, RawWaker, Subscriber,
 };
 pub use profile::{BusOverrides, ClockMode, RigProfile, ZenohMode};

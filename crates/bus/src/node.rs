@@ -297,7 +297,17 @@ impl Node {
 /// Opens a plain Zenoh session on the profile's bus for a tool that is not a service (no
 /// liveliness token, no counters): a client of the hub. Fails if no hub answers.
 pub async fn open_session(profile: &RigProfile, purpose: &str) -> Result<Session, BusError> {
-    let config = session_config(&profile.zenoh, Role::Tool, purpose)?;
+    open_session_as(profile, Role::Tool, purpose).await
+}
+
+/// [`open_session`] for a read-only observer (dashboard, Foxglove bridge, metrics): on a
+/// secured bus it presents the `viewer` identity unless `--identity` names another.
+pub async fn open_observer_session(profile: &RigProfile, purpose: &str) -> Result<Session, BusError> {
+    open_session_as(profile, Role::Observer, purpose).await
+}
+
+async fn open_session_as(profile: &RigProfile, role: Role, purpose: &str) -> Result<Session, BusError> {
+    let config = session_config(&profile.zenoh, role, purpose)?;
     zenoh::open(config).await.map_err(BusError::zenoh(format!(
         "open a session for {purpose} on rig {}: no hub answered at {} (is `blindswitch up` or `blindswitch hub` running?)",
         profile.rig,

@@ -82,6 +82,11 @@ pub struct ZenohSettings {
     /// access-control table of [`crate::access`]. Absent: plain TCP, no access control.
     #[serde(default)]
     pub tls: Option<TlsSettings>,
+    /// Let the hub or a peer listen beyond loopback without TLS (`--insecure-open-bus`,
+    /// `BS_INSECURE_OPEN_BUS`). Only a flag sets it, never a profile file: an open bus on a
+    /// network is a choice made at each start, and logged at each start.
+    #[serde(skip)]
+    pub insecure_open_bus: bool,
 }
 
 /// Where a secured rig's certificates are and which one this process presents.
@@ -241,6 +246,12 @@ impl RigProfile {
         self.zenoh.tls.is_some()
     }
 
+    /// Refuses a hub that would listen beyond loopback on a bus without TLS, unless
+    /// `--insecure-open-bus` was given; then it is the warning to log. `Ok(None)`: nothing open.
+    pub fn check_open_hub(&self) -> Result<Option<String>, ProfileError> {
+        check_open(&self.zenoh, "hub.listen", &self.hub.listen)
+    }
+
     fn check_endpoints(&self) -> Result<(), ProfileError> {
         let lists = [
             ("zenoh.connect", &self.zenoh.connect),
@@ -291,6 +302,7 @@ impl RigProfile {
         if let Some(path) = &overrides.catalog {
             self.catalog = Some(path.clone());
         }
+        self.zenoh.insecure_open_bus |= overrides.insecure_open_bus;
         if let Some(dir) = &overrides.tls_dir {
             let identity = self.zenoh.tls.take().and_then(|t| t.identity);
             self.zenoh.tls = Some(TlsSettings { dir: dir.clone(), identity });
@@ -359,6 +371,44 @@ impl RigProfile {
     }
 }
 
+/// Whether an endpoint listens beyond this machine (not on a loopback address).
+pub fn listens_beyond_loopback(endpoint: &str) -> bool {
+    let address = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let address = address.split('#').next().unwrap_or(address);
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    match host.parse::<std::net::IpAddr>() {
+        Ok(ip) => !ip.is_loopback(),
+        Err(_) => host != "localhost",
+    }
+}
+
+/// The rule of an open bus for one list of listen endpoints (`field` names it): refused
+/// without TLS if any listens beyond loopback, unless `settings.insecure_open_bus`, in which
+/// case the warning comes back to be logged.
+pub(crate) fn check_open(
+    settings: &ZenohSettings,
+    field: &str,
+    listen: &[String],
+) -> Result<Option<String>, ProfileError> {
+    let open: Vec<&str> = listen.iter().filter(|e| listens_beyond_loopback(e)).map(String::as_str).collect();
+    if settings.tls.is_some() || open.is_empty() {
+        return Ok(None);
+    }
+    let endpoints = open.join(", ");
+    if settings.insecure_open_bus {
+        return Ok(Some(format!(
+            "INSECURE OPEN BUS (--insecure-open-bus): {field} {endpoints} without TLS: anyone who reaches that port can command the hand, reset the world and read results"
+        )));
+    }
+    Err(ProfileError::Invalid {
+        origin: "the bus".into(),
+        field: field.to_owned(),
+        value: endpoints,
+        reason: "listening beyond loopback without TLS would let anyone who reaches the port command the hand. Secure the bus (`blindswitch certs init --dir tls --hub-host HOST`, then a profile with [zenoh.tls] or --tls-dir tls; see docs/security.md), listen on 127.0.0.1, or, on a network you trust, pass --insecure-open-bus".into(),
+    })
+}
+
 /// Checks the shape `<proto>/<host>:<port>` of a Zenoh endpoint, and that a secured bus
 /// speaks only TLS (a plain TCP endpoint beside it would be a way round the access control).
 fn check_endpoint(endpoint: &str, secured: bool) -> Result<(), String> {
@@ -407,6 +457,8 @@ pub struct BusOverrides {
     pub identity: Option<String>,
     /// Replaces the object catalog (`BS_CATALOG`).
     pub catalog: Option<PathBuf>,
+    /// Allows listening beyond loopback without TLS (`BS_INSECURE_OPEN_BUS`).
+    pub insecure_open_bus: bool,
 }
 
 impl BusOverrides {
@@ -483,6 +535,37 @@ mod tests {
         let w: World = p.section("world").unwrap();
         assert_eq!(w, World { pace: "wall".into(), slide_offset_m: 0.01 });
         assert!(p.set("nodot=1").is_err());
+    }
+
+    #[test]
+    fn an_open_hub_is_refused_unless_asked_for_and_a_secured_one_may_listen_anywhere() {
+        let mut real = RigProfile::load("real").unwrap();
+        assert!(real.secured(), "the real rig ships secured");
+        assert_eq!(real.check_open_hub().unwrap(), None);
+        let mut open = RigProfile::load("sim").unwrap();
+        assert_eq!(open.check_open_hub().unwrap(), None, "the loopback default is fine");
+        open.apply(&BusOverrides { hub_listen: vec!["tcp/0.0.0.0:7447".into()], ..Default::default() })
+            .unwrap();
+        let e = open.check_open_hub().unwrap_err().to_string();
+        assert!(
+            e.contains("hub.listen") && e.contains("tcp/0.0.0.0:7447") && e.contains("--insecure-open-bus"),
+            "{e}"
+        );
+        open.apply(&BusOverrides { insecure_open_bus: true, ..Default::default() }).unwrap();
+        let warning = open.check_open_hub().unwrap().expect("the open bus is warned about");
+        assert!(warning.contains("INSECURE") && warning.contains("tcp/0.0.0.0:7447"), "{warning}");
+        real.apply(&BusOverrides { hub_listen: vec!["tls/198.18.0.1:7447".into()], ..Default::default() })
+            .unwrap();
+        assert_eq!(real.check_open_hub().unwrap(), None);
+    }
+
+    #[test]
+    fn loopback_endpoints_are_told_from_the_others() {
+        assert!(!listens_beyond_loopback("tcp/127.0.0.1:7447"));
+        assert!(!listens_beyond_loopback("tcp/[::1]:7447"));
+        assert!(!listens_beyond_loopback("tcp/localhost:7447"));
+        assert!(listens_beyond_loopback("tcp/0.0.0.0:7447"));
+        assert!(listens_beyond_loopback("tcp/198.18.0.1:7447"));
     }
 
     #[test]

@@ -110,25 +110,33 @@ pub struct Cannelloni {
     socket: UdpSocket,
     name: String,
     peer: Option<SocketAddr>,
-    /// A listening end answers whoever sent to it last.
+    /// A listening end answers whoever sent to it last; a connected end reads only its peer.
     follow_sender: bool,
     seq: u8,
     inbox: VecDeque<Frame>,
     malformed: u64,
+    foreign: u64,
     unsent: u64,
     buf: Vec<u8>,
 }
 
 impl Cannelloni {
-    /// The end that talks to a peer at `remote`, receiving on `local` (an ephemeral port when
-    /// `None`).
+    /// The end that talks to a peer at `remote`, receiving on `local` (when `None`, an
+    /// ephemeral port: on loopback for a peer on loopback, else on every interface). It reads
+    /// datagrams from `remote` only: anyone else's are counted ([`CanBus::foreign`]) and
+    /// dropped unread, so a host on the network cannot put positions into the hand's loop.
     pub fn connect(remote: SocketAddr, local: Option<SocketAddr>) -> Result<Self, CanError> {
         let name = match local {
             Some(l) => format!("cannelloni:{remote}@{l}"),
             None => format!("cannelloni:{remote}"),
         };
-        let any: SocketAddr = if remote.is_ipv4() { ([0u8; 4], 0).into() } else { ([0u16; 8], 0).into() };
-        let socket = UdpSocket::bind(local.unwrap_or(any))
+        let ip: std::net::IpAddr = match (remote.is_ipv4(), remote.ip().is_loopback()) {
+            (true, true) => std::net::Ipv4Addr::LOCALHOST.into(),
+            (true, false) => std::net::Ipv4Addr::UNSPECIFIED.into(),
+            (false, true) => std::net::Ipv6Addr::LOCALHOST.into(),
+            (false, false) => std::net::Ipv6Addr::UNSPECIFIED.into(),
+        };
+        let socket = UdpSocket::bind(local.unwrap_or(SocketAddr::new(ip, 0)))
             .map_err(|source| CanError::Io { bus: name.clone(), source })?;
         Ok(Self::with_socket(socket, name, Some(remote), false))
     }
@@ -149,6 +157,7 @@ impl Cannelloni {
             seq: 0,
             inbox: VecDeque::new(),
             malformed: 0,
+            foreign: 0,
             unsent: 0,
             buf: vec![0; 65_536],
         }
@@ -157,6 +166,11 @@ impl Cannelloni {
     /// The address this end receives on.
     pub fn local_addr(&self) -> Result<SocketAddr, CanError> {
         self.socket.local_addr().map_err(|source| self.io(source))
+    }
+
+    /// Packets dropped because they came from another sender than the peer (a connected end).
+    pub fn foreign_packets(&self) -> u64 {
+        self.foreign
     }
 
     /// Frames dropped because no peer had sent anything yet (a listening end).
@@ -188,6 +202,15 @@ impl Cannelloni {
             Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => return Ok(false),
             Err(e) => return Err(self.io(e)),
         };
+        if !self.follow_sender && self.peer != Some(from) {
+            // Counted and dropped unread; logged at the first and then every 1,000th, so a
+            // flood cannot fill the log.
+            self.foreign += 1;
+            if self.foreign % 1000 == 1 {
+                tracing::warn!(bus = %self.name, %from, dropped = self.foreign, "dropped a packet from a sender that is not the peer");
+            }
+            return Ok(true);
+        }
         match decode(&self.buf[..n]) {
             Ok(packet) => {
                 if self.follow_sender {
@@ -245,6 +268,10 @@ impl CanBus for Cannelloni {
 
     fn malformed(&self) -> u64 {
         self.malformed
+    }
+
+    fn foreign(&self) -> u64 {
+        self.foreign
     }
 }
 
@@ -313,5 +340,27 @@ mod tests {
         assert_eq!(hand.malformed(), 1);
         assert_eq!(hand.recv(Duration::ZERO).unwrap(), None);
         assert_eq!(hand.recv(Duration::from_millis(20)).unwrap(), None);
+    }
+
+    #[test]
+    fn a_connected_end_reads_its_peer_only_and_counts_the_rest() {
+        let mut hand = Cannelloni::listen("127.0.0.1:0".parse().unwrap()).unwrap();
+        let mut pc = Cannelloni::connect(hand.local_addr().unwrap(), None).unwrap();
+        let pc_at = pc.local_addr().unwrap();
+        assert!(pc_at.ip().is_loopback(), "a peer on loopback is answered on loopback only: {pc_at}");
+        pc.send(&Frame::remote(0x200, 0).unwrap()).unwrap();
+        assert!(hand.recv(Duration::from_secs(2)).unwrap().is_some());
+        // A well-formed packet of positions from someone else: never read.
+        let spoof = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let fake = Frame::data(0x204, &[0xFF; 8]).unwrap();
+        for _ in 0..5 {
+            spoof.send_to(&encode(0, &[fake]), pc_at).unwrap();
+        }
+        let real = Frame::data(0x205, &[1; 8]).unwrap();
+        hand.send(&real).unwrap();
+        assert_eq!(pc.recv(Duration::from_secs(2)).unwrap(), Some(real));
+        assert_eq!(pc.recv(Duration::from_millis(50)).unwrap(), None);
+        assert_eq!(pc.foreign(), 5);
+        assert_eq!(pc.malformed(), 0);
     }
 }

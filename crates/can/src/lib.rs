@@ -151,8 +151,9 @@ pub enum BusSpec {
         iface: String,
     },
     /// `cannelloni:HOST:PORT[@LOCAL_HOST:LOCAL_PORT]`: a cannelloni peer at HOST:PORT; frames
-    /// come back to the local address (by default an ephemeral port on every interface; give
-    /// the port the peer sends to, its `-r`, when it is a cannelloni daemon).
+    /// come back to the local address (by default an ephemeral port, on loopback when the peer
+    /// is on loopback and on every interface otherwise; give the port the peer sends to, its
+    /// `-r`, when it is a cannelloni daemon). Only datagrams from HOST:PORT are read.
     Cannelloni {
         /// The peer.
         remote: SocketAddr,
@@ -225,6 +226,12 @@ pub trait CanBus: Send {
 
     /// Packets or frames that arrived malformed and were dropped.
     fn malformed(&self) -> u64 {
+        0
+    }
+
+    /// Packets from a sender that is not this bus's peer, dropped unread (a tunnel over a
+    /// network; a kernel CAN interface has none).
+    fn foreign(&self) -> u64 {
         0
     }
 }

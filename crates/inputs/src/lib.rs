@@ -56,6 +56,33 @@ pub struct ModalityBounds {
     pub tactile: Bounds,
 }
 
+impl ModalityBounds {
+    /// Checks that every modality has one `min` and one `max` per channel (joints and torques
+    /// one per joint, tactile one per patch and axis) and that no bound is NaN: a file that
+    /// says otherwise is refused before any value is scaled with it. The error names the field.
+    pub fn check(&self) -> Result<(), String> {
+        let joints = blindswitch_schemas::layout::JOINTS;
+        for (field, bounds, channels) in [
+            ("joints", &self.joints, joints),
+            ("torques", &self.torques, joints),
+            ("tactile", &self.tactile, SKIN.len() * AXES),
+        ] {
+            for (side, values) in [("min", &bounds.min), ("max", &bounds.max)] {
+                if values.len() != channels {
+                    return Err(format!(
+                        "bounds.{field}.{side} has {} values, the layout has {channels} channels",
+                        values.len()
+                    ));
+                }
+                if let Some(c) = values.iter().position(|v| v.is_nan()) {
+                    return Err(format!("bounds.{field}.{side}[{c}] is NaN"));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The scaling channel (`patch * 3 + axis`) of each of the 1104 tactile values.
 pub fn tactile_channel(value: usize) -> usize {
     let taxel = value / AXES;

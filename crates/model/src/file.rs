@@ -235,14 +235,66 @@ impl Model {
     }
 }
 
+/// The widest layer a model file may describe. Far above any model of this project (the
+/// widest is the 1104 tactile values); it bounds what a file can make the loader allocate
+/// before its tensors are checked, and keeps the shapes' products from overflowing.
+pub const MAX_WIDTH: usize = 1 << 16;
+/// The most hidden layers an autoencoder may describe.
+pub const MAX_LAYERS: usize = 16;
+
+/// A model name is a file stem of the recordings and results: no path, no control character.
+fn check_name(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > 128 {
+        return Err(format!("{} characters; 1 to 128 are allowed", name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| !(c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))) {
+        return Err(format!("{name:?} holds {c:?}: a name is letters, digits, '-', '_' and '.'"));
+    }
+    if name.starts_with('.') {
+        return Err(format!("{name:?} starts with '.'"));
+    }
+    Ok(())
+}
+
+fn check_ae(path: &Path, field: &str, ae: &AeArch) -> Result<(), ModelFileError> {
+    let bad =
+        |reason: String| ModelFileError::Metadata { path: path.to_owned(), field: field.into(), reason };
+    if ae.hidden.len() > MAX_LAYERS {
+        return Err(bad(format!("{} hidden layers; at most {MAX_LAYERS}", ae.hidden.len())));
+    }
+    for w in std::iter::once(ae.input).chain(ae.hidden.iter().copied()).chain([ae.features]) {
+        if w == 0 || w > MAX_WIDTH {
+            return Err(bad(format!("a layer of width {w}; 1 to {MAX_WIDTH} are allowed")));
+        }
+    }
+    Ok(())
+}
+
 fn check_arch(path: &Path, meta: &ModelMeta) -> Result<(), ModelFileError> {
     let bad = |field: &str, reason: String| ModelFileError::Metadata {
         path: path.to_owned(),
         field: field.into(),
         reason,
     };
-    if meta.lstm.hidden == 0 {
-        return Err(bad("lstm.hidden", "must be at least 1".into()));
+    check_name(&meta.name).map_err(|reason| bad("name", reason))?;
+    meta.bounds.check().map_err(|reason| bad("bounds", reason))?;
+    check_ae(path, "ae_whole", &meta.ae_whole)?;
+    check_ae(path, "ae_thumb", &meta.ae_thumb)?;
+    let skin = blindswitch_schemas::layout::TACTILE_VALUES;
+    if meta.ae_whole.input != skin {
+        return Err(bad(
+            "ae_whole.input",
+            format!("{}; the whole skin gives {skin} values", meta.ae_whole.input),
+        ));
+    }
+    if meta.lstm.hidden == 0 || meta.lstm.hidden > MAX_WIDTH {
+        return Err(bad("lstm.hidden", format!("{}; 1 to {MAX_WIDTH} are allowed", meta.lstm.hidden)));
+    }
+    if meta.lstm.attention_hidden > MAX_WIDTH {
+        return Err(bad(
+            "lstm.attention_hidden",
+            format!("{}; at most {MAX_WIDTH}", meta.lstm.attention_hidden),
+        ));
     }
     if meta.lstm.modalities.is_empty() || meta.lstm.modalities.len() > 8 {
         return Err(bad(
@@ -315,6 +367,13 @@ impl AeFile {
         let bytes = std::fs::read(path).map_err(|e| io(path, &e))?;
         let (meta_json, tensors) = load_tensors(path, &bytes)?;
         let meta: AeMeta = parse_meta(path, &meta_json)?;
+        meta.bounds.check().map_err(|reason| ModelFileError::Metadata {
+            path: path.to_owned(),
+            field: "bounds".into(),
+            reason,
+        })?;
+        check_ae(path, "ae_whole", &meta.ae_whole)?;
+        check_ae(path, "ae_thumb", &meta.ae_thumb)?;
         let mut shapes = meta.ae_whole.param_shapes(WHOLE, true);
         shapes.extend(meta.ae_thumb.param_shapes(THUMB, true));
         let [whole_p, thumb_p] = take_tensors(path, tensors, &shapes)?;
@@ -413,6 +472,28 @@ fn take_tensors<const N: usize>(
         match groups.last_mut() {
             Some((last, v)) if *last == g => v.push((name.clone(), shape.clone())),
             _ => groups.push((g, vec![(name.clone(), shape.clone())])),
+        }
+    }
+    // Every tensor checked against the file before anything is allocated: the file's own
+    // tensors bound what a described shape may cost.
+    for (name, expected) in shapes {
+        match tensors.get(name) {
+            None => {
+                return Err(ModelFileError::MissingTensor {
+                    path: path.to_owned(),
+                    name: name.clone(),
+                    expected: expected.clone(),
+                })
+            }
+            Some((_, found, _)) if found != expected => {
+                return Err(ModelFileError::Shape {
+                    path: path.to_owned(),
+                    name: name.clone(),
+                    expected: expected.clone(),
+                    found: found.clone(),
+                })
+            }
+            Some(_) => {}
         }
     }
     let mut out = Vec::new();

@@ -137,3 +137,31 @@ fn wrong_shapes_and_missing_fields_are_refused_by_name() {
     std::fs::write(&path, b"not a model").unwrap();
     assert!(matches!(Model::load(&path).unwrap_err(), ModelFileError::Format { .. }));
 }
+
+#[test]
+fn metadata_that_claims_too_much_or_too_little_is_refused_before_anything_is_allocated() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    let refused = |edit: &dyn Fn(&mut serde_json::Value), field: &str| {
+        model().save(&path).unwrap();
+        rewrite(&path, |meta, _| edit(meta));
+        let e = Model::load(&path).unwrap_err();
+        assert!(matches!(&e, ModelFileError::Metadata { field: f, .. } if f == field), "{field}: {e}");
+    };
+    // A hidden size whose weights would not fit in memory (the loader used to abort on it).
+    refused(&|m| m["lstm"]["hidden"] = serde_json::json!(1u64 << 40), "lstm.hidden");
+    refused(&|m| m["ae_thumb"]["hidden"] = serde_json::json!([1u64 << 40]), "ae_thumb");
+    refused(&|m| m["ae_whole"]["input"] = 1103.into(), "ae_whole.input");
+    // Bounds that the encoder would index past (it used to panic on its receive thread).
+    refused(&|m| m["bounds"]["tactile"]["min"] = serde_json::json!([]), "bounds");
+    refused(&|m| m["bounds"]["joints"]["max"] = serde_json::Value::from(vec![1.0; 15]), "bounds");
+    // A name becomes a file name of recordings: no path in it.
+    refused(&|m| m["name"] = "../../etc/x".into(), "name");
+    refused(&|m| m["name"] = "a/b".into(), "name");
+    refused(&|m| m["name"] = "".into(), "name");
+    // A larger tensor in the file than the metadata describes is a shape error, found before
+    // the parameters are allocated.
+    model().save(&path).unwrap();
+    rewrite(&path, |meta, _| meta["lstm"]["attention_hidden"] = 9.into());
+    assert!(matches!(Model::load(&path).unwrap_err(), ModelFileError::Shape { .. }));
+}

@@ -110,11 +110,32 @@ fn save_checkpoint(path: &Path, meta: &CheckpointMeta, tensors: &[(&str, &[f32])
     std::fs::rename(&tmp, path).map_err(|e| TrainError::io(path, &e))
 }
 
-fn load_checkpoint(path: &Path) -> Option<(CheckpointMeta, HashMap<String, Vec<f32>>)> {
-    let bytes = std::fs::read(path).ok()?;
-    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).ok()?;
-    let meta: CheckpointMeta = serde_json::from_str(header.metadata().as_ref()?.get("checkpoint")?).ok()?;
-    let st = safetensors::SafeTensors::deserialize(&bytes).ok()?;
+type Checkpoint = (CheckpointMeta, HashMap<String, Vec<f32>>);
+
+/// The checkpoint at `path`: `None` when there is none; a file that is there but does not
+/// read is an error with its path and reason (training from epoch 0 over it would throw away
+/// the run it holds without a word).
+fn load_checkpoint(path: &Path) -> Result<Option<Checkpoint>, TrainError> {
+    let bytes = match std::fs::read(path) {
+        Ok(b) => b,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(TrainError::io(path, &e)),
+    };
+    let unreadable = |reason: String| TrainError::Io {
+        path: path.to_owned(),
+        reason: format!(
+            "the checkpoint does not read ({reason}): move it away, or pass --fresh to train from epoch 0"
+        ),
+    };
+    let (_, header) =
+        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| unreadable(e.to_string()))?;
+    let json = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get("checkpoint"))
+        .ok_or_else(|| unreadable("no `checkpoint` metadata".into()))?;
+    let meta: CheckpointMeta = serde_json::from_str(json).map_err(|e| unreadable(e.to_string()))?;
+    let st = safetensors::SafeTensors::deserialize(&bytes).map_err(|e| unreadable(e.to_string()))?;
     let tensors = st
         .tensors()
         .into_iter()
@@ -122,7 +143,7 @@ fn load_checkpoint(path: &Path) -> Option<(CheckpointMeta, HashMap<String, Vec<f
             (n, v.data().chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
         })
         .collect();
-    Some((meta, tensors))
+    Ok(Some((meta, tensors)))
 }
 
 /// Trains one variant and writes its model file. Resumes from the checkpoint next to the
@@ -184,20 +205,33 @@ pub fn train_policy(
     };
     let mut best = model.params.data.clone();
     if !fresh {
-        if let Some((meta, t)) = load_checkpoint(&ckpt_path).filter(|(m, _)| m.key == key) {
-            let n = model.params.len();
-            if let (Some(p), Some(m), Some(v), Some(b)) =
-                (t.get("params"), t.get("adam.m"), t.get("adam.v"), t.get("best"))
-            {
-                if p.len() == n && m.len() == n && v.len() == n && b.len() == n {
-                    model.params.data.copy_from_slice(p);
-                    adam.m.copy_from_slice(m);
-                    adam.v.copy_from_slice(v);
-                    adam.step = meta.adam_step;
-                    best.copy_from_slice(b);
-                    state = meta;
+        match load_checkpoint(&ckpt_path)? {
+            Some((meta, _)) if meta.key != key => tracing::warn!(
+                checkpoint = %ckpt_path.display(),
+                "the checkpoint is of another config or dataset: training from epoch 0 (it is replaced at the first checkpoint)"
+            ),
+            Some((meta, t)) => {
+                let n = model.params.len();
+                let tensor = |name: &str| {
+                    match t.get(name) {
+                    Some(v) if v.len() == n => Ok(v),
+                    other => Err(TrainError::Io {
+                        path: ckpt_path.clone(),
+                        reason: format!(
+                            "the checkpoint's `{name}` has {} values, the model {n}: move it away, or pass --fresh",
+                            other.map_or(0, Vec::len)
+                        ),
+                    }),
                 }
+                };
+                model.params.data.copy_from_slice(tensor("params")?);
+                adam.m.copy_from_slice(tensor("adam.m")?);
+                adam.v.copy_from_slice(tensor("adam.v")?);
+                best.copy_from_slice(tensor("best")?);
+                adam.step = meta.adam_step;
+                state = meta;
             }
+            None => {}
         }
     }
     let resumed_from = state.epoch;

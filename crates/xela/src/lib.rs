@@ -94,6 +94,12 @@ pub enum Format {
     HexAndIntegers,
 }
 
+/// The most sensors a message may hold: more than a hand carries (the Allegro's uSkin is 18
+/// patches on up to a dozen boards), and a bound on what a message can make a reader allocate.
+pub const MAX_SENSORS: u64 = 64;
+/// The most taxels one sensor may report: the whole layout of the contract.
+pub const MAX_TAXELS: u64 = blindswitch_schemas::layout::TAXELS as u64;
+
 /// Reads one text message of the server.
 pub fn parse(text: &str) -> Result<ServerMessage, XelaError> {
     let value: Value =
@@ -118,6 +124,9 @@ pub fn parse(text: &str) -> Result<ServerMessage, XelaError> {
         .get("sensors")
         .and_then(Value::as_u64)
         .ok_or_else(|| field("sensors", "missing or not a count"))?;
+    if count > MAX_SENSORS {
+        return Err(field("sensors", &format!("{count} sensors; a hand has at most {MAX_SENSORS}")));
+    }
     let mut sensors = Vec::with_capacity(count as usize);
     for key in 1..=count {
         let key = key.to_string();
@@ -140,7 +149,11 @@ fn sensor_reading(key: &str, sensor: &Map<String, Value>) -> Result<SensorReadin
     let taxels = sensor
         .get("taxels")
         .and_then(Value::as_u64)
-        .ok_or_else(|| field("taxels", "missing or not a count".into()))? as usize;
+        .ok_or_else(|| field("taxels", "missing or not a count".into()))?;
+    if taxels > MAX_TAXELS {
+        return Err(field("taxels", format!("{taxels} taxels; a sensor has at most {MAX_TAXELS}")));
+    }
+    let taxels = taxels as usize;
     let values = match (sensor.get("integer"), sensor.get("data")) {
         (Some(list), _) => integers(list).map_err(|r| field("integer", r))?,
         (None, Some(Value::Array(_))) => integers(&sensor["data"]).map_err(|r| field("data", r))?,
@@ -264,6 +277,21 @@ mod tests {
     fn bad_messages_are_errors_that_name_the_field() {
         assert!(matches!(parse("not json"), Err(XelaError::NotJson { .. })));
         assert!(matches!(parse("[1,2]"), Err(XelaError::NotJson { .. })));
+        let e = parse(r#"{"message": 1, "sensors": 1000000000000, "1": {"taxels": 1, "data": [1,2,3]}}"#)
+            .unwrap_err();
+        assert!(e.to_string().contains("1000000000000 sensors"), "{e}");
+        let e = parse(&format!(
+            r#"{{"message": 1, "sensors": {}, "1": {{"taxels": 1, "data": [1,2,3]}}}}"#,
+            u64::MAX
+        ))
+        .unwrap_err();
+        assert!(e.to_string().starts_with("field sensors"), "{e}");
+        let e = parse(&format!(
+            r#"{{"message": 1, "sensors": 1, "1": {{"taxels": {}, "data": [1,2,3]}}}}"#,
+            u64::MAX
+        ))
+        .unwrap_err();
+        assert!(e.to_string().starts_with("field 1.taxels"), "{e}");
         let e = parse(r#"{"message": 1, "sensors": 2, "1": {"taxels": 1, "data": [1,2,3]}}"#).unwrap_err();
         assert_eq!(e.to_string(), "field 2: missing: the message says 2 sensors");
         let e = parse(r#"{"message": 1, "sensors": 1, "1": {"sensor": "7", "taxels": 2, "data": [1,2,3]}}"#)

@@ -17,7 +17,7 @@ use axum::extract::{Path as UrlPath, RawQuery, State as Shared};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_session, services, shutdown};
+use blindswitch_bus::{open_observer_session, services, shutdown};
 use blindswitch_schemas::control::TrialRecord;
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::layout::{JOINTS, MODALITIES};
@@ -35,11 +35,15 @@ use crate::skin_picture;
 /// weights), Table I filling in as trials finish, every stored trial with filters and a page
 /// each (plots from its recording, the reason of its outcome, its MCAP file), and which
 /// services are alive with their counters. Results come from the running supervisor, or
-/// from a database file with --db. Read-only: it publishes nothing.
+/// from a database file with --db. Read-only: it publishes nothing, and on a secured bus it
+/// presents the viewer's certificate unless --identity names another. It serves recordings
+/// only from under the rig's recordings folder, and answers only requests whose Host is an
+/// IP address, localhost, or a name given with --allow-host (a web page that rebinds its own
+/// name to this machine gets 421).
 ///
 /// Examples:
 ///   blindswitch dashboard                               # http://127.0.0.1:8080
-///   blindswitch dashboard --http 0.0.0.0:8080           # for a browser on another machine
+///   blindswitch dashboard --http 0.0.0.0:8080 --allow-host rig.lab.example   # for a browser on another machine
 ///   blindswitch dashboard --db results/results.sqlite   # browse stored results, no rig needed
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
@@ -47,9 +51,18 @@ pub struct DashboardArgs {
     /// Address the HTTP server listens on (port 0: any free one, printed).
     #[arg(long, default_value = "127.0.0.1:8080")]
     http: SocketAddr,
-    /// Read the trials from this database instead of asking the supervisor.
+    /// Read the trials from this database instead of asking the supervisor (never created:
+    /// a missing file is an error).
     #[arg(long)]
     db: Option<PathBuf>,
+    /// The folder the trials' recordings are served from (default: the profile's
+    /// `supervisor.recordings`); a record that names a file outside it is refused.
+    #[arg(long)]
+    recordings: Option<PathBuf>,
+    /// A host name browsers reach this dashboard by, beyond IP addresses and localhost
+    /// (repeatable).
+    #[arg(long = "allow-host", value_name = "NAME")]
+    allow_hosts: Vec<String>,
 }
 
 /// The page and its script, embedded so the binary serves them anywhere.
@@ -97,17 +110,42 @@ struct State {
     session: zenoh::Session,
     rig: RigId,
     db: Option<PathBuf>,
+    /// The recordings folder: every file served is under it.
+    recordings: PathBuf,
     live: Arc<Mutex<Live>>,
     limit_s: f64,
 }
 
 pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
-    let session = open_session(&profile, "dashboard").await?;
+    if let Some(db) = &args.db {
+        if !db.is_file() {
+            anyhow::bail!(
+                "--db {}: no such database file (the dashboard reads one, it never creates one)",
+                db.display()
+            );
+        }
+    }
+    let recordings = match &args.recordings {
+        Some(dir) => dir.clone(),
+        None => {
+            profile
+                .section::<blindswitch_supervisor::SupervisorSettings>(blindswitch_supervisor::SERVICE)?
+                .recordings
+        }
+    };
+    let session = open_observer_session(&profile, "dashboard").await?;
     let live = Arc::new(Mutex::new(Live::default()));
     let _subscribers = subscribe(&session, &profile.rig, &live).await?;
-    let state =
-        Arc::new(State { session, rig: profile.rig.clone(), db: args.db.clone(), live, limit_s: 90.0 });
+    let hosts = Arc::new(AllowedHosts(args.allow_hosts.iter().map(|h| h.to_ascii_lowercase()).collect()));
+    let state = Arc::new(State {
+        session,
+        rig: profile.rig.clone(),
+        db: args.db.clone(),
+        recordings,
+        live,
+        limit_s: 90.0,
+    });
     let app = axum::Router::new()
         .route("/", axum::routing::get(|| async { page("text/html; charset=utf-8", INDEX_HTML) }))
         .route("/app.js", axum::routing::get(|| async { page("text/javascript; charset=utf-8", APP_JS) }))
@@ -118,6 +156,7 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
         .route("/api/trial/{id}", axum::routing::get(api_trial))
         .route("/api/trial/{id}/recording.mcap", axum::routing::get(api_recording))
         .route("/api/health", axum::routing::get(api_health))
+        .layer(axum::middleware::from_fn_with_state(hosts, check_host))
         .with_state(state);
     let listener = tokio::net::TcpListener::bind(args.http)
         .await
@@ -126,6 +165,75 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
     let cancel = shutdown::on_signals();
     axum::serve(listener, app).with_graceful_shutdown(async move { cancel.cancelled().await }).await?;
     Ok(())
+}
+
+/// The host names a request may name beyond IP addresses and localhost (lower case).
+#[derive(Debug)]
+struct AllowedHosts(Vec<String>);
+
+impl AllowedHosts {
+    /// Whether a `Host` header value names this server: an IP address (a browser sends the
+    /// name it resolved, so a page that rebinds its own name to this machine sends that name,
+    /// never an address), localhost, or an allowed name. A missing header is refused too.
+    fn allows(&self, host: Option<&str>) -> bool {
+        let Some(host) = host else { return false };
+        let name = match host.strip_prefix('[') {
+            Some(v6) => v6.split(']').next().unwrap_or_default(),
+            None => host.rsplit_once(':').map_or(host, |(name, port)| {
+                if port.chars().all(|c| c.is_ascii_digit()) {
+                    name
+                } else {
+                    host
+                }
+            }),
+        };
+        let name = name.to_ascii_lowercase();
+        name.parse::<std::net::IpAddr>().is_ok()
+            || name == "localhost"
+            || name.ends_with(".localhost")
+            || self.0.contains(&name)
+    }
+}
+
+async fn check_host(
+    Shared(hosts): Shared<Arc<AllowedHosts>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    let host = request.headers().get(header::HOST).and_then(|h| h.to_str().ok());
+    if hosts.allows(host) {
+        return next.run(request).await;
+    }
+    tracing::warn!(
+        host = host.unwrap_or("(none)"),
+        "refused a request for another host (pass --allow-host NAME if browsers use that name)"
+    );
+    failed(
+        StatusCode::MISDIRECTED_REQUEST,
+        format!(
+            "host {:?} is not this dashboard's: start it with --allow-host NAME to use that name",
+            host.unwrap_or_default()
+        ),
+    )
+}
+
+/// The recording a record names, if it is a file under the recordings folder (symbolic links
+/// resolved first, so a link out of the folder does not count as in it).
+fn recording_path(state: &State, record: &TrialRecord) -> Result<PathBuf, String> {
+    // Resolved at each request: the folder may be made after the dashboard started.
+    let root = std::fs::canonicalize(&state.recordings)
+        .map_err(|e| format!("the recordings folder {}: {e}", state.recordings.display()))?;
+    let path = std::fs::canonicalize(&record.recording)
+        .map_err(|e| format!("recording {}: {e}", record.recording))?;
+    if !path.starts_with(&root) || !path.is_file() || path.extension().is_none_or(|e| e != "mcap") {
+        tracing::warn!(trial = %record.trial_id, recording = %record.recording, "refused a recording outside the recordings folder");
+        return Err(format!(
+            "recording {}: not an MCAP file under the recordings folder {}",
+            record.recording,
+            root.display()
+        ));
+    }
+    Ok(path)
 }
 
 fn page(content_type: &'static str, body: &'static str) -> Response {
@@ -365,12 +473,13 @@ async fn api_trial(Shared(state): Shared<Arc<State>>, UrlPath(id): UrlPath<Strin
         Ok(r) => r,
         Err(response) => return response,
     };
-    let path = PathBuf::from(&record.recording);
-    let series = tokio::task::spawn_blocking(move || trial_series(&path)).await;
-    let series = match series {
-        Ok(Ok(s)) => s,
-        Ok(Err(e)) => serde_json::json!({ "error": format!("{e:#}") }),
-        Err(e) => serde_json::json!({ "error": e.to_string() }),
+    let series = match recording_path(&state, &record) {
+        Ok(path) => match tokio::task::spawn_blocking(move || trial_series(&path)).await {
+            Ok(Ok(s)) => s,
+            Ok(Err(e)) => serde_json::json!({ "error": format!("{e:#}") }),
+            Err(e) => serde_json::json!({ "error": e.to_string() }),
+        },
+        Err(e) => serde_json::json!({ "error": e }),
     };
     json(serde_json::json!({ "record": record, "series": series }).to_string())
 }
@@ -415,7 +524,11 @@ async fn api_recording(Shared(state): Shared<Arc<State>>, UrlPath(id): UrlPath<S
         Ok(r) => r,
         Err(response) => return response,
     };
-    match tokio::fs::read(&record.recording).await {
+    let path = match recording_path(&state, &record) {
+        Ok(p) => p,
+        Err(e) => return failed(StatusCode::FORBIDDEN, e),
+    };
+    match tokio::fs::read(&path).await {
         Ok(bytes) => (
             [
                 (header::CONTENT_TYPE, "application/octet-stream".to_owned()),
@@ -485,6 +598,31 @@ mod tests {
         live.take(world(1_700_000_000));
         let t = live.to_json(90.0)["trial"]["time_s"].as_f64().unwrap_or(f64::NAN);
         assert!((t - 0.7).abs() < 1e-9, "{t}");
+    }
+
+    #[test]
+    fn only_addresses_localhost_and_allowed_names_are_this_dashboards_hosts() {
+        let hosts = AllowedHosts(vec!["rig.lab.example".into()]);
+        for ok in [
+            "127.0.0.1:8080",
+            "198.18.0.1",
+            "[::1]:8080",
+            "localhost:8080",
+            "LOCALHOST",
+            "rig.lab.example:8080",
+        ] {
+            assert!(hosts.allows(Some(ok)), "{ok}");
+        }
+        for refused in [
+            "attacker.example",
+            "attacker.example:8080",
+            "127.0.0.1.attacker.example",
+            "rig.lab.example.evil",
+            "",
+        ] {
+            assert!(!hosts.allows(Some(refused)), "{refused}");
+        }
+        assert!(!hosts.allows(None));
     }
 
     #[test]

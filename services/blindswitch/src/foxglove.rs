@@ -5,7 +5,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context as _;
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_session, shutdown};
+use blindswitch_bus::{open_observer_session, shutdown};
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::messages::{PolicyOutput, TactileFrame, TrialEvent};
 
@@ -35,7 +35,7 @@ pub struct FoxgloveArgs {
 
 pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
-    let session = open_session(&profile, "foxglove").await?;
+    let session = open_observer_session(&profile, "foxglove").await?;
     // Its own context: the channels are this bridge's, not a process-wide default.
     let ctx = foxglove::Context::new();
     let feeds = feeds(&profile.rig, &ctx)?;

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_session, services, shutdown};
+use blindswitch_bus::{open_observer_session, services, shutdown};
 use blindswitch_schemas::keys::RigId;
 
 use crate::eval::{latency_probes, query_results, Latency};
@@ -65,7 +65,7 @@ struct State {
 
 pub async fn metrics(bus: &BusArgs, args: MetricsArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
-    let session = open_session(&profile, "metrics").await?;
+    let session = open_observer_session(&profile, "metrics").await?;
     let latency = Arc::new(Mutex::new(Latency::default()));
     let _probes = latency_probes(&session, &profile.rig, latency.clone()).await?;
     let state = Arc::new(State {

@@ -339,16 +339,30 @@ pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
 }
 
 /// Run the rig's hub alone (a Zenoh router), e.g. on the rig machine for remote services.
-/// (`router` is an alias.)
+/// (`router` is an alias.) Beyond loopback it listens over TLS only, with the rig's access
+/// control; without TLS it refuses unless given --insecure-open-bus.
 ///
-/// Example:
-///   blindswitch hub --hub-listen tcp/0.0.0.0:7447
+/// Examples:
+///   blindswitch hub --rig real                      # tls/0.0.0.0:7447, certificates in tls/
+///   blindswitch hub --tls-dir tls --hub-listen tls/0.0.0.0:7447
+///   blindswitch hub --rig real --print-config > hub.json5 && zenohd -c hub.json5
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
-pub struct HubArgs {}
+pub struct HubArgs {
+    /// Print the hub's whole Zenoh config (TLS and access control included) as JSON, for a
+    /// plain `zenohd -c`, and exit.
+    #[arg(long)]
+    print_config: bool,
+}
 
-pub async fn hub(bus: &BusArgs, _args: HubArgs) -> anyhow::Result<()> {
+pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
+    if args.print_config {
+        profile.check_open_hub()?;
+        let config = blindswitch_bus::config::hub_config(&profile.hub, profile.zenoh.tls.as_ref())?;
+        println!("{config}");
+        return Ok(());
+    }
     let cancel = shutdown::on_signals();
     let hub = Hub::start(&profile).await?;
     println!("hub: listening on {}", profile.hub.listen.join(","));

@@ -28,11 +28,13 @@ use std::sync::{Arc, Mutex};
 use anyhow::Context;
 use blindswitch_allegro::{KP, PWM_PER_TORQUE};
 use blindswitch_bus::control::Server;
+use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};
 use blindswitch_schemas::control::{TrialAck, POLICY_START, POLICY_STOP};
-use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::keys::services::SUPERVISOR;
+use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::{is_tick, TICK_NS};
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, PolicyOutput, TactileFeatures};
@@ -122,6 +124,11 @@ impl Targets {
         }
     }
 }
+
+/// How long the supervisor that started a trial may be off the bus before the policy stops
+/// commanding: three ticks. Wall time on purpose: the question is whether a process is alive,
+/// not what the world does (a secured bus was seen to drop a live token for a moment).
+pub const OWNER_GRACE: std::time::Duration = std::time::Duration::from_millis(300);
 
 /// Tick states and tick features kept waiting for their other half (1.6 s of ticks).
 const TICKS_KEPT: usize = 16;
@@ -426,6 +433,12 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         .await?;
     let start = Server::declare(&node, POLICY_START).await?;
     let stop = Server::declare(&node, POLICY_STOP).await?;
+    // Only the supervisor starts a trial (on a secured bus, only it may): a trial whose
+    // supervisor is gone has no owner, and the policy stops commanding (the hand driver then
+    // holds where the hand is).
+    let owner = ServiceName::new(SUPERVISOR)?;
+    let watch = AliveWatch::start(node.session(), node.rig()).await?;
+    let mut trial: Option<String> = None;
     tracing::info!(model = %model_id, inputs, "policy is ready");
     loop {
         tokio::select! {
@@ -434,12 +447,27 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 let req = &call.body;
                 tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
                 lock(&ticks).start(req.start_ns);
+                trial = Some(req.trial_id.clone());
                 call.reply(&ack).await;
             }
             call = stop.next() => {
                 let call = call?;
                 lock(&ticks).stop();
+                trial = None;
                 call.reply(&ack).await;
+            }
+            () = watch.gone(&owner), if trial.is_some() => {
+                tokio::select! {
+                    () = watch.arrives(&owner) => {}
+                    () = tokio::time::sleep(OWNER_GRACE) => {
+                        tracing::warn!(
+                            trial = trial.as_deref().unwrap_or_default(),
+                            "the supervisor that started this trial left the bus: no more commands (the hand holds)"
+                        );
+                        lock(&ticks).stop();
+                        trial = None;
+                    }
+                }
             }
             _ = cancel.cancelled() => break,
         }

@@ -76,9 +76,23 @@ impl PlannedTrial {
     /// What identifies the trial across runs (with the protocol and the model): resuming skips
     /// the planned trials whose key is stored with an outcome.
     pub fn key(&self) -> String {
-        format!("{}/{}/{:+.4}/{}", self.set, self.object, self.position_m, self.repetition)
+        format!("{}/{}/{}/{}", self.set, self.object, position_key(self.position_m), self.repetition)
     }
 }
+
+/// A start offset as trial keys print it (0.1 mm).
+fn position_key(m: f64) -> String {
+    format!("{m:+.4}")
+}
+
+/// The most trials a protocol may plan: far beyond any evaluation (the paper's is 68), and a
+/// bound on what a protocol file can make the supervisor plan and hold in memory.
+pub const MAX_TRIALS: u64 = 100_000;
+/// The longest time a protocol may set for a trial or a threshold, seconds (an hour).
+pub const MAX_SECONDS: f64 = 3600.0;
+/// The farthest start offset a protocol may name, metres (the hand holds a bottle within
+/// a few centimetres of its window).
+pub const MAX_OFFSET_M: f64 = 0.1;
 
 /// A protocol could not be read.
 #[derive(Debug, thiserror::Error)]
@@ -97,14 +111,65 @@ impl Protocol {
     pub fn parse(text: &str, origin: &str) -> Result<Self, ProtocolError> {
         let err = |field: String, reason: String| ProtocolError { origin: origin.to_owned(), field, reason };
         let p: Protocol = toml::from_str(text).map_err(|e| err(String::from("(file)"), e.to_string()))?;
-        if !p.limits.trial_s.is_finite() || p.limits.trial_s <= 0.0 {
-            return Err(err("limits.trial_s".into(), format!("{} must be positive", p.limits.trial_s)));
+        let c = &p.classify;
+        for (field, v) in [
+            ("limits.trial_s", p.limits.trial_s),
+            ("classify.rest_hold_s", c.rest_hold_s),
+            ("classify.rest_window_s", c.rest_window_s),
+            ("classify.observe_s", c.observe_s),
+        ] {
+            // NaN fails both comparisons, so it is refused here too.
+            if !(v > 0.0 && v <= MAX_SECONDS) {
+                return Err(err(field.into(), format!("{v} must be a time from above 0 to {MAX_SECONDS} s")));
+            }
         }
+        if !(c.rest_speed_rad_s > 0.0 && c.rest_speed_rad_s.is_finite()) {
+            return Err(err(
+                "classify.rest_speed_rad_s".into(),
+                format!("{} must be a positive speed", c.rest_speed_rad_s),
+            ));
+        }
+        if p.set.is_empty() {
+            return Err(err("set".into(), "no [[set]]: the protocol plans no trial".into()));
+        }
+        let mut trials: u64 = 0;
         for (i, s) in p.set.iter().enumerate() {
             if s.objects.is_empty() || s.positions_m.is_empty() || s.repetitions == 0 {
                 return Err(err(
                     format!("set[{i}]"),
                     "needs objects, positions_m and repetitions > 0".into(),
+                ));
+            }
+            // Two positions the trial key prints alike would be one trial to the store.
+            let mut printed = std::collections::BTreeMap::new();
+            for (j, &m) in s.positions_m.iter().enumerate() {
+                if !(m.abs() <= MAX_OFFSET_M) {
+                    return Err(err(
+                        format!("set[{i}].positions_m[{j}]"),
+                        format!("{m} m is not an offset within +-{MAX_OFFSET_M} m"),
+                    ));
+                }
+                if let Some(k) = printed.insert(position_key(m), j) {
+                    return Err(err(
+                        format!("set[{i}].positions_m[{j}]"),
+                        format!("{m} m is {} m at the stored precision of 0.1 mm, as positions_m[{k}] is: two trials would be one", position_key(m)),
+                    ));
+                }
+            }
+            let mut names = std::collections::BTreeSet::new();
+            for (j, o) in s.objects.iter().enumerate() {
+                if !names.insert(o) {
+                    return Err(err(format!("set[{i}].objects[{j}]"), format!("{o:?} is listed twice")));
+                }
+            }
+            trials = (s.objects.len() as u64)
+                .saturating_mul(s.positions_m.len() as u64)
+                .saturating_mul(u64::from(s.repetitions))
+                .saturating_add(trials);
+            if trials > MAX_TRIALS {
+                return Err(err(
+                    format!("set[{i}].repetitions"),
+                    format!("the protocol would plan {trials} trials or more; at most {MAX_TRIALS}"),
                 ));
             }
         }
@@ -176,6 +241,23 @@ mod tests {
         let e = p.check_objects(&known, "paper.toml").unwrap_err().to_string();
         assert!(e.starts_with("protocol paper.toml: set[1].objects["), "{e}");
         assert!(e.contains("\"untrained-f\" is not a bottle") && e.contains("trained-a, "), "{e}");
+    }
+
+    #[test]
+    fn protocols_that_would_exhaust_memory_never_end_or_lose_a_trial_are_refused() {
+        let base = include_str!("../../../deploy/protocols/smoke.toml");
+        let refused = |from: &str, to: &str, field: &str| {
+            assert!(base.contains(from), "smoke.toml has no {from:?}");
+            let e = Protocol::parse(&base.replacen(from, to, 1), "x.toml").unwrap_err();
+            assert!(e.field.starts_with(field), "{from} -> {to}: {e}");
+        };
+        Protocol::parse(base, "smoke.toml").unwrap();
+        refused("repetitions = 1", "repetitions = 4000000000", "set[0].repetitions");
+        refused("observe_s = 5.0", "observe_s = nan", "classify.observe_s");
+        refused("observe_s = 5.0", "observe_s = inf", "classify.observe_s");
+        refused("trial_s = 90.0", "trial_s = 1e9", "limits.trial_s");
+        refused("positions_m = [", "positions_m = [0.00001, 0.00002, ", "set[0].positions_m[1]");
+        refused("positions_m = [", "positions_m = [nan, ", "set[0].positions_m[0]");
     }
 
     #[test]
