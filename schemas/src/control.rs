@@ -252,6 +252,15 @@ pub struct TrialRecord {
     /// the judge reads the bus, not the file.
     #[serde(default)]
     pub recording_error: String,
+    /// The world's digest of the trial's tick stream at its end (16 hex digits of
+    /// `WorldState.digest`; empty where no world state came, e.g. an operator-judged rig).
+    /// Two lockstep runs of a trial that repeated itself store the same digest.
+    #[serde(default)]
+    pub digest: String,
+    /// Ticks of the trial the world stepped past on a deadline, without their command. A
+    /// lockstep trial with any is stored as aborted: it did not repeat itself.
+    #[serde(default)]
+    pub deadline_misses: u32,
 }
 
 /// A control query together with its request and reply types: the one description the

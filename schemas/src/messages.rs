@@ -219,6 +219,13 @@ pub struct WorldState {
     pub lid_angle_rad: f64,
     /// True once the lid passed its detent; stays true until the next reset.
     pub opened: bool,
+    /// Lockstep ticks of this episode the world stepped past without their command, on a
+    /// deadline (0 in wall time): a lockstep trial with one did not repeat itself exactly.
+    pub deadline_misses: u32,
+    /// Running digest (64-bit FNV-1a) of the episode's tick stream since the reset: the
+    /// commands the world took and the states it published. Equal at equal stamps in two runs
+    /// that repeated themselves.
+    pub digest: u64,
 }
 message!(WorldState, "WorldState.msg");
 

@@ -235,8 +235,10 @@ fn bad_header_bad_enum_and_bad_bool_are_invalid() {
     }
 
     let mut bytes = encode(&WorldState::default()).unwrap();
-    let last = bytes.len() - 1;
-    bytes[last] = 2;
+    // The byte of `opened`: where the encoding of a world with the lid open differs.
+    let open = encode(&WorldState { opened: true, ..Default::default() }).unwrap();
+    let at = bytes.iter().zip(&open).position(|(a, b)| a != b).unwrap();
+    bytes[at] = 2;
     match decode::<WorldState>(&bytes) {
         Err(DecodeError::Invalid { field, .. }) => assert_eq!(field, "opened"),
         other => panic!("expected Invalid opened, got {other:?}"),

@@ -43,6 +43,12 @@ pub enum RecordingError {
         /// What the MCAP library said.
         cause: mcap::McapError,
     },
+    /// A recording is never overwritten: the file is there already.
+    #[error("{path} exists already: a recording is never overwritten (name another file, or move this one away)")]
+    Exists {
+        /// The file.
+        path: PathBuf,
+    },
     /// The file is not an MCAP file at all.
     #[error("{path}: not an MCAP file (it does not start with the MCAP magic bytes)")]
     NotMcap {

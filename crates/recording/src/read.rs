@@ -182,6 +182,11 @@ mod tests {
         assert_eq!(rec.messages[3].schema_data, MessageType::of::<HandState>().definition.as_bytes());
         assert_eq!(rec.metadata.get("rig").map(String::as_str), Some("sim0"));
         assert_eq!(rec.topics()["bs/sim0/hand/state"].messages, 50);
+        // Named again, the file is refused and stays as it was.
+        let before = std::fs::read(&path).unwrap();
+        let e = RecordingWriter::create(&path, &options).unwrap_err();
+        assert!(matches!(e, crate::RecordingError::Exists { .. }), "{e}");
+        assert_eq!(std::fs::read(&path).unwrap(), before, "an existing recording was touched");
     }
 
     #[test]
@@ -190,6 +195,7 @@ mod tests {
         let path = dir.path().join("cut.mcap");
         for compression in [Compression::None, Compression::Zstd, Compression::Lz4] {
             let options = WriterOptions { compression, ..Default::default() };
+            let _ = std::fs::remove_file(&path);
             let mut w = RecordingWriter::create(&path, &options).unwrap();
             for seq in 0..20 {
                 w.write("k", MessageType::of::<HandState>(), 0, 0, &state(seq)).unwrap();

@@ -77,13 +77,20 @@ impl std::fmt::Debug for RecordingWriter {
 }
 
 impl RecordingWriter {
-    /// Creates (or truncates) the file and writes the header.
+    /// Creates the file and writes the header. A file already there is refused
+    /// ([`RecordingError::Exists`]), never truncated.
     pub fn create(path: &Path, options: &WriterOptions) -> Result<Self, RecordingError> {
         let io = |cause| RecordingError::Io { path: path.to_owned(), cause };
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
-        let file = File::create(path).map_err(io)?;
+        let file = match File::options().write(true).create_new(true).open(path) {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                return Err(RecordingError::Exists { path: path.to_owned() })
+            }
+            Err(e) => return Err(io(e)),
+        };
         // A file that could not even take its header (a full disk) holds nothing: remove it
         // rather than leave an empty file that is not an MCAP file.
         let started = Self::start(path, file, options);

@@ -409,7 +409,7 @@ async fn trials(state: &State, filters: &[(String, String)]) -> anyhow::Result<V
             let outcome =
                 get("outcome").map(|o| o.parse()).transpose().map_err(|e| anyhow::anyhow!("outcome: {e}"))?;
             let filter = Filter { model: get("model"), variant: get("variant"), set: get("set"), outcome };
-            Ok(Store::open(db)?.query(&filter)?)
+            Ok(Store::open_existing(db)?.query(&filter)?)
         }
         None => {
             let mut params = String::new();

@@ -58,6 +58,10 @@ pub struct EvalArgs {
     /// keeps both nearly busy: 5.2 min for paper.toml, 4.9 with 2 lanes).
     #[arg(long, default_value_t = 1)]
     lanes: usize,
+    /// After the run, compare each trial's digest of its tick stream with the same trial
+    /// (protocol, model, bottle, offset, repetition) in this database; exit 1 if any differs.
+    #[arg(long, value_name = "DB")]
+    verify_against: Option<PathBuf>,
 }
 
 /// Wall arrival times, at an observer, of each tick's tactile frame, policy output and command.
@@ -222,6 +226,18 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     if let Some(steal) = crate::host::Steal::since(cpu_start) {
         println!("{steal}");
     }
+    let misses: u64 = rows.iter().filter(|r| r.protocol == protocol.name).map(|r| u64::from(r.deadline_misses)).sum();
+    println!("deadline fallbacks in the stored trials of {}: {misses}", protocol.name);
+    let verified = match &args.verify_against {
+        Some(other) => {
+            let theirs = blindswitch_supervisor::store::Store::open_existing(other)?
+                .query(&blindswitch_supervisor::store::Filter::default())?;
+            let compared = compare_digests(&rows, &theirs, &protocol.name);
+            println!("{}", compared.summary(other));
+            compared.differ.is_empty()
+        }
+        None => true,
+    };
     if args.external {
         // The supervisor on the bus stored them where its own profile says.
         println!(
@@ -230,7 +246,58 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     } else {
         println!("wall time {:.1} s; results in {}", wall, args.db.display());
     }
+    if !verified {
+        bail!("the run did not repeat the one it was verified against: trials with other digests are listed above");
+    }
     Ok(())
+}
+
+/// Two runs' digests of the same trials, compared.
+#[derive(Debug, Default, PartialEq)]
+pub(crate) struct DigestComparison {
+    /// Trials with the same digest in both.
+    pub(crate) same: usize,
+    /// Trials (slot, this run's digest, the other's) whose digests differ.
+    pub(crate) differ: Vec<(String, String, String)>,
+    /// Trials of this run the other has no finished trial for, or either has no digest.
+    pub(crate) unmatched: usize,
+}
+
+impl DigestComparison {
+    fn summary(&self, other: &Path) -> String {
+        let mut out = format!(
+            "verify against {}: {} trials with the same digest, {} differ, {} without a counterpart",
+            other.display(),
+            self.same,
+            self.differ.len(),
+            self.unmatched
+        );
+        for (slot, ours, theirs) in &self.differ {
+            out.push_str(&format!("\n  {slot}: {ours} here, {theirs} there"));
+        }
+        out
+    }
+}
+
+/// Compares the finished trials of `protocol` in `ours` with the same slots (model, bottle,
+/// offset, repetition) in `theirs`, by the digest of their tick streams.
+pub(crate) fn compare_digests(ours: &[TrialRecord], theirs: &[TrialRecord], protocol: &str) -> DigestComparison {
+    let slot = |r: &TrialRecord| {
+        format!("{}/{}/{}/{:+.4}/{}", r.model_id, r.object_set, r.object, r.position_m, r.repetition)
+    };
+    let finished = |r: &&TrialRecord| r.protocol == protocol && r.outcome != Outcome::Aborted;
+    let theirs: HashMap<String, &TrialRecord> = theirs.iter().filter(finished).map(|r| (slot(r), r)).collect();
+    let mut out = DigestComparison::default();
+    for r in ours.iter().filter(finished) {
+        match theirs.get(&slot(r)) {
+            Some(t) if !r.digest.is_empty() && r.digest == t.digest => out.same += 1,
+            Some(t) if !r.digest.is_empty() && !t.digest.is_empty() => {
+                out.differ.push((slot(r), r.digest.clone(), t.digest.clone()))
+            }
+            _ => out.unmatched += 1,
+        }
+    }
+    out
 }
 
 /// The encoder's and the policy's step times as they report them (`None` for one that did
@@ -683,4 +750,49 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         print!("{}", table::render(&table::table(&rows)));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn trial(object: &str, repetition: u32, outcome: Outcome, digest: &str) -> TrialRecord {
+        TrialRecord {
+            trial_id: format!("{object}-{repetition}"),
+            protocol: "paper".into(),
+            model_id: "variant-i@abc".into(),
+            object: object.into(),
+            object_set: "trained".into(),
+            repetition,
+            outcome,
+            digest: digest.into(),
+            ..serde_json::from_value(serde_json::json!({
+                "trial_id": "", "protocol": "", "model_id": "", "model_name": "", "variant": "",
+                "object": "", "object_set": "", "position_m": 0.0, "repetition": 0, "seed": 0,
+                "outcome": "complete", "opened_s": null, "rest_s": null, "duration_s": 0.0,
+                "reason": "", "recording": "", "software": "", "finished_at": ""
+            }))
+            .unwrap()
+        }
+    }
+
+    #[test]
+    fn digests_are_compared_slot_by_slot_and_a_different_one_is_named() {
+        let ours = [
+            trial("a", 0, Outcome::Complete, "01"),
+            trial("a", 1, Outcome::Partial, "02"),
+            trial("b", 0, Outcome::Complete, "03"),
+            trial("c", 0, Outcome::Aborted, "04"),
+        ];
+        let theirs = [
+            trial("a", 1, Outcome::Partial, "02"),
+            trial("a", 0, Outcome::Complete, "01"),
+            trial("b", 0, Outcome::Complete, "ff"),
+        ];
+        let c = compare_digests(&ours, &theirs, "paper");
+        assert_eq!(c.same, 2);
+        assert_eq!(c.differ, [("variant-i@abc/trained/b/+0.0000/0".to_owned(), "03".to_owned(), "ff".to_owned())]);
+        assert_eq!(c.unmatched, 0, "an aborted trial is not compared");
+        assert_eq!(compare_digests(&ours, &[], "paper").unmatched, 3);
+    }
 }

@@ -17,11 +17,17 @@ use blindswitch_schemas::messages::{PolicyOutput, TactileFrame, TrialEvent};
 /// hand (`view/skin`, foxglove.RawImage, 10 a second of wall time), the policy's attention weights
 /// (`view/attention`, JSON) and the trial's state (`view/trial`, JSON). It subscribes on the
 /// bus only to what a client watches, so an idle bridge costs the rig nothing. Read-only: it
-/// publishes nothing on the bus.
+/// publishes nothing on the bus, and on a secured bus presents the viewer's certificate unless
+/// --identity names another. A browser's WebSocket is accepted only from Foxglove's own web
+/// app, a page on this machine (localhost, 127.0.0.1, ::1), the desktop app, or an origin
+/// given with --allow-origin: any other web page the operator opens could otherwise read the
+/// rig through the operator's browser (403 Forbidden). Clients that send no Origin (the
+/// desktop app, scripts) are accepted.
 ///
 /// Examples:
 ///   blindswitch foxglove                   # ws://127.0.0.1:8765 (Foxglove: Open connection)
 ///   blindswitch foxglove --host 0.0.0.0    # for a Foxglove on another machine
+///   blindswitch foxglove --allow-origin https://foxglove.lab.example
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct FoxgloveArgs {
@@ -31,6 +37,10 @@ pub struct FoxgloveArgs {
     /// Port (0: any free one, printed).
     #[arg(long, default_value_t = 8765)]
     port: u16,
+    /// A web origin (scheme://host[:port]) whose pages may open the bridge, beyond Foxglove's
+    /// web app and pages on this machine (repeatable).
+    #[arg(long = "allow-origin", value_name = "ORIGIN")]
+    allow_origins: Vec<String>,
 }
 
 pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
@@ -41,19 +51,27 @@ pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
     let feeds = feeds(&profile.rig, &ctx)?;
     // Room for every channel's subscribe and unsubscribe of many clients at once.
     let (tx, mut interest) = tokio::sync::mpsc::channel(4096);
+    // The SDK's server listens on loopback only; what faces the network is the Origin check in
+    // front of it (the SDK has no hook for the upgrade request's headers).
+    let front = tokio::net::TcpListener::bind((args.host.as_str(), args.port))
+        .await
+        .with_context(|| format!("cannot serve Foxglove on {}:{}", args.host, args.port))?;
     let server = foxglove::WebSocketServer::new()
         .name(format!("blindswitch rig {}", profile.rig))
-        .bind(args.host.clone(), args.port)
+        .bind("127.0.0.1", 0)
         .context(&ctx)
         .listener(Arc::new(Interest(tx)))
         .start()
         .await
         .with_context(|| format!("cannot serve Foxglove on {}:{}", args.host, args.port))?;
+    let origins = Arc::new(Origins(args.allow_origins.iter().map(|o| o.trim_end_matches('/').to_ascii_lowercase()).collect()));
+    let port = front.local_addr()?.port();
+    let _front = tokio::spawn(serve_front(front, server.port(), origins));
     println!(
         "foxglove: rig {} on ws://{}:{} ({} topics, {} views)",
         profile.rig,
         args.host,
-        server.port(),
+        port,
         Topic::ALL.len(),
         feeds.len() - Topic::ALL.len(),
     );
@@ -93,6 +111,88 @@ pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
     drop(watching);
     server.stop().wait().await;
     Ok(())
+}
+
+/// The web origins whose pages may open the bridge beyond the built-in ones (lower case, no
+/// trailing slash).
+#[derive(Debug, Default)]
+struct Origins(Vec<String>);
+
+impl Origins {
+    /// Whether a request with this `Origin` header may connect: none (not a browser), the
+    /// Foxglove web app, the desktop app (`file://`, or the `null` of a local page), a page
+    /// served from this machine, or an allowed origin.
+    fn allows(&self, origin: Option<&str>) -> bool {
+        let Some(origin) = origin.map(|o| o.trim().trim_end_matches('/').to_ascii_lowercase()) else {
+            return true;
+        };
+        if origin == "https://app.foxglove.dev" || origin == "null" || origin.starts_with("file://") {
+            return true;
+        }
+        if self.0.contains(&origin) {
+            return true;
+        }
+        let Some(rest) = origin.strip_prefix("http://").or_else(|| origin.strip_prefix("https://")) else {
+            return false;
+        };
+        let host = match rest.strip_prefix('[') {
+            Some(v6) => v6.split(']').next().unwrap_or_default(),
+            None => rest.split(':').next().unwrap_or_default(),
+        };
+        host == "localhost" || host == "127.0.0.1" || host == "::1"
+    }
+}
+
+/// The `Origin` header of an HTTP request's head, if it has one.
+fn origin_of(head: &str) -> Option<&str> {
+    head.lines().skip(1).find_map(|line| {
+        let (name, value) = line.split_once(':')?;
+        name.trim().eq_ignore_ascii_case("origin").then_some(value.trim())
+    })
+}
+
+/// Accepts connections for the bridge: reads each one's request head, refuses an origin that
+/// may not connect, and splices the rest to the SDK's server on `upstream` (loopback).
+async fn serve_front(front: tokio::net::TcpListener, upstream: u16, origins: Arc<Origins>) {
+    loop {
+        let Ok((mut client, peer)) = front.accept().await else { continue };
+        let origins = origins.clone();
+        tokio::spawn(async move {
+            use tokio::io::{AsyncReadExt as _, AsyncWriteExt as _};
+            // The request head, up to its blank line (8 KiB at most, within 5 s).
+            let mut head = Vec::with_capacity(1024);
+            let read = tokio::time::timeout(std::time::Duration::from_secs(5), async {
+                let mut buf = [0u8; 1024];
+                while !head.windows(4).any(|w| w == b"\r\n\r\n") && head.len() < 8192 {
+                    let n = client.read(&mut buf).await?;
+                    if n == 0 {
+                        break;
+                    }
+                    head.extend_from_slice(&buf[..n]);
+                }
+                Ok::<_, std::io::Error>(())
+            })
+            .await;
+            if !matches!(read, Ok(Ok(()))) {
+                return;
+            }
+            let text = String::from_utf8_lossy(&head);
+            let origin = origin_of(&text);
+            if !origins.allows(origin) {
+                tracing::warn!(%peer, origin = origin.unwrap_or_default(), "refused a page of another origin (pass --allow-origin if it is yours)");
+                let body = "this origin may not open the rig's Foxglove bridge (blindswitch foxglove --allow-origin)";
+                let reply = format!("HTTP/1.1 403 Forbidden\r\nContent-Type: text/plain\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}", body.len());
+                let _ = client.write_all(reply.as_bytes()).await;
+                return;
+            }
+            let Ok(mut server) = tokio::net::TcpStream::connect(("127.0.0.1", upstream)).await else { return };
+            let _ = client.set_nodelay(true);
+            let _ = server.set_nodelay(true);
+            if server.write_all(&head).await.is_ok() {
+                let _ = tokio::io::copy_bidirectional(&mut client, &mut server).await;
+            }
+        });
+    }
 }
 
 /// The server's word that a client subscribed to a channel or left it, passed to the loop
@@ -288,4 +388,38 @@ fn json_channel(
 /// A message stamp (sim or wall ns) as a Foxglove timestamp.
 fn stamp(ns: u64) -> foxglove::messages::Timestamp {
     foxglove::messages::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_foxglove_pages_on_this_machine_and_allowed_origins_open_the_bridge() {
+        let origins = Origins(vec!["https://foxglove.lab.example".into()]);
+        for ok in [
+            None,
+            Some("https://app.foxglove.dev"),
+            Some("file://"),
+            Some("null"),
+            Some("http://localhost:8080"),
+            Some("http://127.0.0.1:3000/"),
+            Some("http://[::1]:3000"),
+            Some("HTTPS://FOXGLOVE.LAB.EXAMPLE"),
+        ] {
+            assert!(origins.allows(ok), "{ok:?}");
+        }
+        for refused in [
+            "https://attacker.example",
+            "http://localhost.attacker.example",
+            "https://app.foxglove.dev.attacker.example",
+            "http://127.0.0.1.attacker.example:80",
+            "",
+        ] {
+            assert!(!origins.allows(Some(refused)), "{refused}");
+        }
+        let head = "GET / HTTP/1.1\r\nHost: 127.0.0.1:8765\r\norigin: https://a.example\r\n\r\n";
+        assert_eq!(origin_of(head), Some("https://a.example"));
+        assert_eq!(origin_of("GET / HTTP/1.1\r\nHost: x\r\n\r\n"), None);
+    }
 }

@@ -184,53 +184,61 @@ fn drive(
     let mut stale = false;
     let mut first = true;
     let mut next_figures = blindswitch_bus::clock::wall_instant() + Duration::from_secs(1);
-    while !stop.load(Ordering::Relaxed) {
-        let wait = if first { FIRST_POSITIONS.max(timeout) } else { timeout };
-        let Some(positions) = hand.next_positions(wait)? else {
-            if !stale {
-                stale = true;
-                stats.stalls += 1;
-                hand.send_torques(&[0.0; JOINTS])?;
-                // When the stream comes back the driver starts afresh: it holds where it finds
-                // the hand rather than resuming an interpolation from before the gap.
-                driver.reset();
-                let detail = format!(
-                    "no position frames from the hand on {spec} for {} ms: torques set to zero",
-                    settings.position_timeout_ms
-                );
-                tracing::error!("{detail}");
-                let _ = events.try_send(LoopEvent::Stale { detail });
+    let mut drive_loop = || -> anyhow::Result<()> {
+        while !stop.load(Ordering::Relaxed) {
+            let wait = if first { FIRST_POSITIONS.max(timeout) } else { timeout };
+            let Some(positions) = hand.next_positions(wait)? else {
+                if !stale {
+                    stale = true;
+                    stats.stalls += 1;
+                    hand.send_torques(&[0.0; JOINTS])?;
+                    // When the stream comes back the driver starts afresh: it holds where it finds
+                    // the hand rather than resuming an interpolation from before the gap.
+                    driver.reset();
+                    let detail = format!(
+                        "no position frames from the hand on {spec} for {} ms: torques set to zero",
+                        settings.position_timeout_ms
+                    );
+                    tracing::error!("{detail}");
+                    let _ = events.try_send(LoopEvent::Stale { detail });
+                }
+                continue;
+            };
+            let arrived = blindswitch_bus::clock::wall_instant();
+            let now_ns = blindswitch_bus::wall_ns();
+            first = false;
+            stale = false;
+            while let Ok(command) = commands.try_recv() {
+                driver.command(&command, now_ns);
             }
-            continue;
-        };
-        let arrived = blindswitch_bus::clock::wall_instant();
-        let now_ns = blindswitch_bus::wall_ns();
-        first = false;
-        stale = false;
-        while let Ok(command) = commands.try_recv() {
-            driver.command(&command, now_ns);
+            let mut cycle =
+                CanCycle { hand: &mut hand, reading: JointReading { stamp_ns: now_ns, position_rad: positions } };
+            let output = driver.tick(&mut cycle)?;
+            let done = blindswitch_bus::clock::wall_instant();
+            processing.push((done - arrived).as_secs_f64() * 1e6);
+            if let Some(last) = last_set {
+                periods.push(arrived.duration_since(last).as_secs_f64() * 1e6);
+            }
+            last_set = Some(arrived);
+            stats.cycles += 1;
+            let _ =
+                events.try_send(LoopEvent::Output { output, readings: hand.cycles(), dropped: hand.dropped() });
+            if done >= next_figures {
+                next_figures = done + Duration::from_secs(1);
+                stats.period_us = periods.spread();
+                stats.processing_us = processing.spread();
+                let _ = events.try_send(LoopEvent::Figures { detail: stats.to_string() });
+            }
         }
-        let mut cycle =
-            CanCycle { hand: &mut hand, reading: JointReading { stamp_ns: now_ns, position_rad: positions } };
-        let output = driver.tick(&mut cycle)?;
-        let done = blindswitch_bus::clock::wall_instant();
-        processing.push((done - arrived).as_secs_f64() * 1e6);
-        if let Some(last) = last_set {
-            periods.push(arrived.duration_since(last).as_secs_f64() * 1e6);
-        }
-        last_set = Some(arrived);
-        stats.cycles += 1;
-        let _ =
-            events.try_send(LoopEvent::Output { output, readings: hand.cycles(), dropped: hand.dropped() });
-        if done >= next_figures {
-            next_figures = done + Duration::from_secs(1);
-            stats.period_us = periods.spread();
-            stats.processing_us = processing.spread();
-            let _ = events.try_send(LoopEvent::Figures { detail: stats.to_string() });
-        }
-    }
+        Ok(())
+    };
+    let looped = drive_loop();
     stats.period_us = periods.spread();
     stats.processing_us = processing.spread();
-    hand.stop()?;
+    // Torques to zero and the stream stopped on every way out, a failed read or send too: a
+    // hand must not keep the last torque it was given while nobody drives it.
+    let stopped = hand.stop();
+    looped?;
+    stopped?;
     Ok(())
 }

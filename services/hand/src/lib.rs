@@ -133,69 +133,75 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let mut ended: Option<anyhow::Error> = None;
     // The status goes out once a second even while the hand sends nothing.
     let mut heartbeat = tokio::time::interval(Duration::from_secs(1));
-    loop {
-        tokio::select! {
-            _ = cancel.cancelled() => break,
-            _ = heartbeat.tick() => {
-                let now = blindswitch_bus::wall_ns();
-                if now >= next_status_ns {
-                    next_status_ns = now + 1_000_000_000;
-                    status_out.publish(now, &mut status).await?;
-                }
-            }
-            command = commands.recv() => {
-                let command = command?;
-                // The clamp would turn a NaN target into a joint limit: on a real hand, a jump.
-                if command.target_rad.iter().any(|v| !v.is_finite()) {
-                    report.commands_refused += 1;
-                    if report.commands_refused.is_power_of_two() {
-                        tracing::warn!(refused = report.commands_refused, source = %command.source, "refused a command with a non-finite target");
-                    }
-                    continue;
-                }
-                if command_tx.try_send(command).is_err() {
-                    report.commands_dropped += 1;
-                }
-            }
-            event = events.recv() => {
-                let Some(event) = event else { break };
-                let now = blindswitch_bus::wall_ns();
-                let changed = match event {
-                    LoopEvent::Output { output, readings, dropped } => {
-                        status.readings = readings;
-                        status.dropped = dropped;
-                        if output.stamp_ns >= next_grid_ns {
-                            let grid = output.stamp_ns - output.stamp_ns % FRAME_NS;
-                            next_grid_ns = grid + FRAME_NS;
-                            states.publish(grid, &mut output.to_message()).await?;
-                            report.published += 1;
-                        }
-                        let state = if output.holding { DeviceState::Holding } else { DeviceState::Ok };
-                        set_state(&mut status, state, None)
-                    }
-                    LoopEvent::Started { detail } => set_state(&mut status, DeviceState::Ok, Some(detail)),
-                    LoopEvent::Stale { detail } => {
-                        set_state(&mut status, DeviceState::Stale, Some(detail))
-                    }
-                    LoopEvent::Failed { detail } => {
-                        tracing::error!("{detail}");
-                        set_state(&mut status, DeviceState::Fault, Some(detail.clone()));
+    // Every way out of the loop, a bus error's `?` too, goes through the stop below: the
+    // control thread zeroes the torques and stops the stream before the service returns.
+    let looped: anyhow::Result<()> = async {
+        loop {
+            tokio::select! {
+                _ = cancel.cancelled() => break,
+                _ = heartbeat.tick() => {
+                    let now = blindswitch_bus::wall_ns();
+                    if now >= next_status_ns {
+                        next_status_ns = now + 1_000_000_000;
                         status_out.publish(now, &mut status).await?;
-                        ended = Some(anyhow::anyhow!(detail));
-                        break;
                     }
-                    LoopEvent::Figures { detail } => {
-                        status.detail = detail;
-                        false
+                }
+                command = commands.recv() => {
+                    let command = command?;
+                    // The clamp would turn a NaN target into a joint limit: on a real hand, a jump.
+                    if command.target_rad.iter().any(|v| !v.is_finite()) {
+                        report.commands_refused += 1;
+                        if report.commands_refused.is_power_of_two() {
+                            tracing::warn!(refused = report.commands_refused, source = %command.source, "refused a command with a non-finite target");
+                        }
+                        continue;
                     }
-                };
-                if changed || now >= next_status_ns {
-                    next_status_ns = now + 1_000_000_000;
-                    status_out.publish(now, &mut status).await?;
+                    if command_tx.try_send(command).is_err() {
+                        report.commands_dropped += 1;
+                    }
+                }
+                event = events.recv() => {
+                    let Some(event) = event else { break };
+                    let now = blindswitch_bus::wall_ns();
+                    let changed = match event {
+                        LoopEvent::Output { output, readings, dropped } => {
+                            status.readings = readings;
+                            status.dropped = dropped;
+                            if output.stamp_ns >= next_grid_ns {
+                                let grid = output.stamp_ns - output.stamp_ns % FRAME_NS;
+                                next_grid_ns = grid + FRAME_NS;
+                                states.publish(grid, &mut output.to_message()).await?;
+                                report.published += 1;
+                            }
+                            let state = if output.holding { DeviceState::Holding } else { DeviceState::Ok };
+                            set_state(&mut status, state, None)
+                        }
+                        LoopEvent::Started { detail } => set_state(&mut status, DeviceState::Ok, Some(detail)),
+                        LoopEvent::Stale { detail } => {
+                            set_state(&mut status, DeviceState::Stale, Some(detail))
+                        }
+                        LoopEvent::Failed { detail } => {
+                            tracing::error!("{detail}");
+                            set_state(&mut status, DeviceState::Fault, Some(detail.clone()));
+                            status_out.publish(now, &mut status).await?;
+                            ended = Some(anyhow::anyhow!(detail));
+                            break;
+                        }
+                        LoopEvent::Figures { detail } => {
+                            status.detail = detail;
+                            false
+                        }
+                    };
+                    if changed || now >= next_status_ns {
+                        next_status_ns = now + 1_000_000_000;
+                        status_out.publish(now, &mut status).await?;
+                    }
                 }
             }
         }
+        Ok(())
     }
+    .await;
     stop.store(true, Ordering::Relaxed);
     let stats = tokio::task::spawn_blocking(move || thread.join())
         .await
@@ -204,6 +210,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     report.stats = stats;
     tracing::info!(stats = %report.stats, published = report.published, "hand driver stopped");
     node.close().await;
+    looped?;
     match ended {
         Some(e) => Err(e),
         None => Ok(report),

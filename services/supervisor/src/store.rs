@@ -64,7 +64,9 @@ CREATE TABLE IF NOT EXISTS trials (
     finished_at TEXT NOT NULL,
     samples     INTEGER NOT NULL DEFAULT 0,
     samples_lost INTEGER NOT NULL DEFAULT 0,
-    recording_error TEXT NOT NULL DEFAULT ''
+    recording_error TEXT NOT NULL DEFAULT '',
+    digest      TEXT NOT NULL DEFAULT '',
+    deadline_misses INTEGER NOT NULL DEFAULT 0
 );
 CREATE INDEX IF NOT EXISTS trials_by_key ON trials (protocol, model_id, trial_key);
 -- One result per trial slot: an aborted trial is run again on resume (its row stays, as the
@@ -88,7 +90,7 @@ CREATE TABLE IF NOT EXISTS running (
 /// The columns of a stored trial in table order: `trial_key` (the store's own, for resuming)
 /// and then the fields of a `TrialRecord`, under their names. `insert` binds them in this
 /// order and `query` reads them back by name.
-const COLUMNS: [&str; 22] = [
+const COLUMNS: [&str; 24] = [
     "trial_id",
     "trial_key",
     "protocol",
@@ -111,14 +113,18 @@ const COLUMNS: [&str; 22] = [
     "samples",
     "samples_lost",
     "recording_error",
+    "digest",
+    "deadline_misses",
 ];
 
 /// Columns added after the first release, with their definitions: a database made before
 /// them gets them (with the default) when it is opened.
-const ADDED: [(&str, &str); 3] = [
+const ADDED: [(&str, &str); 5] = [
     ("samples", "INTEGER NOT NULL DEFAULT 0"),
     ("samples_lost", "INTEGER NOT NULL DEFAULT 0"),
     ("recording_error", "TEXT NOT NULL DEFAULT ''"),
+    ("digest", "TEXT NOT NULL DEFAULT ''"),
+    ("deadline_misses", "INTEGER NOT NULL DEFAULT 0"),
 ];
 
 impl Store {
@@ -130,6 +136,25 @@ impl Store {
             std::fs::create_dir_all(dir).map_err(|e| err(&e))?;
         }
         let conn = Connection::open(path).map_err(|e| err(&e))?;
+        Self::with(conn, name)
+    }
+
+    /// Opens a database that exists, never creating one: what a reader (the dashboard, a
+    /// comparison) uses, so a mistyped path is an error rather than an empty new file.
+    pub fn open_existing(path: &Path) -> Result<Self, StoreError> {
+        let name = path.display().to_string();
+        if !path.is_file() {
+            return Err(StoreError { path: name, reason: "no such database file (a reader never creates one)".into() });
+        }
+        let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_WRITE | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX;
+        let conn = Connection::open_with_flags(path, flags)
+            .map_err(|e| StoreError { path: name.clone(), reason: e.to_string() })?;
+        Self::with(conn, name)
+    }
+
+    /// The schema, and the columns added since, on an open connection.
+    fn with(conn: Connection, name: String) -> Result<Self, StoreError> {
+        let err = |e: &dyn std::fmt::Display| StoreError { path: name.clone(), reason: e.to_string() };
         conn.execute_batch(SCHEMA).map_err(|e| err(&e))?;
         let have: Vec<String> = conn
             .prepare("SELECT name FROM pragma_table_info('trials')")
@@ -276,6 +301,8 @@ impl Store {
                     samples: r.get::<_, i64>("samples")? as u64,
                     samples_lost: r.get::<_, i64>("samples_lost")? as u64,
                     recording_error: r.get("recording_error")?,
+                    digest: r.get("digest")?,
+                    deadline_misses: r.get("deadline_misses")?,
                 })
             })
             .map_err(|e| self.err(e))?;
@@ -314,7 +341,9 @@ fn insert_into(conn: &Connection, trial_key: &str, r: &TrialRecord) -> rusqlite:
             r.finished_at,
             r.samples as i64,
             r.samples_lost as i64,
-            r.recording_error
+            r.recording_error,
+            r.digest,
+            r.deadline_misses
         ],
     )
     .map(|_| ())

@@ -447,6 +447,8 @@ mod tests {
             samples: 0,
             samples_lost: 0,
             recording_error: String::new(),
+            digest: String::new(),
+            deadline_misses: 0,
         }
     }
 

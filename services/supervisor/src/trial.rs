@@ -62,11 +62,15 @@ pub(crate) struct Abort(pub(crate) String);
 
 /// The samples of a trial the judge saw, and those of the 10 ms grid it did not (a gap in a
 /// stream's stamps: lost on the way, or dropped by the full queue), per stream.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub(crate) struct Seen {
     pub(crate) samples: u64,
     pub(crate) lost: u64,
     newest: [Option<u64>; 2],
+    /// The newest world states' (stamp, digest, deadline misses), oldest first.
+    ticks: std::collections::VecDeque<(u64, u64, u32)>,
+    /// The world's digest and deadline misses at the trial's end, once known.
+    pub(crate) end: Option<(u64, u32)>,
 }
 
 impl Seen {
@@ -79,6 +83,36 @@ impl Seen {
             self.lost += (stamp_ns.saturating_sub(newest) / FRAME_NS).saturating_sub(1);
         }
         self.newest[stream] = Some(self.newest[stream].map_or(stamp_ns, |n| n.max(stamp_ns)));
+    }
+
+    /// The world's digest and deadline misses at a world state's stamp.
+    pub(crate) fn world(&mut self, w: &WorldState) {
+        if self.ticks.len() == 64 {
+            self.ticks.pop_front();
+        }
+        self.ticks.push_back((w.stamp_ns, w.digest, w.deadline_misses));
+    }
+
+    /// Whether the world's state at `end_ns` (or a later one) has been seen.
+    fn world_reached(&self, end_ns: u64) -> bool {
+        self.ticks.back().is_some_and(|(t, _, _)| *t >= end_ns)
+    }
+
+    /// Takes the digest of the newest world state at or before `end_ns` as the trial's.
+    fn end_at(&mut self, end_ns: u64) {
+        self.end = self.ticks.iter().rev().find(|(t, _, _)| *t <= end_ns).map(|(_, d, m)| (*d, *m));
+    }
+
+    /// In lockstep a trial is the same on every run only if the world never stepped past a
+    /// tick without its command: one that did is aborted, never stored as an outcome.
+    pub(crate) fn check_repeatable(&self, lockstep: bool) -> Result<(), Abort> {
+        match (lockstep, self.end) {
+            (true, Some((_, misses))) if misses > 0 => Err(Abort(format!(
+                "the world stepped past {misses} tick(s) of this trial without their command (a deadline fallback): \
+                 a lockstep trial that did not repeat itself (a loaded machine, or a policy that did not answer)"
+            ))),
+            _ => Ok(()),
+        }
     }
 
     /// In lockstep nothing may be lost: the verdict could rest on the sample the judge missed.
@@ -404,6 +438,8 @@ impl Supervisor {
             samples: self.seen.samples,
             samples_lost: self.seen.lost,
             recording_error: recording.map(|(_, e)| e.to_owned()).unwrap_or_default(),
+            digest: self.seen.end.map(|(d, _)| format!("{d:016x}")).unwrap_or_default(),
+            deadline_misses: self.seen.end.map_or(0, |(_, m)| m),
         }
     }
 
@@ -450,6 +486,7 @@ impl Supervisor {
                     last_state = blindswitch_bus::clock::wall_instant();
                     newest_world_ns = newest_world_ns.max(w.stamp_ns);
                     self.seen.sample(Seen::WORLD, w.stamp_ns);
+                    self.seen.world(&w);
                     commands.check(w.stamp_ns).map_err(|a| (start_ns, a))?;
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
@@ -474,10 +511,30 @@ impl Supervisor {
                 _ = self.cancel.cancelled() => return Err((start_ns, Abort("the supervisor was stopped".into()))),
             }
             if let Some(v) = judge.verdict() {
-                self.seen.check(self.profile.clock != ClockMode::Wall).map_err(|a| (start_ns, a))?;
+                let lockstep = self.profile.clock != ClockMode::Wall;
+                self.seen.check(lockstep).map_err(|a| (start_ns, a))?;
+                self.settle_world(start_ns + (v.duration_s * 1e9).round() as u64).await;
+                self.seen.check_repeatable(lockstep).map_err(|a| (start_ns, a))?;
                 return Ok((start_ns, v));
             }
         }
+    }
+
+    /// Reads world states until the one at the verdict's stamp is in (it may still be on its
+    /// way when a hand state decided), then takes its digest as the trial's: the digest at a
+    /// fixed stamp, whatever order the streams arrived in.
+    async fn settle_world(&mut self, end_ns: u64) {
+        let give_up = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant()) + Duration::from_secs(2);
+        while !self.seen.world_reached(end_ns) {
+            tokio::select! {
+                w = self.worlds.recv() => match w {
+                    Ok(w) => self.seen.world(&w),
+                    Err(_) => break,
+                },
+                () = tokio::time::sleep_until(give_up) => break,
+            }
+        }
+        self.seen.end_at(end_ns);
     }
 }
 
@@ -501,6 +558,23 @@ mod tests {
         assert!(seen.check(false).is_ok(), "on a wall-clock rig the count is stored, not judged");
         let why = seen.check(true).err().map(|a| a.0).unwrap_or_default();
         assert!(why.starts_with("2 samples of the trial's world and hand state never reached"), "{why}");
+    }
+
+    #[test]
+    fn the_digest_at_the_verdicts_stamp_is_the_trials_and_a_deadline_fallback_aborts_in_lockstep() {
+        let mut seen = Seen::default();
+        for (k, misses) in [(0u64, 0u32), (1, 0), (2, 1), (3, 1)] {
+            seen.world(&WorldState { stamp_ns: k * FRAME_NS, digest: 100 + k, deadline_misses: misses, ..Default::default() });
+        }
+        assert!(seen.world_reached(2 * FRAME_NS) && !seen.world_reached(4 * FRAME_NS));
+        seen.end_at(FRAME_NS);
+        assert_eq!(seen.end, Some((101, 0)));
+        assert!(seen.check_repeatable(true).is_ok());
+        seen.end_at(2 * FRAME_NS + 5);
+        assert_eq!(seen.end, Some((102, 1)), "the newest state at or before the stamp");
+        let Err(Abort(why)) = seen.check_repeatable(true) else { panic!("a fallback in lockstep must abort") };
+        assert!(why.contains("1 tick(s)") && why.contains("deadline"), "{why}");
+        assert!(seen.check_repeatable(false).is_ok(), "in wall time a late command is no fallback");
     }
 
     #[test]

@@ -68,6 +68,7 @@ pub(crate) async fn run(
     sim.epoch_ns = (wall / FRAME_NS + 1) * FRAME_NS;
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
     let mut report = WorldReport::default();
+    // No commands come here (the hand driver takes them); the episode digests its states.
     let mut unused = super::Commanding::default();
     let mut previous = None;
     let mut seq = 0u64;
@@ -92,7 +93,7 @@ pub(crate) async fn run(
             world.set_torques(&hand.torques());
             world.step();
         }
-        publish_frame(&mut sim, &out).await?;
+        publish_frame(&mut sim, &out, &mut unused).await?;
         let skin = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
         let sensor = SensorReading {
             id: "1".into(),

@@ -264,7 +264,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // The protocol at every tick t: the state at t goes out, then the command for t comes in.
     // So the state at the very start goes out before anything else.
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
-    publish_frame(&mut sim, &out).await?;
+    publish_frame(&mut sim, &out, &mut commanding).await?;
     let wall_start = blindswitch_bus::clock::wall_instant();
     let sim_start = sim.now_ns();
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
@@ -375,6 +375,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 Waited::Command => misses_in_a_row = 0,
                 Waited::Deadline => {
                     report.deadline_misses += 1;
+                    commanding.deadline_misses += 1;
                     misses_in_a_row += 1;
                     tracing::warn!(
                         tick_ns = now,
@@ -390,7 +391,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
         }
         sim.rig.advance(FRAME_NS).map_err(|e| anyhow::anyhow!("{e}"))?;
-        publish_frame(&mut sim, &out).await?;
+        publish_frame(&mut sim, &out, &mut commanding).await?;
         match settings.pace {
             Pace::Wall => {
                 let due = wall_start + Duration::from_nanos(sim.now_ns() - sim_start);
@@ -417,11 +418,63 @@ async fn arrives(alive: &AliveWatch, commander: Option<&ServiceName>) {
 
 /// Who has driven the episode since the last reset, and up to which tick.
 #[derive(Debug, Default)]
-struct Commanding {
+pub(crate) struct Commanding {
     /// The newest command's stamp.
     newest_ns: Option<u64>,
     /// The service that sent it, waited for while it is on the bus.
     commander: Option<ServiceName>,
+    /// Ticks of this episode stepped past on a deadline, without their command.
+    deadline_misses: u32,
+    /// Everything this episode's world took and published, in order.
+    digest: TickDigest,
+}
+
+/// A running 64-bit FNV-1a digest of an episode's tick stream: the commands the world took and
+/// the states it published, each as its time since the episode's reset and the bits of its
+/// values. Two runs that
+/// repeated themselves have the same digest at the same stamp; FNV because it is one line,
+/// fixed by its definition and the same on every machine (std's hasher is not promised to be).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct TickDigest(u64);
+
+impl Default for TickDigest {
+    fn default() -> Self {
+        Self(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl TickDigest {
+    fn u64(&mut self, v: u64) {
+        for byte in v.to_le_bytes() {
+            self.0 = (self.0 ^ u64::from(byte)).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    fn f64s(&mut self, values: &[f64]) {
+        for v in values {
+            self.u64(v.to_bits());
+        }
+    }
+
+    /// A command the world took, at its time since the episode began (`since_ns`).
+    fn command(&mut self, since_ns: u64, c: &HandCommand) {
+        self.u64(since_ns);
+        self.u64(c.mode as u64);
+        self.f64s(&c.target_rad);
+    }
+
+    /// A state the world published, at its time since the episode began: an episode starts at
+    /// whatever sim time the world had reached, and runs the same from there.
+    fn state(&mut self, since_ns: u64, hand: Option<&HandState>, world: &WorldState) {
+        self.u64(since_ns);
+        if let Some(h) = hand {
+            self.f64s(&h.position_rad);
+            self.f64s(&h.velocity_rad_s);
+            self.f64s(&h.torque);
+        }
+        self.f64s(&[world.slide_offset_m, world.roll_rad, world.lid_angle_rad]);
+        self.u64(u64::from(world.opened));
+    }
 }
 
 /// How a lockstep wait for a tick's command ended.
@@ -454,7 +507,7 @@ async fn apply_reset(
         report.resets += 1;
         *commanding = Commanding::default();
         // The reset world's first state, for whoever commands its first tick.
-        publish_frame(sim, out).await?;
+        publish_frame(sim, out, commanding).await?;
     }
     let _ = reply.send(result);
     Ok(done)
@@ -471,15 +524,17 @@ fn take_command(sim: &mut Sim, command: &HandCommand, commanding: &mut Commandin
         tracing::debug!(stamp_ns = command.stamp_ns, now_ns = sim.now_ns(), "command applied off its tick");
     }
     sim.rig.command(command);
+    commanding.digest.command(command.stamp_ns - sim.epoch_ns, command);
     commanding.newest_ns = Some(commanding.newest_ns.map_or(command.stamp_ns, |t| t.max(command.stamp_ns)));
     // The source is `<rig>/<service>`; one that names no service is waited for by deadline.
     commanding.commander = command.source.rsplit_once('/').and_then(|(_, s)| ServiceName::new(s).ok());
 }
 
-async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
+/// Publishes the frame's states, folding them into the episode's digest first.
+pub(crate) async fn publish_frame(sim: &mut Sim, out: &Outputs, episode: &mut Commanding) -> anyhow::Result<()> {
     let stamp = sim.now_ns();
-    if let (Some(publisher), Some(hand)) = (&out.hand, sim.rig.hand()) {
-        let mut state = hand.to_message();
+    let hand = sim.rig.hand().map(|h| h.to_message());
+    if let (Some(publisher), Some(mut state)) = (&out.hand, hand.clone()) {
         publisher.publish(stamp, &mut state).await?;
     }
     if let Some(tactile) = &out.tactile {
@@ -495,6 +550,9 @@ async fn publish_frame(sim: &mut Sim, out: &Outputs) -> anyhow::Result<()> {
             opened: b.opened,
             ..Default::default()
         };
+        episode.digest.state(stamp.saturating_sub(sim.epoch_ns), hand.as_ref(), &state);
+        state.digest = episode.digest.0;
+        state.deadline_misses = episode.deadline_misses;
         out.world.publish(stamp, &mut state).await?;
     }
     Ok(())
