@@ -77,8 +77,9 @@ impl TestRig {
     pub fn secure(name: &str) -> Self {
         let mut rig = Self::new(name, 200);
         let tls = rig.tls_dir();
+        // Certificates name their rig (`policy@<name>`): made for this one.
         let out = Command::new(blindswitch_bin())
-            .args(["certs", "init", "--dir"])
+            .args(["--rig-id", name, "certs", "init", "--dir"])
             .arg(&tls)
             .stdin(Stdio::null())
             .output()

@@ -10,8 +10,12 @@
 //!
 //! The hub is the only enforcement point, so on a secured bus every session is a client of the
 //! hub ([`crate::config::session_config`]): a peer-to-peer link would bypass the policy.
+//!
+//! Identities are per rig: a certificate's common name is `<identity>@<rig>` (`policy@sim0`),
+//! and every rule names the rig's own keys (`bs/sim0/...`), so one rig's policy certificate
+//! commands no other rig, even through a hub they share.
 
-use blindswitch_schemas::keys::{services, Query, Topic, ROOT};
+use blindswitch_schemas::keys::{services, Query, RigId, Topic, ROOT};
 
 /// One identity of a secured rig and what it may do.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -163,15 +167,20 @@ pub fn identity_of_node(node: &str) -> Option<&'static Identity> {
     identity(node).or_else(|| node.split_once('-').and_then(|(head, _)| identity(head)))
 }
 
-/// A key expression for every rig: `bs/*/<path>`.
-fn any_rig(path: &str) -> String {
-    format!("{ROOT}/*/{path}")
+/// The common name of `identity`'s certificate on `rig`: `policy@sim0`.
+pub fn common_name(identity: &str, rig: &RigId) -> String {
+    format!("{identity}@{rig}")
+}
+
+/// A key expression of one rig: `bs/<rig>/<path>`.
+fn of_rig(rig: &RigId, path: &str) -> String {
+    format!("{ROOT}/{rig}/{path}")
 }
 
 /// The keys of a query: its own, and everything under it (the results query answers on
 /// `supervisor/results/**`).
-fn query_keys(query: Query) -> [String; 2] {
-    [any_rig(query.path()), any_rig(&format!("{}/**", query.path()))]
+fn query_keys(rig: &RigId, query: Query) -> [String; 2] {
+    [of_rig(rig, query.path()), of_rig(rig, &format!("{}/**", query.path()))]
 }
 
 fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> serde_json::Value {
@@ -184,9 +193,12 @@ fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> ser
     })
 }
 
-/// Zenoh's `access_control` section for the hub: deny by default, the table above allowed.
-pub fn access_control() -> serde_json::Value {
-    let everything = format!("{ROOT}/**");
+/// Zenoh's `access_control` section for the hub of `rig`: deny by default, the table above
+/// allowed to the certificates of this rig's identities, on this rig's keys.
+pub fn access_control(rig: &RigId) -> serde_json::Value {
+    let any_rig = |path: &str| of_rig(rig, path);
+    let query_keys = |query: Query| query_keys(rig, query);
+    let everything = of_rig(rig, "**");
     let mut rules = vec![
         // What the hub forwards to a member: data it subscribed to, queries for queryables it
         // was allowed to declare, replies to its queries, others' declarations. The checks that
@@ -255,7 +267,7 @@ pub fn access_control() -> serde_json::Value {
             rules.push(rule(format!("{}-ask", id.name), &["ingress"], &["query"], asks));
             own.push(format!("{}-ask", id.name));
         }
-        subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [id.name] }));
+        subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [common_name(id.name, rig)] }));
         policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
     }
     serde_json::json!({
@@ -316,11 +328,19 @@ mod tests {
     }
 
     #[test]
-    fn the_policy_is_a_zenoh_access_control_section() {
+    fn the_policy_is_a_zenoh_access_control_section_that_names_one_rig() {
+        let rig = RigId::new("sim0").unwrap();
         let mut config = zenoh::Config::default();
-        config.insert_json5("access_control", &access_control().to_string()).unwrap();
-        let acl = access_control();
+        config.insert_json5("access_control", &access_control(&rig).to_string()).unwrap();
+        let acl = access_control(&rig);
         assert_eq!(acl["default_permission"], "deny");
         assert_eq!(acl["subjects"].as_array().unwrap().len(), IDENTITIES.len() - 1);
+        let policy = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == "policy").unwrap();
+        assert_eq!(policy["cert_common_names"], serde_json::json!(["policy@sim0"]));
+        for rule in acl["rules"].as_array().unwrap() {
+            for key in rule["key_exprs"].as_array().unwrap() {
+                assert!(key.as_str().unwrap().starts_with("bs/sim0/"), "a rule reaches beyond the rig: {rule}");
+            }
+        }
     }
 }

@@ -172,9 +172,13 @@ pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Resul
     Ok(config)
 }
 
-/// The Zenoh config of the rig's hub (a router); with `tls`, it presents the hub's certificate,
-/// requires one from every session and enforces [`access::access_control`].
-pub fn hub_config(settings: &HubSettings, tls: Option<&TlsSettings>) -> Result<Config, BusError> {
+/// The Zenoh config of the hub of `rig` (a router); with `tls`, it presents the hub's
+/// certificate, requires one from every session and enforces [`access::access_control`].
+pub fn hub_config(
+    settings: &HubSettings,
+    tls: Option<&TlsSettings>,
+    rig: &blindswitch_schemas::keys::RigId,
+) -> Result<Config, BusError> {
     let mut config = Config::default();
     insert(&mut config, "mode", &"router".into())?;
     insert(&mut config, "listen/endpoints", &settings.listen.clone().into())?;
@@ -182,17 +186,22 @@ pub fn hub_config(settings: &HubSettings, tls: Option<&TlsSettings>) -> Result<C
         insert(&mut config, "connect/endpoints", &settings.connect.clone().into())?;
     }
     insert(&mut config, "scouting/multicast/enabled", &false.into())?;
-    // What the hub forwards is dropped for a member whose link is full, never waited for:
-    // with the publishers' Block, one stopped reader (a `topic echo` under SIGSTOP) stalled
-    // every topic through the hub for over a second, until Zenoh closed its link. A member
-    // that keeps up never has a full queue (in lockstep the world is at most one tick ahead
-    // of its readers), so the loop loses nothing; the one that stopped loses its own backlog.
-    insert(&mut config, "qos/network", &observers_cannot_stall())?;
+    // On an open bus the services talk peer to peer and the hub forwards to the tools (and to
+    // clients on other machines): what it forwards is dropped for a member whose link is full,
+    // never waited for. With the publishers' Block, one stopped reader (a `topic echo` under
+    // SIGSTOP) stalled every topic through the hub for seconds, until Zenoh closed its link.
+    // On a secured bus every service is a client of the hub too, and a supervisor or recorder
+    // that falls behind on a loaded machine must slow the loop rather than lose samples; Zenoh's
+    // overwrite cannot tell a viewer's link from theirs (it selects by peer id, interface and
+    // protocol, not by certificate), so there the publishers' Block stands (docs/security.md).
+    if tls.is_none() {
+        insert(&mut config, "qos/network", &observers_cannot_stall())?;
+    }
     if let Some(tls) = tls {
         let files = CertFiles::of(tls, access::HUB)?;
         insert_tls(&mut config, &files, "listen")?;
         insert_tls(&mut config, &files, "connect")?;
-        insert(&mut config, "access_control", &access::access_control())?;
+        insert(&mut config, "access_control", &access::access_control(rig))?;
     }
     Ok(config)
 }
@@ -217,7 +226,7 @@ mod tests {
     #[test]
     fn the_hub_forwards_puts_as_droppable() {
         let config =
-            hub_config(&HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] }, None)
+            hub_config(&HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] }, None, &blindswitch_schemas::keys::RigId::new("sim0").unwrap())
                 .unwrap();
         let qos = config.get_json("qos/network").unwrap();
         assert!(qos.contains("\"drop\"") && qos.contains("egress") && qos.contains("bs/**"), "{qos}");

@@ -26,7 +26,7 @@ impl Hub {
     /// there: join it instead).
     pub async fn start(profile: &RigProfile) -> Result<Hub, BusError> {
         let settings = &profile.hub;
-        let config = hub_config(settings, profile.zenoh.tls.as_ref())?;
+        let config = hub_config(settings, profile.zenoh.tls.as_ref(), &profile.rig)?;
         if let Some(warning) = profile.check_open_hub()? {
             tracing::warn!("{warning}");
         }

@@ -516,7 +516,7 @@ async fn bus_bench(
         }
         BusTransport::Hub | BusTransport::Tls => {
             if transport == BusTransport::Tls {
-                crate::certs::init(certs.path(), &[], false, 1)?;
+                crate::certs::init(certs.path(), &profile.rig, &[], false, 1)?;
                 profile.zenoh.tls =
                     Some(blindswitch_bus::profile::TlsSettings { dir: certs.path().into(), identity: None });
                 args.extend(["--tls-dir".into(), certs.path().display().to_string()]);

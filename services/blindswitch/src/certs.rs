@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 use blindswitch_bus::access::{self, IDENTITIES};
+use blindswitch_schemas::keys::RigId;
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
     KeyUsagePurpose,
@@ -12,7 +13,8 @@ use rcgen::{
 /// Make the certificates of a secured rig: a CA and one certificate per identity.
 ///
 /// Every session on a secured bus presents the certificate of its identity (its common name is
-/// the identity), and the hub allows each identity only what the access table in
+/// the identity and the rig, `policy@sim0`: made for the rig of --rig / --rig-id), and the hub
+/// allows each identity, on its own rig's keys only, what the access table in
 /// crates/bus/src/access.rs lists: only the policy (and the demonstrations' teacher) may
 /// command the hand, only the supervisor may reset the world and start policies, the viewer
 /// may only read. Each identity also gets a folder of its own, `bundles/<identity>/` (`ca.pem`,
@@ -69,10 +71,12 @@ enum CertsCommand {
     List,
 }
 
-pub fn certs(args: CertsArgs) -> anyhow::Result<()> {
+pub fn certs(bus: &blindswitch_bus::cli::BusArgs, args: CertsArgs) -> anyhow::Result<()> {
+    // Certificates name their rig: `policy@sim0` commands rig sim0 and no other.
+    let rig = bus.profile()?.rig;
     match args.command {
         CertsCommand::Rotate { dir, hub_hosts, days } => {
-            let written = rotate(&dir, &hub_hosts, days)?;
+            let written = rotate(&dir, &rig, &hub_hosts, days)?;
             println!(
                 "certs: {written} new certificates from the CA in {} (valid {days} days)",
                 dir.display()
@@ -81,8 +85,8 @@ pub fn certs(args: CertsArgs) -> anyhow::Result<()> {
             Ok(())
         }
         CertsCommand::Init { dir, hub_hosts, force, days } => {
-            let written = init(&dir, &hub_hosts, force, days)?;
-            println!("certs: a CA and {} certificates in {}", written - 1, dir.display());
+            let written = init(&dir, &rig, &hub_hosts, force, days)?;
+            println!("certs: a CA and {} certificates of rig {rig} in {}", written - 1, dir.display());
             println!("  ca.pem (trust), ca.key (keep on the rig machine), <identity>.pem + .key:");
             for id in IDENTITIES {
                 println!("  {:<11} {}", id.name, id.role);
@@ -136,7 +140,7 @@ fn validity(params: &mut CertificateParams, days: u32) {
 
 /// Writes `ca.pem`, `ca.key` and `<identity>.pem` / `.key` for every identity, and each
 /// identity's bundle; returns how many certificates it wrote.
-pub fn init(dir: &Path, hub_hosts: &[String], force: bool, days: u32) -> anyhow::Result<usize> {
+pub fn init(dir: &Path, rig: &RigId, hub_hosts: &[String], force: bool, days: u32) -> anyhow::Result<usize> {
     let ca_path = dir.join("ca.pem");
     if ca_path.exists() && !force {
         bail!("{} exists: pass --force to replace the rig's CA and every certificate", ca_path.display());
@@ -147,11 +151,11 @@ pub fn init(dir: &Path, hub_hosts: &[String], force: bool, days: u32) -> anyhow:
     let ca_cert = params.self_signed(&ca_key).context("sign the CA")?;
     write(dir, "ca.pem", &ca_cert.pem(), false)?;
     write(dir, "ca.key", &ca_key.serialize_pem(), true)?;
-    Ok(1 + issue(dir, &ca_cert.pem(), Issuer::new(params, ca_key), hub_hosts, days)?)
+    Ok(1 + issue(dir, rig, &ca_cert.pem(), Issuer::new(params, ca_key), hub_hosts, days)?)
 }
 
 /// New certificates and keys for every identity from the CA in `dir`.
-pub fn rotate(dir: &Path, hub_hosts: &[String], days: u32) -> anyhow::Result<usize> {
+pub fn rotate(dir: &Path, rig: &RigId, hub_hosts: &[String], days: u32) -> anyhow::Result<usize> {
     let read = |name: &str| {
         let path = dir.join(name);
         std::fs::read_to_string(&path)
@@ -160,12 +164,13 @@ pub fn rotate(dir: &Path, hub_hosts: &[String], days: u32) -> anyhow::Result<usi
     let ca_pem = read("ca.pem")?;
     let ca_key = KeyPair::from_pem(&read("ca.key")?)
         .with_context(|| format!("{}: not a private key", dir.join("ca.key").display()))?;
-    let issued = issue(dir, &ca_pem, Issuer::new(ca_params(days)?, ca_key), hub_hosts, days)?;
+    let issued = issue(dir, rig, &ca_pem, Issuer::new(ca_params(days)?, ca_key), hub_hosts, days)?;
     Ok(issued)
 }
 
 fn issue(
     dir: &Path,
+    rig: &RigId,
     ca_pem: &str,
     issuer: Issuer<'_, KeyPair>,
     hub_hosts: &[String],
@@ -186,7 +191,7 @@ fn issue(
         };
         let mut params = CertificateParams::new(names.clone())
             .with_context(|| format!("hub host names {names:?}: not DNS names or IP addresses"))?;
-        params.distinguished_name.push(DnType::CommonName, id.name);
+        params.distinguished_name.push(DnType::CommonName, access::common_name(id.name, rig));
         params.use_authority_key_identifier_extension = true;
         params.key_usages = vec![KeyUsagePurpose::DigitalSignature];
         params.extended_key_usages =
@@ -251,7 +256,8 @@ mod tests {
     fn keys_are_private_from_their_creation_and_each_identity_has_a_bundle() {
         let dir = tempfile::tempdir().unwrap();
         let tls = dir.path().join("tls");
-        init(&tls, &[], false, 30).unwrap();
+        let rig = RigId::new("sim0").unwrap();
+        init(&tls, &rig, &[], false, 30).unwrap();
         let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode(&tls.join("ca.key")), 0o600);
         assert_eq!(mode(&tls), 0o700);
@@ -270,9 +276,9 @@ mod tests {
         }
         assert!(!tls.join("bundles/policy/ca.key").exists(), "the CA key stays apart");
         let before = std::fs::read_to_string(tls.join("policy.pem")).unwrap();
-        rotate(&tls, &[], 30).unwrap();
+        rotate(&tls, &rig, &[], 30).unwrap();
         assert_ne!(std::fs::read_to_string(tls.join("policy.pem")).unwrap(), before, "rotate issues anew");
         assert_eq!(mode(&tls.join("policy.key")), 0o600);
-        assert!(init(&tls, &[], false, 30).is_err(), "init over a CA needs --force");
+        assert!(init(&tls, &rig, &[], false, 30).is_err(), "init over a CA needs --force");
     }
 }

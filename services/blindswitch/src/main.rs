@@ -117,7 +117,7 @@ fn main() -> ExitCode {
             Command::Inspect(args) => tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Can(args) => can::can(args),
-            Command::Certs(args) => certs::certs(args),
+            Command::Certs(args) => certs::certs(&cli.bus, args),
             Command::Collect(args) => collect::collect(&cli.bus, args).await,
             Command::Dataset(args) => dataset::dataset(args),
             Command::Train(args) => train::train(args).await,
