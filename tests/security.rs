@@ -118,15 +118,32 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
     for f in ["ca.pem", "ca.key"] {
         std::fs::copy(tls.join(f), other.join(f)).unwrap();
     }
-    let out = rig.command(&["--rig-id", "other", "certs", "rotate", "--dir", other.to_str().unwrap()]).output().unwrap();
+    let out = rig
+        .command(&["--rig-id", "other", "certs", "rotate", "--dir", other.to_str().unwrap()])
+        .output()
+        .unwrap();
     assert!(out.status.success(), "certs rotate: {}", String::from_utf8_lossy(&out.stderr));
     assert!(connects(&rig.hub, &ca, Some((&other.join("policy.pem"), &other.join("policy.key")))), "same CA");
     let received = stats(&rig, "world")["received"].as_u64().unwrap();
-    let command = serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
-        .to_string();
+    let command =
+        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
+            .to_string();
     let _ = rig
-        .command(&["--tls-dir", other.to_str().unwrap(), "--identity", "policy", "topic", "pub", "hand/command",
-            "--json", &command, "--count", "20", "--rate", "50"])
+        .command(&[
+            "--tls-dir",
+            other.to_str().unwrap(),
+            "--identity",
+            "policy",
+            "topic",
+            "pub",
+            "hand/command",
+            "--json",
+            &command,
+            "--count",
+            "20",
+            "--rate",
+            "50",
+        ])
         .output()
         .unwrap();
     std::thread::sleep(SECOND);

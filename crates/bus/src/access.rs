@@ -339,7 +339,10 @@ mod tests {
         assert_eq!(policy["cert_common_names"], serde_json::json!(["policy@sim0"]));
         for rule in acl["rules"].as_array().unwrap() {
             for key in rule["key_exprs"].as_array().unwrap() {
-                assert!(key.as_str().unwrap().starts_with("bs/sim0/"), "a rule reaches beyond the rig: {rule}");
+                assert!(
+                    key.as_str().unwrap().starts_with("bs/sim0/"),
+                    "a rule reaches beyond the rig: {rule}"
+                );
             }
         }
     }

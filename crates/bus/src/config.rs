@@ -225,9 +225,12 @@ mod tests {
 
     #[test]
     fn the_hub_forwards_puts_as_droppable() {
-        let config =
-            hub_config(&HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] }, None, &blindswitch_schemas::keys::RigId::new("sim0").unwrap())
-                .unwrap();
+        let config = hub_config(
+            &HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] },
+            None,
+            &blindswitch_schemas::keys::RigId::new("sim0").unwrap(),
+        )
+        .unwrap();
         let qos = config.get_json("qos/network").unwrap();
         assert!(qos.contains("\"drop\"") && qos.contains("egress") && qos.contains("bs/**"), "{qos}");
     }

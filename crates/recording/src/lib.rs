@@ -44,7 +44,9 @@ pub enum RecordingError {
         cause: mcap::McapError,
     },
     /// A recording is never overwritten: the file is there already.
-    #[error("{path} exists already: a recording is never overwritten (name another file, or move this one away)")]
+    #[error(
+        "{path} exists already: a recording is never overwritten (name another file, or move this one away)"
+    )]
     Exists {
         /// The file.
         path: PathBuf,

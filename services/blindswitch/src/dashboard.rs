@@ -169,13 +169,13 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
 
 /// The host names a request may name beyond IP addresses and localhost (lower case).
 #[derive(Debug)]
-struct AllowedHosts(Vec<String>);
+pub(crate) struct AllowedHosts(pub(crate) Vec<String>);
 
 impl AllowedHosts {
     /// Whether a `Host` header value names this server: an IP address (a browser sends the
     /// name it resolved, so a page that rebinds its own name to this machine sends that name,
     /// never an address), localhost, or an allowed name. A missing header is refused too.
-    fn allows(&self, host: Option<&str>) -> bool {
+    pub(crate) fn allows(&self, host: Option<&str>) -> bool {
         let Some(host) = host else { return false };
         let name = match host.strip_prefix('[') {
             Some(v6) => v6.split(']').next().unwrap_or_default(),
@@ -217,19 +217,23 @@ async fn check_host(
     )
 }
 
-/// The recording a record names, if it is a file under the recordings folder (symbolic links
-/// resolved first, so a link out of the folder does not count as in it).
+/// The recording a record names, if it is a file under the recordings folder.
 fn recording_path(state: &State, record: &TrialRecord) -> Result<PathBuf, String> {
-    // Resolved at each request: the folder may be made after the dashboard started.
-    let root = std::fs::canonicalize(&state.recordings)
-        .map_err(|e| format!("the recordings folder {}: {e}", state.recordings.display()))?;
-    let path = std::fs::canonicalize(&record.recording)
-        .map_err(|e| format!("recording {}: {e}", record.recording))?;
-    if !path.starts_with(&root) || !path.is_file() || path.extension().is_none_or(|e| e != "mcap") {
+    confined_recording(&state.recordings, &record.recording).inspect_err(|_| {
         tracing::warn!(trial = %record.trial_id, recording = %record.recording, "refused a recording outside the recordings folder");
+    })
+}
+
+/// `recording` as a canonical path, if it is an MCAP file under `root` (symbolic links
+/// resolved first, so a link out of the folder does not count as in it).
+pub(crate) fn confined_recording(root: &Path, recording: &str) -> Result<PathBuf, String> {
+    // Resolved at each request: the folder may be made after the dashboard started.
+    let root =
+        std::fs::canonicalize(root).map_err(|e| format!("the recordings folder {}: {e}", root.display()))?;
+    let path = std::fs::canonicalize(recording).map_err(|e| format!("recording {recording}: {e}"))?;
+    if !path.starts_with(&root) || !path.is_file() || path.extension().is_none_or(|e| e != "mcap") {
         return Err(format!(
-            "recording {}: not an MCAP file under the recordings folder {}",
-            record.recording,
+            "recording {recording}: not an MCAP file under the recordings folder {}",
             root.display()
         ));
     }

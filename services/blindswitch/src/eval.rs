@@ -226,7 +226,8 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     if let Some(steal) = crate::host::Steal::since(cpu_start) {
         println!("{steal}");
     }
-    let misses: u64 = rows.iter().filter(|r| r.protocol == protocol.name).map(|r| u64::from(r.deadline_misses)).sum();
+    let misses: u64 =
+        rows.iter().filter(|r| r.protocol == protocol.name).map(|r| u64::from(r.deadline_misses)).sum();
     println!("deadline fallbacks in the stored trials of {}: {misses}", protocol.name);
     let verified = match &args.verify_against {
         Some(other) => {
@@ -281,12 +282,17 @@ impl DigestComparison {
 
 /// Compares the finished trials of `protocol` in `ours` with the same slots (model, bottle,
 /// offset, repetition) in `theirs`, by the digest of their tick streams.
-pub(crate) fn compare_digests(ours: &[TrialRecord], theirs: &[TrialRecord], protocol: &str) -> DigestComparison {
+pub(crate) fn compare_digests(
+    ours: &[TrialRecord],
+    theirs: &[TrialRecord],
+    protocol: &str,
+) -> DigestComparison {
     let slot = |r: &TrialRecord| {
         format!("{}/{}/{}/{:+.4}/{}", r.model_id, r.object_set, r.object, r.position_m, r.repetition)
     };
     let finished = |r: &&TrialRecord| r.protocol == protocol && r.outcome != Outcome::Aborted;
-    let theirs: HashMap<String, &TrialRecord> = theirs.iter().filter(finished).map(|r| (slot(r), r)).collect();
+    let theirs: HashMap<String, &TrialRecord> =
+        theirs.iter().filter(finished).map(|r| (slot(r), r)).collect();
     let mut out = DigestComparison::default();
     for r in ours.iter().filter(finished) {
         match theirs.get(&slot(r)) {
@@ -791,7 +797,10 @@ mod tests {
         ];
         let c = compare_digests(&ours, &theirs, "paper");
         assert_eq!(c.same, 2);
-        assert_eq!(c.differ, [("variant-i@abc/trained/b/+0.0000/0".to_owned(), "03".to_owned(), "ff".to_owned())]);
+        assert_eq!(
+            c.differ,
+            [("variant-i@abc/trained/b/+0.0000/0".to_owned(), "03".to_owned(), "ff".to_owned())]
+        );
         assert_eq!(c.unmatched, 0, "an aborted trial is not compared");
         assert_eq!(compare_digests(&ours, &[], "paper").unmatched, 3);
     }

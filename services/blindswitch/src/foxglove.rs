@@ -64,7 +64,9 @@ pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
         .start()
         .await
         .with_context(|| format!("cannot serve Foxglove on {}:{}", args.host, args.port))?;
-    let origins = Arc::new(Origins(args.allow_origins.iter().map(|o| o.trim_end_matches('/').to_ascii_lowercase()).collect()));
+    let origins = Arc::new(Origins(
+        args.allow_origins.iter().map(|o| o.trim_end_matches('/').to_ascii_lowercase()).collect(),
+    ));
     let port = front.local_addr()?.port();
     let _front = tokio::spawn(serve_front(front, server.port(), origins));
     println!(
@@ -116,13 +118,13 @@ pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
 /// The web origins whose pages may open the bridge beyond the built-in ones (lower case, no
 /// trailing slash).
 #[derive(Debug, Default)]
-struct Origins(Vec<String>);
+pub(crate) struct Origins(pub(crate) Vec<String>);
 
 impl Origins {
     /// Whether a request with this `Origin` header may connect: none (not a browser), the
     /// Foxglove web app, the desktop app (`file://`, or the `null` of a local page), a page
     /// served from this machine, or an allowed origin.
-    fn allows(&self, origin: Option<&str>) -> bool {
+    pub(crate) fn allows(&self, origin: Option<&str>) -> bool {
         let Some(origin) = origin.map(|o| o.trim().trim_end_matches('/').to_ascii_lowercase()) else {
             return true;
         };
@@ -144,7 +146,7 @@ impl Origins {
 }
 
 /// The `Origin` header of an HTTP request's head, if it has one.
-fn origin_of(head: &str) -> Option<&str> {
+pub(crate) fn origin_of(head: &str) -> Option<&str> {
     head.lines().skip(1).find_map(|line| {
         let (name, value) = line.split_once(':')?;
         name.trim().eq_ignore_ascii_case("origin").then_some(value.trim())
@@ -185,7 +187,9 @@ async fn serve_front(front: tokio::net::TcpListener, upstream: u16, origins: Arc
                 let _ = client.write_all(reply.as_bytes()).await;
                 return;
             }
-            let Ok(mut server) = tokio::net::TcpStream::connect(("127.0.0.1", upstream)).await else { return };
+            let Ok(mut server) = tokio::net::TcpStream::connect(("127.0.0.1", upstream)).await else {
+                return;
+            };
             let _ = client.set_nodelay(true);
             let _ = server.set_nodelay(true);
             if server.write_all(&head).await.is_ok() {

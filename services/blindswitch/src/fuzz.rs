@@ -36,7 +36,8 @@ pub struct FuzzArgs {
     #[arg(long, default_value_t = 1_000_000)]
     pub inputs: u64,
     /// Targets to run (default: all): cdr, control-json, protocol-toml, profile-toml, model,
-    /// mcap, can-frame, cannelloni, candump, xela, taxel-map-toml, catalog-toml.
+    /// model-meta, mcap, can-frame, cannelloni, candump, xela, taxel-map-toml, catalog-toml,
+    /// http-host, dashboard-path.
     #[arg(long, value_delimiter = ',')]
     pub targets: Vec<String>,
     /// Seed of the input stream.
@@ -312,6 +313,14 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
     };
     let recording = small_recording()?;
     let model = small_model(&root.join("models/variant-i.safetensors"))?;
+    let (model_meta, model_tensors) = split_model(&model)?;
+    // A recordings folder with a recording in it, and beside it a file a record might name
+    // through `..` or a symbolic link.
+    let jail = tempfile::tempdir()?;
+    std::fs::create_dir_all(jail.path().join("recordings"))?;
+    std::fs::write(jail.path().join("recordings/a.mcap"), b"in")?;
+    std::fs::write(jail.path().join("outside.mcap"), b"out")?;
+    std::os::unix::fs::symlink(jail.path().join("outside.mcap"), jail.path().join("recordings/link.mcap"))?;
     Ok(vec![
         Target {
             name: "cdr",
@@ -351,6 +360,63 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
             decode: Box::new(|b| {
                 blindswitch_model::Model::from_bytes(Path::new("fuzz.safetensors"), b).is_ok()
             }),
+        },
+        Target {
+            // The model's metadata JSON mutated as text (digits, brackets, names), then put back
+            // into a file with the small model's tensors: the description checked against them
+            // before anything is allocated.
+            name: "model-meta",
+            seeds: vec![model_meta.clone()],
+            decode: Box::new(move |b| {
+                let Ok(file) = with_metadata(&model_tensors, &text(b)) else { return false };
+                blindswitch_model::Model::from_bytes(Path::new("fuzz.safetensors"), &file).is_ok()
+            }),
+        },
+        Target {
+            name: "http-host",
+            seeds: vec![
+                b"127.0.0.1:8080".to_vec(),
+                b"[::1]:8080".to_vec(),
+                b"rig.lab.example".to_vec(),
+                b"GET / HTTP/1.1\r\nHost: x\r\nOrigin: https://app.foxglove.dev\r\n\r\n".to_vec(),
+            ],
+            decode: Box::new(|b| {
+                let t = text(b);
+                let hosts = crate::dashboard::AllowedHosts(vec!["rig.lab.example".into()]);
+                let origins = crate::foxglove::Origins(vec!["https://lab.example".into()]);
+                let origin = crate::foxglove::origin_of(&t);
+                hosts.allows(Some(&t)) | origins.allows(origin) | origins.allows(Some(&t))
+            }),
+        },
+        Target {
+            // A record's recording path: any path served must lie under the recordings folder.
+            name: "dashboard-path",
+            seeds: vec![
+                format!("{}/a.mcap", jail.path().join("recordings").display()).into_bytes(),
+                format!("{}/recordings/../outside.mcap", jail.path().display()).into_bytes(),
+                format!("{}/recordings/link.mcap", jail.path().display()).into_bytes(),
+                b"/etc/passwd".to_vec(),
+            ],
+            decode: {
+                let root = jail.path().join("recordings");
+                let canonical = std::fs::canonicalize(&root)?;
+                Box::new(move |b| {
+                    // The folder lives as long as the target.
+                    let _alive = &jail;
+                    match crate::dashboard::confined_recording(&root, &text(b)) {
+                        Ok(path) => {
+                            assert!(
+                                path.starts_with(&canonical),
+                                "served {} from outside {}",
+                                path.display(),
+                                canonical.display()
+                            );
+                            true
+                        }
+                        Err(_) => false,
+                    }
+                })
+            },
         },
         Target {
             name: "mcap",
@@ -395,6 +461,41 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
             decode: Box::new(|b| blindswitch_sim::Catalog::parse("fuzz.toml", &text(b)).is_ok()),
         },
     ])
+}
+
+/// A tensor of a model file: name, shape, little-endian bytes.
+type Tensor = (String, Vec<usize>, Vec<u8>);
+
+/// A model file's metadata JSON and its tensors.
+fn split_model(file: &[u8]) -> anyhow::Result<(Vec<u8>, Vec<Tensor>)> {
+    let (_, header) = safetensors::SafeTensors::read_metadata(file)?;
+    let meta = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(blindswitch_model::file::METADATA_KEY))
+        .context("the small model has no metadata")?
+        .clone();
+    let st = safetensors::SafeTensors::deserialize(file)?;
+    let tensors = st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), v.data().to_vec())).collect();
+    Ok((meta.into_bytes(), tensors))
+}
+
+/// A model file of these tensors with `meta` as its description.
+fn with_metadata(tensors: &[Tensor], meta: &str) -> anyhow::Result<Vec<u8>> {
+    let views = tensors
+        .iter()
+        .map(|(n, shape, data)| {
+            Ok((
+                n.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), data)?,
+            ))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let md = std::collections::HashMap::from([(
+        blindswitch_model::file::METADATA_KEY.to_owned(),
+        meta.to_owned(),
+    )]);
+    Ok(safetensors::serialize(views, Some(md))?)
 }
 
 /// A model file of the shipped format with small layers, so a mutated copy is cheap to read.

@@ -359,7 +359,8 @@ pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     if args.print_config {
         profile.check_open_hub()?;
-        let config = blindswitch_bus::config::hub_config(&profile.hub, profile.zenoh.tls.as_ref(), &profile.rig)?;
+        let config =
+            blindswitch_bus::config::hub_config(&profile.hub, profile.zenoh.tls.as_ref(), &profile.rig)?;
         println!("{config}");
         return Ok(());
     }

@@ -211,8 +211,10 @@ fn drive(
             while let Ok(command) = commands.try_recv() {
                 driver.command(&command, now_ns);
             }
-            let mut cycle =
-                CanCycle { hand: &mut hand, reading: JointReading { stamp_ns: now_ns, position_rad: positions } };
+            let mut cycle = CanCycle {
+                hand: &mut hand,
+                reading: JointReading { stamp_ns: now_ns, position_rad: positions },
+            };
             let output = driver.tick(&mut cycle)?;
             let done = blindswitch_bus::clock::wall_instant();
             processing.push((done - arrived).as_secs_f64() * 1e6);
@@ -221,8 +223,11 @@ fn drive(
             }
             last_set = Some(arrived);
             stats.cycles += 1;
-            let _ =
-                events.try_send(LoopEvent::Output { output, readings: hand.cycles(), dropped: hand.dropped() });
+            let _ = events.try_send(LoopEvent::Output {
+                output,
+                readings: hand.cycles(),
+                dropped: hand.dropped(),
+            });
             if done >= next_figures {
                 next_figures = done + Duration::from_secs(1);
                 stats.period_us = periods.spread();

@@ -144,7 +144,10 @@ impl Store {
     pub fn open_existing(path: &Path) -> Result<Self, StoreError> {
         let name = path.display().to_string();
         if !path.is_file() {
-            return Err(StoreError { path: name, reason: "no such database file (a reader never creates one)".into() });
+            return Err(StoreError {
+                path: name,
+                reason: "no such database file (a reader never creates one)".into(),
+            });
         }
         let flags = rusqlite::OpenFlags::SQLITE_OPEN_READ_WRITE | rusqlite::OpenFlags::SQLITE_OPEN_NO_MUTEX;
         let conn = Connection::open_with_flags(path, flags)

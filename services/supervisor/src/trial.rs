@@ -524,7 +524,8 @@ impl Supervisor {
     /// way when a hand state decided), then takes its digest as the trial's: the digest at a
     /// fixed stamp, whatever order the streams arrived in.
     async fn settle_world(&mut self, end_ns: u64) {
-        let give_up = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant()) + Duration::from_secs(2);
+        let give_up =
+            tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant()) + Duration::from_secs(2);
         while !self.seen.world_reached(end_ns) {
             tokio::select! {
                 w = self.worlds.recv() => match w {
@@ -564,7 +565,12 @@ mod tests {
     fn the_digest_at_the_verdicts_stamp_is_the_trials_and_a_deadline_fallback_aborts_in_lockstep() {
         let mut seen = Seen::default();
         for (k, misses) in [(0u64, 0u32), (1, 0), (2, 1), (3, 1)] {
-            seen.world(&WorldState { stamp_ns: k * FRAME_NS, digest: 100 + k, deadline_misses: misses, ..Default::default() });
+            seen.world(&WorldState {
+                stamp_ns: k * FRAME_NS,
+                digest: 100 + k,
+                deadline_misses: misses,
+                ..Default::default()
+            });
         }
         assert!(seen.world_reached(2 * FRAME_NS) && !seen.world_reached(4 * FRAME_NS));
         seen.end_at(FRAME_NS);
@@ -572,7 +578,9 @@ mod tests {
         assert!(seen.check_repeatable(true).is_ok());
         seen.end_at(2 * FRAME_NS + 5);
         assert_eq!(seen.end, Some((102, 1)), "the newest state at or before the stamp");
-        let Err(Abort(why)) = seen.check_repeatable(true) else { panic!("a fallback in lockstep must abort") };
+        let Err(Abort(why)) = seen.check_repeatable(true) else {
+            panic!("a fallback in lockstep must abort")
+        };
         assert!(why.contains("1 tick(s)") && why.contains("deadline"), "{why}");
         assert!(seen.check_repeatable(false).is_ok(), "in wall time a late command is no fallback");
     }

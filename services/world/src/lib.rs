@@ -531,7 +531,11 @@ fn take_command(sim: &mut Sim, command: &HandCommand, commanding: &mut Commandin
 }
 
 /// Publishes the frame's states, folding them into the episode's digest first.
-pub(crate) async fn publish_frame(sim: &mut Sim, out: &Outputs, episode: &mut Commanding) -> anyhow::Result<()> {
+pub(crate) async fn publish_frame(
+    sim: &mut Sim,
+    out: &Outputs,
+    episode: &mut Commanding,
+) -> anyhow::Result<()> {
     let stamp = sim.now_ns();
     let hand = sim.rig.hand().map(|h| h.to_message());
     if let (Some(publisher), Some(mut state)) = (&out.hand, hand.clone()) {
