@@ -24,6 +24,9 @@ settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
 rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
 work="$(mktemp -d)"
 hub=tcp/198.18.0.1:7447
+# The two namespaces are this script's own, linked to nothing else: the open bus the hub then
+# has on 198.18.0.1 is allowed explicitly (a hub beyond loopback otherwise needs TLS).
+export BS_INSECURE_OPEN_BUS=true
 # Where the policy host dials: the relay in front of the hub (or the hub itself with netem).
 dial=tcp/198.18.0.1:7448
 [ "${NETEM:-0}" = 1 ] && dial=$hub

@@ -383,3 +383,80 @@ fn a_stopped_viewer_costs_the_loop_nothing() {
         "the loop stalled {worst:?} behind a stopped viewer (a tick is 100 ms)"
     );
 }
+
+/// One HTTP/1.1 GET to `addr` with the given Host header: the status code and the body.
+fn http_get(addr: &str, host: &str, path: &str) -> (u16, Vec<u8>) {
+    use std::io::{Read, Write};
+    let mut stream = std::net::TcpStream::connect(addr).unwrap();
+    stream.set_read_timeout(Some(10 * SECOND)).unwrap();
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut response = Vec::new();
+    stream.read_to_end(&mut response).unwrap();
+    let head_end = response.windows(4).position(|w| w == b"\r\n\r\n").expect("an HTTP response");
+    let status = std::str::from_utf8(&response[9..12]).unwrap().parse().unwrap();
+    (status, response[head_end + 4..].to_vec())
+}
+
+/// Finding: the dashboard served any file a trial record named (`/etc/passwd` from a crafted
+/// `--db`), answered any Host (a page could reach it by DNS rebinding), and `--db` on a
+/// missing path created a database. Now: recordings only from under the recordings folder,
+/// Host checked, and a missing database is an error that creates nothing.
+#[test]
+fn the_dashboard_serves_only_recordings_under_its_folder_and_only_to_its_own_host() {
+    let rig = TestRig::new("it-sec-dash", 200);
+    let recordings = rig.dir.path().join("recordings");
+    std::fs::create_dir_all(&recordings).unwrap();
+    std::fs::write(recordings.join("good.mcap"), b"an mcap file").unwrap();
+    std::os::unix::fs::symlink("/etc/passwd", recordings.join("link.mcap")).unwrap();
+    let db = rig.dir.path().join("crafted.sqlite");
+    let store = blindswitch_supervisor::store::Store::open(&db).unwrap();
+    let mut record: blindswitch_schemas::control::TrialRecord = serde_json::from_value(serde_json::json!({
+        "trial_id": "good", "protocol": "p", "model_id": "m@1", "model_name": "m", "variant": "I",
+        "object": "trained-a", "object_set": "trained", "position_m": 0.0, "repetition": 0, "seed": 0,
+        "outcome": "complete", "opened_s": 1.0, "rest_s": 2.0, "duration_s": 7.0, "reason": "",
+        "recording": recordings.join("good.mcap").display().to_string(), "software": "", "finished_at": ""
+    }))
+    .unwrap();
+    store.insert("trained/trained-a/+0.0000/0", &record).unwrap();
+    for (id, path, rep) in [
+        ("passwd", "/etc/passwd".to_owned(), 1),
+        ("link", recordings.join("link.mcap").display().to_string(), 2),
+    ] {
+        record.trial_id = id.into();
+        record.recording = path;
+        record.repetition = rep;
+        store.insert(&format!("trained/trained-a/+0.0000/{rep}"), &record).unwrap();
+    }
+    drop(store);
+
+    let _hub = rig.spawn(&["hub"]);
+    let db_arg = db.display().to_string();
+    let rec_arg = recordings.display().to_string();
+    let dashboard =
+        rig.spawn(&["dashboard", "--http", "127.0.0.1:0", "--db", &db_arg, "--recordings", &rec_arg]);
+    let line = dashboard
+        .line_where(20 * SECOND, |l| l.starts_with("dashboard of rig it-sec-dash on "))
+        .expect("the dashboard prints its address");
+    let addr =
+        line.rsplit(' ').next().unwrap().trim_start_matches("http://").trim_end_matches('/').to_owned();
+
+    let (status, body) = http_get(&addr, &addr, "/api/trial/good/recording.mcap");
+    assert_eq!((status, body.as_slice()), (200, b"an mcap file".as_slice()));
+    for id in ["passwd", "link"] {
+        let (status, body) = http_get(&addr, &addr, &format!("/api/trial/{id}/recording.mcap"));
+        assert_eq!(status, 403, "{id}: {}", String::from_utf8_lossy(&body));
+        assert!(!String::from_utf8_lossy(&body).contains("root:"), "{id}: the file was served");
+    }
+    let (status, _) = http_get(&addr, "attacker.example", "/api/trials");
+    assert_eq!(status, 421, "a request for another host was answered");
+    assert_eq!(http_get(&addr, "localhost", "/api/trials").0, 200);
+
+    let missing = rig.dir.path().join("missing.sqlite");
+    let out = rig
+        .command(&["dashboard", "--http", "127.0.0.1:0", "--db", missing.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "a dashboard on a missing database started");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.sqlite"));
+    assert!(!missing.exists(), "a read-only view created a database");
+}

@@ -344,7 +344,7 @@ pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
 ///
 /// Examples:
 ///   blindswitch hub --rig real                      # tls/0.0.0.0:7447, certificates in tls/
-///   blindswitch hub --tls-dir tls --hub-listen tls/0.0.0.0:7447
+///   blindswitch hub --rig sim-secure --hub-listen tls/0.0.0.0:7447
 ///   blindswitch hub --rig real --print-config > hub.json5 && zenohd -c hub.json5
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
