@@ -423,6 +423,10 @@ fn outcome_fields(rows: &[serde_json::Value]) -> Vec<String> {
         "duration_s",
         "reason",
         "samples_lost",
+        // The world's digest of the whole tick stream and its deadline fallbacks: the same
+        // outcome could come from another stream; the same digest cannot.
+        "digest",
+        "deadline_misses",
     ];
     rows.iter().map(|r| keys.iter().map(|k| format!("{k}={}", r[*k])).collect::<Vec<_>>().join(" ")).collect()
 }
@@ -484,6 +488,7 @@ fn the_same_protocol_and_model_give_the_same_trials_to_the_tick_on_a_busy_machin
     let quiet = run("it-eval-repeat-quiet", false);
     assert_eq!(quiet.len(), 2, "{quiet:?}");
     assert!(quiet.iter().all(|r| !r.contains("outcome=\"aborted\"")), "{quiet:?}");
+    assert!(quiet.iter().all(|r| r.contains("deadline_misses=0") && !r.contains("digest=\"\"")), "{quiet:?}");
     assert_eq!(run("it-eval-repeat-busy", true), quiet, "the closed loop repeats itself");
 }
 
