@@ -118,12 +118,11 @@ impl Protocol {
             ("classify.rest_window_s", c.rest_window_s),
             ("classify.observe_s", c.observe_s),
         ] {
-            // NaN fails both comparisons, so it is refused here too.
-            if !(v > 0.0 && v <= MAX_SECONDS) {
+            if v.is_nan() || v <= 0.0 || v > MAX_SECONDS {
                 return Err(err(field.into(), format!("{v} must be a time from above 0 to {MAX_SECONDS} s")));
             }
         }
-        if !(c.rest_speed_rad_s > 0.0 && c.rest_speed_rad_s.is_finite()) {
+        if !c.rest_speed_rad_s.is_finite() || c.rest_speed_rad_s <= 0.0 {
             return Err(err(
                 "classify.rest_speed_rad_s".into(),
                 format!("{} must be a positive speed", c.rest_speed_rad_s),
@@ -143,7 +142,7 @@ impl Protocol {
             // Two positions the trial key prints alike would be one trial to the store.
             let mut printed = std::collections::BTreeMap::new();
             for (j, &m) in s.positions_m.iter().enumerate() {
-                if !(m.abs() <= MAX_OFFSET_M) {
+                if m.is_nan() || m.abs() > MAX_OFFSET_M {
                     return Err(err(
                         format!("set[{i}].positions_m[{j}]"),
                         format!("{m} m is not an offset within +-{MAX_OFFSET_M} m"),
