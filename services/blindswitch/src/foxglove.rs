@@ -128,7 +128,7 @@ impl Origins {
         let Some(origin) = origin.map(|o| o.trim().trim_end_matches('/').to_ascii_lowercase()) else {
             return true;
         };
-        if origin == "https://app.foxglove.dev" || origin == "null" || origin.starts_with("file://") {
+        if origin == "https://app.foxglove.dev" || origin == "null" || origin.starts_with("file:") {
             return true;
         }
         if self.0.contains(&origin) {
