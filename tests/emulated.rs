@@ -161,13 +161,20 @@ fn can_replay_puts_a_candump_log_on_a_cannelloni_bus_and_can_dump_writes_one() {
     let got: Vec<_> = (0..3).map(|_| listener.recv(Duration::from_secs(5)).unwrap().unwrap()).collect();
     assert_eq!(got, want);
 
-    // dump: frames sent to its local port come out as candump lines.
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    // dump: frames its peer sends to its local port come out as candump lines. The peer sends
+    // from the address the spec names, as a cannelloni daemon does from its `-l` port (the
+    // dump reads nobody else's datagrams).
+    let free = || std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let (port, peer) = (free(), free());
     let out = rig.dir.path().join("dump.log");
-    let spec = format!("cannelloni:127.0.0.1:9@127.0.0.1:{port}");
+    let spec = format!("cannelloni:127.0.0.1:{peer}@127.0.0.1:{port}");
     let mut dump =
         rig.spawn(&["can", "dump", "--bus", &spec, "--count", "3", "--out", out.to_str().unwrap()]);
-    let mut sender = Cannelloni::connect(format!("127.0.0.1:{port}").parse().unwrap(), None).unwrap();
+    let mut sender = Cannelloni::connect(
+        format!("127.0.0.1:{port}").parse().unwrap(),
+        Some(format!("127.0.0.1:{peer}").parse().unwrap()),
+    )
+    .unwrap();
     let done = blindswitch_integration::wait_for(Duration::from_secs(10), || {
         sender.send_all(&want).unwrap();
         std::thread::sleep(Duration::from_millis(100));

@@ -89,11 +89,20 @@ pub struct RecorderReport {
     pub unknown: u64,
 }
 
-/// Where this run writes: `out` if given, else a new file in the profile's folder.
+/// Where this run writes: `out` if given (refused later if it exists: a recording is never
+/// overwritten), else a new file in the profile's folder named for the rig and the second,
+/// with `-2`, `-3`, ... where that name is taken (a recorder restarted within the second).
 pub fn output_path(profile: &RigProfile, settings: &RecorderSettings, out: Option<PathBuf>) -> PathBuf {
     out.unwrap_or_else(|| {
         let time = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
-        settings.dir.join(format!("{}-{}.mcap", profile.rig, time.replace(':', "-")))
+        let stem = format!("{}-{}", profile.rig, time.replace(':', "-"));
+        let mut path = settings.dir.join(format!("{stem}.mcap"));
+        let mut n = 1;
+        while path.exists() {
+            n += 1;
+            path = settings.dir.join(format!("{stem}-{n}.mcap"));
+        }
+        path
     })
 }
 

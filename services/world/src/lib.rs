@@ -259,6 +259,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // The commander and when it was last seen alive (wall clock), across ticks: a token that
     // flickers away between two ticks keeps the live deadline (see the wait below).
     let mut last_alive: Option<(ServiceName, tokio::time::Instant)> = None;
+    // When the wait for the current tick began (wall clock): a wait left to republish the
+    // episode's first state goes on from here, its deadline unchanged.
+    let mut waiting: Option<(u64, tokio::time::Instant)> = None;
     let mut commanding = Commanding::default();
     let alive = AliveWatch::start(node.session(), node.rig()).await?;
     // The protocol at every tick t: the state at t goes out, then the command for t comes in.
@@ -304,7 +307,19 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 tokio::pin!(command);
                 // A wall-clock deadline: the question is how long a source may keep the
                 // world waiting, not anything about the trial.
-                let since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                let since = match waiting {
+                    Some((tick, since)) if tick == now => since,
+                    _ => {
+                        let since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                        waiting = Some((now, since));
+                        since
+                    }
+                };
+                // At an episode's first tick the reset's state was published once, maybe before
+                // a service that just joined had a route to this one: it goes out again every
+                // `REPUBLISH_EVERY` until the tick is commanded (the same state and stamp, so
+                // whoever had it takes it once).
+                let republish_at = wall_now_instant() + REPUBLISH_EVERY;
                 let mut unseen_since = since;
                 // The commander's token and its commands take different paths (through the
                 // hub, or a direct peer link once gossip has found one), so its first command
@@ -337,6 +352,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                         },
                         _ => tokio::select! {
                             got = &mut command => return got.map(|()| Waited::Command),
+                            () = tokio::time::sleep_until(republish_at), if first => return Ok(Waited::Republish),
                             () = tokio::time::sleep_until(match (&named, &last_alive) {
                                 // Seen alive less than the live deadline ago: the token most
                                 // likely moved paths (seen on CI: gone for over a second between
@@ -373,6 +389,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             };
             match waited {
                 Waited::Command => misses_in_a_row = 0,
+                Waited::Republish => {
+                    republish_frame(&mut sim, &out, &commanding).await?;
+                    continue 'run;
+                }
                 Waited::Deadline => {
                     report.deadline_misses += 1;
                     commanding.deadline_misses += 1;
@@ -480,6 +500,8 @@ impl TickDigest {
 /// How a lockstep wait for a tick's command ended.
 enum Waited {
     Command,
+    /// Still waiting at an episode's first tick: its state goes out again, then the wait goes on.
+    Republish,
     /// Nobody seen alive on the bus commanded the tick before the deadline.
     Deadline,
 }
@@ -530,6 +552,41 @@ fn take_command(sim: &mut Sim, command: &HandCommand, commanding: &mut Commandin
     commanding.commander = command.source.rsplit_once('/').and_then(|(_, s)| ServiceName::new(s).ok());
 }
 
+/// How often an episode's first state is published again while its tick waits for a command.
+const REPUBLISH_EVERY: Duration = Duration::from_millis(500);
+
+fn wall_now_instant() -> tokio::time::Instant {
+    tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant())
+}
+
+/// Publishes the current hand and world state again, as they were (the digest not folded
+/// twice): for a service that joined after they first went out.
+async fn republish_frame(sim: &mut Sim, out: &Outputs, episode: &Commanding) -> anyhow::Result<()> {
+    let stamp = sim.now_ns();
+    if let (Some(publisher), Some(hand)) = (&out.hand, sim.rig.hand()) {
+        publisher.publish(stamp, &mut hand.to_message()).await?;
+    }
+    if let Some(mut state) = world_state(sim, episode) {
+        out.world.publish(stamp, &mut state).await?;
+    }
+    Ok(())
+}
+
+/// The bottle's state with the episode's digest and fallbacks so far; `None` without a bottle.
+fn world_state(sim: &Sim, episode: &Commanding) -> Option<WorldState> {
+    let b = sim.rig.world().bottle()?;
+    Some(WorldState {
+        object: sim.request.object.clone(),
+        slide_offset_m: b.slide_offset_m,
+        roll_rad: b.roll_rad,
+        lid_angle_rad: b.lid_angle_rad,
+        opened: b.opened,
+        deadline_misses: episode.deadline_misses,
+        digest: episode.digest.0,
+        ..Default::default()
+    })
+}
+
 /// Publishes the frame's states, folding them into the episode's digest first.
 pub(crate) async fn publish_frame(
     sim: &mut Sim,
@@ -545,18 +602,9 @@ pub(crate) async fn publish_frame(
         let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
         tactile.publish(stamp, &mut frame).await?;
     }
-    if let Some(b) = sim.rig.world().bottle() {
-        let mut state = WorldState {
-            object: sim.request.object.clone(),
-            slide_offset_m: b.slide_offset_m,
-            roll_rad: b.roll_rad,
-            lid_angle_rad: b.lid_angle_rad,
-            opened: b.opened,
-            ..Default::default()
-        };
+    if let Some(mut state) = world_state(sim, episode) {
         episode.digest.state(stamp.saturating_sub(sim.epoch_ns), hand.as_ref(), &state);
         state.digest = episode.digest.0;
-        state.deadline_misses = episode.deadline_misses;
         out.world.publish(stamp, &mut state).await?;
     }
     Ok(())
