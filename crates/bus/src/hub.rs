@@ -22,8 +22,8 @@ impl std::fmt::Debug for Hub {
 impl Hub {
     /// Starts the profile's hub on its endpoints: mutual TLS and access control when the
     /// profile sets `zenoh.tls`. Refuses to listen beyond loopback without TLS unless the
-    /// profile was given `--insecure-open-bus` (then warns). Fails if an endpoint is taken (another hub already runs
-    /// there: join it instead).
+    /// profile was given `--insecure-open-bus` (then warns). Fails if an endpoint is taken
+    /// (another hub already runs there: join it instead).
     pub async fn start(profile: &RigProfile) -> Result<Hub, BusError> {
         let settings = &profile.hub;
         let config = hub_config(settings, profile.zenoh.tls.as_ref(), &profile.rig)?;

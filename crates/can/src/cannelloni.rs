@@ -168,11 +168,6 @@ impl Cannelloni {
         self.socket.local_addr().map_err(|source| self.io(source))
     }
 
-    /// Packets dropped because they came from another sender than the peer (a connected end).
-    pub fn foreign_packets(&self) -> u64 {
-        self.foreign
-    }
-
     /// Frames dropped because no peer had sent anything yet (a listening end).
     pub fn unsent(&self) -> u64 {
         self.unsent
