@@ -164,8 +164,7 @@ pub fn rotate(dir: &Path, rig: &RigId, hub_hosts: &[String], days: u32) -> anyho
     let ca_pem = read("ca.pem")?;
     let ca_key = KeyPair::from_pem(&read("ca.key")?)
         .with_context(|| format!("{}: not a private key", dir.join("ca.key").display()))?;
-    let issued = issue(dir, rig, &ca_pem, Issuer::new(ca_params(days)?, ca_key), hub_hosts, days)?;
-    Ok(issued)
+    issue(dir, rig, &ca_pem, Issuer::new(ca_params(days)?, ca_key), hub_hosts, days)
 }
 
 fn issue(

@@ -119,12 +119,8 @@ struct State {
 pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     if let Some(db) = &args.db {
-        if !db.is_file() {
-            anyhow::bail!(
-                "--db {}: no such database file (the dashboard reads one, it never creates one)",
-                db.display()
-            );
-        }
+        // At start, so a mistyped path is one error now rather than one per request.
+        Store::open_existing(db).context("--db")?;
     }
     let recordings = match &args.recordings {
         Some(dir) => dir.clone(),
@@ -177,21 +173,25 @@ impl AllowedHosts {
     /// never an address), localhost, or an allowed name. A missing header is refused too.
     pub(crate) fn allows(&self, host: Option<&str>) -> bool {
         let Some(host) = host else { return false };
-        let name = match host.strip_prefix('[') {
-            Some(v6) => v6.split(']').next().unwrap_or_default(),
-            None => host.rsplit_once(':').map_or(host, |(name, port)| {
-                if port.chars().all(|c| c.is_ascii_digit()) {
-                    name
-                } else {
-                    host
-                }
-            }),
-        };
-        let name = name.to_ascii_lowercase();
+        let name = host_of(host).to_ascii_lowercase();
         name.parse::<std::net::IpAddr>().is_ok()
             || name == "localhost"
             || name.ends_with(".localhost")
             || self.0.contains(&name)
+    }
+}
+
+/// The host of an HTTP authority (`host`, `host:port`, `[v6]:port`), without the port.
+pub(crate) fn host_of(authority: &str) -> &str {
+    match authority.strip_prefix('[') {
+        Some(v6) => v6.split(']').next().unwrap_or_default(),
+        None => authority.rsplit_once(':').map_or(authority, |(name, port)| {
+            if port.chars().all(|c| c.is_ascii_digit()) {
+                name
+            } else {
+                authority
+            }
+        }),
     }
 }
 

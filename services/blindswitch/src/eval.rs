@@ -288,7 +288,8 @@ pub(crate) fn compare_digests(
     protocol: &str,
 ) -> DigestComparison {
     let slot = |r: &TrialRecord| {
-        format!("{}/{}/{}/{:+.4}/{}", r.model_id, r.object_set, r.object, r.position_m, r.repetition)
+        let position = blindswitch_supervisor::protocol::position_key(r.position_m);
+        format!("{}/{}/{}/{position}/{}", r.model_id, r.object_set, r.object, r.repetition)
     };
     let finished = |r: &&TrialRecord| r.protocol == protocol && r.outcome != Outcome::Aborted;
     let theirs: HashMap<String, &TrialRecord> =

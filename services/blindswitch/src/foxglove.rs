@@ -137,10 +137,7 @@ impl Origins {
         let Some(rest) = origin.strip_prefix("http://").or_else(|| origin.strip_prefix("https://")) else {
             return false;
         };
-        let host = match rest.strip_prefix('[') {
-            Some(v6) => v6.split(']').next().unwrap_or_default(),
-            None => rest.split(':').next().unwrap_or_default(),
-        };
+        let host = crate::dashboard::host_of(rest);
         host == "localhost" || host == "127.0.0.1" || host == "::1"
     }
 }

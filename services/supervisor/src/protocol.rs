@@ -80,8 +80,8 @@ impl PlannedTrial {
     }
 }
 
-/// A start offset as trial keys print it (0.1 mm).
-fn position_key(m: f64) -> String {
+/// A start offset as trial keys print it (0.1 mm): two offsets that print alike are one slot.
+pub fn position_key(m: f64) -> String {
     format!("{m:+.4}")
 }
 

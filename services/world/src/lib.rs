@@ -310,7 +310,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 let since = match waiting {
                     Some((tick, since)) if tick == now => since,
                     _ => {
-                        let since = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
+                        let since = wall_now_instant();
                         waiting = Some((now, since));
                         since
                     }
@@ -329,11 +329,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 // (from the start of the wait); not seen, up to the deadline (from when it was
                 // last seen, or the start).
                 loop {
-                    let wall_now = || tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant());
                     match &named {
                         Some(commander) if alive.is_alive(commander) => tokio::select! {
                             got = &mut command => {
-                                last_alive = Some((commander.clone(), wall_now()));
+                                last_alive = Some((commander.clone(), wall_now_instant()));
                                 return got.map(|()| Waited::Command);
                             }
                             () = tokio::time::sleep_until(since + live_deadline) => {
@@ -346,7 +345,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                                     %commander,
                                     "the commander left the bus; waiting for its tick until the deadline"
                                 );
-                                unseen_since = wall_now();
+                                unseen_since = wall_now_instant();
                                 last_alive = Some((commander.clone(), unseen_since));
                             }
                         },
@@ -438,7 +437,7 @@ async fn arrives(alive: &AliveWatch, commander: Option<&ServiceName>) {
 
 /// Who has driven the episode since the last reset, and up to which tick.
 #[derive(Debug, Default)]
-pub(crate) struct Commanding {
+struct Commanding {
     /// The newest command's stamp.
     newest_ns: Option<u64>,
     /// The service that sent it, waited for while it is on the bus.
@@ -455,7 +454,7 @@ pub(crate) struct Commanding {
 /// repeated themselves have the same digest at the same stamp; FNV because it is one line,
 /// fixed by its definition and the same on every machine (std's hasher is not promised to be).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) struct TickDigest(u64);
+struct TickDigest(u64);
 
 impl Default for TickDigest {
     fn default() -> Self {
@@ -555,6 +554,8 @@ fn take_command(sim: &mut Sim, command: &HandCommand, commanding: &mut Commandin
 /// How often an episode's first state is published again while its tick waits for a command.
 const REPUBLISH_EVERY: Duration = Duration::from_millis(500);
 
+/// The wall clock as tokio's instant: the lockstep waits' deadlines are about how long a
+/// source may keep the world waiting, not about the trial.
 fn wall_now_instant() -> tokio::time::Instant {
     tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant())
 }
@@ -588,11 +589,7 @@ fn world_state(sim: &Sim, episode: &Commanding) -> Option<WorldState> {
 }
 
 /// Publishes the frame's states, folding them into the episode's digest first.
-pub(crate) async fn publish_frame(
-    sim: &mut Sim,
-    out: &Outputs,
-    episode: &mut Commanding,
-) -> anyhow::Result<()> {
+async fn publish_frame(sim: &mut Sim, out: &Outputs, episode: &mut Commanding) -> anyhow::Result<()> {
     let stamp = sim.now_ns();
     let hand = sim.rig.hand().map(|h| h.to_message());
     if let (Some(publisher), Some(mut state)) = (&out.hand, hand.clone()) {
