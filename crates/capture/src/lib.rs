@@ -17,7 +17,7 @@
 //! deleted, with a warning, as a rotating log is. At the defaults (1 GiB parts, 20 GiB kept) a
 //! rig recording every topic (about 100 MB a minute) keeps its newest three hours or so.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
@@ -87,6 +87,10 @@ pub struct RecorderReport {
     pub malformed: u64,
     /// Samples on keys of no known topic.
     pub unknown: u64,
+    /// Hand and world states not written again: the world publishes an episode's first state
+    /// again while its first tick waits (for a service that joined late), and a recording
+    /// holds each state once, so that two runs of the same seed record the same stream.
+    pub repeated: u64,
 }
 
 /// Where this run writes: `out` if given (refused later if it exists: a recording is never
@@ -218,6 +222,7 @@ impl Capture {
             bounds: self.bounds.clone(),
             last_flush: blindswitch_bus::clock::wall_instant(),
             failed: None,
+            newest_state: HashMap::new(),
         };
         self.send(Command::Open(Box::new(file)))
     }
@@ -265,6 +270,8 @@ struct OpenFile {
     last_flush: std::time::Instant,
     /// The first write error: the file takes nothing more and its close reports it.
     failed: Option<anyhow::Error>,
+    /// The newest stamp written per key of a state topic.
+    newest_state: HashMap<String, u64>,
 }
 
 impl OpenFile {
@@ -275,7 +282,8 @@ impl OpenFile {
         counters: &blindswitch_bus::Counters,
     ) {
         if self.failed.is_none() {
-            if let Err(e) = record(&mut self.writer, sample, &mut self.report, warned_keys, counters) {
+            let (writer, report, newest) = (&mut self.writer, &mut self.report, &mut self.newest_state);
+            if let Err(e) = record(writer, sample, report, newest, warned_keys, counters) {
                 self.failed = Some(e);
             }
         }
@@ -407,6 +415,7 @@ fn record(
     writer: &mut RecordingWriter,
     sample: RawSample,
     report: &mut RecorderReport,
+    newest_state: &mut HashMap<String, u64>,
     warned_keys: &mut HashSet<String>,
     counters: &blindswitch_bus::Counters,
 ) -> anyhow::Result<()> {
@@ -429,6 +438,13 @@ fn record(
     };
     match checked {
         Ok(message) => {
+            if matches!(message, AnyMessage::HandState(_) | AnyMessage::WorldState(_)) {
+                let stamp = message.stamp_ns();
+                if newest_state.insert(sample.key.clone(), stamp) == Some(stamp) {
+                    report.repeated += 1;
+                    return Ok(());
+                }
+            }
             writer.write(&sample.key, ty, message.stamp_ns(), wall_ns(), &sample.payload)?;
             counters.add_received();
             *report.written.entry(sample.key).or_insert(0) += 1;
