@@ -120,6 +120,47 @@ impl VelocityFilter {
     }
 }
 
+/// The reference ROS driver's (allegro_hand_ros) low-pass over the position stream:
+/// `p_f = 0.6 p_f + 0.198 (p_prev + p)`, then the velocity from the filtered positions'
+/// difference, filtered the same way. Its gain at rest is 0.396 / 0.4 = 0.99, so a joint at
+/// rest reads 1% short of its angle, and it lags a moving joint by about two ticks; its PD loop
+/// runs on these values and its `joint_states` publish them.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ReferenceFilter {
+    /// The last raw position and velocity, once there is one.
+    previous: Option<(f64, f64)>,
+    position_rad: f64,
+    velocity_rad_s: f64,
+}
+
+/// Weight of the filtered value's own past in [`ReferenceFilter`].
+pub const REFERENCE_FILTER_KEEP: f64 = 0.6;
+/// Weight of each of the last two raw values in [`ReferenceFilter`].
+pub const REFERENCE_FILTER_TAKE: f64 = 0.198;
+
+impl ReferenceFilter {
+    /// Feeds a raw position read `dt_s` after the previous one; returns the filtered position
+    /// and velocity. The first read starts the filter at its rest value for that position
+    /// (the reference driver starts it at 0 and waits 100 reads before it commands torque).
+    pub fn update(&mut self, raw_rad: f64, dt_s: f64) -> (f64, f64) {
+        let (keep, take) = (REFERENCE_FILTER_KEEP, REFERENCE_FILTER_TAKE);
+        match self.previous {
+            None => {
+                self.position_rad = 2.0 * take / (1.0 - keep) * raw_rad;
+                self.previous = Some((raw_rad, 0.0));
+            }
+            Some((previous_rad, previous_velocity)) => {
+                let before = self.position_rad;
+                self.position_rad = keep * self.position_rad + take * (previous_rad + raw_rad);
+                let velocity = if dt_s > 0.0 { (self.position_rad - before) / dt_s } else { 0.0 };
+                self.velocity_rad_s = keep * self.velocity_rad_s + take * (previous_velocity + velocity);
+                self.previous = Some((raw_rad, velocity));
+            }
+        }
+        (self.position_rad, self.velocity_rad_s)
+    }
+}
+
 /// Radians per encoder count: `333.3 / 65536` degrees.
 pub const RAD_PER_COUNT: f64 = 333.3 / 65536.0 * std::f64::consts::PI / 180.0;
 
@@ -216,6 +257,28 @@ mod tests {
             assert!((back - angle).abs() <= RAD_PER_COUNT / 2.0 + 1e-12);
         }
         assert!((counts_to_rad(16384) - 333.3 / 4.0 * std::f64::consts::PI / 180.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_reference_filter_reads_a_joint_at_rest_one_percent_short_and_lags_a_moving_one() {
+        let mut f = ReferenceFilter::default();
+        let dt = 1.0 / CONTROL_HZ;
+        let (p, v) = f.update(1.0, dt);
+        assert!((p - 0.99).abs() < 1e-12 && v == 0.0, "{p} {v}");
+        for _ in 0..200 {
+            f.update(1.0, dt);
+        }
+        assert!((f.update(1.0, dt).0 - 0.99).abs() < 1e-9);
+        // A ramp at 1 rad/s: the filtered position trails it by about two reads; the velocity,
+        // filtered twice, settles at 0.99 x 0.99.
+        let mut f = ReferenceFilter::default();
+        let mut out = (0.0, 0.0);
+        for i in 0..400 {
+            out = f.update(f64::from(i) * dt, dt);
+        }
+        let truth = 399.0 * dt;
+        assert!(out.0 < 0.99 * truth && out.0 > 0.99 * truth - 4.0 * dt, "{} vs {truth}", out.0);
+        assert!((out.1 - 0.9801).abs() < 1e-6, "{}", out.1);
     }
 
     #[test]

@@ -16,6 +16,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("emulated", include_str!("../../../deploy/rigs/emulated.toml")),
     ("real", include_str!("../../../deploy/rigs/real.toml")),
     ("sim-secure", include_str!("../../../deploy/rigs/sim-secure.toml")),
+    ("sim-nominal", include_str!("../../../deploy/rigs/sim-nominal.toml")),
 ];
 
 /// Where a rig's time comes from.

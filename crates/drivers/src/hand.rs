@@ -1,4 +1,4 @@
-use blindswitch_allegro::{clamp_targets, pd_torque, VelocityFilter};
+use blindswitch_allegro::{clamp_targets, pd_torque, ReferenceFilter, VelocityFilter};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState};
 
@@ -11,12 +11,30 @@ pub struct HandDriverConfig {
     pub interpolation_ns: u64,
     /// With no command for this long the hand holds where it is, until the next command.
     pub command_timeout_ns: u64,
+    /// What the driver does to the positions it reads before it uses and publishes them.
+    pub position_filter: PositionFilter,
 }
 
 impl Default for HandDriverConfig {
     fn default() -> Self {
-        Self { interpolation_ns: 100_000_000, command_timeout_ns: 300_000_000 }
+        Self {
+            interpolation_ns: 100_000_000,
+            command_timeout_ns: 300_000_000,
+            position_filter: PositionFilter::None,
+        }
     }
+}
+
+/// How the hand driver treats the positions it reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PositionFilter {
+    /// Positions as read; the velocity from a first-order low-pass over their difference.
+    #[default]
+    None,
+    /// The reference ROS driver's low-pass on positions and velocities
+    /// ([`blindswitch_allegro::ReferenceFilter`]): 1% short at rest, two reads behind.
+    Reference,
 }
 
 /// What one control tick did.
@@ -63,6 +81,7 @@ enum Mode {
 pub struct HandDriver {
     config: HandDriverConfig,
     filters: [VelocityFilter; JOINTS],
+    reference: [ReferenceFilter; JOINTS],
     from_rad: [f64; JOINTS],
     to_rad: [f64; JOINTS],
     from_ns: u64,
@@ -79,6 +98,7 @@ impl HandDriver {
         Self {
             config,
             filters: [VelocityFilter::default(); JOINTS],
+            reference: [ReferenceFilter::default(); JOINTS],
             from_rad: [0.0; JOINTS],
             to_rad: [0.0; JOINTS],
             from_ns: 0,
@@ -128,12 +148,20 @@ impl HandDriver {
 
     /// One control tick: read the joints, run the watchdog, interpolate, PD, write torques.
     pub fn tick<D: HandDevice + ?Sized>(&mut self, device: &mut D) -> Result<HandOutput, DeviceError> {
-        let reading = device.read_joints()?;
+        let mut reading = device.read_joints()?;
         let now = reading.stamp_ns;
         let dt_s = self.last_tick_ns.map(|t| now.saturating_sub(t) as f64 * 1e-9).unwrap_or(0.0);
         self.last_tick_ns = Some(now);
-        let velocity: [f64; JOINTS] =
-            std::array::from_fn(|j| self.filters[j].update(reading.position_rad[j], dt_s));
+        let velocity: [f64; JOINTS] = match self.config.position_filter {
+            PositionFilter::None => {
+                std::array::from_fn(|j| self.filters[j].update(reading.position_rad[j], dt_s))
+            }
+            PositionFilter::Reference => std::array::from_fn(|j| {
+                let (position, velocity) = self.reference[j].update(reading.position_rad[j], dt_s);
+                reading.position_rad[j] = position;
+                velocity
+            }),
+        };
         if self.output.is_none() && self.last_command_ns.is_none() {
             self.targets_rad = clamp_targets(&reading.position_rad);
         }

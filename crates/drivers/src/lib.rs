@@ -15,7 +15,7 @@
 mod hand;
 mod tactile;
 
-pub use hand::{HandDriver, HandDriverConfig, HandOutput};
+pub use hand::{HandDriver, HandDriverConfig, HandOutput, PositionFilter};
 pub use tactile::{TactileDriver, TactileReading};
 
 use blindswitch_schemas::layout::{JOINTS, PATCHES, TACTILE_VALUES};

@@ -3,14 +3,15 @@
 //!
 //! [`mjcf`] writes the MuJoCo model from [`blindswitch_allegro`]'s kinematics and the object
 //! catalog; [`scene`] places a bottle in the hand; [`World`] steps the physics and is the
-//! simulated hand and skin device; [`Rig`] runs the real hand driver on it at the firmware's
-//! rate. Time is sim time only: nothing here reads the wall clock, so a run is a pure
-//! function of its inputs (and seed).
+//! simulated hand and skin device, as imperfect as [`Imperfections`] says; [`Rig`] runs the
+//! real hand driver on it at the firmware's rate. Time is sim time only: nothing here reads the
+//! wall clock, so a run is a pure function of its inputs (and seed).
 //!
 //! Only this crate (and world, which hosts it) links MuJoCo. It knows nothing of the bus.
 #![warn(missing_docs)]
 
 pub mod catalog;
+pub mod imperfect;
 pub mod mjcf;
 mod rig;
 pub mod scene;
@@ -19,6 +20,7 @@ pub mod snapshot;
 mod world;
 
 pub use catalog::{Bottle, Catalog};
+pub use imperfect::{HandImperfections, ImperfectionError, Imperfections, SkinImperfections};
 pub use rig::Rig;
 pub use scene::Placement;
 pub use skin::Skin;

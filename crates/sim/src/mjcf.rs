@@ -9,6 +9,7 @@ use std::fmt::Write;
 use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
 
 use crate::catalog::Bottle;
+use crate::imperfect::HandImperfections;
 use crate::scene::Placement;
 
 /// Physics time step, in seconds. 2 ms keeps a 90 s trial above 100x real time on two
@@ -19,6 +20,12 @@ pub const TIMESTEP_S: f64 = 0.002;
 /// Reflected rotor inertia of each joint, in kg m^2. The Allegro's geared motors make this
 /// dominate the tiny link inertias; it is what keeps the stiff firmware gains stable.
 pub const ARMATURE_KG_M2: f64 = 0.002;
+/// Viscous damping of the perfect hand's joints, in N m s / rad (the model's first value,
+/// kept by the `sim-ideal` profile; the nominal rig takes the figure of Drake's Allegro model).
+pub const IDEAL_DAMPING_NM_S: f64 = 0.005;
+/// Suffix of the rotor body and joint of a hand joint with backlash: the motor side, which the
+/// actuator turns and the position sensor reads; the link follows it within +-backlash/2.
+pub const ROTOR_SUFFIX: &str = "_rotor";
 /// Radius of the link capsules, in metres.
 pub const LINK_RADIUS_M: f64 = 0.0098;
 /// Height of the palm above the world origin, in metres.
@@ -44,14 +51,32 @@ pub const LID_HALF_THICKNESS_M: f64 = 0.003;
 /// Slide range of the bottle along its axis either side of the window centre, in metres.
 pub const SLIDE_RANGE_M: f64 = 0.05;
 
-/// The hand model alone, as MJCF text.
+/// The perfect hand model alone, as MJCF text (the kinematics the placement is found on).
 pub fn hand_model() -> String {
-    model(None)
+    model(None, &HandImperfections::IDEAL)
+}
+
+/// The hand alone with its joints' friction, damping and backlash, as MJCF text.
+pub fn imperfect_hand_model(hand: &HandImperfections) -> String {
+    model(None, hand)
 }
 
 /// The hand holding a bottle, as MJCF text.
-pub fn scene_model(bottle: &Bottle, placement: &Placement) -> String {
-    model(Some((bottle, placement)))
+pub fn scene_model(bottle: &Bottle, placement: &Placement, hand: &HandImperfections) -> String {
+    model(Some((bottle, placement)), hand)
+}
+
+/// The extra attributes of a hand joint, empty on the perfect hand (its model text stays what
+/// it was, so its runs stay the same to the bit).
+fn joint_attributes(hand: &HandImperfections) -> String {
+    let mut out = String::new();
+    if hand.damping_nm_s != IDEAL_DAMPING_NM_S {
+        let _ = write!(out, r#" damping="{}""#, hand.damping_nm_s);
+    }
+    if hand.friction_nm > 0.0 {
+        let _ = write!(out, r#" frictionloss="{}""#, hand.friction_nm);
+    }
+    out
 }
 
 fn bottle_body(b: &Bottle, p: &Placement) -> String {
@@ -94,8 +119,10 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
     )
 }
 
-fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
+fn model(bottle: Option<(&Bottle, &Placement)>, hand: &HandImperfections) -> String {
+    let attributes = joint_attributes(hand);
     let mut bodies = String::new();
+    let mut tendons = String::new();
     for (f, geometry) in FINGER_GEOMETRY.iter().enumerate() {
         let name = FINGER_NAMES[f];
         let _ = writeln!(
@@ -110,10 +137,38 @@ fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
             let spec = &JOINT_SPECS[j];
             let offset = if i == 0 { [0.0; 3] } else { geometry.links_m[i - 1] };
             let indent = "  ".repeat(4 + depth);
+            if hand.backlash_rad > 0.0 {
+                // The motor's rotor as a body of its own beside the link, on the same axis: the
+                // actuator turns it, the sensor reads it, and a tendon's limit couples it to
+                // the link only at either end of the play.
+                let _ = writeln!(
+                    bodies,
+                    r#"{indent}<body name="{}{ROTOR_SUFFIX}" pos="{}"><joint name="{}{ROTOR_SUFFIX}" axis="{}" range="{} {}"{attributes}/><inertial pos="0 0 0" mass="1e-6" diaginertia="1e-10 1e-10 1e-10"/></body>"#,
+                    spec.name,
+                    v3(offset),
+                    spec.name,
+                    v3(geometry.axes[i]),
+                    spec.lower_rad,
+                    spec.upper_rad
+                );
+                let half = 0.5 * hand.backlash_rad;
+                let _ = writeln!(
+                    tendons,
+                    r#"    <fixed name="{0}_play" limited="true" range="{1} {half}"><joint joint="{0}{ROTOR_SUFFIX}" coef="1"/><joint joint="{0}" coef="-1"/></fixed>"#,
+                    spec.name, -half
+                );
+            }
             let _ = writeln!(bodies, r#"{indent}<body name="{name}_link{i}" pos="{}">"#, v3(offset));
+            // With backlash the link's joint carries no rotor inertia (its rotor is the body
+            // above), only the bearing's friction.
+            let link_attributes = if hand.backlash_rad > 0.0 {
+                format!(r#" armature="0" damping="0" frictionloss="{}""#, hand.friction_nm)
+            } else {
+                attributes.clone()
+            };
             let _ = writeln!(
                 bodies,
-                r#"{indent}  <joint name="{}" axis="{}" range="{} {}"/>"#,
+                r#"{indent}  <joint name="{}" axis="{}" range="{} {}"{link_attributes}/>"#,
                 spec.name,
                 v3(geometry.axes[i]),
                 spec.lower_rad,
@@ -142,21 +197,23 @@ fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
         let _ = writeln!(bodies, "      </body>");
     }
     let mut actuators = String::new();
+    let driven = if hand.backlash_rad > 0.0 { ROTOR_SUFFIX } else { "" };
     for spec in &JOINT_SPECS {
         let limit = spec.torque_limit();
         let _ = writeln!(
             actuators,
-            r#"    <motor name="{0}" joint="{0}" gear="1" ctrlrange="{1} {2}"/>"#,
+            r#"    <motor name="{0}" joint="{0}{driven}" gear="1" ctrlrange="{1} {2}"/>"#,
             spec.name, -limit, limit
         );
     }
+    let tendons = if tendons.is_empty() { tendons } else { format!("  <tendon>\n{tendons}  </tendon>\n") };
     let bottle = bottle.map(|(b, p)| bottle_body(b, p)).unwrap_or_default();
     format!(
         r#"<mujoco model="blindswitch-allegro">
   <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>
   <option timestep="{TIMESTEP_S}" integrator="implicitfast"/>
   <default>
-    <joint armature="{ARMATURE_KG_M2}" damping="0.005" limited="true"/>
+    <joint armature="{ARMATURE_KG_M2}" damping="{IDEAL_DAMPING_NM_S}" limited="true"/>
     <default class="object">
       <geom contype="2" conaffinity="1" condim="3"/>
     </default>
@@ -170,7 +227,7 @@ fn model(bottle: Option<(&Bottle, &Placement)>) -> String {
       <geom name="palm" type="box" size="0.0204 0.0565 0.0475" pos="-0.0093 0 -0.0475" mass="0.4"/>
 {bodies}{bottle}    </body>
   </worldbody>
-  <actuator>
+{tendons}  <actuator>
 {actuators}  </actuator>
 </mujoco>
 "#

@@ -6,6 +6,10 @@
 //! reports it in its own frame: z along the outward normal (pressing in is positive), x and y
 //! tangential. Patches refresh in turn, two or so per 100 Hz frame, so the whole skin is new
 //! every 10 frames, as the real skin over the XELA server is.
+//!
+//! A cell is not a perfect force sensor ([`SkinImperfections`]): the normal force saturates,
+//! reads low while loading and high while unloading (hysteresis), leaks into the other axes
+//! (cross-talk), and the baseline drifts through a trial, as the real uSkin's do.
 
 use blindswitch_allegro::FINGER_GEOMETRY;
 use blindswitch_schemas::layout::{PatchSite, AXES, PATCHES, SKIN, TACTILE_VALUES, TAXELS};
@@ -14,6 +18,7 @@ use nalgebra::{Matrix3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::imperfect::SkinImperfections;
 use crate::mjcf::LINK_RADIUS_M;
 use crate::world::SimError;
 
@@ -21,12 +26,11 @@ use crate::world::SimError;
 pub const PITCH_M: f64 = 0.004667;
 /// Width of the kernel that shares a contact's force among nearby taxels, in metres.
 pub const KERNEL_SIGMA_M: f64 = 0.004;
-/// Counts per newton along the normal (z).
-pub const COUNTS_PER_N_NORMAL: f64 = 1200.0;
-/// Counts per newton along the tangential axes (x, y).
-pub const COUNTS_PER_N_SHEAR: f64 = 600.0;
-/// Standard deviation of the sensor noise, in counts.
-pub const NOISE_COUNTS: f64 = 10.0;
+/// Mixed into a trial's seed for the cells' drift rates and cross-talk, so that they draw
+/// from a stream of their own and the baselines and noise stay what they were.
+const CELL_STREAM: u64 = 0x736b_696e_6365_6c6c;
+/// Time between two frames, in seconds.
+const FRAME_S: f64 = blindswitch_schemas::timing::FRAME_NS as f64 * 1e-9;
 /// Frames it takes to refresh every patch once (100 Hz frames, a 10 Hz whole-skin refresh).
 pub const REFRESH_FRAMES: usize = 10;
 /// Nominal no-contact baselines (x, y, z), in counts; each taxel deviates from them a little.
@@ -122,11 +126,20 @@ pub struct Skin {
     values: [u16; TACTILE_VALUES],
     rng: ChaCha8Rng,
     frame: usize,
+    imperfections: SkinImperfections,
+    /// Each taxel's drift rate per axis, in counts per second (empty without drift).
+    drift: Vec<[f64; 3]>,
+    /// Each taxel's cross-talk: what axis `a` reads of the force on the other two (empty
+    /// without cross-talk).
+    coupling: Vec<[[f64; 2]; 3]>,
+    /// Each taxel's last normal force as read (the hysteresis's memory), in newtons.
+    normal_read: Vec<f64>,
 }
 
 impl Skin {
-    /// Lays the taxels on the model's links; `seed` fixes baselines and noise.
-    pub fn new(model: &MjModel, seed: u64) -> Result<Self, SimError> {
+    /// Lays the taxels on the model's links; `seed` fixes baselines, noise, drift and
+    /// cross-talk.
+    pub fn new(model: &MjModel, seed: u64, imperfections: &SkinImperfections) -> Result<Self, SimError> {
         let mut taxels = Vec::with_capacity(TAXELS);
         for patch in SKIN {
             let (body_name, list) = patch_taxels(patch.site);
@@ -151,7 +164,32 @@ impl Skin {
                 b
             })
             .collect::<Vec<_>>();
-        let mut skin = Self { taxels, baseline, values: [0; TACTILE_VALUES], rng, frame: 0 };
+        let mut cells = ChaCha8Rng::seed_from_u64(seed ^ CELL_STREAM);
+        let d = imperfections.drift_counts_per_s;
+        let drift = if d > 0.0 {
+            (0..TAXELS).map(|_| std::array::from_fn(|_| cells.random_range(-d..=d))).collect()
+        } else {
+            Vec::new()
+        };
+        let c = imperfections.crosstalk;
+        let coupling = if c > 0.0 {
+            (0..TAXELS)
+                .map(|_| std::array::from_fn(|_| std::array::from_fn(|_| cells.random_range(-c..=c))))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let mut skin = Self {
+            taxels,
+            baseline,
+            values: [0; TACTILE_VALUES],
+            rng,
+            frame: 0,
+            imperfections: *imperfections,
+            drift,
+            coupling,
+            normal_read: vec![0.0; TAXELS],
+        };
         let forces = vec![[0.0; 3]; TAXELS];
         for p in 0..PATCHES {
             skin.write_patch(p, &forces);
@@ -190,16 +228,48 @@ impl Skin {
 
     fn write_patch(&mut self, patch: usize, forces: &[[f64; 3]]) {
         let p = &SKIN[patch];
+        let im = self.imperfections;
+        let since_reset_s = self.frame as f64 * FRAME_S;
         #[allow(clippy::needless_range_loop, reason = "t indexes forces, baselines and values alike")]
         for t in p.first_taxel..p.first_taxel + p.taxels {
-            let f = forces[t];
-            let scale = [COUNTS_PER_N_SHEAR, COUNTS_PER_N_SHEAR, COUNTS_PER_N_NORMAL];
+            let f = self.cell_force(t, forces[t]);
+            let scale = im.counts_per_n;
             for axis in 0..AXES {
-                let noise = gaussian(&mut self.rng) * NOISE_COUNTS;
-                let counts = self.baseline[t][axis] + scale[axis] * f[axis] + noise;
+                let noise = gaussian(&mut self.rng) * im.noise_counts;
+                let mut counts = self.baseline[t][axis] + scale[axis] * f[axis] + noise;
+                if let Some(rate) = self.drift.get(t) {
+                    counts += rate[axis] * since_reset_s;
+                }
                 self.values[t * AXES + axis] = counts.round().clamp(0.0, 65_535.0) as u16;
             }
         }
+    }
+
+    /// The force a cell reports for the force `f` on it (x, y shear, z normal): saturated,
+    /// with the normal's hysteresis and the axes' cross-talk. The perfect skin reports `f`.
+    fn cell_force(&mut self, t: usize, mut f: [f64; 3]) -> [f64; 3] {
+        let im = self.imperfections;
+        if im.saturation_n > 0.0 {
+            f[2] = f[2].min(im.saturation_n);
+        }
+        if im.hysteresis > 0.0 {
+            // A rate-independent play on the normal force: loading reads up to `hysteresis`
+            // low, and unloading holds the reading until the force falls below it, so the
+            // unloading branch lies above the loading one (the elastomer recovers late).
+            let z =
+                if f[2] > 0.0 { self.normal_read[t].clamp((1.0 - im.hysteresis) * f[2], f[2]) } else { f[2] };
+            self.normal_read[t] = z;
+            f[2] = z;
+        }
+        if let Some(c) = self.coupling.get(t) {
+            let base = f;
+            f = [
+                base[0] + c[0][0] * base[1] + c[0][1] * base[2],
+                base[1] + c[1][0] * base[0] + c[1][1] * base[2],
+                base[2] + c[2][0] * base[0] + c[2][1] * base[1],
+            ];
+        }
+        f
     }
 
     /// Force on every taxel of the fresh patches, in its own frame (x, y shear; z pressing in).
@@ -271,7 +341,7 @@ impl Skin {
 }
 
 /// A standard normal sample (Box-Muller).
-fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
+pub(crate) fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
     let u1: f64 = rng.random_range(f64::EPSILON..1.0);
     let u2: f64 = rng.random();
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
@@ -280,6 +350,64 @@ fn gaussian(rng: &mut ChaCha8Rng) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn skin(imperfections: SkinImperfections) -> Skin {
+        let model = MjModel::from_xml_string(&crate::mjcf::hand_model()).unwrap();
+        Skin::new(&model, 3, &imperfections).unwrap()
+    }
+
+    #[test]
+    fn normal_force_reads_low_while_loading_and_high_while_unloading() {
+        let mut s = skin(SkinImperfections { hysteresis: 0.1, ..SkinImperfections::IDEAL });
+        // Load 0 -> 3 N and unload to 0 in 0.1 N steps; read the same force on both branches.
+        let steps: Vec<f64> = (0..=30).map(|i| 0.1 * f64::from(i)).collect();
+        let loading: Vec<f64> = steps.iter().map(|&f| s.cell_force(0, [0.0, 0.0, f])[2]).collect();
+        let unloading: Vec<f64> = steps.iter().rev().map(|&f| s.cell_force(0, [0.0, 0.0, f])[2]).collect();
+        let unloading: Vec<f64> = unloading.into_iter().rev().collect();
+        for (i, f) in steps.iter().enumerate() {
+            assert!(loading[i] <= *f + 1e-12 && loading[i] >= 0.9 * f - 1e-12, "loading {f}: {}", loading[i]);
+            assert!(unloading[i] >= loading[i] - 1e-12, "unloading below loading at {f}");
+        }
+        // The widest gap between the branches is about 10% of the range (at 2.7 N: 2.7 - 2.43).
+        let gap = steps.iter().enumerate().map(|(i, _)| unloading[i] - loading[i]).fold(0.0, f64::max);
+        assert!((gap / 3.0 - 0.09).abs() < 0.01, "widest gap {gap} N of 3 N");
+        // Fully unloaded it reads zero again.
+        assert_eq!(s.cell_force(0, [0.0, 0.0, 0.0])[2], 0.0);
+    }
+
+    #[test]
+    fn a_cell_saturates_and_its_axes_leak_into_each_other() {
+        let mut s =
+            skin(SkinImperfections { saturation_n: 3.0, crosstalk: 0.05, ..SkinImperfections::IDEAL });
+        let f = s.cell_force(7, [0.0, 0.0, 5.0]);
+        assert_eq!(f[2], 3.0, "the normal saturates (no shear to leak into it)");
+        assert!(f[0].abs() <= 0.05 * 3.0 && f[0] != 0.0, "x leak {}", f[0]);
+        assert!(f[1].abs() <= 0.05 * 3.0 && f[1] != 0.0, "y leak {}", f[1]);
+        // The perfect cell reports the force as it is.
+        let mut ideal = skin(SkinImperfections::IDEAL);
+        assert_eq!(ideal.cell_force(7, [0.2, -0.1, 5.0]), [0.2, -0.1, 5.0]);
+    }
+
+    #[test]
+    fn the_baseline_drifts_from_the_reset_on() {
+        let model = std::sync::Arc::new(MjModel::from_xml_string(&crate::mjcf::hand_model()).unwrap());
+        let data = MjData::new(model.clone());
+        let im = SkinImperfections { drift_counts_per_s: 2.0, noise_counts: 0.0, ..SkinImperfections::IDEAL };
+        let mut s = Skin::new(&model, 9, &im).unwrap();
+        let (start, _) = s.read(&model, &data);
+        // 60 s of frames without contact: each value moved by its rate x 60 s, within +-120.
+        let mut last = start;
+        for _ in 0..6000 {
+            last = s.read(&model, &data).0;
+        }
+        let moved: Vec<f64> = start.iter().zip(&last).map(|(a, b)| f64::from(*b) - f64::from(*a)).collect();
+        assert!(
+            moved.iter().all(|d| d.abs() <= 121.0),
+            "{:?}",
+            moved.iter().fold(0.0f64, |m, d| m.max(d.abs()))
+        );
+        assert!(moved.iter().filter(|d| d.abs() > 30.0).count() > moved.len() / 2, "most values drifted");
+    }
 
     /// The skin's geometry moved from hand-written arithmetic to nalgebra. The recorded
     /// demonstrations (and so the dataset's content hash and every trained model) depend on

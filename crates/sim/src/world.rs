@@ -1,13 +1,16 @@
 use std::sync::Arc;
 
-use blindswitch_allegro::{clamp_targets, CONTROL_HZ, JOINT_SPECS};
+use blindswitch_allegro::{clamp_targets, counts_to_rad, rad_to_counts, CONTROL_HZ, JOINT_SPECS};
 use blindswitch_drivers::{DeviceError, HandDevice, JointReading, RawTactile, TactileDevice};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::TICK_NS;
 use mujoco_rs::prelude::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 
 use crate::catalog::Bottle;
-use crate::mjcf::{hand_model, scene_model, TIMESTEP_S};
+use crate::imperfect::{HandImperfections, Imperfections};
+use crate::mjcf::{imperfect_hand_model, scene_model, ROTOR_SUFFIX, TIMESTEP_S};
 use crate::scene::{place, Kinematics, Placement};
 use crate::skin::Skin;
 
@@ -35,6 +38,9 @@ pub enum SimError {
     /// The model lacks a body the skin needs.
     #[error("the model has no body for skin patch `{0}`")]
     MissingBody(&'static str),
+    /// A configured imperfection is out of its range.
+    #[error(transparent)]
+    Imperfection(#[from] crate::imperfect::ImperfectionError),
     /// A reset asked for a slide offset outside the slide's range.
     #[error("slide offset {0} m is outside the slide range of +-{max} m", max = crate::mjcf::SLIDE_RANGE_M)]
     SlideOffset(f64),
@@ -148,11 +154,22 @@ impl Scene {
 /// Bisection steps for each edge of the window (0.5 mm from a 30 mm bracket).
 const EDGE_BISECTIONS: usize = 6;
 
+/// Mixed into a trial's seed for the hand's sensor (its calibration offsets and read noise),
+/// so that it draws from a stream of its own and the skin's draws stay what they were.
+const HAND_STREAM: u64 = 0x6861_6e64_5f73_656e;
+
 /// The simulated hand (and its bottle), stepped in sim time.
 pub struct World {
     model: Arc<MjModel>,
     data: MjData<Arc<MjModel>>,
+    /// Each hand joint's link angle.
     qpos_of: [usize; JOINTS],
+    /// Each hand joint's rotor (its motor side), when the hand has backlash.
+    rotor_of: Option<[usize; JOINTS]>,
+    imperfections: Imperfections,
+    /// This trial's calibration offsets, in radians.
+    offset_rad: [f64; JOINTS],
+    sensor_rng: ChaCha8Rng,
     bottle: Option<BottleJoints>,
     scene: Option<Scene>,
     torque: [f64; JOINTS],
@@ -173,27 +190,61 @@ fn joint_qpos(model: &MjModel, name: &'static str) -> Result<(usize, usize), Sim
 }
 
 impl World {
-    /// The hand alone, every joint at the in-range angle nearest zero; `seed` fixes the
-    /// skin's baselines and noise.
+    /// The perfect hand alone, every joint at the in-range angle nearest zero; `seed` fixes
+    /// the skin's baselines and noise.
     pub fn new(seed: u64) -> Result<Self, SimError> {
-        Self::build(None, &hand_model(), seed)
+        Self::hand_alone(seed, &Imperfections::IDEAL)
     }
 
-    /// The hand holding a bottle at `slide_offset_m` from the window centre, fingers just
-    /// off it (the pre-grasp posture).
+    /// The hand alone with `imperfections`.
+    pub fn hand_alone(seed: u64, imperfections: &Imperfections) -> Result<Self, SimError> {
+        Self::build(None, &imperfect_hand_model(&imperfections.hand), seed, imperfections)
+    }
+
+    /// The perfect hand holding a bottle at `slide_offset_m` from the window centre, fingers
+    /// just off it (the pre-grasp posture).
     pub fn with_scene(scene: Scene, slide_offset_m: f64, seed: u64) -> Result<Self, SimError> {
-        let xml = scene_model(&scene.bottle, &scene.placement);
-        let mut world = Self::build(Some(scene), &xml, seed)?;
+        Self::with_imperfections(scene, slide_offset_m, seed, &Imperfections::IDEAL)
+    }
+
+    /// The hand, as imperfect as `imperfections` says, holding a bottle (see [`Self::with_scene`]).
+    pub fn with_imperfections(
+        scene: Scene,
+        slide_offset_m: f64,
+        seed: u64,
+        imperfections: &Imperfections,
+    ) -> Result<Self, SimError> {
+        let xml = scene_model(&scene.bottle, &scene.placement, &imperfections.hand);
+        let mut world = Self::build(Some(scene), &xml, seed, imperfections)?;
         world.reset(slide_offset_m, seed)?;
         Ok(world)
     }
 
-    fn build(scene: Option<Scene>, xml: &str, seed: u64) -> Result<Self, SimError> {
+    fn build(
+        scene: Option<Scene>,
+        xml: &str,
+        seed: u64,
+        imperfections: &Imperfections,
+    ) -> Result<Self, SimError> {
+        imperfections.check()?;
         let model = Arc::new(MjModel::from_xml_string(xml).map_err(|e| SimError::Model(e.to_string()))?);
         let mut qpos_of = [0; JOINTS];
         for (j, spec) in JOINT_SPECS.iter().enumerate() {
             qpos_of[j] = joint_qpos(&model, spec.name)?.0;
         }
+        let rotor_of = if imperfections.hand.backlash_rad > 0.0 {
+            let mut rotor = [0; JOINTS];
+            for (j, spec) in JOINT_SPECS.iter().enumerate() {
+                let name = format!("{}{ROTOR_SUFFIX}", spec.name);
+                let id = model
+                    .name_to_id(MjtObjBase::mjOBJ_JOINT, &name)
+                    .ok_or(SimError::MissingJoint("a hand joint's rotor"))?;
+                rotor[j] = model.jnt_qposadr()[id] as usize;
+            }
+            Some(rotor)
+        } else {
+            None
+        };
         let bottle = match &scene {
             None => None,
             Some(scene) => Some(BottleJoints {
@@ -205,11 +256,15 @@ impl World {
             }),
         };
         let data = MjData::new(model.clone());
-        let skin = Skin::new(&model, seed)?;
+        let skin = Skin::new(&model, seed, &imperfections.skin)?;
         let mut world = World {
             model,
             data,
             qpos_of,
+            rotor_of,
+            imperfections: *imperfections,
+            offset_rad: [0.0; JOINTS],
+            sensor_rng: ChaCha8Rng::seed_from_u64(seed ^ HAND_STREAM),
             bottle,
             scene,
             torque: [0.0; JOINTS],
@@ -217,6 +272,7 @@ impl World {
             steps: 0,
             skin,
         };
+        world.offset_rad = draw_offsets(&world.imperfections.hand, &mut world.sensor_rng);
         world.set_posture(&clamp_targets(&[0.0; JOINTS]));
         Ok(world)
     }
@@ -227,7 +283,9 @@ impl World {
         if !(-crate::mjcf::SLIDE_RANGE_M..=crate::mjcf::SLIDE_RANGE_M).contains(&slide_offset_m) {
             return Err(SimError::SlideOffset(slide_offset_m));
         }
-        self.skin = Skin::new(&self.model, seed)?;
+        self.skin = Skin::new(&self.model, seed, &self.imperfections.skin)?;
+        self.sensor_rng = ChaCha8Rng::seed_from_u64(seed ^ HAND_STREAM);
+        self.offset_rad = draw_offsets(&self.imperfections.hand, &mut self.sensor_rng);
         self.data.reset();
         self.steps = 0;
         self.opened = false;
@@ -247,8 +305,50 @@ impl World {
         let posture = clamp_targets(posture);
         for (j, &q) in posture.iter().enumerate() {
             self.data.qpos_mut()[self.qpos_of[j]] = q;
+            if let Some(rotor) = &self.rotor_of {
+                self.data.qpos_mut()[rotor[j]] = q;
+            }
         }
         self.data.forward();
+    }
+
+    /// What this world's hand and skin get wrong.
+    pub fn imperfections(&self) -> &Imperfections {
+        &self.imperfections
+    }
+
+    /// This trial's calibration offset of each joint (sensor reading minus motor angle, before
+    /// noise), in radians.
+    pub fn calibration_offsets(&self) -> [f64; JOINTS] {
+        self.offset_rad
+    }
+
+    /// The motor side of each joint, in radians: within half the backlash of the link's
+    /// angle (the link's angle itself on a hand without backlash).
+    pub fn motor_positions(&self) -> [f64; JOINTS] {
+        let qpos = self.data.qpos();
+        let of = self.rotor_of.as_ref().unwrap_or(&self.qpos_of);
+        std::array::from_fn(|j| qpos[of[j]])
+    }
+
+    /// One read of the hand's position sensors, as the hand sends it: the motor angle with
+    /// this trial's calibration offset and fresh noise, in whole counts where configured.
+    pub fn read_positions(&mut self) -> [f64; JOINTS] {
+        let motor = self.motor_positions();
+        let hand: HandImperfections = self.imperfections.hand;
+        if hand.exact_readings() {
+            return motor;
+        }
+        std::array::from_fn(|j| {
+            let mut r = motor[j] + self.offset_rad[j];
+            if hand.read_noise_rad > 0.0 {
+                r += hand.read_noise_rad * crate::skin::gaussian(&mut self.sensor_rng);
+            }
+            if hand.quantize {
+                r = counts_to_rad(rad_to_counts(r));
+            }
+            r
+        })
     }
 
     /// The held bottle and its placement, if any.
@@ -271,7 +371,7 @@ impl World {
         (self.steps as f64 * TIMESTEP_S * 1e9).round() as u64
     }
 
-    /// Joint positions now, in radians.
+    /// Joint (link) angles now, in radians: the truth, which no sensor reads.
     pub fn positions(&self) -> [f64; JOINTS] {
         let qpos = self.data.qpos();
         std::array::from_fn(|j| qpos[self.qpos_of[j]])
@@ -335,6 +435,16 @@ impl World {
     }
 }
 
+/// A trial's calibration offset of every joint, drawn from the sensor's stream.
+fn draw_offsets(hand: &HandImperfections, rng: &mut ChaCha8Rng) -> [f64; JOINTS] {
+    let sd = hand.calibration_offset_rad;
+    if sd > 0.0 {
+        std::array::from_fn(|_| sd * crate::skin::gaussian(rng))
+    } else {
+        [0.0; JOINTS]
+    }
+}
+
 /// The grasp posture with the fingers lifted off the bottle.
 pub fn pre_grasp(placement: &Placement) -> [f64; JOINTS] {
     let mut posture = placement.grasp_rad;
@@ -346,7 +456,7 @@ pub fn pre_grasp(placement: &Placement) -> [f64; JOINTS] {
 
 impl HandDevice for World {
     fn read_joints(&mut self) -> Result<JointReading, DeviceError> {
-        Ok(JointReading { stamp_ns: self.time_ns(), position_rad: self.positions() })
+        Ok(JointReading { stamp_ns: self.time_ns(), position_rad: self.read_positions() })
     }
 
     fn write_torques(&mut self, torque: &[f64; JOINTS]) -> Result<(), DeviceError> {

@@ -132,7 +132,8 @@ fn the_same_script_gives_the_same_bottle_motion_bit_for_bit() {
 /// there in newtons (z counts above baseline over the thumb's taxels, at 1200 counts/N).
 fn attempt_and_feel(bottle: &str, offset_m: f64, sweep_to_rad: f64) -> (bool, f64) {
     use blindswitch_schemas::layout::{AXES, SKIN};
-    use blindswitch_sim::skin::{COUNTS_PER_N_NORMAL, REFRESH_FRAMES};
+    use blindswitch_sim::skin::REFRESH_FRAMES;
+    const COUNTS_PER_N_NORMAL: f64 = blindswitch_sim::SkinImperfections::IDEAL.counts_per_n[2];
     let mut w = world(bottle, offset_m);
     let p = w.world().scene().unwrap().placement.clone();
     grasp(&mut w);

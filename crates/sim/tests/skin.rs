@@ -3,7 +3,8 @@
 
 use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::layout::{PATCHES, SKIN, TACTILE_VALUES};
-use blindswitch_sim::skin::{NOISE_COUNTS, REFRESH_FRAMES};
+use blindswitch_sim::skin::REFRESH_FRAMES;
+const NOISE_COUNTS: f64 = blindswitch_sim::SkinImperfections::IDEAL.noise_counts;
 use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
 const MS: u64 = 1_000_000;

@@ -23,6 +23,8 @@ use blindswitch_training::{train_autoencoders, train_policy, Progress};
 ///   blindswitch train deploy/train/variant-{i,ii,iii,iv}.toml
 ///   blindswitch train deploy/train/variant-i.toml --epochs 500 --out /tmp/quick.safetensors
 ///   blindswitch train deploy/train/variant-ii.toml --seed 1 --out models/seeds/variant-ii-seed1.safetensors
+///   blindswitch train deploy/train/variant-iv.toml --dataset dataset-nominal \
+///       --autoencoders models/nominal/autoencoders.safetensors --out models/nominal/variant-iv.safetensors
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct TrainArgs {
@@ -38,6 +40,10 @@ pub struct TrainArgs {
     /// Output file (instead of the config's; only with one config).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The autoencoders a policy is trained on (instead of the config's), e.g. those trained
+    /// on another rig's demonstrations.
+    #[arg(long)]
+    autoencoders: Option<PathBuf>,
     /// Seed (instead of the config's): a policy's initial weights and input noise, the
     /// autoencoders' initialisation and shuffling; e.g. to train one variant several times
     /// and see how far its results move with the seed. A policy trained with another seed
@@ -123,6 +129,9 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                 }
                 if let Some(o) = &args.out {
                     cfg.out = o.clone();
+                }
+                if let Some(a) = &args.autoencoders {
+                    cfg.autoencoders = a.clone();
                 }
                 seed_policy(cfg, args.seed);
                 let pb = crate::progress::bar(cfg.optim.epochs, &cfg.name);

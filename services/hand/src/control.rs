@@ -177,6 +177,7 @@ fn drive(
     let mut driver = HandDriver::new(HandDriverConfig {
         interpolation_ns: settings.interpolation_ms * 1_000_000,
         command_timeout_ns: settings.command_timeout_ms * 1_000_000,
+        position_filter: settings.position_filter,
     });
     let timeout = Duration::from_millis(settings.position_timeout_ms);
     let (mut periods, mut processing) = (Samples::default(), Samples::default());

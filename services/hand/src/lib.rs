@@ -65,6 +65,9 @@ pub struct HandSettings {
     pub interpolation_ms: u64,
     /// With no position frames for this long the torques go to zero, in milliseconds.
     pub position_timeout_ms: u64,
+    /// What the driver does to the positions it reads: "none", or "reference" (the reference
+    /// ROS driver's low-pass, which its PD loop and published states use).
+    pub position_filter: blindswitch_drivers::PositionFilter,
 }
 
 impl Default for HandSettings {
@@ -77,6 +80,7 @@ impl Default for HandSettings {
             command_timeout_ms: 300,
             interpolation_ms: 100,
             position_timeout_ms: 50,
+            position_filter: blindswitch_drivers::PositionFilter::None,
         }
     }
 }

@@ -232,6 +232,39 @@ mod tests {
     }
 
     #[test]
+    fn the_validation_protocol_shares_no_bottle_offset_or_seed_with_the_paper_protocol() {
+        let paper =
+            Protocol::parse(include_str!("../../../deploy/protocols/paper.toml"), "paper.toml").unwrap();
+        let val =
+            Protocol::parse(include_str!("../../../deploy/protocols/validation.toml"), "validation.toml")
+                .unwrap();
+        let (paper, val) = (paper.plan(), val.plan());
+        let seeds =
+            |plan: &[PlannedTrial]| plan.iter().map(|t| t.seed).collect::<std::collections::HashSet<_>>();
+        assert!(seeds(&paper).is_disjoint(&seeds(&val)), "seeds overlap");
+        let untrained: std::collections::HashSet<_> =
+            paper.iter().filter(|t| t.set == "untrained").map(|t| t.object.clone()).collect();
+        let paper_slots: std::collections::HashSet<_> =
+            paper.iter().map(|t| (t.object.clone(), position_key(t.position_m))).collect();
+        for t in &val {
+            assert!(!untrained.contains(&t.object), "{} is a reported untrained bottle", t.object);
+            assert!(
+                !paper_slots.contains(&(t.object.clone(), position_key(t.position_m))),
+                "{} at {} m is a paper trial",
+                t.object,
+                t.position_m
+            );
+            let demos = [-0.03, -0.015, 0.0, 0.015, 0.03];
+            assert!(
+                demos.iter().all(|d| (d - t.position_m).abs() > 1e-3),
+                "{} m is a demonstration offset",
+                t.position_m
+            );
+        }
+        assert_eq!(val.iter().filter(|t| t.set == "untrained").count(), 16);
+    }
+
+    #[test]
     fn a_bottle_the_world_does_not_have_is_named_with_the_ones_it_has() {
         let p = Protocol::parse(include_str!("../../../deploy/protocols/paper.toml"), "paper.toml").unwrap();
         let mut known: Vec<String> = p.set.iter().flat_map(|s| s.objects.clone()).collect();

@@ -134,6 +134,41 @@ fn fraction((n, of): (usize, usize)) -> Option<f64> {
     (of > 0).then(|| n as f64 / of as f64)
 }
 
+/// The Wilson score interval of `n` successes in `of` trials at 95% (z = 1.96): unlike the
+/// normal approximation it stays inside 0..1 and is not empty at 0 or `of` successes.
+pub fn wilson_95(n: usize, of: usize) -> Option<(f64, f64)> {
+    if of == 0 {
+        return None;
+    }
+    let (z, k, m) = (1.959_963_984_540_054_f64, n as f64, of as f64);
+    let p = k / m;
+    let centre = (p + z * z / (2.0 * m)) / (1.0 + z * z / m);
+    let half = z / (1.0 + z * z / m) * (p * (1.0 - p) / m + z * z / (4.0 * m * m)).sqrt();
+    Some(((centre - half).max(0.0), (centre + half).min(1.0)))
+}
+
+/// Fisher's exact test, one-sided: the chance that the first group's successes are at least
+/// `a` if both groups had the same success rate (the margins of the 2x2 table held fixed,
+/// the hypergeometric tail). Small: the first group's rate is higher beyond chance.
+pub fn fisher_greater(a: usize, a_trials: usize, b: usize, b_trials: usize) -> f64 {
+    let n = a_trials + b_trials;
+    let successes = a + b;
+    let ln_fact: Vec<f64> = std::iter::once(0.0)
+        .chain((1..=n).scan(0.0, |acc, i| {
+            *acc += (i as f64).ln();
+            Some(*acc)
+        }))
+        .collect();
+    let ln_choose = |n: usize, k: usize| ln_fact[n] - ln_fact[k] - ln_fact[n - k];
+    let total = ln_choose(n, successes);
+    let top = successes.min(a_trials);
+    (a..=top)
+        .filter(|&x| successes - x <= b_trials)
+        .map(|x| (ln_choose(a_trials, x) + ln_choose(b_trials, successes - x) - total).exp())
+        .sum::<f64>()
+        .min(1.0)
+}
+
 /// How each row's model is named in a table: its name, or its id where two models share a
 /// name (the seeds of one training config did before `train --seed` named them for the seed).
 fn labels(rows: &[Row]) -> Vec<&str> {
@@ -170,15 +205,26 @@ impl Pooled {
         columns(&self.sets).map(fraction)
     }
 
-    /// Each column as `87.5% (56/64) 81.2-93.8`: the pooled rate and the range of one model's.
+    /// Each column as `87.5% (56/64) [77.2-93.5] 81.2-93.8`: the pooled rate, its 95% Wilson
+    /// interval over the pooled trials, and the range of one model's.
     pub fn cells(&self) -> [String; 4] {
         let counts = columns(&self.sets);
-        std::array::from_fn(|col| match self.spread[col] {
-            Some((lo, hi)) if lo < hi => {
-                format!("{} {:.1}-{:.1}", Cell::rate(counts[col].0, counts[col].1), 100.0 * lo, 100.0 * hi)
+        std::array::from_fn(|col| {
+            let (n, of) = counts[col];
+            let mut cell = Cell::rate(n, of);
+            if let Some((lo, hi)) = wilson_95(n, of) {
+                cell.push_str(&format!(" [{:.1}-{:.1}]", 100.0 * lo, 100.0 * hi));
             }
-            _ => Cell::rate(counts[col].0, counts[col].1),
+            if let Some((lo, hi)) = self.spread[col].filter(|(lo, hi)| lo < hi) {
+                cell.push_str(&format!(" {:.1}-{:.1}", 100.0 * lo, 100.0 * hi));
+            }
+            cell
         })
+    }
+
+    /// The pooled (successes, trials) of each column of Table I.
+    pub fn counts(&self) -> [(usize, usize); 4] {
+        columns(&self.sets)
     }
 }
 
@@ -298,8 +344,10 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
     if several {
         s.push_str(
             "\n## Per variant, over its models\n\nEach variant's models (its training seeds) \
-             pooled: the summed counts, then the lowest and highest rate of one model. The \
-             claims below are judged on these.\n\n| variant | models | trained complete | \
+             pooled: the summed counts, in brackets the 95% Wilson interval over the pooled \
+             trials (it treats every trial as independent, so it is narrower than the spread \
+             between seeds), then the lowest and highest rate of one model. The claims below \
+             are judged on these.\n\n| variant | models | trained complete | \
              trained opened | untrained complete | untrained opened |\n|---|---|---|---|---|---|\n",
         );
         for p in &pools {
@@ -308,7 +356,7 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
         }
     }
     let column = |v: &str, col: usize| {
-        pools.iter().find(|p| p.variant == v).and_then(|p| Some((p.fractions()[col]?, p.spread[col]?)))
+        pools.iter().find(|p| p.variant == v).and_then(|p| Some((p.counts()[col], p.spread[col]?)))
     };
     let claims = [
         ("the constraint raises complete success", "II", "IV", false),
@@ -316,7 +364,11 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
         ("attention raises opening", "III", "IV", true),
         ("attention raises opening", "I", "II", true),
     ];
-    s.push_str("\n| claim | comparison | trained | untrained |\n|---|---|---|---|\n");
+    s.push_str(
+        "\nA claim holds where the first variant's pooled rate is higher and Fisher's exact test \
+         (one-sided, on the pooled trials) gives p < 0.05.\n\n| claim | comparison | trained | \
+         untrained |\n|---|---|---|---|\n",
+    );
     for (claim, a, b, opened) in claims {
         let cmp = |trained: bool| {
             // The column of Table I, in `columns`' order.
@@ -327,17 +379,22 @@ pub fn render_markdown(rows: &[Row], generated: &str) -> String {
                 (false, true) => 3,
             };
             match (column(a, col), column(b, col)) {
-                (Some((x, (a_lo, _))), Some((y, (_, b_hi)))) => {
+                (Some(((xn, xof), (a_lo, _))), Some(((yn, yof), (_, b_hi)))) if xof > 0 && yof > 0 => {
+                    let (x, y) = (xn as f64 / xof as f64, yn as f64 / yof as f64);
+                    let p = fisher_greater(xn, xof, yn, yof);
                     let verdict = if x <= y {
                         "does not hold"
+                    } else if p >= 0.05 {
+                        "not significant"
                     } else if a_lo > b_hi {
                         "holds"
                     } else {
-                        // Pooled ahead, but some model of the second variant did as well as
-                        // some model of the first.
+                        // Significant pooled, but some model of the second variant did as
+                        // well as some model of the first.
                         "holds pooled, within the seeds' spread"
                     };
-                    format!("{verdict} ({:.1}% vs {:.1}%)", 100.0 * x, 100.0 * y)
+                    let p = if p < 0.001 { "p < 0.001".to_owned() } else { format!("p = {p:.3}") };
+                    format!("{verdict} ({:.1}% vs {:.1}%, {p})", 100.0 * x, 100.0 * y)
                 }
                 _ => "-".to_owned(),
             }
@@ -561,6 +618,23 @@ mod tests {
         assert_eq!(store.query(&Filter::default()).unwrap().len(), 3, "nothing half-written");
     }
 
+    #[test]
+    fn fishers_test_and_the_wilson_interval_match_their_textbook_values() {
+        // The lady tasting tea: 3 of 4 against 1 of 4, one-sided p = 17/70.
+        assert!((fisher_greater(3, 4, 1, 4) - 17.0 / 70.0).abs() < 1e-12);
+        // 10 of 10 against 0 of 10: 1 / C(20, 10).
+        assert!((fisher_greater(10, 10, 0, 10) - 1.0 / 184_756.0).abs() < 1e-15);
+        // The first group no better: p at or near 1.
+        assert!(fisher_greater(0, 10, 10, 10) > 0.999_999);
+        assert!((fisher_greater(5, 10, 5, 10) - 0.671_859).abs() < 1e-5);
+        // Wilson, 95%: 27 of 32 is 68.2-93.1%; 0 of 10 is 0-27.8%.
+        let (lo, hi) = wilson_95(27, 32).unwrap();
+        assert!((lo - 0.6822).abs() < 1e-3 && (hi - 0.9314).abs() < 1e-3, "{lo} {hi}");
+        let (lo, hi) = wilson_95(0, 10).unwrap();
+        assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
+        assert!(wilson_95(0, 0).is_none());
+    }
+
     fn row(variant: &str, name: &str, trained: (usize, usize), untrained: (usize, usize)) -> Row {
         // (complete, opened) of 32 trained and 36 untrained trials.
         let cell = |(complete, opened): (usize, usize), trials| Cell { trials, complete, opened, aborted: 0 };
@@ -593,23 +667,37 @@ mod tests {
         assert_eq!(pools[2].spread[0], Some((20.0 / 32.0, 20.0 / 32.0)), "one model: no spread");
 
         let md = render_markdown(&rows, "2026-12-18");
-        assert!(md.contains("(its training seeds) pooled: the summed counts, then the lowest"), "{md}");
-        assert!(md.contains("| I | variant-i, variant-i-seed1 | 96.9% (62/64) 93.8-100.0 |"), "{md}");
-        assert!(md.contains("| III | variant-iii | 62.5% (20/32) |"), "{md}");
-        // Untrained complete, I over III: pooled 86.1% against 36.1%, and I's worst seed
-        // (77.8%) beats III: holds.
-        assert!(md.contains("| the constraint raises complete success | I over III | holds (96.9% vs 62.5%) | holds (86.1% vs 36.1%) |"), "{md}");
+        assert!(
+            md.contains("(its training seeds) pooled: the summed counts, in brackets the 95% Wilson"),
+            "{md}"
+        );
+        // 62 of 64: Wilson 89.3-99.1%, the seeds 93.8-100%.
+        assert!(
+            md.contains("| I | variant-i, variant-i-seed1 | 96.9% (62/64) [89.3-99.1] 93.8-100.0 |"),
+            "{md}"
+        );
+        assert!(md.contains("| III | variant-iii | 62.5% (20/32) [45.3-77.1] |"), "{md}");
+        // Untrained complete, I over III: pooled 86.1% against 36.1% (Fisher p < 0.001), and
+        // I's worst seed (77.8%) beats III: holds.
+        assert!(md.contains("| the constraint raises complete success | I over III | holds (96.9% vs 62.5%, p < 0.001) | holds (86.1% vs 36.1%, p < 0.001) |"), "{md}");
         // Trained opened, I over II: 96.9% pooled against 100%: does not hold.
         assert!(
-            md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%) |"),
+            md.contains(
+                "| attention raises opening | I over II | does not hold (96.9% vs 100.0%, p = 1.000) |"
+            ),
             "{md}"
         );
         // A case inside the spread: II pooled just under I, its best seed above I's worst.
         let mut spread = rows.to_vec();
         spread[3] = row("II", "variant-ii-seed1", (32, 32), (30, 32));
         let md = render_markdown(&spread, "2026-12-18");
-        // I untrained opened 68/72 = 94.4% (88.9-100); II 66/72 = 91.7% (88.9-94.4).
-        assert!(md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%) | holds pooled, within the seeds' spread (94.4% vs 91.7%) |"), "{md}");
+        // I untrained opened 68/72 = 94.4% (88.9-100); II 66/72 = 91.7% (88.9-94.4): ahead,
+        // but 2 trials in 72 is chance (one-sided Fisher p = 0.37).
+        assert!(md.contains("| attention raises opening | I over II | does not hold (96.9% vs 100.0%, p = 1.000) | not significant (94.4% vs 91.7%, p = 0."), "{md}");
+        // Significant pooled, but one seed of the second variant as good as one of the first.
+        spread.push(row("IV", "variant-iv-seed1", (32, 32), (36, 36)));
+        let md = render_markdown(&spread, "2026-12-18");
+        assert!(md.contains("| II over IV | holds pooled, within the seeds' spread (98.4% vs 65.6%, p < 0.001) | not significant (75.0% vs 63.9%, p = 0.103) |"), "{md}");
         let text = render(&rows);
         assert!(text.contains("per variant, over its models") && text.contains("2 models"), "{text}");
 
@@ -626,7 +714,9 @@ mod tests {
         let md = render_markdown(&single, "2026-12-18");
         assert!(!md.contains("Per variant, over its models"), "{md}");
         assert!(
-            md.contains("| the constraint raises complete success | II over IV | holds (96.9% vs 31.2%) |"),
+            md.contains(
+                "| the constraint raises complete success | II over IV | holds (96.9% vs 31.2%, p < 0.001) |"
+            ),
             "{md}"
         );
     }

@@ -89,7 +89,8 @@ pub(crate) async fn run(
                 }
             }
             let world = sim.rig.world_mut();
-            hand.serve(&mut can, now, &world.positions())?;
+            let read = world.read_positions();
+            hand.serve(&mut can, now, &read)?;
             world.set_torques(&hand.torques());
             world.step();
         }

@@ -28,11 +28,11 @@ use anyhow::Context;
 use blindswitch_bus::control::Server;
 use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
-use blindswitch_drivers::{HandDriverConfig, TactileDriver};
+use blindswitch_drivers::{HandDriverConfig, PositionFilter, TactileDriver};
 use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
-use blindswitch_sim::{Catalog, Rig, Scene, SimError, World, WorldConfig};
+use blindswitch_sim::{Catalog, Imperfections, Rig, Scene, SimError, World, WorldConfig};
 use serde::Deserialize;
 use tokio::sync::{mpsc, oneshot};
 use tokio_util::sync::CancellationToken;
@@ -101,6 +101,32 @@ pub struct WorldSettings {
     /// The data format the emulated XELA server writes: "1.7.6" (hex), "1.7.7" (integers) or
     /// "1.8" (both).
     pub xela_format: String,
+    /// How the simulated hand and skin fall short of perfect (`[world.imperfections.hand]`,
+    /// `[world.imperfections.skin]`); left out, they are perfect.
+    pub imperfections: Imperfections,
+    /// Factor on the calibration offset, the noises, the backlash and the drift (1: as
+    /// configured; 0: none of them; 2: twice): the sensitivity study's imperfection level.
+    pub imperfection_level: f64,
+    /// What the world's own hand driver does to the positions it reads (with
+    /// `devices = "internal"`; the emulated rig's driver has `[hand] position_filter`).
+    pub position_filter: PositionFilter,
+}
+
+impl WorldSettings {
+    /// The imperfections at the configured level.
+    pub fn imperfections(&self) -> Result<Imperfections, blindswitch_sim::ImperfectionError> {
+        if !(0.0..=10.0).contains(&self.imperfection_level) {
+            return Err(blindswitch_sim::ImperfectionError {
+                field: "imperfection_level",
+                value: self.imperfection_level,
+                lo: 0.0,
+                hi: 10.0,
+            });
+        }
+        let scaled = self.imperfections.scaled(self.imperfection_level);
+        scaled.check()?;
+        Ok(scaled)
+    }
 }
 
 /// Where the simulated hand is driven from.
@@ -132,6 +158,9 @@ impl Default for WorldSettings {
             can_listen: "127.0.0.1:20000".into(),
             xela_listen: "127.0.0.1:5000".into(),
             xela_format: "1.7.7".into(),
+            imperfections: Imperfections::IDEAL,
+            imperfection_level: 1.0,
+            position_filter: PositionFilter::None,
         }
     }
 }
@@ -187,6 +216,7 @@ struct Sim {
     /// Bus stamp of the world's sim time 0: sim time on the bus never runs backwards.
     epoch_ns: u64,
     driver: HandDriverConfig,
+    imperfections: Imperfections,
 }
 
 impl Sim {
@@ -198,10 +228,12 @@ impl Sim {
         };
         let driver = HandDriverConfig {
             command_timeout_ns: settings.command_timeout_ms * 1_000_000,
+            position_filter: settings.position_filter,
             ..HandDriverConfig::default()
         };
-        let rig = build_rig(&catalog, &request, driver).context("world")?;
-        Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver })
+        let imperfections = settings.imperfections().context("rig profile [world]")?;
+        let rig = build_rig(&catalog, &request, driver, &imperfections).context("world")?;
+        Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver, imperfections })
     }
 
     fn now_ns(&self) -> u64 {
@@ -214,7 +246,7 @@ impl Sim {
         if request.object == self.request.object {
             self.rig.reset(request.slide_offset_m, request.seed)?;
         } else {
-            self.rig = build_rig(&self.catalog, &request, self.driver)?;
+            self.rig = build_rig(&self.catalog, &request, self.driver, &self.imperfections)?;
             self.rig.prime()?;
         }
         self.epoch_ns = start_ns;
@@ -223,13 +255,18 @@ impl Sim {
     }
 }
 
-fn build_rig(catalog: &Catalog, request: &ResetRequest, driver: HandDriverConfig) -> Result<Rig, ResetError> {
+fn build_rig(
+    catalog: &Catalog,
+    request: &ResetRequest,
+    driver: HandDriverConfig,
+    imperfections: &Imperfections,
+) -> Result<Rig, ResetError> {
     let bottle = catalog.get(&request.object).ok_or_else(|| ResetError::UnknownObject {
         object: request.object.clone(),
         known: catalog.bottles.iter().map(|b| b.name.as_str()).collect::<Vec<_>>().join(", "),
     })?;
     let scene = Scene::new(bottle)?;
-    let world = World::with_scene(scene, request.slide_offset_m, request.seed)
+    let world = World::with_imperfections(scene, request.slide_offset_m, request.seed, imperfections)
         .map_err(|cause| ResetError::Offset { offset_m: request.slide_offset_m, cause })?;
     Ok(Rig::new(world, WorldConfig::default(), driver))
 }
@@ -643,4 +680,26 @@ async fn serve_control(
         }
     });
     Ok((rx, task))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_sim_profile_is_perfect_and_sim_nominal_carries_the_real_rigs_imperfections() {
+        let sim: WorldSettings = RigProfile::load("sim").unwrap().section(SERVICE).unwrap();
+        assert_eq!(sim.imperfections().unwrap(), Imperfections::IDEAL);
+        assert_eq!(sim.position_filter, PositionFilter::None);
+        let nominal: WorldSettings = RigProfile::load("sim-nominal").unwrap().section(SERVICE).unwrap();
+        let im = nominal.imperfections().unwrap();
+        assert_eq!(nominal.position_filter, PositionFilter::Reference);
+        assert_eq!(im.hand.backlash_rad, 0.01);
+        assert!(im.hand.quantize && im.skin.hysteresis == 0.1 && im.skin.counts_per_n[2] == 1204.0);
+        // The level scales the random effects; out of range it is refused by name.
+        let twice = WorldSettings { imperfection_level: 2.0, ..nominal.clone() };
+        assert_eq!(twice.imperfections().unwrap().hand.calibration_offset_rad, 0.04);
+        let wild = WorldSettings { imperfection_level: -1.0, ..nominal };
+        assert!(wild.imperfections().unwrap_err().to_string().contains("imperfection_level = -1"));
+    }
 }
