@@ -7,8 +7,8 @@
 //! hysteresis, cross-talk and saturation in the skin's cells ([`crate::Skin`]). Nothing is
 //! added to a dataset afterwards.
 //!
-//! [`Imperfections::ideal`] is the rig as it was before any of this (the `sim-ideal`
-//! profile); the `sim` profile sets the nominal real values, each with its source in
+//! [`Imperfections::IDEAL`] is the rig as it was before any of this (the `sim`
+//! profile); the `sim-nominal` profile sets the nominal real values, each with its source in
 //! docs/imperfect.md. [`Imperfections::scaled`] multiplies the offset, the noises, the
 //! backlash and the drift together, for the sensitivity study.
 
@@ -122,7 +122,7 @@ pub struct ImperfectionError {
 }
 
 impl Imperfections {
-    /// The perfect rig (the `sim-ideal` profile).
+    /// The perfect rig (the `sim` profile).
     pub const IDEAL: Self = Self { hand: HandImperfections::IDEAL, skin: SkinImperfections::IDEAL };
 
     /// The same rig with the calibration offset, the read and skin noises, the backlash and

@@ -21,7 +21,7 @@ pub const TIMESTEP_S: f64 = 0.002;
 /// dominate the tiny link inertias; it is what keeps the stiff firmware gains stable.
 pub const ARMATURE_KG_M2: f64 = 0.002;
 /// Viscous damping of the perfect hand's joints, in N m s / rad (the model's first value,
-/// kept by the `sim-ideal` profile; the nominal rig takes the figure of Drake's Allegro model).
+/// kept by the `sim` profile; `sim-nominal` takes the figure of Drake's Allegro model).
 pub const IDEAL_DAMPING_NM_S: f64 = 0.005;
 /// Suffix of the rotor body and joint of a hand joint with backlash: the motor side, which the
 /// actuator turns and the position sensor reads; the link follows it within +-backlash/2.
