@@ -113,13 +113,11 @@ impl Catalog {
                 ("lid_force_n", b.lid_force_n, 0.1, 5.0),
                 ("slide_friction_n", b.slide_friction_n, 0.0, 3.0),
             ];
-            for (field, value, lo, hi) in checks {
-                if !(lo..=hi).contains(&value) {
-                    return Err(err(format!(
-                        "bottle[{i}] ({}): {field} = {value} is outside {lo}..{hi}",
-                        b.name
-                    )));
-                }
+            if let Some((field, value, lo, hi)) = crate::first_out_of_range(checks) {
+                return Err(err(format!(
+                    "bottle[{i}] ({}): {field} = {value} is outside {lo}..{hi}",
+                    b.name
+                )));
             }
         }
         Ok(Self { bottles: base.into_iter().chain(file.bottle).collect() })

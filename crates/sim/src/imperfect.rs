@@ -156,12 +156,10 @@ impl Imperfections {
             ("skin.crosstalk", s.crosstalk, 0.0, 0.5),
             ("skin.saturation_n", s.saturation_n, 0.0, 50.0),
         ];
-        for (field, value, lo, hi) in checks {
-            if !(lo..=hi).contains(&value) {
-                return Err(ImperfectionError { field, value, lo, hi });
-            }
+        match crate::first_out_of_range(checks) {
+            Some((field, value, lo, hi)) => Err(ImperfectionError { field, value, lo, hi }),
+            None => Ok(()),
         }
-        Ok(())
     }
 }
 

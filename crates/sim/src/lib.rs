@@ -19,6 +19,14 @@ pub mod skin;
 pub mod snapshot;
 mod world;
 
+/// The first of `(field, value, lo, hi)` whose value is outside `lo..=hi` (NaN is outside
+/// every range): the one range check of the catalog's and the imperfections' fields.
+pub(crate) fn first_out_of_range<const N: usize>(
+    checks: [(&'static str, f64, f64, f64); N],
+) -> Option<(&'static str, f64, f64, f64)> {
+    checks.into_iter().find(|(_, value, lo, hi)| !(*lo..=*hi).contains(value))
+}
+
 pub use catalog::{Bottle, Catalog};
 pub use imperfect::{HandImperfections, ImperfectionError, Imperfections, SkinImperfections};
 pub use rig::Rig;

@@ -312,11 +312,6 @@ impl World {
         self.data.forward();
     }
 
-    /// What this world's hand and skin get wrong.
-    pub fn imperfections(&self) -> &Imperfections {
-        &self.imperfections
-    }
-
     /// This trial's calibration offset of each joint (sensor reading minus motor angle, before
     /// noise), in radians.
     pub fn calibration_offsets(&self) -> [f64; JOINTS] {

@@ -200,11 +200,6 @@ pub struct Pooled {
 }
 
 impl Pooled {
-    /// The pooled rate of each column of Table I.
-    pub fn fractions(&self) -> [Option<f64>; 4] {
-        columns(&self.sets).map(fraction)
-    }
-
     /// Each column as `87.5% (56/64) [77.2-93.5] 81.2-93.8`: the pooled rate, its 95% Wilson
     /// interval over the pooled trials, and the range of one model's.
     pub fn cells(&self) -> [String; 4] {
