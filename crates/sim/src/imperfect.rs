@@ -12,6 +12,7 @@
 //! docs/imperfect.md. [`Imperfections::scaled`] multiplies the offset, the noises, the
 //! backlash and the drift together, for the sensitivity study.
 
+use blindswitch_drivers::PositionFilter;
 use serde::Deserialize;
 
 /// The simulated Allegro Hand's departures from a perfect hand.
@@ -109,9 +110,9 @@ pub struct Imperfections {
 
 /// A configured imperfection is out of its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("[world.imperfections] {field} = {value} is outside {lo}..={hi}")]
+#[error("[world] {field} = {value} is outside {lo}..={hi}")]
 pub struct ImperfectionError {
-    /// The field, e.g. `hand.backlash_rad`.
+    /// The field of `[world]`, e.g. `imperfections.hand.backlash_rad`.
     pub field: &'static str,
     /// Its value.
     pub value: f64,
@@ -142,24 +143,63 @@ impl Imperfections {
         let h = &self.hand;
         let s = &self.skin;
         let checks = [
-            ("hand.calibration_offset_rad", h.calibration_offset_rad, 0.0, 0.2),
-            ("hand.read_noise_rad", h.read_noise_rad, 0.0, 0.2),
-            ("hand.backlash_rad", h.backlash_rad, 0.0, 0.1),
-            ("hand.friction_nm", h.friction_nm, 0.0, 0.2),
-            ("hand.damping_nm_s", h.damping_nm_s, 0.0, 1.0),
-            ("skin.noise_counts", s.noise_counts, 0.0, 1000.0),
-            ("skin.counts_per_n[0]", s.counts_per_n[0], 1.0, 10_000.0),
-            ("skin.counts_per_n[1]", s.counts_per_n[1], 1.0, 10_000.0),
-            ("skin.counts_per_n[2]", s.counts_per_n[2], 1.0, 10_000.0),
-            ("skin.drift_counts_per_s", s.drift_counts_per_s, 0.0, 100.0),
-            ("skin.hysteresis", s.hysteresis, 0.0, 0.5),
-            ("skin.crosstalk", s.crosstalk, 0.0, 0.5),
-            ("skin.saturation_n", s.saturation_n, 0.0, 50.0),
+            ("imperfections.hand.calibration_offset_rad", h.calibration_offset_rad, 0.0, 0.2),
+            ("imperfections.hand.read_noise_rad", h.read_noise_rad, 0.0, 0.2),
+            ("imperfections.hand.backlash_rad", h.backlash_rad, 0.0, 0.1),
+            ("imperfections.hand.friction_nm", h.friction_nm, 0.0, 0.2),
+            ("imperfections.hand.damping_nm_s", h.damping_nm_s, 0.0, 1.0),
+            ("imperfections.skin.noise_counts", s.noise_counts, 0.0, 1000.0),
+            ("imperfections.skin.counts_per_n[0]", s.counts_per_n[0], 1.0, 10_000.0),
+            ("imperfections.skin.counts_per_n[1]", s.counts_per_n[1], 1.0, 10_000.0),
+            ("imperfections.skin.counts_per_n[2]", s.counts_per_n[2], 1.0, 10_000.0),
+            ("imperfections.skin.drift_counts_per_s", s.drift_counts_per_s, 0.0, 100.0),
+            ("imperfections.skin.hysteresis", s.hysteresis, 0.0, 0.5),
+            ("imperfections.skin.crosstalk", s.crosstalk, 0.0, 0.5),
+            ("imperfections.skin.saturation_n", s.saturation_n, 0.0, 50.0),
         ];
         match crate::first_out_of_range(checks) {
             Some((field, value, lo, hi)) => Err(ImperfectionError { field, value, lo, hi }),
             None => Ok(()),
         }
+    }
+}
+
+/// How a rig profile's `[world]` section builds the simulated hand: the part of it that both
+/// the world (which runs the hand) and the teacher (which fits the same scene to know where
+/// the bottle opens) read. The section's other fields are the world's and are ignored here.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(default)]
+pub struct HandBuild {
+    /// How the hand and skin fall short of perfect.
+    pub imperfections: Imperfections,
+    /// Factor on the calibration offset, the noises, the backlash and the drift.
+    pub imperfection_level: f64,
+    /// What the world's own hand driver does to the positions it reads.
+    pub position_filter: PositionFilter,
+}
+
+impl Default for HandBuild {
+    fn default() -> Self {
+        Self {
+            imperfections: Imperfections::IDEAL,
+            imperfection_level: 1.0,
+            position_filter: PositionFilter::None,
+        }
+    }
+}
+
+impl HandBuild {
+    /// The imperfections at the configured level, checked.
+    pub fn imperfections(&self) -> Result<Imperfections, ImperfectionError> {
+        let level = self.imperfection_level;
+        if let Some((field, value, lo, hi)) =
+            crate::first_out_of_range([("imperfection_level", level, 0.0, 10.0)])
+        {
+            return Err(ImperfectionError { field, value, lo, hi });
+        }
+        let scaled = self.imperfections.scaled(level);
+        scaled.check()?;
+        Ok(scaled)
     }
 }
 
@@ -191,7 +231,7 @@ mod tests {
         assert!(nominal.check().is_ok());
         let bad = Imperfections { hand: HandImperfections { backlash_rad: 0.5, ..nominal.hand }, ..nominal };
         let e = bad.check().unwrap_err();
-        assert_eq!(e.field, "hand.backlash_rad");
-        assert!(e.to_string().contains("hand.backlash_rad = 0.5"), "{e}");
+        assert_eq!(e.field, "imperfections.hand.backlash_rad");
+        assert!(e.to_string().contains("imperfections.hand.backlash_rad = 0.5"), "{e}");
     }
 }

@@ -27,8 +27,10 @@ pub(crate) fn first_out_of_range<const N: usize>(
     checks.into_iter().find(|(_, value, lo, hi)| !(*lo..=*hi).contains(value))
 }
 
+/// The driver's position filter, which a [`HandBuild`] names.
+pub use blindswitch_drivers::PositionFilter;
 pub use catalog::{Bottle, Catalog};
-pub use imperfect::{HandImperfections, ImperfectionError, Imperfections, SkinImperfections};
+pub use imperfect::{HandBuild, HandImperfections, ImperfectionError, Imperfections, SkinImperfections};
 pub use rig::Rig;
 pub use scene::Placement;
 pub use skin::Skin;

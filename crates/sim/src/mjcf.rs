@@ -151,10 +151,14 @@ fn model(bottle: Option<(&Bottle, &Placement)>, hand: &HandImperfections) -> Str
                     spec.lower_rad,
                     spec.upper_rad
                 );
+                // The mesh is as stiff as the 2 ms step allows (time constant 0.004 s, as the
+                // lid's hinge limit): with MuJoCo's default 0.02 s the teeth gave under the
+                // lid's push like a spring and the thumb stalled short of the detent (the
+                // windows shrank from +-12 to +-2 mm even with no play at all).
                 let half = 0.5 * hand.backlash_rad;
                 let _ = writeln!(
                     tendons,
-                    r#"    <fixed name="{0}_play" limited="true" range="{1} {half}"><joint joint="{0}{ROTOR_SUFFIX}" coef="1"/><joint joint="{0}" coef="-1"/></fixed>"#,
+                    r#"    <fixed name="{0}_play" limited="true" range="{1} {half}" solreflimit="0.004 1"><joint joint="{0}{ROTOR_SUFFIX}" coef="1"/><joint joint="{0}" coef="-1"/></fixed>"#,
                     spec.name, -half
                 );
             }

@@ -1,7 +1,9 @@
 use std::sync::Arc;
 
 use blindswitch_allegro::{clamp_targets, counts_to_rad, rad_to_counts, CONTROL_HZ, JOINT_SPECS};
-use blindswitch_drivers::{DeviceError, HandDevice, JointReading, RawTactile, TactileDevice};
+use blindswitch_drivers::{
+    DeviceError, HandDevice, HandDriverConfig, JointReading, PositionFilter, RawTactile, TactileDevice,
+};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::TICK_NS;
 use mujoco_rs::prelude::*;
@@ -41,6 +43,9 @@ pub enum SimError {
     /// A configured imperfection is out of its range.
     #[error(transparent)]
     Imperfection(#[from] crate::imperfect::ImperfectionError),
+    /// No flick opens the bottle near the kinematic window's centre on this hand.
+    #[error("bottle {0:?}: no flick opens it within +-{max} mm of where the kinematics put the lip", max = WINDOW_SEARCH_STEPS as f64 * WINDOW_SEARCH_STEP_M * 1e3)]
+    NoWindow(String),
     /// A reset asked for a slide offset outside the slide's range.
     #[error("slide offset {0} m is outside the slide range of +-{max} m", max = crate::mjcf::SLIDE_RANGE_M)]
     SlideOffset(f64),
@@ -92,12 +97,37 @@ pub struct Scene {
     pub placement: Placement,
 }
 
+/// The hand a scene's window is fitted on: its joints' physics (backlash, friction, damping)
+/// and the driver's filter, without the sensor's random offset and noise (the mean hand of
+/// the rig, the same for every trial).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct FitHand {
+    imperfections: Imperfections,
+    position_filter: PositionFilter,
+}
+
 impl Scene {
-    /// Places a bottle in the hand: by kinematics, then fitted to the flicks it takes.
+    /// Places a bottle in the perfect hand: by kinematics, then fitted to the flicks it takes.
     pub fn new(bottle: &Bottle) -> Result<Self, SimError> {
+        Self::for_hand(bottle, &Imperfections::IDEAL, PositionFilter::None)
+    }
+
+    /// Places a bottle in a hand with `imperfections` whose driver filters its positions
+    /// with `position_filter`: the postures by the kinematics, the window found by flicks of
+    /// that hand (backlash and friction change how far the thumb pushes the lip), so that a
+    /// flick at slide offset 0 opens the lid on this rig.
+    pub fn for_hand(
+        bottle: &Bottle,
+        imperfections: &Imperfections,
+        position_filter: PositionFilter,
+    ) -> Result<Self, SimError> {
         let mut kin = Kinematics::new()?;
         let mut scene = Self { bottle: bottle.clone(), placement: place(bottle, &mut kin) };
-        scene.fit_to_flicks()?;
+        let mut mean = *imperfections;
+        mean.hand.calibration_offset_rad = 0.0;
+        mean.hand.read_noise_rad = 0.0;
+        mean.skin = crate::imperfect::SkinImperfections::IDEAL;
+        scene.fit_to_flicks(&FitHand { imperfections: mean, position_filter })?;
         Ok(scene)
     }
 
@@ -105,9 +135,10 @@ impl Scene {
     /// far that pushes the bottle, depend on the lid's stiffness, which kinematics cannot
     /// tell), then moves the bottle along its axis so that the window found by trying is
     /// centred on slide offset 0.
-    fn fit_to_flicks(&mut self) -> Result<(), SimError> {
-        let inner = self.window_edge(self.placement.window_m[0] - 0.02)?;
-        let outer = self.window_edge(self.placement.window_m[1] + 0.02)?;
+    fn fit_to_flicks(&mut self, hand: &FitHand) -> Result<(), SimError> {
+        let opens = self.opening_offset(hand)?;
+        let inner = self.window_edge(hand, opens, self.placement.window_m[0] - 0.02)?;
+        let outer = self.window_edge(hand, opens, self.placement.window_m[1] + 0.02)?;
         let edges = [0.5 * (inner[0] + inner[1]), 0.5 * (outer[0] + outer[1])];
         let centre = 0.5 * (edges[0] + edges[1]);
         self.placement.cap_y_m += centre;
@@ -115,13 +146,30 @@ impl Scene {
         Ok(())
     }
 
-    /// The last offset that opens and the first that does not, between 0 (aligned) and
-    /// `shut_m`, by bisection.
-    fn window_edge(&self, shut_m: f64) -> Result<[f64; 2], SimError> {
-        let (mut opens, mut shut) = (0.0, shut_m);
+    /// An offset where a flick opens the lid: 0 (where the kinematics put the lip in the
+    /// middle of the sweep; always so on the perfect hand), else the nearest of +-2 mm steps.
+    fn opening_offset(&self, hand: &FitHand) -> Result<f64, SimError> {
+        for k in 0..=WINDOW_SEARCH_STEPS {
+            for sign in [-1.0, 1.0] {
+                let offset = sign * f64::from(k) * WINDOW_SEARCH_STEP_M;
+                if self.try_flick(hand, offset)? {
+                    return Ok(offset);
+                }
+                if k == 0 {
+                    break;
+                }
+            }
+        }
+        Err(SimError::NoWindow(self.bottle.name.clone()))
+    }
+
+    /// The last offset that opens and the first that does not, between `opens_m` (where a
+    /// flick opens) and `shut_m`, by bisection.
+    fn window_edge(&self, hand: &FitHand, opens_m: f64, shut_m: f64) -> Result<[f64; 2], SimError> {
+        let (mut opens, mut shut) = (opens_m, shut_m);
         for _ in 0..EDGE_BISECTIONS {
             let mid = 0.5 * (opens + shut);
-            if self.try_flick(mid)? {
+            if self.try_flick(hand, mid)? {
                 opens = mid;
             } else {
                 shut = mid;
@@ -132,9 +180,10 @@ impl Scene {
 
     /// One opening attempt with the bottle at `offset_m`, grasp and return included, as the
     /// teacher makes it: whether it opened the lid.
-    fn try_flick(&self, offset_m: f64) -> Result<bool, SimError> {
-        let world = World::with_scene(self.clone(), offset_m, 0)?;
-        let mut rig = crate::Rig::new(world, WorldConfig::default(), Default::default());
+    fn try_flick(&self, hand: &FitHand, offset_m: f64) -> Result<bool, SimError> {
+        let world = World::with_imperfections(self.clone(), offset_m, 0, &hand.imperfections)?;
+        let driver = HandDriverConfig { position_filter: hand.position_filter, ..Default::default() };
+        let mut rig = crate::Rig::new(world, WorldConfig::default(), driver);
         let grasp = self.placement.grasp_rad;
         let [ramp, settle] = crate::scene::GRASP_TICKS;
         let keys = [(grasp, ramp), (grasp, settle)].into_iter().chain(self.placement.attempt());
@@ -153,6 +202,10 @@ impl Scene {
 
 /// Bisection steps for each edge of the window (0.5 mm from a 30 mm bracket).
 const EDGE_BISECTIONS: usize = 6;
+/// Steps of the search for an opening offset, each way from 0, when 0 does not open.
+const WINDOW_SEARCH_STEPS: u32 = 8;
+/// See [`WINDOW_SEARCH_STEPS`], in metres.
+const WINDOW_SEARCH_STEP_M: f64 = 0.002;
 
 /// Mixed into a trial's seed for the hand's sensor (its calibration offsets and read noise),
 /// so that it draws from a stream of its own and the skin's draws stay what they were.

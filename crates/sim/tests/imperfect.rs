@@ -122,3 +122,29 @@ fn a_reversal_smaller_than_the_backlash_turns_the_motor_but_not_the_link() {
     let after = stiff.world().positions()[J];
     assert!((after - before - 0.6 * backlash).abs() < 0.003, "perfect joint moved {}", after - before);
 }
+
+#[test]
+fn a_bottle_fitted_on_the_nominal_hand_keeps_an_openable_window_with_backlash() {
+    use blindswitch_sim::{Catalog, PositionFilter, Scene};
+    let im = hand(HandImperfections {
+        backlash_rad: 0.01,
+        friction_nm: 0.01,
+        damping_nm_s: 0.015,
+        quantize: true,
+        ..HandImperfections::IDEAL
+    });
+    let bottle = Catalog::embedded().get("trained-b").cloned().unwrap();
+    let perfect = Scene::new(&bottle).unwrap();
+    let nominal = Scene::for_hand(&bottle, &im, PositionFilter::Reference).unwrap();
+    // The window is the hand's: centred on 0 again for this hand, still more than +-8 mm wide
+    // (a soft gear mesh once shrank it to +-2 mm), and the cap sits a few mm elsewhere.
+    let [lo, hi] = nominal.placement.window_m;
+    assert!(hi > 0.008 && (lo + hi).abs() < 1e-9, "window {lo} .. {hi}");
+    let moved = nominal.placement.cap_y_m - perfect.placement.cap_y_m;
+    assert!(moved.abs() > 0.0005 && moved.abs() < 0.01, "cap moved {moved} m");
+    // The perfect hand's scene is what Scene::new always gave.
+    assert_eq!(
+        Scene::for_hand(&bottle, &blindswitch_sim::Imperfections::IDEAL, PositionFilter::None).unwrap(),
+        perfect
+    );
+}

@@ -99,7 +99,11 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             drawing,
         ),
         SimCommand::Objects { windows } => {
-            let catalog = Catalog::of_rig(bus.profile()?.catalog.as_deref())?;
+            let profile = bus.profile()?;
+            let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
+            // The window is the rig's hand's: backlash and friction move it.
+            let build: blindswitch_sim::HandBuild = profile.section("world")?;
+            let hand = build.imperfections().context("rig profile [world]")?;
             print!(
                 "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
                 "NAME", "SET", "RADIUS_M", "LENGTH_M", "MASS_KG", "FRICTION", "LID_N"
@@ -112,7 +116,7 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
                     b.name, b.radius_m, b.length_m, b.mass_kg, b.friction, b.lid_force_n
                 );
                 if windows {
-                    let [lo, hi] = Scene::new(b)
+                    let [lo, hi] = Scene::for_hand(b, &hand, build.position_filter)
                         .with_context(|| format!("cannot place bottle {:?}", b.name))?
                         .placement
                         .window_m;

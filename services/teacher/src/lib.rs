@@ -23,13 +23,15 @@ pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Prior
 
 use std::collections::HashMap;
 
+use anyhow::Context;
 use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{TeacherAck, TEACHER_ARM, TEACHER_START};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::is_tick;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
-use blindswitch_sim::{Catalog, Placement, Scene, SimError};
+
+use blindswitch_sim::{Catalog, HandBuild, Imperfections, Placement, PositionFilter, Scene, SimError};
 use tokio_util::sync::CancellationToken;
 
 enum Mode {
@@ -64,6 +66,7 @@ pub enum StartError {
 /// The placement of a bottle, fitted once per bottle (fitting tries flicks: 1-2 s).
 fn placement_of(
     catalog: &Catalog,
+    hand: &(Imperfections, PositionFilter),
     placements: &mut HashMap<String, Placement>,
     object: &str,
 ) -> Result<Placement, StartError> {
@@ -71,8 +74,10 @@ fn placement_of(
         return Ok(p.clone());
     }
     let bottle = catalog.get(object).ok_or_else(|| StartError::UnknownObject(object.to_owned()))?;
-    let p =
-        Scene::new(bottle).map_err(|cause| StartError::Scene { object: object.to_owned(), cause })?.placement;
+    // The world fits the same scene on the same hand, so both agree where the bottle opens.
+    let p = Scene::for_hand(bottle, &hand.0, hand.1)
+        .map_err(|cause| StartError::Scene { object: object.to_owned(), cause })?
+        .placement;
     placements.insert(object.to_owned(), p.clone());
     Ok(p)
 }
@@ -80,6 +85,8 @@ fn placement_of(
 /// Runs the teacher until `cancel` fires.
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
     let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
+    let build: HandBuild = profile.section("world")?;
+    let hand = (build.imperfections().context("rig profile [world]")?, build.position_filter);
     let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
@@ -113,7 +120,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
             call = start.next() => {
                 let call = call?;
-                match placement_of(&catalog, &mut placements, &call.body.object) {
+                match placement_of(&catalog, &hand, &mut placements, &call.body.object) {
                     Ok(placement) => {
                         let req = &call.body;
                         tracing::info!(object = %req.object, start_ns = req.start_ns, "demonstration starts");

@@ -32,7 +32,7 @@ use blindswitch_drivers::{HandDriverConfig, PositionFilter, TactileDriver};
 use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
-use blindswitch_sim::{Catalog, Imperfections, Rig, Scene, SimError, World, WorldConfig};
+use blindswitch_sim::{Catalog, HandBuild, Imperfections, Rig, Scene, SimError, World, WorldConfig};
 use serde::Deserialize;
 use tokio::sync::{mpsc, oneshot};
 use tokio_util::sync::CancellationToken;
@@ -113,19 +113,13 @@ pub struct WorldSettings {
 }
 
 impl WorldSettings {
-    /// The imperfections at the configured level.
-    pub fn imperfections(&self) -> Result<Imperfections, blindswitch_sim::ImperfectionError> {
-        if !(0.0..=10.0).contains(&self.imperfection_level) {
-            return Err(blindswitch_sim::ImperfectionError {
-                field: "imperfection_level",
-                value: self.imperfection_level,
-                lo: 0.0,
-                hi: 10.0,
-            });
+    /// How the section builds the simulated hand (what the teacher reads too).
+    pub fn hand(&self) -> HandBuild {
+        HandBuild {
+            imperfections: self.imperfections,
+            imperfection_level: self.imperfection_level,
+            position_filter: self.position_filter,
         }
-        let scaled = self.imperfections.scaled(self.imperfection_level);
-        scaled.check()?;
-        Ok(scaled)
     }
 }
 
@@ -231,7 +225,7 @@ impl Sim {
             position_filter: settings.position_filter,
             ..HandDriverConfig::default()
         };
-        let imperfections = settings.imperfections().context("rig profile [world]")?;
+        let imperfections = settings.hand().imperfections().context("rig profile [world]")?;
         let rig = build_rig(&catalog, &request, driver, &imperfections).context("world")?;
         Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver, imperfections })
     }
@@ -265,7 +259,7 @@ fn build_rig(
         object: request.object.clone(),
         known: catalog.bottles.iter().map(|b| b.name.as_str()).collect::<Vec<_>>().join(", "),
     })?;
-    let scene = Scene::new(bottle)?;
+    let scene = Scene::for_hand(bottle, imperfections, driver.position_filter)?;
     let world = World::with_imperfections(scene, request.slide_offset_m, request.seed, imperfections)
         .map_err(|cause| ResetError::Offset { offset_m: request.slide_offset_m, cause })?;
     Ok(Rig::new(world, WorldConfig::default(), driver))
@@ -689,17 +683,17 @@ mod tests {
     #[test]
     fn the_sim_profile_is_perfect_and_sim_nominal_carries_the_real_rigs_imperfections() {
         let sim: WorldSettings = RigProfile::load("sim").unwrap().section(SERVICE).unwrap();
-        assert_eq!(sim.imperfections().unwrap(), Imperfections::IDEAL);
+        assert_eq!(sim.hand().imperfections().unwrap(), Imperfections::IDEAL);
         assert_eq!(sim.position_filter, PositionFilter::None);
         let nominal: WorldSettings = RigProfile::load("sim-nominal").unwrap().section(SERVICE).unwrap();
-        let im = nominal.imperfections().unwrap();
+        let im = nominal.hand().imperfections().unwrap();
         assert_eq!(nominal.position_filter, PositionFilter::Reference);
         assert_eq!(im.hand.backlash_rad, 0.01);
         assert!(im.hand.quantize && im.skin.hysteresis == 0.1 && im.skin.counts_per_n[2] == 1204.0);
         // The level scales the random effects; out of range it is refused by name.
         let twice = WorldSettings { imperfection_level: 2.0, ..nominal.clone() };
-        assert_eq!(twice.imperfections().unwrap().hand.calibration_offset_rad, 0.04);
+        assert_eq!(twice.hand().imperfections().unwrap().hand.calibration_offset_rad, 0.04);
         let wild = WorldSettings { imperfection_level: -1.0, ..nominal };
-        assert!(wild.imperfections().unwrap_err().to_string().contains("imperfection_level = -1"));
+        assert!(wild.hand().imperfections().unwrap_err().to_string().contains("imperfection_level = -1"));
     }
 }
