@@ -75,6 +75,7 @@ pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
     profile.section::<blindswitch_encoder::EncoderSettings>(blindswitch_encoder::SERVICE)?;
     profile.section::<blindswitch_policy::PolicySettings>(blindswitch_policy::SERVICE)?;
     profile.section::<blindswitch_supervisor::SupervisorSettings>(blindswitch_supervisor::SERVICE)?;
+    profile.section::<blindswitch_teacher::TeacherSettings>(blindswitch_teacher::SERVICE)?;
     Ok(())
 }
 

@@ -63,6 +63,22 @@ pub enum StartError {
     },
 }
 
+/// The `[teacher]` section of a rig profile: how the motion flow adapts to the rig's hand.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TeacherSettings {
+    /// Slide again while the bottle is still off the window centre, before the next flick
+    /// ([`TeacherConfig::slide_until_aligned`]; the nominal sim rig needs it).
+    pub slide_until_aligned: bool,
+}
+
+impl TeacherSettings {
+    /// The motion flow's configuration with these settings.
+    pub fn config(&self) -> TeacherConfig {
+        TeacherConfig { slide_until_aligned: self.slide_until_aligned, ..TeacherConfig::default() }
+    }
+}
+
 /// The placement of a bottle, fitted once per bottle (fitting tries flicks: 1-2 s).
 fn placement_of(
     catalog: &Catalog,
@@ -86,6 +102,7 @@ fn placement_of(
 pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) -> anyhow::Result<()> {
     let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
     let build: HandBuild = profile.section("world")?;
+    let config = profile.section::<TeacherSettings>(SERVICE)?.config();
     let hand = (build.imperfections().context("rig profile [world]")?, build.position_filter);
     let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
@@ -124,7 +141,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                     Ok(placement) => {
                         let req = &call.body;
                         tracing::info!(object = %req.object, start_ns = req.start_ns, "demonstration starts");
-                        mode = Mode::Running { teacher: Box::new(Teacher::new(placement, TeacherConfig::default())), start_ns: req.start_ns };
+                        mode = Mode::Running { teacher: Box::new(Teacher::new(placement, config)), start_ns: req.start_ns };
                         call.reply(&TeacherAck { ok: true }).await;
                     }
                     Err(e) => call.fail(&e).await,

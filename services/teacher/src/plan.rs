@@ -28,11 +28,27 @@ pub struct TeacherConfig {
     /// longer than a trial watches the hand after opening (5 s), so stopping is shown for
     /// as long as it is judged.
     pub hold_ticks: u32,
+    /// After a slide that left the bottle further than `aligned_m` from the window centre,
+    /// slide again (up to [`SLIDES_IN_A_ROW`] in a row) rather than flick. Off, every slide is
+    /// followed by a flick: where a flick shoves a far bottle to the end of its slide and one
+    /// slide brings it back no further than it began, the teacher then gains only what the
+    /// shove loses, which on a hand with backlash is about nothing (docs/imperfect.md).
+    pub slide_until_aligned: bool,
 }
+
+/// Most slides the teacher makes in a row with `slide_until_aligned`.
+pub const SLIDES_IN_A_ROW: u32 = 3;
 
 impl Default for TeacherConfig {
     fn default() -> Self {
-        Self { aligned_m: 0.004, slide_m_per_rad: 0.066, max_slide_rad: 0.3, max_attempts: 8, hold_ticks: 60 }
+        Self {
+            aligned_m: 0.004,
+            slide_m_per_rad: 0.066,
+            max_slide_rad: 0.3,
+            max_attempts: 8,
+            hold_ticks: 60,
+            slide_until_aligned: false,
+        }
     }
 }
 
@@ -72,6 +88,8 @@ pub struct Teacher {
     ticks: VecDeque<[f64; JOINTS]>,
     last: [f64; JOINTS],
     finished: bool,
+    /// Slides since the last flick.
+    slides_in_row: u32,
 }
 
 impl Teacher {
@@ -87,6 +105,7 @@ impl Teacher {
             ticks: VecDeque::new(),
             last: start,
             finished: false,
+            slides_in_row: 0,
         };
         let grasp = teacher.placement.grasp_rad;
         let [ramp, settle] = GRASP_TICKS;
@@ -152,36 +171,49 @@ impl Teacher {
                 self.finished = true;
                 self.ticks.push_back(self.last);
             }
+            SubTask::Slide
+                if self.config.slide_until_aligned
+                    && seen.slide_offset_m.abs() > self.config.aligned_m
+                    && self.slides_in_row < SLIDES_IN_A_ROW =>
+            {
+                self.slide(seen)
+            }
             SubTask::Grasp | SubTask::Slide => self.open(),
             SubTask::Retract if seen.slide_offset_m.abs() <= self.config.aligned_m => self.open(),
-            SubTask::Retract => {
-                self.subtask = SubTask::Slide;
-                // The bottle moves with the base joints: turn them against the offset while
-                // grasping, lift the fingers, turn back, grasp again.
-                let swing = (seen.slide_offset_m.abs() / self.config.slide_m_per_rad)
-                    .clamp(0.08, self.config.max_slide_rad);
-                let sign = -seen.slide_offset_m.signum();
-                self.direction = sign as i8;
-                let j0 = sign * swing;
-                let mut lifted_out = pre_grasp(&p);
-                let mut lifted_back = pre_grasp(&p);
-                for f in 0..3 {
-                    lifted_out[4 * f] = j0;
-                    lifted_back[4 * f] = 0.0;
-                }
-                self.plan(&[
-                    (p.with_base(j0), 6),
-                    (lifted_out, 3),
-                    (lifted_back, 4),
-                    (p.grasp_rad, 4),
-                    (p.grasp_rad, 2),
-                ]);
-            }
+            SubTask::Retract => self.slide(seen),
         }
+    }
+
+    /// Slides the bottle toward the window centre by the offset seen.
+    fn slide(&mut self, seen: &Observation) {
+        let p = self.placement.clone();
+        self.slides_in_row += 1;
+        self.subtask = SubTask::Slide;
+        // The bottle moves with the base joints: turn them against the offset while grasping,
+        // lift the fingers, turn back, grasp again.
+        let swing =
+            (seen.slide_offset_m.abs() / self.config.slide_m_per_rad).clamp(0.08, self.config.max_slide_rad);
+        let sign = -seen.slide_offset_m.signum();
+        self.direction = sign as i8;
+        let j0 = sign * swing;
+        let mut lifted_out = pre_grasp(&p);
+        let mut lifted_back = pre_grasp(&p);
+        for f in 0..3 {
+            lifted_out[4 * f] = j0;
+            lifted_back[4 * f] = 0.0;
+        }
+        self.plan(&[
+            (p.with_base(j0), 6),
+            (lifted_out, 3),
+            (lifted_back, 4),
+            (p.grasp_rad, 4),
+            (p.grasp_rad, 2),
+        ]);
     }
 
     fn open(&mut self) {
         let p = self.placement.clone();
+        self.slides_in_row = 0;
         self.subtask = SubTask::Open;
         self.direction = 0;
         self.attempt += 1;

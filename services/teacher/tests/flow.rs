@@ -100,3 +100,41 @@ fn the_teacher_opens_the_cap_from_every_start_and_slides_both_ways() {
     }
     assert!(directions.contains(&1) && directions.contains(&-1), "slide directions seen: {directions:?}");
 }
+
+/// On the nominal rig (`--rig sim-nominal`: its hand with backlash, friction and sensor
+/// offsets, its windows fitted on that hand, its teacher settings) a flick at -30 mm shoves
+/// the bottle to the end of its slide; sliding until aligned, the teacher still opens the cap
+/// (with one slide between flicks it gave up there after 8 attempts: docs/imperfect.md).
+#[test]
+fn on_the_nominal_rig_the_teacher_slides_until_aligned_and_opens_from_far_out() {
+    use blindswitch_bus::RigProfile;
+    use blindswitch_sim::HandBuild;
+    use blindswitch_teacher::TeacherSettings;
+
+    let profile = RigProfile::load("sim-nominal").unwrap();
+    let build: HandBuild = profile.section("world").unwrap();
+    let settings: TeacherSettings = profile.section("teacher").unwrap();
+    assert!(settings.slide_until_aligned);
+    let im = build.imperfections().unwrap();
+    let scene =
+        Scene::for_hand(Catalog::embedded().get("trained-a").unwrap(), &im, build.position_filter).unwrap();
+    let mut teacher = Teacher::new(scene.placement.clone(), settings.config());
+    let world = World::with_imperfections(scene, -0.03, 1, &im).unwrap();
+    let driver = HandDriverConfig { position_filter: build.position_filter, ..HandDriverConfig::default() };
+    let mut rig = Rig::new(world, WorldConfig::default(), driver);
+    let mut subtasks: Vec<SubTask> = Vec::new();
+    while rig.time_ns() < 90_000_000_000 {
+        let b = rig.world().bottle().unwrap();
+        let step = teacher.tick(&Observation { slide_offset_m: b.slide_offset_m, opened: b.opened });
+        if step.finished {
+            break;
+        }
+        if subtasks.last() != Some(&step.subtask) {
+            subtasks.push(step.subtask);
+        }
+        rig.set_targets(&step.target_rad);
+        rig.advance(TICK_NS).unwrap();
+    }
+    assert!(rig.world().bottle().unwrap().opened, "not opened: {subtasks:?}");
+    assert!(subtasks.contains(&SubTask::Slide), "{subtasks:?}");
+}
