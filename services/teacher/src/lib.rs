@@ -30,7 +30,6 @@ use blindswitch_schemas::control::{TeacherAck, TEACHER_ARM, TEACHER_START};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::is_tick;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
-
 use blindswitch_sim::{Catalog, HandBuild, Imperfections, Placement, PositionFilter, Scene, SimError};
 use tokio_util::sync::CancellationToken;
 
@@ -82,7 +81,8 @@ impl TeacherSettings {
 /// The placement of a bottle, fitted once per bottle (fitting tries flicks: 1-2 s).
 fn placement_of(
     catalog: &Catalog,
-    hand: &(Imperfections, PositionFilter),
+    imperfections: &Imperfections,
+    position_filter: PositionFilter,
     placements: &mut HashMap<String, Placement>,
     object: &str,
 ) -> Result<Placement, StartError> {
@@ -91,7 +91,7 @@ fn placement_of(
     }
     let bottle = catalog.get(object).ok_or_else(|| StartError::UnknownObject(object.to_owned()))?;
     // The world fits the same scene on the same hand, so both agree where the bottle opens.
-    let p = Scene::for_hand(bottle, &hand.0, hand.1)
+    let p = Scene::for_hand(bottle, imperfections, position_filter)
         .map_err(|cause| StartError::Scene { object: object.to_owned(), cause })?
         .placement;
     placements.insert(object.to_owned(), p.clone());
@@ -103,7 +103,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
     let build: HandBuild = profile.section("world")?;
     let config = profile.section::<TeacherSettings>(SERVICE)?.config();
-    let hand = (build.imperfections().context("rig profile [world]")?, build.position_filter);
+    let imperfections = build.imperfections().context("rig profile [world]")?;
     let mut states = node.subscribe_latest::<HandState>(Topic::HandState).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
     let commands = node.publisher::<HandCommand>(Topic::HandCommand).await?;
@@ -137,7 +137,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
             }
             call = start.next() => {
                 let call = call?;
-                match placement_of(&catalog, &hand, &mut placements, &call.body.object) {
+                match placement_of(&catalog, &imperfections, build.position_filter, &mut placements, &call.body.object) {
                     Ok(placement) => {
                         let req = &call.body;
                         tracing::info!(object = %req.object, start_ns = req.start_ns, "demonstration starts");
