@@ -16,7 +16,7 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ("emulated", include_str!("../../../deploy/rigs/emulated.toml")),
     ("real", include_str!("../../../deploy/rigs/real.toml")),
     ("sim-secure", include_str!("../../../deploy/rigs/sim-secure.toml")),
-    ("sim-nominal", include_str!("../../../deploy/rigs/sim-nominal.toml")),
+    ("sim-ideal", include_str!("../../../deploy/rigs/sim-ideal.toml")),
 ];
 
 /// Where a rig's time comes from.

@@ -2,10 +2,46 @@
 
 use serde::Deserialize;
 
-/// The catalog compiled into the binary.
+/// The catalog compiled into the binary, the default.
 pub const EMBEDDED: &str = include_str!("../../../deploy/objects/catalog.toml");
 
-/// One bottle.
+/// Catalogs compiled into the binary that a rig profile's `catalog` names instead of a path:
+/// the first catalog's round bottles, which the ideal rig keeps.
+pub const BUILT_IN: &[(&str, &str)] =
+    &[("cylinders", include_str!("../../../deploy/objects/cylinders.toml"))];
+
+/// The cross-section of a bottle's body, across its axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Shape {
+    /// Round: `radius_m` across and up.
+    #[default]
+    Cylinder,
+    /// Rectangular: `half_width_m` across (toward the palm), `radius_m` up (a flat top and
+    /// bottom, sharp edges).
+    Box,
+    /// Elliptical: `half_width_m` and `radius_m` its semi-axes.
+    Oval,
+}
+
+impl Shape {
+    /// How far below the axis the body's surface lies at `dx` across it, for a section of half
+    /// width `hx` and half height `hz` (0 beyond its edge).
+    pub fn depth_at(self, dx: f64, hx: f64, hz: f64) -> f64 {
+        if dx.abs() >= hx {
+            return 0.0;
+        }
+        match self {
+            Self::Box => hz,
+            // Written as the circle's own formula so that a cylinder's placement stays what it
+            // was to the bit (its hx is its hz).
+            Self::Cylinder => (hz * hz - dx * dx).sqrt(),
+            Self::Oval => hz * (1.0 - (dx / hx).powi(2)).sqrt(),
+        }
+    }
+}
+
+/// One bottle. Sizes are the cap end's; a tapered body grows toward its base.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Bottle {
@@ -13,8 +49,33 @@ pub struct Bottle {
     pub name: String,
     /// True for the bottles the demonstrations use.
     pub trained: bool,
-    /// Radius of the body and the lid, in metres.
+    /// The body's cross-section (default `cylinder`).
+    #[serde(default)]
+    pub shape: Shape,
+    /// Half height of the body at its cap end (the size the grasp closes on), in metres: a
+    /// cylinder's radius.
     pub radius_m: f64,
+    /// Half width of the body across the axis at its cap end, in metres: `box` and `oval` only
+    /// (a cylinder's is its radius).
+    #[serde(default)]
+    pub half_width_m: Option<f64>,
+    /// The base end's size over the cap end's (1 for a straight body).
+    #[serde(default = "one")]
+    pub taper: f64,
+    /// The lid's size over the body's cap end (1: flush with the body; smaller, a narrower cap
+    /// on a shoulder).
+    #[serde(default = "one")]
+    pub cap_scale: f64,
+    /// Width of the lid's tab across the axis, in metres (default 1.2 x the lid's half width).
+    #[serde(default)]
+    pub lid_tab_width_m: Option<f64>,
+    /// Spring of the lid's living hinge toward shut, in N m / rad (0: none).
+    #[serde(default)]
+    pub hinge_stiffness_nm_rad: f64,
+    /// Time constant of the body's contacts (MuJoCo's `solref`), in seconds: the material's
+    /// compliance, larger is softer (default MuJoCo's 0.02, a hard plastic).
+    #[serde(default)]
+    pub contact_timeconst_s: Option<f64>,
     /// Length of the body, in metres.
     pub length_m: f64,
     /// How far the lid's lip hangs below the body, in metres.
@@ -27,6 +88,75 @@ pub struct Bottle {
     pub lid_force_n: f64,
     /// Force it takes to slide the bottle along its axis, in newtons.
     pub slide_friction_n: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl Bottle {
+    /// Half width of the body at its cap end, in metres.
+    pub fn half_width(&self) -> f64 {
+        self.half_width_m.unwrap_or(self.radius_m)
+    }
+
+    /// The body's size at `d` metres from its cap end toward its base, over the cap end's.
+    pub fn scale_at(&self, d: f64) -> f64 {
+        1.0 + (self.taper - 1.0) * (d / self.length_m).clamp(0.0, 1.0)
+    }
+
+    /// How far below the axis the body's surface lies at `dx` across it and `d` from the cap
+    /// end, in metres.
+    pub fn depth_at(&self, dx: f64, d: f64) -> f64 {
+        let s = self.scale_at(d);
+        self.shape.depth_at(dx, s * self.half_width(), s * self.radius_m)
+    }
+
+    /// The lid's half height (hinge above the axis, lip below it), in metres.
+    pub fn cap_half_height(&self) -> f64 {
+        self.cap_scale * self.radius_m
+    }
+
+    /// The lid's half width, in metres.
+    pub fn cap_half_width(&self) -> f64 {
+        self.cap_scale * self.half_width()
+    }
+
+    /// True for a body MuJoCo's cylinder geom draws (round and straight): the catalog's first
+    /// bottles, whose model text stays what it was.
+    pub fn is_plain_cylinder(&self) -> bool {
+        self.shape == Shape::Cylinder && self.taper == 1.0
+    }
+
+    fn check(&self) -> Result<(), String> {
+        let width = self.half_width();
+        let checks = [
+            ("radius_m", self.radius_m, 0.01, 0.04),
+            ("half_width_m", width, 0.01, 0.04),
+            ("length_m", self.length_m, 0.08, 0.30),
+            ("lid_tab_m", self.lid_tab_m, 0.004, 0.02),
+            ("mass_kg", self.mass_kg, 0.01, 1.0),
+            ("friction", self.friction, 0.1, 2.0),
+            ("lid_force_n", self.lid_force_n, 0.1, 5.0),
+            ("slide_friction_n", self.slide_friction_n, 0.0, 3.0),
+            ("taper", self.taper, 0.7, 1.5),
+            ("cap_scale", self.cap_scale, 0.7, 1.0),
+            ("lid_tab_width_m", self.lid_tab_width_m.unwrap_or(0.01), 0.005, 0.05),
+            ("hinge_stiffness_nm_rad", self.hinge_stiffness_nm_rad, 0.0, 0.01),
+            ("contact_timeconst_s", self.contact_timeconst_s.unwrap_or(0.02), 0.005, 0.1),
+        ];
+        if let Some((field, value, lo, hi)) = crate::first_out_of_range(checks) {
+            return Err(format!("{field} = {value} is outside {lo}..{hi}"));
+        }
+        if self.shape == Shape::Cylinder && self.half_width_m.is_some_and(|w| w != self.radius_m) {
+            return Err(format!(
+                "half_width_m = {width} on a cylinder of radius_m = {}: a round body has one size \
+                 (use shape = \"oval\")",
+                self.radius_m
+            ));
+        }
+        Ok(())
+    }
 }
 
 #[derive(Debug, Deserialize)]
@@ -73,9 +203,14 @@ impl Catalog {
         Self::parse(&origin, &text)
     }
 
-    /// The catalog a rig profile names, or the built-in one.
+    /// The catalog a rig profile names (a path, or the name of a [`BUILT_IN`] one), or the
+    /// default built-in one.
     pub fn of_rig(path: Option<&std::path::Path>) -> Result<Self, CatalogError> {
-        path.map_or_else(|| Ok(Self::embedded()), Self::load)
+        let Some(path) = path else { return Ok(Self::embedded()) };
+        match BUILT_IN.iter().find(|(name, _)| path.as_os_str() == *name) {
+            Some((name, text)) => Self::parse(&format!("built-in {name:?}"), text),
+            None => Self::load(path),
+        }
     }
 
     /// Parses catalog text; `origin` names it in errors.
@@ -104,21 +239,7 @@ impl Catalog {
             if base.iter().any(|o| o.name == b.name) {
                 return Err(err(format!("bottle[{i}]: name {:?} is a built-in bottle's too", b.name)));
             }
-            let checks = [
-                ("radius_m", b.radius_m, 0.01, 0.04),
-                ("length_m", b.length_m, 0.08, 0.30),
-                ("lid_tab_m", b.lid_tab_m, 0.004, 0.02),
-                ("mass_kg", b.mass_kg, 0.01, 1.0),
-                ("friction", b.friction, 0.1, 2.0),
-                ("lid_force_n", b.lid_force_n, 0.1, 5.0),
-                ("slide_friction_n", b.slide_friction_n, 0.0, 3.0),
-            ];
-            if let Some((field, value, lo, hi)) = crate::first_out_of_range(checks) {
-                return Err(err(format!(
-                    "bottle[{i}] ({}): {field} = {value} is outside {lo}..{hi}",
-                    b.name
-                )));
-            }
+            b.check().map_err(|reason| err(format!("bottle[{i}] ({}): {reason}", b.name)))?;
         }
         Ok(Self { bottles: base.into_iter().chain(file.bottle).collect() })
     }
@@ -139,11 +260,52 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_embedded_catalog_has_4_trained_and_6_untrained_bottles() {
+    fn the_embedded_catalogs_have_4_trained_and_6_untrained_bottles_of_the_same_names() {
         let c = Catalog::parse("embedded", EMBEDDED).unwrap();
         assert_eq!(c.set(true).count(), 4);
         assert_eq!(c.set(false).count(), 6);
         assert!(c.get("trained-a").is_some());
+        let round = Catalog::of_rig(Some(std::path::Path::new("cylinders"))).unwrap();
+        let names = |c: &Catalog| c.bottles.iter().map(|b| (b.name.clone(), b.trained)).collect::<Vec<_>>();
+        assert_eq!(names(&round), names(&c), "the protocols name the bottles of both");
+        assert!(round.bottles.iter().all(Bottle::is_plain_cylinder));
+    }
+
+    #[test]
+    fn the_default_catalog_differs_between_its_sets_in_shape_cap_and_material() {
+        let c = Catalog::embedded();
+        let kinds = |trained: bool| {
+            c.set(trained).map(|b| (b.shape, b.taper > 1.0, b.cap_scale < 1.0)).collect::<Vec<_>>()
+        };
+        for shape in [Shape::Cylinder, Shape::Box, Shape::Oval] {
+            assert!(kinds(true).iter().any(|k| k.0 == shape), "{shape:?} trained");
+            assert!(kinds(false).iter().any(|k| k.0 == shape), "{shape:?} untrained");
+        }
+        assert!(kinds(true).iter().any(|k| k.1) && kinds(false).iter().any(|k| k.1), "tapered in both");
+        assert!(
+            kinds(false).iter().any(|k| k.2) && !kinds(true).iter().any(|k| k.2),
+            "narrow caps untrained only"
+        );
+        assert!(c.set(false).any(|b| b.contact_timeconst_s.is_some()), "a soft bottle untrained");
+        let design =
+            |b: &Bottle| (b.shape, b.taper, b.cap_scale, b.contact_timeconst_s, b.hinge_stiffness_nm_rad);
+        for u in c.set(false) {
+            assert!(c.set(true).all(|t| design(t) != design(u)), "{} is built as a trained bottle", u.name);
+        }
+    }
+
+    #[test]
+    fn a_shape_mistake_is_named() {
+        let oval_cylinder =
+            EMBEDDED.replacen("radius_m = 0.025\n", "radius_m = 0.025\nhalf_width_m = 0.03\n", 1);
+        let e = Catalog::parse("x.toml", &oval_cylinder).unwrap_err().to_string();
+        assert!(e.contains("trained-a") && e.contains("half_width_m = 0.03 on a cylinder"), "{e}");
+        let pointed = EMBEDDED.replacen("taper = 1.2", "taper = 3", 1);
+        let e = Catalog::parse("x.toml", &pointed).unwrap_err().to_string();
+        assert!(e.contains("trained-d") && e.contains("taper = 3 is outside 0.7..1.5"), "{e}");
+        let star = EMBEDDED.replacen("shape = \"box\"", "shape = \"star\"", 1);
+        let e = Catalog::parse("x.toml", &star).unwrap_err().to_string();
+        assert!(e.contains("star") && e.contains("cylinder"), "{e}");
     }
 
     #[test]

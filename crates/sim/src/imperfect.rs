@@ -7,8 +7,8 @@
 //! hysteresis, cross-talk and saturation in the skin's cells ([`crate::Skin`]). Nothing is
 //! added to a dataset afterwards.
 //!
-//! [`Imperfections::IDEAL`] is the rig as it was before any of this (the `sim`
-//! profile); the `sim-nominal` profile sets the nominal real values, each with its source in
+//! [`Imperfections::IDEAL`] is the rig as it was before any of this (the `sim-ideal`
+//! profile); the default `sim` profile sets the nominal real values, each with its source in
 //! docs/imperfect.md. [`Imperfections::scaled`] multiplies the offset, the noises, the
 //! backlash and the drift together, for the sensitivity study.
 

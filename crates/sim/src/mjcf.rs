@@ -8,7 +8,7 @@ use std::fmt::Write;
 
 use blindswitch_allegro::{FINGER_GEOMETRY, JOINT_SPECS};
 
-use crate::catalog::Bottle;
+use crate::catalog::{Bottle, Shape};
 use crate::imperfect::HandImperfections;
 use crate::scene::Placement;
 
@@ -21,7 +21,7 @@ pub const TIMESTEP_S: f64 = 0.002;
 /// dominate the tiny link inertias; it is what keeps the stiff firmware gains stable.
 pub const ARMATURE_KG_M2: f64 = 0.002;
 /// Viscous damping of the perfect hand's joints, in N m s / rad (the model's first value,
-/// kept by the `sim` profile; `sim-nominal` takes the figure of Drake's Allegro model).
+/// kept by the `sim-ideal` profile; `sim` takes the figure of Drake's Allegro model).
 pub const IDEAL_DAMPING_NM_S: f64 = 0.005;
 /// Suffix of the rotor body and joint of a hand joint with backlash: the motor side, which the
 /// actuator turns and the position sensor reads; the link follows it within +-backlash/2.
@@ -79,24 +79,103 @@ fn joint_attributes(hand: &HandImperfections) -> String {
     out
 }
 
-fn bottle_body(b: &Bottle, p: &Placement) -> String {
+/// Points of a cross-section of half width `hx` and half height `hz`, in the x-z plane.
+fn section(shape: Shape, hx: f64, hz: f64) -> Vec<[f64; 2]> {
+    match shape {
+        Shape::Box => vec![[-hx, -hz], [hx, -hz], [hx, hz], [-hx, hz]],
+        Shape::Cylinder | Shape::Oval => (0..SECTION_POINTS)
+            .map(|k| {
+                let a = std::f64::consts::TAU * f64::from(k) / f64::from(SECTION_POINTS);
+                [hx * a.cos(), hz * a.sin()]
+            })
+            .collect(),
+    }
+}
+
+/// Points around a round or oval section of a mesh: the hull's facets are then within 0.5%
+/// of the true surface (1 - cos(pi / 32)).
+const SECTION_POINTS: u32 = 32;
+
+/// The vertices of a prism between two sections along y, as MJCF's `vertex` list: `near` at
+/// `y0`, `far` at `y1`.
+fn prism(near: &[[f64; 2]], y0: f64, far: &[[f64; 2]], y1: f64) -> String {
+    let ends = near.iter().map(|[x, z]| [*x, y0, *z]).chain(far.iter().map(|[x, z]| [*x, y1, *z]));
+    ends.map(v3).collect::<Vec<_>>().join("  ")
+}
+
+/// The bottle's body, lid and lip, and the meshes (an `<asset>` section, empty for a plain
+/// cylinder) that a non-round or tapered body needs.
+fn bottle_body(b: &Bottle, p: &Placement) -> (String, String) {
     let r = b.radius_m;
     let half_len = 0.5 * b.length_m;
     let t = LID_HALF_THICKNESS_M;
+    let (cap_hx, cap_hz) = (b.cap_half_width(), b.cap_half_height());
     // The lip reaches LIP_BELOW_TAB_M further down than the catalog's tab size, so that the
     // thumb coming back at lip height meets it squarely and does not slip under it. Across
     // the axis it spans from 0.45 r towards the palm to 0.75 r away from it: the returning
     // tip comes in from the palm side, and a narrower lip was only grazed (the bottle rolled
     // away) when the bottle sat far out.
     let tab = b.lid_tab_m + LIP_BELOW_TAB_M;
-    format!(
+    let tab_hx = b.lid_tab_width_m.map_or(0.6 * cap_hx, |w| 0.5 * w);
+    let mu = b.friction;
+    let compliance = b.contact_timeconst_s.map(|tc| format!(r#" solref="{tc} 1""#)).unwrap_or_default();
+    let mut assets = String::new();
+    let body_geom = if b.is_plain_cylinder() {
+        format!(
+            r#"<geom name="bottle" class="object" type="cylinder" size="{r} {half_len}" pos="0 {body_y} 0" euler="1.5707963 0 0" mass="{m}" friction="{mu} 0.005 0.0001"{compliance} rgba="0.35 0.55 0.8 1"/>"#,
+            body_y = p.cap_y_m - half_len,
+            m = b.mass_kg,
+        )
+    } else {
+        // A convex mesh in the bottle body's own frame: the cap end's section at the cap, the
+        // base's (taper x larger) a body length further in.
+        let near = section(b.shape, b.half_width(), r);
+        let far = section(b.shape, b.taper * b.half_width(), b.taper * r);
+        let _ = writeln!(
+            assets,
+            r#"    <mesh name="bottle_body" vertex="{}"/>"#,
+            prism(&near, p.cap_y_m, &far, p.cap_y_m - b.length_m)
+        );
+        format!(
+            r#"<geom name="bottle" class="object" type="mesh" mesh="bottle_body" mass="{m}" friction="{mu} 0.005 0.0001"{compliance} rgba="0.35 0.55 0.8 1"/>"#,
+            m = b.mass_kg,
+        )
+    };
+    let lid_geom = match b.shape {
+        Shape::Cylinder => format!(
+            r#"<geom name="lid" class="object" type="cylinder" size="{cap_hz} {t}" pos="0 {t} {neg}" euler="1.5707963 0 0" mass="0.004" rgba="0.9 0.5 0.2 1"/>"#,
+            neg = -cap_hz
+        ),
+        Shape::Box => format!(
+            r#"<geom name="lid" class="object" type="box" size="{cap_hx} {t} {cap_hz}" pos="0 {t} {neg}" mass="0.004" rgba="0.9 0.5 0.2 1"/>"#,
+            neg = -cap_hz
+        ),
+        Shape::Oval => {
+            let lid = section(b.shape, cap_hx, cap_hz)
+                .into_iter()
+                .map(|[x, z]| [x, z - cap_hz])
+                .collect::<Vec<_>>();
+            let _ = writeln!(
+                assets,
+                r#"    <mesh name="bottle_lid" vertex="{}"/>"#,
+                prism(&lid, 0.0, &lid, 2.0 * t)
+            );
+            r#"<geom name="lid" class="object" type="mesh" mesh="bottle_lid" mass="0.004" rgba="0.9 0.5 0.2 1"/>"#.to_owned()
+        }
+    };
+    let spring = if b.hinge_stiffness_nm_rad > 0.0 {
+        format!(r#" stiffness="{}""#, b.hinge_stiffness_nm_rad)
+    } else {
+        String::new()
+    };
+    let body = format!(
         r#"      <body name="bottle" pos="{x} 0 {z}">
         <joint name="bottle_slide" type="slide" axis="0 1 0" range="{lo} {hi}" damping="2" frictionloss="{sf}" armature="0.01"/>
         <joint name="bottle_roll" axis="0 1 0" range="-0.2 0.2" stiffness="0.5" damping="0.05" armature="0.0001"/>
-        <geom name="bottle" class="object" type="cylinder" size="{r} {half_len}" pos="0 {body_y} 0" euler="1.5707963 0 0" mass="{m}" friction="{mu} 0.005 0.0001" rgba="0.35 0.55 0.8 1"/>
-        <body name="lid" pos="0 {cap} {r}">
-          <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001" armature="0.00002" solreflimit="0.004 1"/>
-          <geom name="lid" class="object" type="cylinder" size="{r} {t}" pos="0 {t} {neg_r}" euler="1.5707963 0 0" mass="0.004" rgba="0.9 0.5 0.2 1"/>
+        {body_geom}
+        <body name="lid" pos="0 {cap} {cap_hz}">
+          <joint name="lid_hinge" axis="1 0 0" range="0 2.0" damping="0.001"{spring} armature="0.00002" solreflimit="0.004 1"/>
+          {lid_geom}
           <geom name="lid_lip" class="object" type="box" size="{tab_hx} {t} {tab_hz}" pos="{tab_x} {t} {tab_z}" mass="0.001" friction="{lip_mu} 0.005 0.0001" rgba="0.9 0.4 0.1 1"/>
         </body>
       </body>
@@ -106,17 +185,13 @@ fn bottle_body(b: &Bottle, p: &Placement) -> String {
         lo = -SLIDE_RANGE_M,
         hi = SLIDE_RANGE_M,
         sf = b.slide_friction_n,
-        body_y = p.cap_y_m - half_len,
-        m = b.mass_kg,
-        mu = b.friction,
         cap = p.cap_y_m,
-        neg_r = -r,
         lip_mu = LIP_FRICTION,
-        tab_hx = 0.6 * r,
         tab_hz = 0.5 * tab,
-        tab_x = 0.15 * r,
-        tab_z = -2.0 * r - 0.5 * tab + 0.002,
-    )
+        tab_x = 0.15 * cap_hx,
+        tab_z = -2.0 * cap_hz - 0.5 * tab + 0.002,
+    );
+    (body, assets)
 }
 
 fn model(bottle: Option<(&Bottle, &Placement)>, hand: &HandImperfections) -> String {
@@ -211,7 +286,8 @@ fn model(bottle: Option<(&Bottle, &Placement)>, hand: &HandImperfections) -> Str
         );
     }
     let tendons = if tendons.is_empty() { tendons } else { format!("  <tendon>\n{tendons}  </tendon>\n") };
-    let bottle = bottle.map(|(b, p)| bottle_body(b, p)).unwrap_or_default();
+    let (bottle, assets) = bottle.map(|(b, p)| bottle_body(b, p)).unwrap_or_default();
+    let assets = if assets.is_empty() { assets } else { format!("  <asset>\n{assets}  </asset>\n") };
     format!(
         r#"<mujoco model="blindswitch-allegro">
   <compiler angle="radian" eulerseq="XYZ" autolimits="true"/>
@@ -225,7 +301,7 @@ fn model(bottle: Option<(&Bottle, &Placement)>, hand: &HandImperfections) -> Str
          hand's links cannot reach each other through the ranges that matter here. -->
     <geom friction="0.8 0.005 0.0001" condim="3" contype="1" conaffinity="2" rgba="0.2 0.2 0.22 1"/>
   </default>
-  <worldbody>
+{assets}  <worldbody>
     <light pos="0 0 1" dir="0 0 -1"/>
     <body name="palm" pos="0 0 {PALM_HEIGHT_M}">
       <geom name="palm" type="box" size="0.0204 0.0565 0.0475" pos="-0.0093 0 -0.0475" mass="0.4"/>

@@ -1,9 +1,9 @@
 //! Where the bottle sits in the hand, and the postures that hold, slide and open it.
 //!
 //! Everything is derived from the hand's kinematics (forward kinematics of the hand model), so
-//! a bottle of another radius gets a posture that fits it: the thumb's flick sweeps its tip
-//! along the bottle axis just under the body, and the lid's lip is placed in the middle of
-//! that sweep at slide offset 0. The openable window is therefore where the lip lies inside
+//! a bottle of another size or cross-section gets a posture that fits it: the thumb's flick
+//! sweeps its tip along the bottle axis just under the body, and the lid's lip is placed in
+//! the middle of that sweep at slide offset 0. The openable window is therefore where the lip lies inside
 //! the sweep; outside it the thumb starts beyond the lip or cannot push it far enough.
 //!
 //! An attempt ends with the thumb feeling for the lid from outside: it drops below the lip,
@@ -18,7 +18,7 @@ use std::sync::Arc;
 use blindswitch_schemas::layout::JOINTS;
 use mujoco_rs::prelude::*;
 
-use crate::catalog::Bottle;
+use crate::catalog::{Bottle, Shape};
 use crate::mjcf::hand_model;
 use crate::world::SimError;
 
@@ -45,6 +45,8 @@ const DROP_INWARD_M: f64 = 0.005;
 /// How far past the sweep's start the thumb comes back after the flick, at lip height, in
 /// metres: it confirms by touch where the closed lid would be (see [`Placement::flick`]).
 pub const RETURN_PAST_START_M: f64 = 0.025;
+/// Gap left between the thumb tip's path at lip height and the body's underside, in metres.
+const PATH_CLEARANCE_M: f64 = 0.001;
 /// Ticks (10 Hz) of the ramp from the pre-grasp posture to the grasp, and of the settling there.
 pub const GRASP_TICKS: [u32; 2] = [5, 3];
 /// Ticks (10 Hz) of each step of an opening attempt: the ramps to key postures 0-3 of
@@ -157,13 +159,47 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
     }
     let (_, thumb_flex, thumb_tip) = best.unwrap_or((0.0, [0.4, 0.6, 0.6], [0.09, 0.06, -0.01]));
 
-    // 2. The bottle: its bottom just above the thumb path, the path a little in front of the axis.
-    let dx = 0.3 * r;
-    let axis_x = thumb_tip[0] - dx;
-    let axis_z = thumb_tip[2] + r_tip + (r * r - dx * dx).sqrt() + 0.001;
+    // 2. The flick's sweep, and the lip in its middle (the thumb's tip depends on the thumb's
+    // joints only, so the fingers can be found after it).
+    let mut posture = [0.0; JOINTS];
+    thumb(&mut posture, FLICK_FROM_RAD, thumb_flex);
+    let from_y = kin.tips(&posture)[3][1];
+    thumb(&mut posture, FLICK_TO_RAD, thumb_flex);
+    let to_y = kin.tips(&posture)[3][1];
+    // The lip opens if the tip meets it from the inside (lip beyond from_y + r_tip) and can
+    // still push it PUSH_M further before the sweep ends.
+    let lo = from_y + r_tip;
+    let hi = to_y + r_tip - PUSH_M;
+    let cap_y = 0.5 * (lo + hi);
 
-    // 3. The fingers: the posture whose middle tip presses on the bottle top.
-    let want = [axis_x, axis_z + r + r_tip - GRASP_PRESS_M];
+    // 3. The bottle: its bottom just above the thumb path, the path a little in front of the
+    // axis. A tapered body is deepest over the sweep at one of its ends.
+    let dx = 0.3 * bottle.half_width();
+    let depth = bottle.depth_at(dx, 0.0).max(bottle.depth_at(dx, cap_y - from_y));
+    let axis_x = thumb_tip[0] - dx;
+    // The tip swings outward in x as the thumb abducts: where it comes back at lip height
+    // (down to CONFIRM_FROM_RAD) it passes under the flat bottom of a box, or the wide one of
+    // an oval, where a round body curves away. For every section but the round one the whole
+    // path at lip height, to where the return ends, must clear the body too (with the
+    // mid-flick rule alone a box pressed 1.7 N on the thumb after its lid had opened). A round
+    // body keeps the first catalog's rule (clear at mid-flick; the tip grazes it where the
+    // sweep starts), on which the ideal rig's results were measured.
+    let upper = blindswitch_allegro::JOINT_SPECS[12].upper_rad;
+    let mut path = [0.0; JOINTS];
+    let return_rad = nearest_j0(kin, &path, thumb_flex, FLICK_FROM_RAD, upper, from_y - RETURN_PAST_START_M);
+    let steps = ((return_rad - CONFIRM_FROM_RAD) / 0.01).floor() as u32;
+    let path_z = (0..=steps)
+        .map(|k| {
+            thumb(&mut path, CONFIRM_FROM_RAD + 0.01 * f64::from(k), thumb_flex);
+            let tip = kin.tips(&path)[3];
+            tip[2] + axis_above(bottle, tip, axis_x, cap_y, r_tip) + PATH_CLEARANCE_M
+        })
+        .fold(f64::NEG_INFINITY, f64::max);
+    let axis_z = thumb_tip[2] + r_tip + depth + 0.001;
+    let axis_z = if bottle.shape == Shape::Cylinder { axis_z } else { axis_z.max(path_z) };
+
+    // 4. The fingers: the posture whose middle tip presses on the bottle top, where that tip
+    // meets the body (a tapered body's top slopes).
     let mut grasp = [0.0; JOINTS];
     let mut best_err = f64::INFINITY;
     for a in 0..=32 {
@@ -176,6 +212,8 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
                 posture[4 * f + 3] = 0.6 * j2;
             }
             let tip = kin.tips(&posture)[1];
+            let top = r * bottle.scale_at(cap_y - tip[1]);
+            let want = [axis_x, axis_z + top + r_tip - GRASP_PRESS_M];
             let err = (tip[0] - want[0]).hypot(tip[2] - want[1]);
             if err < best_err {
                 best_err = err;
@@ -186,24 +224,11 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
     // The thumb waits dropped, below the lip, so a slide carries the lip past it.
     thumb(&mut grasp, THUMB_PARKED_RAD, low(thumb_flex));
 
-    // 4. The flick's sweep, and the lip in its middle.
-    let mut posture = grasp;
-    thumb(&mut posture, FLICK_FROM_RAD, thumb_flex);
-    let from_y = kin.tips(&posture)[3][1];
-    thumb(&mut posture, FLICK_TO_RAD, thumb_flex);
-    let to_y = kin.tips(&posture)[3][1];
-    // The lip opens if the tip meets it from the inside (lip beyond from_y + r_tip) and can
-    // still push it PUSH_M further before the sweep ends.
-    let lo = from_y + r_tip;
-    let hi = to_y + r_tip - PUSH_M;
-    let cap_y = 0.5 * (lo + hi);
-
     // 5. The return: from beyond the lip the tip comes back at lip height to
     // RETURN_PAST_START_M inward of where the sweep began. A shut lid is met by the tip's pad
     // (the thumb stops against its outer face) wherever the lip lies in that span; an open
     // lid is not there.
-    let upper = blindswitch_allegro::JOINT_SPECS[12].upper_rad;
-    let return_rad = nearest_j0(kin, &grasp, thumb_flex, FLICK_FROM_RAD, upper, from_y - RETURN_PAST_START_M);
+    let mut posture = grasp;
     thumb(&mut posture, return_rad, thumb_flex);
     let return_y = kin.tips(&posture)[3][1];
     let drop_rad = nearest_j0(kin, &grasp, low(thumb_flex), FLICK_TO_RAD, upper, to_y - DROP_INWARD_M);
@@ -218,6 +243,27 @@ pub fn place(bottle: &Bottle, kin: &mut Kinematics) -> Placement {
         return_rad,
         return_tip_y_m: return_y,
     }
+}
+
+/// How far above a thumb tip centred at `tip` the axis of a bottle at `axis_x` must lie for
+/// the tip's sphere to touch the body's underside: the most, over the tip's width, of the
+/// body's depth there and the sphere's height above its centre. Nothing beyond the cap face.
+fn axis_above(bottle: &Bottle, tip: [f64; 3], axis_x: f64, cap_y: f64, r_tip: f64) -> f64 {
+    if tip[1] - r_tip > cap_y {
+        return f64::NEG_INFINITY;
+    }
+    let d = (cap_y - tip[1]).max(0.0);
+    (0..=20)
+        .map(|k| {
+            let u = 0.1 * f64::from(k) - 1.0;
+            let depth = bottle.depth_at(tip[0] + u * r_tip - axis_x, d);
+            if depth > 0.0 {
+                depth + r_tip * (1.0 - u * u).sqrt()
+            } else {
+                f64::NEG_INFINITY
+            }
+        })
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 /// The thumb abduction in `[from, to]` (2 mrad steps) that puts the tip nearest `want_y`

@@ -88,6 +88,17 @@ fn shapes(world: &World) -> Vec<Shape> {
                 }
                 (pts, None)
             }
+            MjtGeomBase::mjGEOM_MESH => {
+                // A convex body's outline is the hull of its vertices (the bottle's, the lid's).
+                let Ok(mesh) = usize::try_from(model.geom_dataid()[g]) else { continue };
+                let (from, n) = (model.mesh_vertadr()[mesh], model.mesh_vertnum()[mesh]);
+                let (Ok(from), Ok(n)) = (usize::try_from(from), usize::try_from(n)) else { continue };
+                let pts = model.mesh_vert()[from..from + n]
+                    .iter()
+                    .map(|v| at([f64::from(v[0]), f64::from(v[1]), f64::from(v[2])]))
+                    .collect();
+                (pts, None)
+            }
             _ => continue,
         };
         out.push(Shape { points, radius, color });

@@ -305,7 +305,8 @@ impl World {
                 roll_qpos: joint_qpos(&model, "bottle_roll")?.0,
                 lid_qpos: joint_qpos(&model, "lid_hinge")?.0,
                 lid_dof: joint_qpos(&model, "lid_hinge")?.1,
-                detent_nm_per_rad: scene.bottle.lid_force_n * 2.0 * scene.bottle.radius_m / DETENT_RAD,
+                detent_nm_per_rad: scene.bottle.lid_force_n * 2.0 * scene.bottle.cap_half_height()
+                    / DETENT_RAD,
             }),
         };
         let data = MjData::new(model.clone());

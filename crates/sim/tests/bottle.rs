@@ -9,7 +9,15 @@ use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 const MS: u64 = 1_000_000;
 
 fn world(bottle: &str, offset_m: f64) -> Rig {
-    let catalog = Catalog::embedded();
+    world_of(&Catalog::embedded(), bottle, offset_m)
+}
+
+/// The first catalog's round bottles, which the ideal rig keeps.
+fn cylinders() -> Catalog {
+    Catalog::of_rig(Some(std::path::Path::new("cylinders"))).unwrap()
+}
+
+fn world_of(catalog: &Catalog, bottle: &str, offset_m: f64) -> Rig {
     let scene = Scene::new(catalog.get(bottle).unwrap()).unwrap();
     let world = World::with_scene(scene, offset_m, 7).unwrap();
     Rig::new(world, WorldConfig::default(), HandDriverConfig::default())
@@ -130,11 +138,11 @@ fn the_same_script_gives_the_same_bottle_motion_bit_for_bit() {
 /// `FLICK_TO_RAD`; a larger one falls short, as a learned copy of the flick can), then a full
 /// refresh of the skin without moving: whether the lid opened, and the thumb's normal force
 /// there in newtons (z counts above baseline over the thumb's taxels, at 1200 counts/N).
-fn attempt_and_feel(bottle: &str, offset_m: f64, sweep_to_rad: f64) -> (bool, f64) {
+fn attempt_and_feel(catalog: &Catalog, bottle: &str, offset_m: f64, sweep_to_rad: f64) -> (bool, f64) {
     use blindswitch_schemas::layout::{AXES, SKIN};
     use blindswitch_sim::skin::REFRESH_FRAMES;
     const COUNTS_PER_N_NORMAL: f64 = blindswitch_sim::SkinImperfections::IDEAL.counts_per_n[2];
-    let mut w = world(bottle, offset_m);
+    let mut w = world_of(catalog, bottle, offset_m);
     let p = w.world().scene().unwrap().placement.clone();
     grasp(&mut w);
     for (k, (mut key, ticks)) in p.attempt().into_iter().enumerate() {
@@ -161,21 +169,42 @@ fn attempt_and_feel(bottle: &str, offset_m: f64, sweep_to_rad: f64) -> (bool, f6
 #[test]
 fn where_an_attempt_ends_the_thumb_rests_on_a_shut_lid_however_the_flick_failed_and_is_free_once_it_opened() {
     use blindswitch_sim::scene::FLICK_TO_RAD;
+    let round = cylinders();
     for bottle in ["trained-a", "untrained-e", "untrained-h"] {
-        let window = Scene::new(Catalog::embedded().get(bottle).unwrap()).unwrap().placement.window_m;
-        let (opened, free) = attempt_and_feel(bottle, 0.0, FLICK_TO_RAD);
+        let window = Scene::new(round.get(bottle).unwrap()).unwrap().placement.window_m;
+        let (opened, free) = attempt_and_feel(&round, bottle, 0.0, FLICK_TO_RAD);
         assert!(opened, "{bottle}: the aligned attempt did not open the lid");
         // 62 taxels of noise (10 counts sd) read about 0.2 N in this sum.
         assert!(free < 0.4, "{bottle}: {free:.2} N on the thumb after the lid opened");
         // Bottle too far in: the sweep starts beyond the lip.
-        let (opened, inward) = attempt_and_feel(bottle, window[0] - 0.008, FLICK_TO_RAD);
+        let (opened, inward) = attempt_and_feel(&round, bottle, window[0] - 0.008, FLICK_TO_RAD);
         assert!(!opened && inward > 1.5, "{bottle}: near miss inward: opened {opened}, {inward:.2} N");
         // Bottle too far out: the sweep cannot push the lip past its detent.
-        let (opened, outward) = attempt_and_feel(bottle, window[1] + 0.008, FLICK_TO_RAD);
+        let (opened, outward) = attempt_and_feel(&round, bottle, window[1] + 0.008, FLICK_TO_RAD);
         assert!(!opened && outward > 1.5, "{bottle}: near miss outward: opened {opened}, {outward:.2} N");
         // Inside the window, a sweep that stops 0.12 rad short pushes the lip only part way:
         // the lid springs back shut, and the thumb coming back from beyond the lip meets it.
-        let (opened, short) = attempt_and_feel(bottle, 0.8 * window[1], FLICK_TO_RAD + 0.12);
+        let (opened, short) = attempt_and_feel(&round, bottle, 0.8 * window[1], FLICK_TO_RAD + 0.12);
+        assert!(!opened && short > 1.5, "{bottle}: short flick in the window: opened {opened}, {short:.2} N");
+    }
+}
+
+/// The same cue on the bottles of other shapes, caps and materials (a box with a narrow cap,
+/// a tapered soft oval, a tapered box, a tall oval with a sprung hinge), within the offsets
+/// the protocols use: past a window's outer edge by more than the protocols go, a wide box's
+/// lip lies beyond where the confirming return rises, and the shut lid is not felt
+/// (docs/objects.md).
+#[test]
+fn the_touch_tells_an_open_lid_from_a_shut_one_on_every_shape() {
+    use blindswitch_sim::scene::FLICK_TO_RAD;
+    let catalog = Catalog::embedded();
+    for bottle in ["trained-b", "trained-c", "untrained-e", "untrained-f", "untrained-h", "untrained-i"] {
+        let window = Scene::new(catalog.get(bottle).unwrap()).unwrap().placement.window_m;
+        let (opened, free) = attempt_and_feel(&catalog, bottle, 0.0, FLICK_TO_RAD);
+        assert!(opened && free < 0.4, "{bottle}: aligned: opened {opened}, {free:.2} N on the thumb");
+        let (opened, inward) = attempt_and_feel(&catalog, bottle, window[0] - 0.008, FLICK_TO_RAD);
+        assert!(!opened && inward > 1.5, "{bottle}: near miss inward: opened {opened}, {inward:.2} N");
+        let (opened, short) = attempt_and_feel(&catalog, bottle, 0.8 * window[1], FLICK_TO_RAD + 0.12);
         assert!(!opened && short > 1.5, "{bottle}: short flick in the window: opened {opened}, {short:.2} N");
     }
 }
@@ -186,5 +215,51 @@ fn the_openable_window_is_narrow_and_centred() {
         let w = Scene::new(b).unwrap().placement.window_m;
         assert!((w[0] + w[1]).abs() < 1e-3, "{}: window {w:?} not centred", b.name);
         assert!((0.006..0.02).contains(&w[1]), "{}: window +-{} m", b.name, w[1]);
+    }
+}
+
+/// A body that is not a plain cylinder is a convex mesh whose vertices lie where the catalog's
+/// sizes say: the cap end at the cap, the base a body length in and `taper` times larger, a
+/// box as wide as its half width.
+#[test]
+fn a_mesh_bottle_has_the_catalogs_shape_where_the_placement_puts_it() {
+    use mujoco_rs::prelude::*;
+    for name in ["trained-b", "trained-c", "trained-d", "untrained-h"] {
+        let bottle = Catalog::embedded().get(name).unwrap().clone();
+        assert!(!bottle.is_plain_cylinder(), "{name}");
+        let w = world(name, 0.0);
+        let (model, data) = (w.world().model(), w.world().data());
+        let p = &w.world().scene().unwrap().placement;
+        let g = model.name_to_id(MjtObjBase::mjOBJ_GEOM, "bottle").unwrap();
+        assert_eq!(model.geom_type()[g], MjtGeomBase::mjGEOM_MESH, "{name}");
+        let mesh = model.geom_dataid()[g] as usize;
+        let (from, n) = (model.mesh_vertadr()[mesh] as usize, model.mesh_vertnum()[mesh] as usize);
+        let (pos, mat) = (data.geom_xpos()[g], data.geom_xmat()[g]);
+        // Palm frame: the world's, lowered by the palm's height.
+        let verts: Vec<[f64; 3]> = model.mesh_vert()[from..from + n]
+            .iter()
+            .map(|v| {
+                let v = v.map(f64::from);
+                std::array::from_fn(|i| {
+                    pos[i] + mat[3 * i] * v[0] + mat[3 * i + 1] * v[1] + mat[3 * i + 2] * v[2]
+                        - if i == 2 { blindswitch_sim::mjcf::PALM_HEIGHT_M } else { 0.0 }
+                })
+            })
+            .collect();
+        let max = |i: usize| verts.iter().map(|v| v[i]).fold(f64::NEG_INFINITY, f64::max);
+        let near = |a: f64, b: f64| (a - b).abs() < 2e-4;
+        let cap_y = max(1);
+        assert!(near(cap_y, p.cap_y_m), "{name}: cap end at y {cap_y}, placed at {}", p.cap_y_m);
+        let base_y = verts.iter().map(|v| v[1]).fold(f64::INFINITY, f64::min);
+        assert!(near(cap_y - base_y, bottle.length_m), "{name}: length {}", cap_y - base_y);
+        let bottom_at = |y: f64| {
+            verts.iter().filter(|v| near(v[1], y)).map(|v| v[2]).fold(f64::INFINITY, f64::min)
+        };
+        let [axis_x, axis_z] = p.axis_xz_m;
+        let (cap, base) = (axis_z - bottom_at(cap_y), axis_z - bottom_at(base_y));
+        assert!(near(cap, bottle.radius_m), "{name}: cap end {cap} m below the axis");
+        assert!(near(base, bottle.taper * bottle.radius_m), "{name}: base {base} m below the axis");
+        let across = verts.iter().filter(|v| near(v[1], cap_y)).map(|v| v[0] - axis_x).fold(0.0, f64::max);
+        assert!(near(across, bottle.half_width()), "{name}: {across} m across, not {}", bottle.half_width());
     }
 }

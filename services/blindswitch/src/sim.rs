@@ -105,15 +105,34 @@ pub async fn sim(bus: &BusArgs, args: SimArgs) -> anyhow::Result<()> {
             let build: blindswitch_sim::HandBuild = profile.section("world")?;
             let hand = build.imperfections().context("rig profile [world]")?;
             print!(
-                "{:<14} {:<9} {:>8} {:>8} {:>7} {:>8} {:>8}",
-                "NAME", "SET", "RADIUS_M", "LENGTH_M", "MASS_KG", "FRICTION", "LID_N"
+                "{:<14} {:<9} {:<8} {:>8} {:>8} {:>5} {:>5} {:>8} {:>7} {:>8} {:>6}",
+                "NAME",
+                "SET",
+                "SHAPE",
+                "HALF_H_M",
+                "HALF_W_M",
+                "TAPER",
+                "CAP",
+                "LENGTH_M",
+                "MASS_KG",
+                "FRICTION",
+                "LID_N"
             );
             println!("{}", if windows { "  WINDOW_MM" } else { "" });
             for b in &catalog.bottles {
                 let set = if b.trained { "trained" } else { "untrained" };
                 print!(
-                    "{:<14} {set:<9} {:>8.3} {:>8.3} {:>7.2} {:>8.2} {:>8.2}",
-                    b.name, b.radius_m, b.length_m, b.mass_kg, b.friction, b.lid_force_n
+                    "{:<14} {set:<9} {:<8} {:>8.3} {:>8.3} {:>5.2} {:>5.2} {:>8.3} {:>7.2} {:>8.2} {:>6.2}",
+                    b.name,
+                    format!("{:?}", b.shape).to_lowercase(),
+                    b.radius_m,
+                    b.half_width(),
+                    b.taper,
+                    b.cap_scale,
+                    b.length_m,
+                    b.mass_kg,
+                    b.friction,
+                    b.lid_force_n
                 );
                 if windows {
                     let [lo, hi] = Scene::for_hand(b, &hand, build.position_filter)

@@ -101,25 +101,23 @@ fn the_teacher_opens_the_cap_from_every_start_and_slides_both_ways() {
     assert!(directions.contains(&1) && directions.contains(&-1), "slide directions seen: {directions:?}");
 }
 
-/// On the nominal rig (`--rig sim-nominal`: its hand with backlash, friction and sensor
-/// offsets, its windows fitted on that hand, its teacher settings) a flick at -30 mm shoves
-/// the bottle to the end of its slide; sliding until aligned, the teacher still opens the cap
-/// (with one slide between flicks it gave up there after 8 attempts: docs/imperfect.md).
-#[test]
-fn on_the_nominal_rig_the_teacher_slides_until_aligned_and_opens_from_far_out() {
+/// Runs the teacher on the `sim` rig (its hand with backlash, friction and sensor offsets, its
+/// windows fitted on that hand, its teacher settings) with `bottle` at `offset_m`, for at most
+/// 90 s of sim time; the bottle's final state and the sub-tasks in order.
+fn teach_on_the_sim_rig(bottle: &str, offset_m: f64) -> (bool, Vec<SubTask>) {
     use blindswitch_bus::RigProfile;
     use blindswitch_sim::HandBuild;
     use blindswitch_teacher::TeacherSettings;
 
-    let profile = RigProfile::load("sim-nominal").unwrap();
+    let profile = RigProfile::load("sim").unwrap();
     let build: HandBuild = profile.section("world").unwrap();
     let settings: TeacherSettings = profile.section("teacher").unwrap();
     assert!(settings.slide_until_aligned);
     let im = build.imperfections().unwrap();
     let scene =
-        Scene::for_hand(Catalog::embedded().get("trained-a").unwrap(), &im, build.position_filter).unwrap();
+        Scene::for_hand(Catalog::embedded().get(bottle).unwrap(), &im, build.position_filter).unwrap();
     let mut teacher = Teacher::new(scene.placement.clone(), settings.config());
-    let world = World::with_imperfections(scene, -0.03, 1, &im).unwrap();
+    let world = World::with_imperfections(scene, offset_m, 1, &im).unwrap();
     let driver = HandDriverConfig { position_filter: build.position_filter, ..HandDriverConfig::default() };
     let mut rig = Rig::new(world, WorldConfig::default(), driver);
     let mut subtasks: Vec<SubTask> = Vec::new();
@@ -135,6 +133,25 @@ fn on_the_nominal_rig_the_teacher_slides_until_aligned_and_opens_from_far_out() 
         rig.set_targets(&step.target_rad);
         rig.advance(TICK_NS).unwrap();
     }
-    assert!(rig.world().bottle().unwrap().opened, "not opened: {subtasks:?}");
+    (rig.world().bottle().unwrap().opened, subtasks)
+}
+
+/// On the nominal rig a flick at -30 mm shoves the bottle to the end of its slide; sliding
+/// until aligned, the teacher still opens the cap (with one slide between flicks it gave up
+/// there after 8 attempts: docs/imperfect.md).
+#[test]
+fn on_the_nominal_rig_the_teacher_slides_until_aligned_and_opens_from_far_out() {
+    let (opened, subtasks) = teach_on_the_sim_rig("trained-a", -0.03);
+    assert!(opened, "not opened: {subtasks:?}");
     assert!(subtasks.contains(&SubTask::Slide), "{subtasks:?}");
+}
+
+/// A rectangular bottle (sharp edges under the fingers) beyond its window and a tapered oval
+/// soft one load, and the teacher opens both.
+#[test]
+fn the_teacher_opens_a_box_bottle_and_a_tapered_oval_one() {
+    for (bottle, offset_m) in [("trained-c", 0.0225), ("untrained-f", -0.015)] {
+        let (opened, subtasks) = teach_on_the_sim_rig(bottle, offset_m);
+        assert!(opened, "{bottle} at {offset_m} m not opened: {subtasks:?}");
+    }
 }

@@ -681,11 +681,15 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_sim_profile_is_perfect_and_sim_nominal_carries_the_real_rigs_imperfections() {
-        let sim: WorldSettings = RigProfile::load("sim").unwrap().section(SERVICE).unwrap();
-        assert_eq!(sim.hand().imperfections().unwrap(), Imperfections::IDEAL);
-        assert_eq!(sim.position_filter, PositionFilter::None);
-        let nominal: WorldSettings = RigProfile::load("sim-nominal").unwrap().section(SERVICE).unwrap();
+    fn the_sim_profile_carries_the_real_rigs_imperfections_and_sim_ideal_is_perfect() {
+        let ideal = RigProfile::load("sim-ideal").unwrap();
+        assert_eq!(ideal.catalog.as_deref(), Some(std::path::Path::new("cylinders")));
+        let ideal: WorldSettings = ideal.section(SERVICE).unwrap();
+        assert_eq!(ideal.hand().imperfections().unwrap(), Imperfections::IDEAL);
+        assert_eq!(ideal.position_filter, PositionFilter::None);
+        let sim = RigProfile::load("sim").unwrap();
+        assert_eq!(sim.catalog, None, "the default catalog, with its shapes");
+        let nominal: WorldSettings = sim.section(SERVICE).unwrap();
         let im = nominal.hand().imperfections().unwrap();
         assert_eq!(nominal.position_filter, PositionFilter::Reference);
         assert_eq!(im.hand.backlash_rad, 0.01);
