@@ -295,14 +295,17 @@ pub fn render(rows: &[Row]) -> String {
     }
     let pools = pooled(rows);
     if pools.iter().any(|p| p.models.len() > 1) {
-        s.push_str("per variant, over its models (lowest-highest of one model):\n");
-        for p in &pools {
-            let cells = p.cells();
+        s.push_str("per variant, over its models ([95% interval] lowest-highest of one model):\n");
+        let cells: Vec<[String; 4]> = pools.iter().map(Pooled::cells).collect();
+        // A pooled cell with its interval and spread is longer than a model's: the columns fit
+        // the longest, two spaces apart.
+        let cw = cells.iter().flatten().map(String::len).max().unwrap_or(0) + 2;
+        for (p, cells) in pools.iter().zip(&cells) {
             s.push_str(&format!(
                 "{:<8} {:<w$} {}\n",
                 p.variant,
                 format!("{} models", p.models.len()),
-                cells.iter().map(|c| format!("{c:<28}")).collect::<String>().trim_end()
+                cells.iter().map(|c| format!("{c:<cw$}")).collect::<String>().trim_end()
             ));
         }
     }
@@ -693,8 +696,12 @@ mod tests {
         spread.push(row("IV", "variant-iv-seed1", (32, 32), (36, 36)));
         let md = render_markdown(&spread, "2026-12-18");
         assert!(md.contains("| II over IV | holds pooled, within the seeds' spread (98.4% vs 65.6%, p < 0.001) | not significant (75.0% vs 63.9%, p = 0.103) |"), "{md}");
-        let text = render(&rows);
+        let text = render(&spread);
         assert!(text.contains("per variant, over its models") && text.contains("2 models"), "{text}");
+        // Every pooled cell, interval and spread included, stands apart from the next.
+        let pooled_line = text.lines().find(|l| l.starts_with("IV ") && l.contains("2 models")).unwrap();
+        assert_eq!(pooled_line.matches('%').count(), 4, "{pooled_line}");
+        assert!(pooled_line.split("  ").filter(|c| c.contains('%')).count() == 4, "cells run together: {pooled_line}");
 
         // Seeds of one config share its name: the table names them by id.
         let mut same = rows.to_vec();
