@@ -75,6 +75,23 @@ enum AnalyzeCommand {
         #[arg(long)]
         list: bool,
     },
+    /// Complete success of each variant (pooled over its seeds) against the imperfection
+    /// level, from one results database per level: a table and a plot.
+    ///
+    /// Example (each database from `eval --set world.imperfection_level=L --db ...`):
+    ///   blindswitch analyze sensitivity --level 0=results/level0.sqlite \
+    ///       --level 1=results/results.sqlite --level 2=results/level2.sqlite --png sensitivity.png
+    Sensitivity {
+        /// LEVEL=PATH: the results database evaluated at that level (repeatable).
+        #[arg(long = "level", required = true)]
+        levels: Vec<crate::sensitivity::Level>,
+        /// Only the trials of this protocol (by name).
+        #[arg(long, default_value = "paper")]
+        protocol: String,
+        /// The PNG to write.
+        #[arg(long, default_value = "sensitivity.png")]
+        png: PathBuf,
+    },
 }
 
 const MODALITIES: [(&str, RGBColor); 4] = [
@@ -101,6 +118,9 @@ pub fn analyze(args: AnalyzeArgs) -> anyhow::Result<()> {
         },
         AnalyzeCommand::Pca { model, dataset, png } => pca(&model, &dataset, &png),
         AnalyzeCommand::Cues { demos, png, list } => cues(&demos, &png, list),
+        AnalyzeCommand::Sensitivity { levels, protocol, png } => {
+            crate::sensitivity::sensitivity(&levels, &protocol, &png)
+        }
     }
 }
 

@@ -19,6 +19,7 @@ mod metrics;
 mod plot;
 mod progress;
 mod registry;
+mod sensitivity;
 mod sim;
 mod skin_picture;
 mod soak;
