@@ -1,6 +1,6 @@
-//! How much of each variant's success survives a worse sensor: Table I's complete success at
-//! several imperfection levels (`--set world.imperfection_level=L`, one results database a
-//! level), pooled over each variant's seeds, as a table and a plot.
+//! How much of each variant's success survives a worse sensor: Table I's complete success (and
+//! its opening rate) at several imperfection levels (`--set world.imperfection_level=L`, one
+//! results database a level), pooled over each variant's seeds, as a table and a plot.
 
 use std::path::{Path, PathBuf};
 
@@ -39,6 +39,8 @@ struct Point {
     level: f64,
     /// (successes, trials) on the trained bottles, then the untrained ones.
     complete: [(usize, usize); 2],
+    /// (opened, trials) likewise: complete or partial.
+    opened: [(usize, usize); 2],
     models: usize,
 }
 
@@ -58,8 +60,9 @@ pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Resu
             l.db.display()
         );
         for p in table::pooled(&table::table(&rows)) {
-            let [tc, _, uc, _] = p.counts();
-            let point = Point { level: l.level, complete: [tc, uc], models: p.models.len() };
+            let [tc, to, uc, uo] = p.counts();
+            let point =
+                Point { level: l.level, complete: [tc, uc], opened: [to, uo], models: p.models.len() };
             match by_variant.iter_mut().find(|(v, _)| *v == p.variant) {
                 Some((_, points)) => points.push(point),
                 None => by_variant.push((p.variant, vec![point])),
@@ -87,16 +90,19 @@ fn cell((n, of): (usize, usize)) -> String {
 /// The table in Markdown: one row a variant and level.
 fn render(by_variant: &[(String, Vec<Point>)]) -> String {
     let mut out = String::from(
-        "| variant | level | models | trained complete | untrained complete |\n|---|---|---|---|---|\n",
+        "| variant | level | models | trained complete | trained opened | untrained complete | untrained opened |\n\
+         |---|---|---|---|---|---|---|\n",
     );
     for (variant, points) in by_variant {
         for p in points {
             out.push_str(&format!(
-                "| {variant} | {} | {} | {} | {} |\n",
+                "| {variant} | {} | {} | {} | {} | {} | {} |\n",
                 p.level,
                 p.models,
                 cell(p.complete[0]),
-                cell(p.complete[1])
+                cell(p.opened[0]),
+                cell(p.complete[1]),
+                cell(p.opened[1])
             ));
         }
     }
@@ -115,7 +121,7 @@ fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
     let panels = root.split_evenly((1, 2));
     for (set, (area, name)) in panels.iter().zip(["trained bottles", "untrained bottles"]).enumerate() {
         let mut chart = ChartBuilder::on(area)
-            .caption(format!("complete success, {name}"), blindswitch_figures::title())
+            .caption(format!("{name}: complete (solid), opened (dashed)"), blindswitch_figures::title())
             .margin(14)
             .x_label_area_size(48)
             .y_label_area_size(64)
@@ -154,6 +160,18 @@ fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
                 ))
             }))?;
             chart.draw_series(points.iter().map(|p| Circle::new((x(p), rate(p)), 4, colour.filled())))?;
+            // Opened (complete or partial): where it stays up and complete falls, the hand
+            // opened the cap but was not seen to come to rest.
+            let opened = |p: &Point| {
+                let (n, of) = p.opened[set];
+                100.0 * n as f64 / of.max(1) as f64
+            };
+            chart.draw_series(DashedLineSeries::new(
+                points.iter().map(|p| (x(p), opened(p))),
+                6,
+                4,
+                colour.stroke_width(1),
+            ))?;
         }
         blindswitch_figures::legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
     }
@@ -177,14 +195,13 @@ mod tests {
     #[test]
     fn the_table_pools_and_intervals_each_level() {
         let points = vec![
-            Point { level: 0.0, complete: [(32, 32), (30, 36)], models: 3 },
-            Point { level: 2.0, complete: [(16, 32), (0, 36)], models: 3 },
+            Point { level: 0.0, complete: [(32, 32), (30, 36)], opened: [(32, 32), (33, 36)], models: 3 },
+            Point { level: 2.0, complete: [(16, 32), (0, 36)], opened: [(30, 32), (20, 36)], models: 3 },
         ];
         let text = render(&[("I".into(), points)]);
-        assert!(text.contains("| I | 0 | 3 | 100.0% (32/32) [89.3-100.0] | 83.3% (30/36)"), "{text}");
-        assert!(
-            text.contains("| I | 2 | 3 | 50.0% (16/32)") && text.contains("0.0% (0/36) [0.0-9.6]"),
-            "{text}"
-        );
+        let row0 = "| I | 0 | 3 | 100.0% (32/32) [89.3-100.0] | 100.0% (32/32) [89.3-100.0] | 83.3% (30/36)";
+        assert!(text.contains(row0), "{text}");
+        let row2 = "| I | 2 | 3 | 50.0% (16/32) [33.6-66.4] | 93.8% (30/32) [79.9-98.3] | 0.0% (0/36) [0.0-9.6] | 55.6% (20/36)";
+        assert!(text.contains(row2), "{text}");
     }
 }
