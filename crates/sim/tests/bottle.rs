@@ -252,9 +252,8 @@ fn a_mesh_bottle_has_the_catalogs_shape_where_the_placement_puts_it() {
         assert!(near(cap_y, p.cap_y_m), "{name}: cap end at y {cap_y}, placed at {}", p.cap_y_m);
         let base_y = verts.iter().map(|v| v[1]).fold(f64::INFINITY, f64::min);
         assert!(near(cap_y - base_y, bottle.length_m), "{name}: length {}", cap_y - base_y);
-        let bottom_at = |y: f64| {
-            verts.iter().filter(|v| near(v[1], y)).map(|v| v[2]).fold(f64::INFINITY, f64::min)
-        };
+        let bottom_at =
+            |y: f64| verts.iter().filter(|v| near(v[1], y)).map(|v| v[2]).fold(f64::INFINITY, f64::min);
         let [axis_x, axis_z] = p.axis_xz_m;
         let (cap, base) = (axis_z - bottom_at(cap_y), axis_z - bottom_at(base_y));
         assert!(near(cap, bottle.radius_m), "{name}: cap end {cap} m below the axis");

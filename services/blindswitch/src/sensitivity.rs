@@ -74,7 +74,7 @@ pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Resu
     }
     print!("{}", render(&by_variant));
     plot(&by_variant, png)?;
-    println!("{}: complete success against imperfection level, per variant and object set", png.display());
+    println!("{}: complete success (solid) and opening (dashed) against imperfection level, per variant and object set", png.display());
     Ok(())
 }
 
@@ -126,11 +126,7 @@ fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
             .x_label_area_size(48)
             .y_label_area_size(64)
             .build_cartesian_2d(-0.1..top + 0.1, 0.0..100.0)?;
-        blindswitch_figures::axes(
-            &mut chart,
-            Some("imperfection level (0 ideal, 1 nominal)"),
-            "complete success (%)",
-        )?;
+        blindswitch_figures::axes(&mut chart, Some("imperfection level (0 ideal, 1 nominal)"), "trials (%)")?;
         for (k, (variant, points)) in by_variant.iter().enumerate() {
             let colour = COLOURS[k % COLOURS.len()];
             // Variants side by side at each level, so their intervals do not hide each other.

@@ -701,7 +701,10 @@ mod tests {
         // Every pooled cell, interval and spread included, stands apart from the next.
         let pooled_line = text.lines().find(|l| l.starts_with("IV ") && l.contains("2 models")).unwrap();
         assert_eq!(pooled_line.matches('%').count(), 4, "{pooled_line}");
-        assert!(pooled_line.split("  ").filter(|c| c.contains('%')).count() == 4, "cells run together: {pooled_line}");
+        assert!(
+            pooled_line.split("  ").filter(|c| c.contains('%')).count() == 4,
+            "cells run together: {pooled_line}"
+        );
 
         // Seeds of one config share its name: the table names them by id.
         let mut same = rows.to_vec();
