@@ -78,10 +78,15 @@ pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Resu
     Ok(())
 }
 
+/// `n` of `of` in percent (0 without trials).
+fn percent((n, of): (usize, usize)) -> f64 {
+    100.0 * n as f64 / of.max(1) as f64
+}
+
 fn cell((n, of): (usize, usize)) -> String {
     match table::wilson_95(n, of) {
         Some((lo, hi)) => {
-            format!("{:.1}% ({n}/{of}) [{:.1}-{:.1}]", 100.0 * n as f64 / of as f64, 100.0 * lo, 100.0 * hi)
+            format!("{:.1}% ({n}/{of}) [{:.1}-{:.1}]", percent((n, of)), 100.0 * lo, 100.0 * hi)
         }
         None => "-".into(),
     }
@@ -131,10 +136,7 @@ fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
             let colour = COLOURS[k % COLOURS.len()];
             // Variants side by side at each level, so their intervals do not hide each other.
             let x = |p: &Point| p.level + 0.03 * (k as f64 - 1.5);
-            let rate = |p: &Point| {
-                let (n, of) = p.complete[set];
-                100.0 * n as f64 / of.max(1) as f64
-            };
+            let rate = |p: &Point| percent(p.complete[set]);
             chart
                 .draw_series(LineSeries::new(points.iter().map(|p| (x(p), rate(p))), colour.stroke_width(2)))?
                 .label(format!("variant {variant}"))
@@ -158,10 +160,7 @@ fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
             chart.draw_series(points.iter().map(|p| Circle::new((x(p), rate(p)), 4, colour.filled())))?;
             // Opened (complete or partial): where it stays up and complete falls, the hand
             // opened the cap but was not seen to come to rest.
-            let opened = |p: &Point| {
-                let (n, of) = p.opened[set];
-                100.0 * n as f64 / of.max(1) as f64
-            };
+            let opened = |p: &Point| percent(p.opened[set]);
             chart.draw_series(DashedLineSeries::new(
                 points.iter().map(|p| (x(p), opened(p))),
                 6,
