@@ -92,3 +92,24 @@ fn a_model_that_no_trial_is_stored_for_is_refused_with_exit_2_naming_the_stored_
     assert_eq!(code, Some(2), "exit {code:?}, said {stderr}");
     assert!(stderr.contains("--model nope") && stderr.contains("models with trials: none"), "{stderr}");
 }
+
+#[test]
+fn a_reader_that_stops_early_ends_the_listing_quietly() {
+    // `blindswitch sim objects | head -1`: the reader goes away before the listing is written
+    // (here at once: the read end is closed before the child has started to print).
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut child = Command::new(blindswitch_bin())
+        .args(["sim", "objects"])
+        .current_dir(root)
+        .env("BS_LOG", "error")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run blindswitch");
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

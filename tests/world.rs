@@ -162,6 +162,7 @@ fn a_commander_whose_token_comes_after_its_first_command_is_waited_for() {
                 source: "it-late-token/latecomer".into(),
                 mode: CommandMode::Position,
                 target_rad: hold.position_rad,
+                effort: [0.0; 16],
             })
             .unwrap()
         };

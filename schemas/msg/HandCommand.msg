@@ -1,11 +1,11 @@
 # Joint targets for the Allegro Hand, published by the policy (or teacher) at 10 Hz.
 # Joint i of finger f is index 4*f + i.
 
-# Follow target_rad with interpolation.
+# Follow target_rad (and add effort) with interpolation.
 uint8 MODE_POSITION=0
-# Hold the current position; target_rad is ignored.
+# Hold the current position; target_rad and effort are ignored.
 uint8 MODE_HOLD=1
-# Remove all torque; target_rad is ignored.
+# Remove all torque; target_rad and effort are ignored.
 uint8 MODE_RELAX=2
 
 # Time the command refers to, in nanoseconds (the policy tick it was computed for).
@@ -18,3 +18,6 @@ string source
 uint8 mode
 # Joint position targets in radians; clamped to the joint limits by the driver.
 float64[16] target_rad
+# Feed-forward torque per joint in normalised units (as HandState.torque), added to the
+# driver's PD output before the firmware's PWM clamp; all zeros for pure position control.
+float64[16] effort

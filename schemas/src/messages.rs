@@ -96,12 +96,12 @@ message!(HandState, "HandState.msg");
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize_repr, Deserialize_repr, Default)]
 #[repr(u8)]
 pub enum CommandMode {
-    /// Follow `target_rad` with interpolation.
+    /// Follow `target_rad` (and add `effort`) with interpolation.
     #[default]
     Position = 0,
-    /// Hold the current position; `target_rad` is ignored.
+    /// Hold the current position; `target_rad` and `effort` are ignored.
     Hold = 1,
-    /// Remove all torque; `target_rad` is ignored.
+    /// Remove all torque; `target_rad` and `effort` are ignored.
     Relax = 2,
 }
 
@@ -118,18 +118,32 @@ pub struct HandCommand {
     pub mode: CommandMode,
     /// Joint position targets in radians; the driver clamps them to the joint limits.
     pub target_rad: [f64; JOINTS],
+    /// Feed-forward torque per joint, in normalised units (those of [`HandState::torque`]):
+    /// the driver adds it to its PD law's output before the firmware's PWM clamp, so a policy
+    /// that predicts torque commands it as torque. All zeros for pure position control, and
+    /// zeros where a JSON command (`topic pub --json`) leaves it out.
+    #[serde(default)]
+    pub effort: [f64; JOINTS],
 }
 message!(HandCommand, "HandCommand.msg", check = HandCommand::check_targets);
 
 impl HandCommand {
     /// A NaN target has no place to clamp to (a driver's `clamp(NaN)` is NaN, and the
     /// simulated hand went to about 0 rad on every joint): refused. Infinite targets are
-    /// clamped to the joint limits like any other out-of-range target.
+    /// clamped to the joint limits like any other out-of-range target. An effort must be
+    /// finite: an infinite torque would saturate the motor at the PWM clamp, which no
+    /// policy means, and NaN would pass through the clamp as NaN.
     fn check_targets(&self) -> Result<(), FieldError> {
-        match self.target_rad.iter().position(|t| t.is_nan()) {
-            Some(i) => Err(FieldError {
+        if let Some(i) = self.target_rad.iter().position(|t| t.is_nan()) {
+            return Err(FieldError {
                 field: format!("target_rad[{i}]"),
                 reason: "NaN is not a joint target".into(),
+            });
+        }
+        match self.effort.iter().position(|e| !e.is_finite()) {
+            Some(i) => Err(FieldError {
+                field: format!("effort[{i}]"),
+                reason: format!("{} is not a torque", self.effort[i]),
             }),
             None => Ok(()),
         }

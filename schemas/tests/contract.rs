@@ -262,6 +262,30 @@ fn a_nan_joint_target_is_invalid_and_an_infinite_one_is_left_to_the_clamp() {
 }
 
 #[test]
+fn a_non_finite_effort_is_invalid_and_a_finite_one_round_trips() {
+    let mut command = HandCommand::default();
+    command.effort[13] = 0.25;
+    assert_eq!(decode::<HandCommand>(&encode(&command).unwrap()).unwrap(), command);
+    for bad in [f64::NAN, f64::INFINITY] {
+        command.effort[13] = bad;
+        match decode::<HandCommand>(&encode(&command).unwrap()) {
+            Err(DecodeError::Invalid { field, .. }) => assert_eq!(field, "effort[13]"),
+            other => panic!("expected Invalid effort[13] for {bad}, got {other:?}"),
+        }
+    }
+    // A JSON command without the field (one written for pure position control) has none.
+    let json = r#"{"stamp_ns":0,"seq":0,"source":"","mode":0,"target_rad":[0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5,0.5]}"#;
+    match AnyMessage::from_json(HandCommand::TYPE_NAME, json).unwrap() {
+        AnyMessage::HandCommand(c) => assert_eq!(c.effort, [0.0; 16]),
+        other => panic!("expected a HandCommand, got {other:?}"),
+    }
+    // ... and a CDR payload without it (the layout before the field) is refused, not defaulted.
+    let mut short = encode(&HandCommand::default()).unwrap();
+    short.truncate(short.len() - 16 * 8);
+    assert!(matches!(decode::<HandCommand>(&short), Err(DecodeError::Truncated { .. })));
+}
+
+#[test]
 fn any_message_decodes_by_name_and_builds_from_json() {
     let bytes = encode(&HandState { seq: 9, ..Default::default() }).unwrap();
     let any = AnyMessage::decode("HandState", &bytes).unwrap();

@@ -77,11 +77,12 @@ pub fn clamp_targets(targets_rad: &[f64; JOINTS]) -> [f64; JOINTS] {
     std::array::from_fn(|j| JOINT_SPECS[j].clamp(targets_rad[j]))
 }
 
-/// The firmware PD law for one joint: normalised torque `(kp * e - kd * v) / 1200`, clamped to
-/// the joint's PWM limit.
-pub fn pd_torque(joint: usize, target_rad: f64, position_rad: f64, velocity_rad_s: f64) -> f64 {
+/// The firmware PD law for one joint with a feed-forward torque: normalised torque
+/// `(kp * e - kd * v + 1200 * effort) / 1200`, clamped to the joint's PWM limit (the
+/// feed-forward goes in before the clamp, as the firmware sums it into one PWM value).
+pub fn pd_torque(joint: usize, target_rad: f64, position_rad: f64, velocity_rad_s: f64, effort: f64) -> f64 {
     let spec = &JOINT_SPECS[joint];
-    let pwm = KP * (target_rad - position_rad) - spec.kd * velocity_rad_s;
+    let pwm = KP * (target_rad - position_rad) - spec.kd * velocity_rad_s + effort * PWM_PER_TORQUE;
     pwm.clamp(-spec.pwm_limit, spec.pwm_limit) / PWM_PER_TORQUE
 }
 
@@ -233,10 +234,22 @@ mod tests {
     #[test]
     fn pd_law_matches_the_firmware_and_clamps_to_pwm_limits() {
         // index j1: kp 4000, kd 200, limit 675
-        let tau = pd_torque(1, 0.01, 0.0, 0.1);
+        let tau = pd_torque(1, 0.01, 0.0, 0.1, 0.0);
         assert!((tau - (4000.0 * 0.01 - 200.0 * 0.1) / 1200.0).abs() < 1e-12);
-        assert_eq!(pd_torque(1, 1.0, 0.0, 0.0), 675.0 / 1200.0);
-        assert_eq!(pd_torque(12, -1.0, 1.0, 0.0), -525.0 / 1200.0); // thumb j0
+        assert_eq!(pd_torque(1, 1.0, 0.0, 0.0, 0.0), 675.0 / 1200.0);
+        assert_eq!(pd_torque(12, -1.0, 1.0, 0.0, 0.0), -525.0 / 1200.0); // thumb j0
+    }
+
+    #[test]
+    fn feed_forward_adds_to_the_pd_output_before_the_pwm_clamp() {
+        // index j1 at its target, at rest: the torque is the feed-forward itself.
+        assert!((pd_torque(1, 0.3, 0.3, 0.0, 0.2) - 0.2).abs() < 1e-12);
+        // 0.01 rad short (40 PWM) plus 0.1 (120 PWM).
+        assert!((pd_torque(1, 0.01, 0.0, 0.0, 0.1) - 160.0 / 1200.0).abs() < 1e-12);
+        // A feed-forward that would take the motor past its limit stops at the limit.
+        assert_eq!(pd_torque(1, 0.1, 0.0, 0.0, 0.5), 675.0 / 1200.0);
+        // ... and one that opposes the error is not clamped away: 400 - 600 = -200 PWM.
+        assert!((pd_torque(1, 0.1, 0.0, 0.0, -0.5) + 200.0 / 1200.0).abs() < 1e-12);
     }
 
     #[test]

@@ -75,8 +75,9 @@ enum Mode {
     Relax,
 }
 
-/// The hand driver: runs the firmware PD loop on interpolated, clamped targets, and holds the
-/// hand still when commands stop arriving.
+/// The hand driver: runs the firmware PD loop on interpolated, clamped targets plus the
+/// commands' interpolated feed-forward torque, and holds the hand still (with no feed-forward)
+/// when commands stop arriving.
 #[derive(Debug, Clone)]
 pub struct HandDriver {
     config: HandDriverConfig,
@@ -86,6 +87,9 @@ pub struct HandDriver {
     to_rad: [f64; JOINTS],
     from_ns: u64,
     targets_rad: [f64; JOINTS],
+    from_effort: [f64; JOINTS],
+    to_effort: [f64; JOINTS],
+    effort: [f64; JOINTS],
     last_command_ns: Option<u64>,
     last_tick_ns: Option<u64>,
     mode: Mode,
@@ -103,6 +107,9 @@ impl HandDriver {
             to_rad: [0.0; JOINTS],
             from_ns: 0,
             targets_rad: [0.0; JOINTS],
+            from_effort: [0.0; JOINTS],
+            to_effort: [0.0; JOINTS],
+            effort: [0.0; JOINTS],
             last_command_ns: None,
             last_tick_ns: None,
             mode: Mode::Hold { watchdog: true },
@@ -111,7 +118,8 @@ impl HandDriver {
     }
 
     /// Takes a command received at device time `now_ns`. Position targets are clamped to the
-    /// joint limits and approached over the interpolation time.
+    /// joint limits and approached over the interpolation time; the feed-forward torque moves
+    /// to the command's over the same time (a step of torque would jerk the finger).
     pub fn command(&mut self, command: &HandCommand, now_ns: u64) {
         self.last_command_ns = Some(now_ns);
         match command.mode {
@@ -122,6 +130,8 @@ impl HandDriver {
                 }
                 self.from_rad = self.targets_rad;
                 self.to_rad = clamp_targets(&command.target_rad);
+                self.from_effort = self.effort;
+                self.to_effort = command.effort;
                 self.from_ns = now_ns;
                 self.mode = Mode::Follow;
             }
@@ -131,7 +141,10 @@ impl HandDriver {
                 }
                 self.mode = Mode::Hold { watchdog: false };
             }
-            CommandMode::Relax => self.mode = Mode::Relax,
+            CommandMode::Relax => {
+                self.effort = [0.0; JOINTS];
+                self.mode = Mode::Relax;
+            }
         }
     }
 
@@ -139,6 +152,7 @@ impl HandDriver {
         if let Some(out) = &self.output {
             self.targets_rad = clamp_targets(&out.position_rad);
         }
+        self.effort = [0.0; JOINTS];
     }
 
     /// Forgets every command and filter state (a reset of the world).
@@ -169,6 +183,7 @@ impl HandDriver {
             self.last_command_ns.is_none_or(|t| now.saturating_sub(t) > self.config.command_timeout_ns);
         if stale && !matches!(self.mode, Mode::Hold { .. }) {
             self.targets_rad = clamp_targets(&reading.position_rad);
+            self.effort = [0.0; JOINTS];
             self.mode = Mode::Hold { watchdog: true };
         }
         if self.mode == Mode::Follow {
@@ -179,11 +194,13 @@ impl HandDriver {
             };
             self.targets_rad =
                 std::array::from_fn(|j| self.from_rad[j] + a * (self.to_rad[j] - self.from_rad[j]));
+            self.effort =
+                std::array::from_fn(|j| self.from_effort[j] + a * (self.to_effort[j] - self.from_effort[j]));
         }
         let torque: [f64; JOINTS] = match self.mode {
             Mode::Relax => [0.0; JOINTS],
             _ => std::array::from_fn(|j| {
-                pd_torque(j, self.targets_rad[j], reading.position_rad[j], velocity[j])
+                pd_torque(j, self.targets_rad[j], reading.position_rad[j], velocity[j], self.effort[j])
             }),
         };
         device.write_torques(&torque)?;

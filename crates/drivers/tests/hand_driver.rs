@@ -89,3 +89,42 @@ fn relax_sends_no_torque_and_hold_freezes_the_targets() {
     driver.tick(&mut dev).unwrap();
     assert_eq!(driver.targets(), [0.4; JOINTS], "hold ignores the command's targets");
 }
+
+#[test]
+fn the_commanded_effort_is_added_to_the_pd_law_and_dropped_when_the_hand_holds() {
+    // At 0.3 rad, inside every joint's range, and commanded there: the PD law gives nothing
+    // of its own.
+    let mut dev = StillHand { position_rad: [0.3; JOINTS], ..hand() };
+    let config = HandDriverConfig::default();
+    let mut driver = HandDriver::new(config);
+    driver.tick(&mut dev).unwrap();
+    let mut command = position(0.3);
+    command.effort[13] = 0.2;
+    command.effort[1] = -0.1;
+    driver.command(&command, 0);
+    dev.now_ns = 50_000_000;
+    let half = driver.tick(&mut dev).unwrap();
+    assert!((half.torque[13] - 0.1).abs() < 1e-9, "half way to the effort: {}", half.torque[13]);
+    dev.now_ns = 100_000_000;
+    let full = driver.tick(&mut dev).unwrap();
+    assert!((full.torque[13] - 0.2).abs() < 1e-9, "{}", full.torque[13]);
+    assert!((full.torque[1] + 0.1).abs() < 1e-9, "{}", full.torque[1]);
+    assert!(full.torque[0].abs() < 1e-9, "no effort, no torque: {}", full.torque[0]);
+    // The effort goes in before the firmware's clamp (thumb j1: 405 PWM).
+    command.effort[13] = 5.0;
+    driver.command(&command, 100_000_000);
+    dev.now_ns = 300_000_000;
+    let clamped = driver.tick(&mut dev).unwrap();
+    assert_eq!(clamped.torque[13], blindswitch_allegro::JOINT_SPECS[13].torque_limit());
+    // Commands stop: the watchdog holds with no feed-forward, so the hand does not push on.
+    dev.now_ns = 100_000_000 + config.command_timeout_ns + 1;
+    let held = driver.tick(&mut dev).unwrap();
+    assert!(held.holding);
+    assert!(held.torque.iter().all(|t| t.abs() < 1e-9), "{:?}", held.torque);
+    // A fresh command starts its effort from zero, not from the one before the hold.
+    command.effort[13] = 0.2;
+    driver.command(&command, dev.now_ns);
+    dev.now_ns += 50_000_000;
+    let again = driver.tick(&mut dev).unwrap();
+    assert!((again.torque[13] - 0.1).abs() < 1e-9, "{}", again.torque[13]);
+}

@@ -90,7 +90,29 @@ enum Command {
     Bench(bench::BenchArgs),
 }
 
+/// `blindswitch results --list | head`: when the reader of stdout goes away, `println!`
+/// panics with "failed printing to stdout: Broken pipe". A shell pipeline asked for the
+/// first lines and got them, so the tool stops quietly (as ripgrep does) instead of printing
+/// a panic after them. Only that panic: every other one keeps its report. (Restoring
+/// SIGPIPE's default would do the same for printing, but it would also let a write to a
+/// closed Zenoh socket kill a service.)
+fn stop_quietly_on_a_closed_stdout() {
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied());
+        if message.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(0);
+        }
+        report(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    stop_quietly_on_a_closed_stdout();
     init_logging();
     let cli = Cli::parse();
     let runtime = match &cli.command {

@@ -26,7 +26,6 @@ use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
-use blindswitch_allegro::{KP, PWM_PER_TORQUE};
 use blindswitch_bus::control::Server;
 use blindswitch_bus::services::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
@@ -102,13 +101,14 @@ impl Default for PolicySettings {
 /// something (the grasp, the thumb on the lid's lip) the state lags the target by the PD
 /// error that makes the force, so commanding the predicted joints alone asks for less force
 /// than the demonstration used: the thumb stalls on the lip short of the detent. With
-/// `Force`, the target is the predicted joint plus the PD error that gives the predicted
-/// torque at it, `q + tau * 1200 / kp` (the Allegro firmware law), i.e. the command that
-/// produces the predicted state and effort together.
+/// `Force`, the command carries the predicted torque as its feed-forward `effort` beside the
+/// predicted joints as targets, so at the predicted state the driver's PD law adds nothing
+/// and the hand gives the predicted torque: the command that produces the predicted state
+/// and effort together.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Targets {
-    /// The predicted joints plus the PD error of the predicted torque.
+    /// The predicted joints as targets and the predicted torque as the feed-forward effort.
     #[default]
     Force,
     /// The predicted joints as they are.
@@ -221,6 +221,8 @@ pub struct Policy {
 pub struct StepOut {
     /// Joint targets, radians.
     pub target_rad: [f64; JOINTS],
+    /// Feed-forward torque per joint, normalised units (zero unless `Targets::Force`).
+    pub effort: [f64; JOINTS],
     /// The whole prediction (scaled units).
     pub predicted: Vec<f32>,
     /// Attention per modality in the order whole, thumb, joints, torques (1 for every modality
@@ -265,15 +267,15 @@ impl Policy {
         }
         self.model.lstm.step(&mut self.state, &self.x);
         let mut target_rad = hand.position_rad;
+        let mut effort = [0.0; JOINTS];
         if let Some((at, _)) = self.model.meta.offset_of(Modality::Joints) {
             for (j, t) in target_rad.iter_mut().enumerate() {
                 *t = f64::from(b.joints.unscale(j, self.state.y[at + j]));
             }
             let torques = self.model.meta.offset_of(Modality::Torques);
             if let (Targets::Force, Some((at, _))) = (self.targets, torques) {
-                for (j, t) in target_rad.iter_mut().enumerate() {
-                    let tau = f64::from(b.torques.unscale(j, self.state.y[at + j]));
-                    *t += tau * PWM_PER_TORQUE / KP;
+                for (j, e) in effort.iter_mut().enumerate() {
+                    *e = f64::from(b.torques.unscale(j, self.state.y[at + j]));
                 }
             }
         }
@@ -287,7 +289,13 @@ impl Policy {
             };
             attention[slot] = self.state.alpha[i];
         }
-        StepOut { target_rad, predicted: self.state.y.clone(), attention, hidden: self.state.h.clone() }
+        StepOut {
+            target_rad,
+            effort,
+            predicted: self.state.y.clone(),
+            attention,
+            hidden: self.state.h.clone(),
+        }
     }
 }
 
@@ -371,6 +379,7 @@ impl TickLoop {
                 let command = HandCommand {
                     mode: CommandMode::Position,
                     target_rad: out.target_rad,
+                    effort: out.effort,
                     ..Default::default()
                 };
                 (command, Some(output))
@@ -574,14 +583,17 @@ mod tests {
         let (jt, _) = meta.offset_of(Modality::Torques).expect("variant I predicts torques");
         let mut pushing = 0;
         for j in 0..JOINTS {
-            // Position targets are the predicted joints themselves.
+            // Both command the predicted joints; only force adds the predicted torque.
             let q = p.target_rad[j];
+            assert_eq!(f.target_rad[j], q, "joint {j}: the targets are the predicted joints");
+            assert_eq!(p.effort[j], 0.0, "joint {j}: position targets carry no effort");
             let tau = f64::from(meta.bounds.torques.unscale(j, f.predicted[jt + j]));
-            // At rest at the predicted joints, the hand's PD law on the force target gives the
+            assert_eq!(f.effort[j], tau, "joint {j}: the effort is the predicted torque");
+            // At rest at the predicted joints, the hand's PD law on the force command gives the
             // predicted torque (where it is inside the joint's PWM clamp).
-            let pd = blindswitch_allegro::pd_torque(j, f.target_rad[j], q, 0.0);
-            if (tau * PWM_PER_TORQUE).abs() < blindswitch_allegro::JOINT_SPECS[j].pwm_limit {
-                assert!((pd - tau).abs() < 1e-6, "joint {j}: PD gives {pd}, predicted torque {tau}");
+            let pd = blindswitch_allegro::pd_torque(j, f.target_rad[j], q, 0.0, f.effort[j]);
+            if tau.abs() < blindswitch_allegro::JOINT_SPECS[j].torque_limit() {
+                assert!((pd - tau).abs() < 1e-9, "joint {j}: PD gives {pd}, predicted torque {tau}");
             }
             // Not vacuous: some torque well above the 1e-6 of the check (the shipped variant I
             // predicts up to about 0.03 N m at these inputs).

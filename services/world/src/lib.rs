@@ -511,6 +511,7 @@ impl TickDigest {
         self.u64(since_ns);
         self.u64(c.mode as u64);
         self.f64s(&c.target_rad);
+        self.f64s(&c.effort);
     }
 
     /// A state the world published, at its time since the episode began: an episode starts at
