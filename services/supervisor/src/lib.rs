@@ -64,7 +64,8 @@ pub struct SupervisorSettings {
     pub record_exclude: Vec<String>,
     /// Wall time without any world state after which a trial is aborted, seconds.
     pub stall_s: f64,
-    /// Trial time without a `HandCommand` after which a running trial is aborted, seconds: the
+    /// Trial time without a `HandCommand` after which a running trial is aborted, seconds, if
+    /// no command has arrived for as long in wall time either (`trial::CommandWatch`): the
     /// policy is gone or cut off (a dropped link) before its liveliness token expires. The
     /// hand holds still meanwhile (its driver's command timeout).
     pub command_gap_s: f64,

@@ -135,12 +135,13 @@ impl Seen {
 pub(crate) struct CommandWatch {
     start_ns: u64,
     newest_ns: Option<u64>,
+    newest_arrival: Option<std::time::Instant>,
     gap_ns: u64,
 }
 
 impl CommandWatch {
     pub(crate) fn new(start_ns: u64, gap_s: f64) -> Self {
-        Self { start_ns, newest_ns: None, gap_ns: (gap_s.max(0.0) * 1e9) as u64 }
+        Self { start_ns, newest_ns: None, newest_arrival: None, gap_ns: (gap_s.max(0.0) * 1e9) as u64 }
     }
 
     /// A command stamped `stamp_ns` was seen (older ones belong to another trial).
@@ -169,6 +170,39 @@ impl CommandWatch {
                 self.gap_ns as f64 * 1e-9
             ),
         }))
+    }
+}
+
+impl CommandWatch {
+    /// The check on a world state at trial time `now_ns`, wall time `wall_now`. A gap in trial
+    /// time alone is not proof: in lockstep the world runs 1 s of trial time in tens of
+    /// milliseconds, so on a loaded machine this supervisor's command queue can run that far
+    /// behind its world queue while the policy answers every tick (seen: one trial in 271,
+    /// with two trainings beside the evaluation). A policy that is gone also stops the
+    /// commands' arrival here: in lockstep the world waits out a deadline per tick before it
+    /// steps on, on the wall clock trial time is wall time. So the trial is aborted where the
+    /// gap holds in trial time and, since the newest command arrived, in wall time too (the
+    /// same trial time as before in lockstep: ten missed ticks take ten deadlines). Before the
+    /// first command there is no arrival to go by, and the world runs free.
+    pub(crate) fn check_world(&self, now_ns: u64, wall_now: std::time::Instant) -> Result<(), Abort> {
+        let gap = self.check(now_ns);
+        match self.newest_arrival {
+            Some(at)
+                if gap.is_err()
+                    && wall_now.saturating_duration_since(at).as_nanos() <= u128::from(self.gap_ns) =>
+            {
+                Ok(())
+            }
+            _ => gap,
+        }
+    }
+
+    /// A command stamped `stamp_ns` arrived at wall time `wall_at`.
+    pub(crate) fn arrived(&mut self, stamp_ns: u64, wall_at: std::time::Instant) {
+        self.command(stamp_ns);
+        if stamp_ns >= self.start_ns {
+            self.newest_arrival = Some(wall_at);
+        }
     }
 }
 
@@ -487,7 +521,13 @@ impl Supervisor {
                     newest_world_ns = newest_world_ns.max(w.stamp_ns);
                     self.seen.sample(Seen::WORLD, w.stamp_ns);
                     self.seen.world(&w);
-                    commands.check(w.stamp_ns).map_err(|a| (start_ns, a))?;
+                    // Commands already queued count before the gap is judged.
+                    while let Some(c) = self.commands.try_recv() {
+                        commands.arrived(c.stamp_ns, blindswitch_bus::clock::wall_instant());
+                    }
+                    commands
+                        .check_world(w.stamp_ns, blindswitch_bus::clock::wall_instant())
+                        .map_err(|a| (start_ns, a))?;
                     judge.world(trial_s(w.stamp_ns), w.opened);
                     if w.opened && !opened_said {
                         opened_said = true;
@@ -503,7 +543,7 @@ impl Supervisor {
                 }
                 c = self.commands.recv() => {
                     let Ok(c) = c else { return Err((start_ns, Abort("the bus closed".into()))) };
-                    commands.command(c.stamp_ns);
+                    commands.arrived(c.stamp_ns, blindswitch_bus::clock::wall_instant());
                 }
                 _ = liveness.tick() => self
                     .still_running(&judge, last_state, "world")
@@ -618,5 +658,22 @@ mod tests {
         assert!(watch.check(13 * S).is_ok());
         let Err(Abort(reason)) = watch.check(13 * S + S / 2) else { panic!("1.5 s of silence must abort") };
         assert!(reason.contains("the last at 2.0 s") && reason.contains("now 3.5 s"), "{reason}");
+    }
+
+    #[test]
+    fn a_command_gap_in_trial_time_aborts_only_once_the_commands_stopped_arriving() {
+        let t0 = blindswitch_bus::clock::wall_instant();
+        let ms = |n: u64| t0 + std::time::Duration::from_millis(n);
+        let mut watch = CommandWatch::new(10 * S, 1.0);
+        // No command yet: the world runs free, and a policy that never answers is aborted.
+        assert!(watch.check_world(11 * S + 1, ms(0)).is_err());
+        watch.arrived(12 * S, ms(0));
+        // 2 s of trial time past the newest command seen, 50 ms of wall time after it arrived:
+        // a lockstep world ran ahead of this supervisor's command queue, the policy is there.
+        assert!(watch.check_world(14 * S, ms(50)).is_ok());
+        // No command has arrived for longer than the gap: the policy is gone.
+        assert!(watch.check_world(14 * S, ms(1001)).is_err());
+        // Within the gap in trial time it never aborts, however long the wall clock ran.
+        assert!(watch.check_world(12 * S + S / 2, ms(5000)).is_ok());
     }
 }
