@@ -152,12 +152,12 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 }
                 command = commands.recv() => {
                     let command = command?;
-                    // The clamp would turn an infinite target into a joint limit and an
-                    // infinite effort into full PWM: on a real hand, a jump.
-                    if command.target_rad.iter().chain(&command.effort).any(|v| !v.is_finite()) {
+                    // The clamp would turn an infinite target into a joint limit: on a real
+                    // hand, a jump. (A non-finite effort is refused where the command decodes.)
+                    if command.target_rad.iter().any(|v| !v.is_finite()) {
                         report.commands_refused += 1;
                         if report.commands_refused.is_power_of_two() {
-                            tracing::warn!(refused = report.commands_refused, source = %command.source, "refused a command with a non-finite target or effort");
+                            tracing::warn!(refused = report.commands_refused, source = %command.source, "refused a command with a non-finite target");
                         }
                         continue;
                     }

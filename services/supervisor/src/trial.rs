@@ -185,16 +185,13 @@ impl CommandWatch {
     /// same trial time as before in lockstep: ten missed ticks take ten deadlines). Before the
     /// first command there is no arrival to go by, and the world runs free.
     pub(crate) fn check_world(&self, now_ns: u64, wall_now: std::time::Instant) -> Result<(), Abort> {
-        let gap = self.check(now_ns);
-        match self.newest_arrival {
-            Some(at)
-                if gap.is_err()
-                    && wall_now.saturating_duration_since(at).as_nanos() <= u128::from(self.gap_ns) =>
-            {
-                Ok(())
-            }
-            _ => gap,
+        let still_arriving = self
+            .newest_arrival
+            .is_some_and(|at| wall_now.saturating_duration_since(at).as_nanos() <= u128::from(self.gap_ns));
+        if still_arriving {
+            return Ok(());
         }
+        self.check(now_ns)
     }
 
     /// A command stamped `stamp_ns` arrived at wall time `wall_at`.
