@@ -34,7 +34,7 @@ bench: mujoco
 # 3,000). Inputs that panic a decoder are saved under fuzz-crashes/.
 fuzz: mujoco
 	$(CARGO) build --release -p blindswitch
-	target/release/blindswitch bench fuzz
+	target/release/blindswitch fuzz
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

@@ -113,3 +113,18 @@ fn a_reader_that_stops_early_ends_the_listing_quietly() {
     assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+#[test]
+fn the_device_drivers_refuse_a_sim_clock_profile_with_one_line_naming_it() {
+    let rig_id = format!("refuse{}", std::process::id());
+    for (service, says) in [
+        ("hand", "the hand driver runs on a real device, in wall time"),
+        ("tactile", "the tactile driver reads a real server, in wall time"),
+    ] {
+        let (code, stderr) = run(&["--rig", "sim", "--rig-id", &rig_id, "service", service]);
+        assert_ne!(code, Some(0), "{service} ran on a sim-clock profile: {stderr}");
+        let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error:")).collect();
+        assert_eq!(errors.len(), 1, "{stderr}");
+        assert!(errors[0].contains("embedded:sim") && errors[0].contains(says), "{stderr}");
+    }
+}

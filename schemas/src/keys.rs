@@ -12,6 +12,11 @@ use crate::messages::*;
 /// Root of every key of the project.
 pub const ROOT: &str = "bs";
 
+/// Selector matching every key of every rig: `bs/**`.
+pub fn every_rig() -> String {
+    format!("{ROOT}/**")
+}
+
 /// A rig's id, e.g. `sim0`: one chunk of lowercase letters, digits, `_` and `-`.
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct RigId(String);
@@ -79,6 +84,24 @@ impl RigId {
         format!("{ROOT}/{}/{}", self.0, query.path())
     }
 
+    /// Selector of everything under a query's key, `bs/<rig>/<query>/**`: the results query
+    /// takes its filters as key chunks under it.
+    pub fn query_tree(&self, query: Query) -> String {
+        format!("{}/**", self.query_key(query))
+    }
+
+    /// Key of a topic's untyped twin, `bs/<rig>/<service>/<topic>/raw`: raw bytes that
+    /// `blindswitch bench bus` sends beside the typed messages to time Zenoh alone.
+    pub fn untyped_key(&self, topic: Topic) -> String {
+        format!("{}/raw", self.topic_key(topic))
+    }
+
+    /// Key of a view the Foxglove bridge serves, `bs/<rig>/view/<name>`: named like the bus
+    /// keys so a layout finds it beside them, but never published on the bus.
+    pub fn view_key(&self, view: View) -> String {
+        format!("{ROOT}/{}/view/{}", self.0, view.name())
+    }
+
     /// The service name in a liveliness key of this rig, if it is one.
     pub fn service_of_alive_key(&self, key: &str) -> Option<ServiceName> {
         let rest = key.strip_prefix(ROOT)?.strip_prefix('/')?.strip_prefix(self.0.as_str())?;
@@ -113,6 +136,28 @@ impl ServiceName {
 impl fmt::Display for ServiceName {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.0)
+    }
+}
+
+/// A channel the Foxglove bridge makes for a person to look at, from the bus's topics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum View {
+    /// `view/skin`: the skin as a picture laid out on the hand (`foxglove.RawImage`).
+    Skin,
+    /// `view/attention`: the policy's attention weights (JSON).
+    Attention,
+    /// `view/trial`: the trial's state (JSON).
+    Trial,
+}
+
+impl View {
+    /// The name chunk of the view's key.
+    pub const fn name(self) -> &'static str {
+        match self {
+            View::Skin => "skin",
+            View::Attention => "attention",
+            View::Trial => "trial",
+        }
     }
 }
 
@@ -329,11 +374,17 @@ mod tests {
         assert_eq!(rig.topic_key(Topic::TrialEvents), "bs/sim0/supervisor/events");
         assert_eq!(rig.topic_key(Topic::TeacherState), "bs/sim0/teacher/state");
         assert_eq!(rig.all(), "bs/sim0/**");
+        assert_eq!(every_rig(), "bs/**");
         let recorder = ServiceName::new("recorder").unwrap();
         assert_eq!(rig.alive_key(&recorder), "bs/sim0/recorder/alive");
         assert_eq!(rig.stats_key(&recorder), "bs/sim0/recorder/stats");
         assert_eq!(rig.alive_selector(), "bs/sim0/*/alive");
         assert_eq!(rig.query_key(Query::WorldReset), "bs/sim0/world/reset");
+        assert_eq!(rig.query_tree(Query::SupervisorResults), "bs/sim0/supervisor/results/**");
+        assert_eq!(rig.untyped_key(Topic::BenchPing), "bs/sim0/bench/ping/raw");
+        assert_eq!(rig.view_key(View::Skin), "bs/sim0/view/skin");
+        assert_eq!(rig.view_key(View::Attention), "bs/sim0/view/attention");
+        assert_eq!(rig.view_key(View::Trial), "bs/sim0/view/trial");
         // Every query lives under the service that answers it.
         for (q, service) in [
             (Query::WorldReset, services::WORLD),

@@ -172,15 +172,17 @@ pub fn common_name(identity: &str, rig: &RigId) -> String {
     format!("{identity}@{rig}")
 }
 
-/// A key expression of one rig: `bs/<rig>/<path>`.
-fn of_rig(rig: &RigId, path: &str) -> String {
-    format!("{ROOT}/{rig}/{path}")
+/// A wildcard pattern of one rig's keys, `bs/<rig>/<pattern>`, for the rules' own patterns
+/// that no service subscribes with (`*/stats`, `recorder$*/alive`); every key and selector a
+/// service uses comes from `keys`.
+fn of_rig(rig: &RigId, pattern: &str) -> String {
+    format!("{ROOT}/{rig}/{pattern}")
 }
 
 /// The keys of a query: its own, and everything under it (the results query answers on
 /// `supervisor/results/**`).
 fn query_keys(rig: &RigId, query: Query) -> [String; 2] {
-    [of_rig(rig, query.path()), of_rig(rig, &format!("{}/**", query.path()))]
+    [rig.query_key(query), rig.query_tree(query)]
 }
 
 fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> serde_json::Value {
@@ -198,7 +200,7 @@ fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> ser
 pub fn access_control(rig: &RigId) -> serde_json::Value {
     let any_rig = |path: &str| of_rig(rig, path);
     let query_keys = |query: Query| query_keys(rig, query);
-    let everything = of_rig(rig, "**");
+    let everything = rig.all();
     let mut rules = vec![
         // What the hub forwards to a member: data it subscribed to, queries for queryables it
         // was allowed to declare, replies to its queries, others' declarations. The checks that
@@ -224,7 +226,7 @@ pub fn access_control(rig: &RigId) -> serde_json::Value {
             "watch".into(),
             &["ingress"],
             &["declare_liveliness_subscriber", "liveliness_query"],
-            vec![any_rig("*/alive")],
+            vec![rig.alive_selector()],
         ),
         rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
     ];
@@ -232,7 +234,7 @@ pub fn access_control(rig: &RigId) -> serde_json::Value {
     let mut subjects = Vec::new();
     for id in IDENTITIES.iter().filter(|i| i.name != HUB) {
         let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
-        let mut publishes: Vec<String> = id.publishes.iter().map(|t| any_rig(&t.path())).collect();
+        let mut publishes: Vec<String> = id.publishes.iter().map(|t| rig.topic_key(*t)).collect();
         if id.name == BENCH {
             // `bench bus` also sends raw bytes under its topics (`bench/ping/raw`).
             publishes.push(any_rig("bench/**"));

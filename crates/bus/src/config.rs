@@ -214,7 +214,7 @@ fn observers_cannot_stall() -> serde_json::Value {
         "id": "observers-cannot-stall-the-loop",
         "messages": ["put"],
         "flows": ["egress"],
-        "key_exprs": [format!("{}/**", blindswitch_schemas::keys::ROOT)],
+        "key_exprs": [blindswitch_schemas::keys::every_rig()],
         "overwrite": { "congestion_control": "drop" },
     }])
 }

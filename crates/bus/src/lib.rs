@@ -17,8 +17,8 @@ pub mod counters;
 pub mod error;
 pub mod hub;
 pub mod node;
+pub mod presence;
 pub mod profile;
-pub mod services;
 pub mod shutdown;
 
 pub use clock::{wall_ns, Clock};

@@ -3,7 +3,7 @@
 
 use std::time::Duration;
 
-use blindswitch_bus::{services, BusOverrides, Hub, Node, RigProfile};
+use blindswitch_bus::{presence, BusOverrides, Hub, Node, RigProfile};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{encode, zenoh_encoding, CommandMode, HandCommand, HandState};
 
@@ -218,19 +218,19 @@ async fn services_are_listed_while_alive_with_their_counters() {
     let tool = blindswitch_bus::open_session(&p, "test").await.unwrap();
     let mut names = vec![];
     for _ in 0..50 {
-        names = services::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap();
+        names = presence::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap();
         if !names.is_empty() {
             break;
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
     assert_eq!(names.iter().map(|n| n.as_str()).collect::<Vec<_>>(), ["alpha"]);
-    let stats = services::stats(&tool, &p.rig, &names[0], Duration::from_secs(1)).await.unwrap();
+    let stats = presence::stats(&tool, &p.rig, &names[0], Duration::from_secs(1)).await.unwrap();
     assert_eq!(stats.unwrap().malformed, 0);
     a.close().await;
     let mut gone = false;
     for _ in 0..100 {
-        if services::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap().is_empty() {
+        if presence::alive(&tool, &p.rig, Duration::from_secs(1)).await.unwrap().is_empty() {
             gone = true;
             break;
         }

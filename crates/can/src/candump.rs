@@ -156,7 +156,7 @@ mod tests {
         assert!(parse_line("1.0 can0 123#00", 1).is_err());
         assert!(parse_line("(1.0) can0 123##0011", 1).unwrap_err().reason.contains("CAN FD"));
         assert!(parse_line("(1.0) can0 123#0", 1).unwrap_err().reason.contains("odd"));
-        // Found by `bench fuzz`: a multi-byte character in the data panicked the byte slicing.
+        // Found by `fuzz`: a multi-byte character in the data panicked the byte slicing.
         assert!(parse_line("(1.0) can0 123#01\u{fffd}0", 1).unwrap_err().reason.contains("not hex"));
         assert!(parse_line("(1.0) can0 123#+f", 1).unwrap_err().reason.contains("not hex"));
     }

@@ -29,7 +29,6 @@ use blindswitch_schemas::keys::RigId;
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{AnyMessage, MessageType};
 use serde::Deserialize;
-use tokio_util::sync::CancellationToken;
 
 /// The rig-profile section the settings come from (the recorder service's).
 pub const SECTION: &str = blindswitch_schemas::keys::services::RECORDER;
@@ -93,42 +92,6 @@ pub struct RecorderReport {
     pub repeated: u64,
 }
 
-/// Where this run writes: `out` if given (refused later if it exists: a recording is never
-/// overwritten), else a new file in the profile's folder named for the rig and the second,
-/// with `-2`, `-3`, ... where that name is taken (a recorder restarted within the second).
-pub fn output_path(profile: &RigProfile, settings: &RecorderSettings, out: Option<PathBuf>) -> PathBuf {
-    out.unwrap_or_else(|| {
-        let time = humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time()).to_string();
-        let stem = format!("{}-{}", profile.rig, time.replace(':', "-"));
-        let mut path = settings.dir.join(format!("{stem}.mcap"));
-        let mut n = 1;
-        while path.exists() {
-            n += 1;
-            path = settings.dir.join(format!("{stem}-{n}.mcap"));
-        }
-        path
-    })
-}
-
-/// Records the rig into one file until `cancel` fires, then closes the file properly.
-pub async fn run(
-    node: Node,
-    profile: &RigProfile,
-    out: Option<PathBuf>,
-    cancel: CancellationToken,
-) -> anyhow::Result<RecorderReport> {
-    let settings: RecorderSettings = profile.section(SECTION)?;
-    let path = output_path(profile, &settings, out);
-    let capture = Capture::start(&node, profile, &settings).await?;
-    capture.open(&path)?;
-    tracing::info!(path = %path.display(), "recording {}", node.rig().all());
-    cancel.cancelled().await;
-    let report = capture.close().await;
-    drop(capture);
-    node.close().await;
-    report
-}
-
 /// The keys a recording subscribes to: the whole rig, or each topic not excluded.
 fn selectors(rig: &RigId, exclude: &[String]) -> Vec<String> {
     if exclude.is_empty() {
@@ -186,7 +149,7 @@ impl Capture {
             .into(),
         };
         let queue = node.subscribe_raw(&selectors(node.rig(), &settings.exclude), settings.queue).await?;
-        let settled = tokio::time::Instant::now() + SETTLE;
+        let settled = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant()) + SETTLE;
         let waker = queue.waker();
         // Open and close come one at a time (a close waits for its report): a few is plenty.
         let (control, commands) = mpsc::sync_channel(4);

@@ -74,7 +74,7 @@ impl Recording {
 }
 
 /// The MCAP reader reserves a record's stated length before it reads the record: a damaged
-/// length field (found by `bench fuzz`: 119 TB stated inside a chunk of a 1 kB file) would abort
+/// length field (found by `fuzz`: 119 TB stated inside a chunk of a 1 kB file) would abort
 /// the process. No record the recorder writes comes near this (a tactile frame is 2.3 kB, a
 /// chunk 4 MiB).
 const MAX_RECORD_BYTES: usize = 64 << 20;

@@ -25,17 +25,15 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 ///   blindswitch bench train              # s/epoch, batch 40 x 600 steps
 ///   blindswitch bench infer              # us per online step
 ///   blindswitch bench hand               # the hand driver's 333 Hz loop over cannelloni
-///   blindswitch bench fuzz               # every decoder of outside input, 1,000,000 inputs each
-///   blindswitch bench soak               # 1000 trials, every service's RSS and fds sampled
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
     #[command(subcommand)]
-    which: Which,
+    which: Benchmark,
 }
 
 #[derive(Debug, clap::Subcommand)]
-enum Which {
+enum Benchmark {
     /// Round-trip latency of typed messages between two processes, next to raw Zenoh.
     Bus {
         /// Round trips measured per path and size.
@@ -84,11 +82,6 @@ enum Which {
         #[arg(long)]
         json: bool,
     },
-    /// A long evaluation (1000 trials) with every service's memory and open files sampled.
-    Soak(crate::soak::SoakArgs),
-    /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
-    /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
-    Fuzz(crate::fuzz::FuzzArgs),
     /// The hand driver service's control loop against an emulated Allegro Hand streaming
     /// every 3 ms over cannelloni on loopback: cycles per second, the period between
     /// position sets, and positions in -> torques out.
@@ -136,12 +129,12 @@ enum Which {
 pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     // The benchmarks that time something say what the host took meanwhile.
     let timed = match &args.which {
-        Which::Bus { json, .. }
-        | Which::Train { json, .. }
-        | Which::Infer { json, .. }
-        | Which::Sim { json, .. }
-        | Which::Hand { json, .. } => Some(*json),
-        Which::BusEcho | Which::Fuzz(_) | Which::Soak(_) | Which::SimCommander { .. } => None,
+        Benchmark::Bus { json, .. }
+        | Benchmark::Train { json, .. }
+        | Benchmark::Infer { json, .. }
+        | Benchmark::Sim { json, .. }
+        | Benchmark::Hand { json, .. } => Some(*json),
+        Benchmark::BusEcho | Benchmark::SimCommander { .. } => None,
     };
     let start = crate::host::CpuTimes::now();
     let result = run(bus, args).await;
@@ -153,19 +146,17 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
 
 async fn run(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
     match args.which {
-        Which::Bus { count, warmup, sizes, transport, json } => {
+        Benchmark::Bus { count, warmup, sizes, transport, json } => {
             bus_bench(bus, count, warmup, &sizes, transport, json).await
         }
-        Which::Train { batch, steps, epochs, shards, json } => {
+        Benchmark::Train { batch, steps, epochs, shards, json } => {
             crate::bench_model::train_bench(batch, steps, epochs, shards, json)
         }
-        Which::Infer { steps, json } => crate::bench_model::infer_bench(steps, json),
-        Which::BusEcho => bus_echo(bus).await,
-        Which::Sim { seconds, runs, json } => sim_bench(bus, seconds, runs, json).await,
-        Which::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
-        Which::Fuzz(args) => crate::fuzz::run(args),
-        Which::Soak(args) => crate::soak::soak(bus, args).await,
-        Which::SimCommander { ticks, think_ms, span_ticks } => {
+        Benchmark::Infer { steps, json } => crate::bench_model::infer_bench(steps, json),
+        Benchmark::BusEcho => bus_echo(bus).await,
+        Benchmark::Sim { seconds, runs, json } => sim_bench(bus, seconds, runs, json).await,
+        Benchmark::Hand { seconds, json } => hand_bench(bus, seconds, json).await,
+        Benchmark::SimCommander { ticks, think_ms, span_ticks } => {
             sim_commander(bus, ticks, think_ms, span_ticks).await
         }
     }
@@ -389,7 +380,7 @@ impl RunRange {
 }
 
 fn raw_key(profile: &RigProfile, dir: &str) -> String {
-    format!("{}/raw", profile.rig.topic_key(if dir == "ping" { Topic::BenchPing } else { Topic::BenchPong }))
+    profile.rig.untyped_key(if dir == "ping" { Topic::BenchPing } else { Topic::BenchPong })
 }
 
 /// The echo process: returns every typed ping as a typed pong and every raw ping as raw bytes.

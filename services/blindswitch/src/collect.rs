@@ -7,7 +7,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{control, services as live, Hub, Node, RigProfile};
+use blindswitch_bus::{control, presence, Hub, Node, RigProfile};
 use blindswitch_schemas::control::{ResetRequest, TeacherStart, TEACHER_ARM, TEACHER_START, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{SubTask, TeacherState, WorldState};
@@ -246,7 +246,7 @@ async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Re
     let service = ServiceName::new(name)?;
     let deadline = blindswitch_bus::clock::wall_instant() + Duration::from_secs(20);
     while blindswitch_bus::clock::wall_instant() < deadline {
-        if live::alive(node.session(), &profile.rig, Duration::from_secs(1)).await?.contains(&service) {
+        if presence::alive(node.session(), &profile.rig, Duration::from_secs(1)).await?.contains(&service) {
             return Ok(());
         }
         tokio::time::sleep(Duration::from_millis(50)).await;

@@ -17,7 +17,7 @@ use axum::extract::{Path as UrlPath, RawQuery, State as Shared};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_observer_session, services, shutdown};
+use blindswitch_bus::{open_observer_session, presence, shutdown};
 use blindswitch_schemas::control::TrialRecord;
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::layout::{JOINTS, MODALITIES};
@@ -546,13 +546,13 @@ async fn api_recording(Shared(state): Shared<Arc<State>>, UrlPath(id): UrlPath<S
 }
 
 async fn api_health(Shared(state): Shared<Arc<State>>) -> Response {
-    let alive = match services::alive(&state.session, &state.rig, ASK).await {
+    let alive = match presence::alive(&state.session, &state.rig, ASK).await {
         Ok(a) => a,
         Err(e) => return failed(StatusCode::SERVICE_UNAVAILABLE, e),
     };
     let mut out = Vec::new();
     for name in &alive {
-        let counters = services::stats(&state.session, &state.rig, name, ASK).await.ok().flatten();
+        let counters = presence::stats(&state.session, &state.rig, name, ASK).await.ok().flatten();
         out.push(serde_json::json!({
             "service": name.as_str(),
             "counters": counters.map(|c| serde_json::json!({

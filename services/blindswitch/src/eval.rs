@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{control, services, shutdown, Hub};
+use blindswitch_bus::{control, presence, shutdown, Hub};
 use blindswitch_schemas::control::{Outcome, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
@@ -317,7 +317,7 @@ async fn step_times(
     let mut out = [None, None];
     for (slot, name) in out.iter_mut().zip([blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE]) {
         if let Ok(name) = ServiceName::new(name) {
-            *slot = services::stats(session, rig, &name, Duration::from_secs(2)).await.ok().flatten();
+            *slot = presence::stats(session, rig, &name, Duration::from_secs(2)).await.ok().flatten();
         }
     }
     out
@@ -496,7 +496,7 @@ async fn wait_for(
 ) -> anyhow::Result<()> {
     let t0 = blindswitch_bus::clock::wall_instant();
     loop {
-        let alive = services::alive(session, rig, Duration::from_millis(500)).await?;
+        let alive = presence::alive(session, rig, Duration::from_millis(500)).await?;
         let missing: Vec<&str> = names
             .iter()
             .copied()

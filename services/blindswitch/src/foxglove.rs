@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::Context as _;
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{open_observer_session, shutdown};
-use blindswitch_schemas::keys::{RigId, Topic};
+use blindswitch_schemas::keys::{RigId, Topic, View};
 use blindswitch_schemas::messages::{PolicyOutput, TactileFrame, TrialEvent};
 
 /// Serve the rig live to Foxglove: every topic on the Foxglove WebSocket protocol
@@ -333,21 +333,22 @@ fn feeds(rig: &RigId, ctx: &Arc<foxglove::Context>) -> anyhow::Result<HashMap<St
             .with_context(|| format!("cannot advertise {key}"))?;
         feeds.insert(key.clone(), Feed { bus_key: key, kind: FeedKind::Raw(channel) });
     }
-    // Named like the bus keys, but not on the bus: only this bridge serves them.
-    let view = |name: &str| format!("bs/{}/view/{name}", rig.as_str());
+    let view = |view: View| rig.view_key(view);
     let skin = Arc::new(
-        foxglove::ChannelBuilder::new(view("skin")).context(ctx).build::<foxglove::messages::RawImage>(),
+        foxglove::ChannelBuilder::new(view(View::Skin)).context(ctx).build::<foxglove::messages::RawImage>(),
     );
-    feeds
-        .insert(view("skin"), Feed { bus_key: rig.topic_key(Topic::TactileRaw), kind: FeedKind::Skin(skin) });
-    let attention = json_channel(ctx, view("attention"), "blindswitch.view.Attention", ATTENTION_SCHEMA)?;
     feeds.insert(
-        view("attention"),
+        view(View::Skin),
+        Feed { bus_key: rig.topic_key(Topic::TactileRaw), kind: FeedKind::Skin(skin) },
+    );
+    let attention = json_channel(ctx, view(View::Attention), "blindswitch.view.Attention", ATTENTION_SCHEMA)?;
+    feeds.insert(
+        view(View::Attention),
         Feed { bus_key: rig.topic_key(Topic::PolicyOutput), kind: FeedKind::Attention(attention) },
     );
-    let trial = json_channel(ctx, view("trial"), "blindswitch.view.Trial", TRIAL_SCHEMA)?;
+    let trial = json_channel(ctx, view(View::Trial), "blindswitch.view.Trial", TRIAL_SCHEMA)?;
     feeds.insert(
-        view("trial"),
+        view(View::Trial),
         Feed { bus_key: rig.topic_key(Topic::TrialEvents), kind: FeedKind::Trial(trial) },
     );
     Ok(feeds)

@@ -1,4 +1,4 @@
-//! `bench fuzz`: every decoder of outside input, fed random and mutated inputs on stable Rust.
+//! `fuzz`: every decoder of outside input, fed random and mutated inputs on stable Rust.
 //!
 //! Each target starts from valid inputs (a message of each type encoded, a shipped protocol,
 //! profile and model, a recording, CAN frames, XELA messages) and feeds its decoder a mix of
@@ -27,8 +27,8 @@ use rand_chacha::ChaCha8Rng;
 /// Decoders of outside input, each fed random and mutated inputs.
 ///
 /// Examples:
-///   blindswitch bench fuzz                      # 1,000,000 inputs per target
-///   blindswitch bench fuzz --inputs 20000 --targets cdr,mcap
+///   blindswitch fuzz                      # 1,000,000 inputs per target
+///   blindswitch fuzz --inputs 20000 --targets cdr,mcap
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct FuzzArgs {
@@ -529,7 +529,8 @@ fn small_recording() -> anyhow::Result<Vec<u8>> {
     let mut w = RecordingWriter::create(&path, &WriterOptions { chunk_bytes: 512, ..Default::default() })?;
     for (i, payload) in message_seeds()?.iter().enumerate().take(4) {
         let ty = blindswitch_schemas::ALL_TYPES[i];
-        w.write(&format!("bs/sim0/t{i}"), ty, i as u64, i as u64, payload)?;
+        // Channel names of no rig: the reader takes any, and these are not bus keys.
+        w.write(&format!("fuzz/t{i}"), ty, i as u64, i as u64, payload)?;
     }
     w.finish()?;
     Ok(std::fs::read(&path)?)

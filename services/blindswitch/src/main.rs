@@ -3,6 +3,7 @@
 mod analyze;
 mod bench;
 mod bench_model;
+mod bus_tools;
 mod can;
 mod certs;
 mod collect;
@@ -23,7 +24,6 @@ mod sensitivity;
 mod sim;
 mod skin_picture;
 mod soak;
-mod tools;
 mod train;
 mod up;
 
@@ -70,13 +70,13 @@ enum Command {
     Service(up::ServiceArgs),
     #[command(alias = "router")]
     Hub(up::HubArgs),
-    Services(tools::ServicesArgs),
+    Services(bus_tools::ServicesArgs),
     Metrics(metrics::MetricsArgs),
     Dashboard(dashboard::DashboardArgs),
     Foxglove(foxglove::FoxgloveArgs),
-    Topic(tools::TopicArgs),
-    Record(tools::RecordArgs),
-    Inspect(tools::InspectArgs),
+    Topic(bus_tools::TopicArgs),
+    Record(bus_tools::RecordArgs),
+    Inspect(bus_tools::InspectArgs),
     Sim(sim::SimArgs),
     Can(can::CanArgs),
     Certs(certs::CertsArgs),
@@ -88,6 +88,11 @@ enum Command {
     Analyze(analyze::AnalyzeArgs),
     Results(eval::ResultsArgs),
     Bench(bench::BenchArgs),
+    /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
+    /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
+    Fuzz(fuzz::FuzzArgs),
+    /// A long evaluation (1000 trials) with every service's memory and open files sampled.
+    Soak(soak::SoakArgs),
 }
 
 /// `blindswitch results --list | head`: when the reader of stdout goes away, `println!`
@@ -131,13 +136,13 @@ fn main() -> ExitCode {
             Command::Up(args) => up::up(&cli.bus, args).await,
             Command::Service(args) => up::service(&cli.bus, args).await,
             Command::Hub(args) => up::hub(&cli.bus, args).await,
-            Command::Services(args) => tools::services(&cli.bus, args).await,
+            Command::Services(args) => bus_tools::services(&cli.bus, args).await,
             Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
             Command::Dashboard(args) => dashboard::dashboard(&cli.bus, args).await,
             Command::Foxglove(args) => foxglove::foxglove(&cli.bus, args).await,
-            Command::Topic(args) => tools::topic(&cli.bus, args).await,
-            Command::Record(args) => tools::record(&cli.bus, args).await,
-            Command::Inspect(args) => tools::inspect(args),
+            Command::Topic(args) => bus_tools::topic(&cli.bus, args).await,
+            Command::Record(args) => bus_tools::record(&cli.bus, args).await,
+            Command::Inspect(args) => bus_tools::inspect(args),
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Can(args) => can::can(args),
             Command::Certs(args) => certs::certs(&cli.bus, args),
@@ -149,6 +154,8 @@ fn main() -> ExitCode {
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => eval::results(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
+            Command::Fuzz(args) => fuzz::run(args),
+            Command::Soak(args) => soak::soak(&cli.bus, args).await,
         }
     });
     // Zenoh's background tasks can outlive main; do not wait for them.

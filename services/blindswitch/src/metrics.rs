@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_observer_session, services, shutdown};
+use blindswitch_bus::{open_observer_session, presence, shutdown};
 use blindswitch_schemas::keys::RigId;
 
 use crate::eval::{latency_probes, query_results, Latency};
@@ -110,10 +110,10 @@ pub async fn metrics(bus: &BusArgs, args: MetricsArgs) -> anyhow::Result<()> {
 /// One scrape's text.
 async fn scrape(state: &State) -> anyhow::Result<String> {
     let rig = state.rig.as_str();
-    let alive = services::alive(&state.session, &state.rig, ASK).await?;
+    let alive = presence::alive(&state.session, &state.rig, ASK).await?;
     let mut counters = Vec::new();
     for name in &alive {
-        if let Some(c) = services::stats(&state.session, &state.rig, name, ASK).await? {
+        if let Some(c) = presence::stats(&state.session, &state.rig, name, ASK).await? {
             counters.push((name.as_str().to_owned(), c));
         }
     }

@@ -1,4 +1,4 @@
-//! `bench soak`: a long evaluation (1000 trials by default) with every service in its own
+//! `soak`: a long evaluation (1000 trials by default) with every service in its own
 //! process, sampling each process's memory and open files as it goes, so a leak shows as a
 //! slope: what a lab running evaluations for hours needs to know before it does.
 #![allow(clippy::disallowed_methods, reason = "a soak measures the machine over wall time")]
@@ -20,9 +20,9 @@ use plotters::prelude::*;
 /// cap opens at the first flick, about 7 s of sim time a trial).
 ///
 /// Examples:
-///   blindswitch bench soak                              # 1000 trials into soak/
-///   blindswitch bench soak --trials 80 --out /tmp/soak --no-record
-///   blindswitch bench soak --out soak --replot          # redraw soak/soak.png from its CSV
+///   blindswitch soak                              # 1000 trials into soak/
+///   blindswitch soak --trials 80 --out /tmp/soak --no-record
+///   blindswitch soak --out soak --replot          # redraw soak/soak.png from its CSV
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct SoakArgs {

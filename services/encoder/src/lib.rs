@@ -135,7 +135,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // thread to wake, which on a busy 2-core machine is the loop's largest single delay. The
     // start query (and the frames it replays) takes the same lock, so features still go out
     // in frame order.
-    let state = Arc::new(Mutex::new(Frames {
+    let state = Arc::new(Mutex::new(FrameLoop {
         encoder: Encoder::new(model),
         recent: VecDeque::with_capacity(RECENT_FRAMES),
         features: node.publisher::<TactileFeatures>(Topic::TactileFeatures).await?,
@@ -166,10 +166,10 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     Ok(())
 }
 
-/// What the encoder holds between frames: the model and its baseline, the frames of the last
+/// The encoder in the loop: what it holds between frames: the model and its baseline, the frames of the last
 /// frame cycle (a trial's first frame, which world publishes with the reset before
 /// `encoder/start` is called, may arrive before the start does), and where features go.
-struct Frames {
+struct FrameLoop {
     encoder: Encoder,
     recent: VecDeque<TactileFrame>,
     features: blindswitch_bus::Publisher<TactileFeatures>,
@@ -178,7 +178,7 @@ struct Frames {
     counters: Arc<Counters>,
 }
 
-impl Frames {
+impl FrameLoop {
     fn frame(&mut self, frame: TactileFrame) {
         // Wall time on purpose: how long the machine took, not a decision of the trial.
         let t0 = blindswitch_bus::clock::wall_instant();
@@ -213,7 +213,7 @@ fn publish(features: &blindswitch_bus::Publisher<TactileFeatures>, stamp_ns: u64
     }
 }
 
-fn lock(frames: &Mutex<Frames>) -> std::sync::MutexGuard<'_, Frames> {
+fn lock(frames: &Mutex<FrameLoop>) -> std::sync::MutexGuard<'_, FrameLoop> {
     // A panic inside the encoder would poison the lock; the state is still whole (a frame is
     // applied or not), so the next frame goes on with it.
     frames.lock().unwrap_or_else(|e| e.into_inner())

@@ -248,3 +248,129 @@ fn drive(
     stopped?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::{Arc, Mutex};
+
+    use blindswitch_allegro_can::Emulator;
+    use blindswitch_can::{CanBus, Cannelloni};
+
+    use super::*;
+
+    /// The hand side: an emulated Allegro on cannelloni UDP, stepped every millisecond. While
+    /// `muted` it takes and answers frames but streams no positions, as a hand whose position
+    /// stream stopped. Each step leaves the torques it holds in `torques`.
+    struct EmulatedHand {
+        at: std::net::SocketAddr,
+        positions: Arc<Mutex<[f64; JOINTS]>>,
+        muted: Arc<AtomicBool>,
+        torques: Arc<Mutex<[f64; JOINTS]>>,
+        stop: Arc<AtomicBool>,
+        thread: std::thread::JoinHandle<()>,
+    }
+
+    fn emulated_hand(start: [f64; JOINTS]) -> EmulatedHand {
+        let mut bus = Cannelloni::listen("127.0.0.1:0".parse().unwrap()).unwrap();
+        let at = bus.local_addr().unwrap();
+        let positions = Arc::new(Mutex::new(start));
+        let muted = Arc::new(AtomicBool::new(false));
+        let torques = Arc::new(Mutex::new([0.0; JOINTS]));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (p, m, t, s) = (positions.clone(), muted.clone(), torques.clone(), stop.clone());
+        let thread = std::thread::spawn(move || {
+            let mut hand = Emulator::new(0);
+            let mut now_ns = 0u64;
+            while !s.load(Ordering::Relaxed) {
+                std::thread::sleep(Duration::from_millis(1));
+                now_ns += 1_000_000;
+                while let Some(frame) = bus.recv(Duration::ZERO).unwrap() {
+                    let replies = hand.on_frame(&frame, now_ns).unwrap();
+                    bus.send_all(&replies).unwrap();
+                }
+                hand.set_positions(&p.lock().unwrap());
+                if !m.load(Ordering::Relaxed) {
+                    let frames = hand.stream(now_ns).unwrap();
+                    bus.send_all(&frames).unwrap();
+                }
+                *t.lock().unwrap() = hand.torques();
+            }
+        });
+        EmulatedHand { at, positions, muted, torques, stop, thread }
+    }
+
+    fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+        for _ in 0..400 {
+            if done() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        panic!("timed out waiting for {what}");
+    }
+
+    #[test]
+    fn a_hand_whose_position_stream_stops_gets_zero_torque_and_then_holds_where_it_is_found() {
+        // Inside every joint's range, also 0.1 rad lower (the thumb's base stops at 0.263 rad,
+        // and a hold target is clamped to the range).
+        let start: [f64; JOINTS] = std::array::from_fn(|j| 0.4 + 0.002 * j as f64);
+        let hand = emulated_hand(start);
+        let settings = HandSettings {
+            bus: format!("cannelloni:{}", hand.at),
+            command_timeout_ms: 60_000,
+            interpolation_ms: 10,
+            position_timeout_ms: 50,
+            ..HandSettings::default()
+        };
+        let spec: BusSpec = settings.bus.parse().unwrap();
+        let (command_tx, command_rx) = std::sync::mpsc::sync_channel(8);
+        let (event_tx, mut events) = tokio::sync::mpsc::channel(4096);
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop2 = stop.clone();
+        let driver = std::thread::spawn(move || run(&spec, &settings, &command_rx, &event_tx, &stop2));
+        let max_torque =
+            |t: &Arc<Mutex<[f64; JOINTS]>>| t.lock().unwrap().iter().fold(0.0f64, |m, v| m.max(v.abs()));
+
+        // Driven away from where the hand is: it pushes.
+        command_tx
+            .send(HandCommand {
+                target_rad: std::array::from_fn(|j| start[j] + 0.3),
+                effort: [0.05; JOINTS],
+                ..HandCommand::default()
+            })
+            .unwrap();
+        wait_for("torque toward the target", || max_torque(&hand.torques) > 0.05);
+
+        // The stream stops: within the timeout the torques are zero and the service is told.
+        hand.muted.store(true, Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(50 + 100));
+        assert_eq!(*hand.torques.lock().unwrap(), [0.0; JOINTS], "torques zeroed while the stream is silent");
+        let mut told = false;
+        while let Ok(e) = events.try_recv() {
+            told |= matches!(e, LoopEvent::Stale { ref detail } if detail.contains("torques set to zero"));
+        }
+        assert!(told, "the service hears that the stream stopped");
+
+        // It comes back with the hand elsewhere (it sagged while unpowered): the driver holds
+        // there, it does not resume pushing toward the old target.
+        let sagged: [f64; JOINTS] = std::array::from_fn(|j| start[j] - 0.1);
+        *hand.positions.lock().unwrap() = sagged;
+        hand.muted.store(false, Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(100));
+        let hold = max_torque(&hand.torques);
+        assert!(
+            // Two of the firmware's PWM counts, at 1200 counts a newton metre.
+            hold <= 2.0 / 1200.0,
+            "holding where it was found takes no torque, got {hold} N m: {:?}",
+            hand.torques.lock().unwrap()
+        );
+
+        stop.store(true, Ordering::Relaxed);
+        let stats = driver.join().unwrap();
+        assert_eq!(stats.stalls, 1);
+        std::thread::sleep(Duration::from_millis(20));
+        assert_eq!(*hand.torques.lock().unwrap(), [0.0; JOINTS], "stopping the driver leaves no torque");
+        hand.stop.store(true, Ordering::Relaxed);
+        hand.thread.join().unwrap();
+    }
+}

@@ -27,7 +27,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
-use blindswitch_bus::services::AliveWatch;
+use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};

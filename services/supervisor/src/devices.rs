@@ -7,7 +7,7 @@
 use std::sync::Arc;
 use std::time::Duration;
 
-use blindswitch_bus::services::AliveWatch;
+use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::{Node, Subscriber};
 use blindswitch_schemas::keys::{services, ServiceName, Topic};
 use blindswitch_schemas::{DeviceState, DeviceStatus};

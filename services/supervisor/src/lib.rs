@@ -141,14 +141,14 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     }
     let results_task = tokio::spawn(results::serve_results(
         node.session().clone(),
-        node.rig().query_key(Query::SupervisorResults),
+        node.rig().query_tree(Query::SupervisorResults),
         settings.db.clone(),
         cancel.clone(),
     ));
     let runs = Server::declare(&node, SUPERVISOR_RUN).await?;
     let judge = Server::declare(&node, SUPERVISOR_JUDGE).await?;
     let alive =
-        std::sync::Arc::new(blindswitch_bus::services::AliveWatch::start(node.session(), node.rig()).await?);
+        std::sync::Arc::new(blindswitch_bus::presence::AliveWatch::start(node.session(), node.rig()).await?);
     let mut sup = Supervisor {
         policy: Liveliness::of(alive.clone(), services::POLICY)?,
         encoder: Liveliness::of(alive.clone(), services::ENCODER)?,

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use blindswitch_bus::services::AliveWatch;
+use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::Node;
 use blindswitch_schemas::keys::{RigId, ServiceName};
 

@@ -11,12 +11,11 @@ use crate::store::{Filter, Store};
 /// Answers `supervisor/results/**` from the database until `cancel`.
 pub(crate) async fn serve_results(
     session: zenoh::Session,
-    key: String,
+    selector: String,
     db: PathBuf,
     cancel: CancellationToken,
 ) -> anyhow::Result<()> {
     let store = Store::open(&db)?;
-    let selector = format!("{key}/**");
     let queryable = session
         .declare_queryable(selector.clone())
         .await

@@ -110,7 +110,7 @@ pub async fn run(
     let first_grid = (blindswitch_bus::wall_ns() / FRAME_NS + 1) * FRAME_NS;
     let mut grid_ns = first_grid;
     let mut ticks = tokio::time::interval_at(
-        tokio::time::Instant::now()
+        tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant())
             + Duration::from_nanos(first_grid.saturating_sub(blindswitch_bus::wall_ns())),
         Duration::from_nanos(FRAME_NS),
     );
@@ -287,5 +287,59 @@ impl Driver {
             status_out.publish(now, &mut self.status).await?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use blindswitch_xela::{encode, Format, SensorReading};
+
+    fn driver(map: TaxelMap) -> Driver {
+        Driver {
+            skin: Assembler::new(map),
+            status: DeviceStatus::default(),
+            report: TactileReport::default(),
+            latency: Samples::default(),
+            newest_server_ns: None,
+            last_message: None,
+            stale: Duration::from_millis(500),
+            next_status_ns: 0,
+        }
+    }
+
+    /// One reading per sensor of `map`, every count `count`.
+    fn readings(map: &TaxelMap, count: u16) -> Vec<SensorReading> {
+        map.sensor
+            .iter()
+            .map(|s| SensorReading {
+                id: s.id.clone(),
+                model: s.model.clone().unwrap_or_else(|| blindswitch_xela::ALLEGRO_MODEL.to_owned()),
+                taxels: s.taxels,
+                values: vec![count; 3 * s.taxels],
+            })
+            .collect()
+    }
+
+    #[test]
+    fn bad_server_messages_are_counted_and_skipped_and_the_next_good_one_is_taken() {
+        let map = TaxelMap::embedded().unwrap();
+        let mut d = driver(map.clone());
+        let good = readings(&map, 1234);
+        d.take(&blindswitch_xela::welcome());
+        d.take("not json at all {");
+        d.take(r#"{"message": 1, "time": 1.0, "1": {"data": "zz"}}"#);
+        let mut short = good.clone();
+        short[0].values.truncate(6);
+        short[0].taxels = 2;
+        d.take(&encode(2, 2.0, &short, Format::Integers));
+        assert_eq!(d.report.dropped, 3, "the non-JSON text, the bad hex and the short sensor");
+        assert!(d.last_message.is_some(), "a message with a bad sensor still shows the server alive");
+        d.take(&encode(3, 3.0, &good, Format::Hex));
+        assert_eq!(d.report.dropped, 3);
+        let (raw, fresh) = d.skin.frame();
+        assert!(raw.iter().all(|&c| c == 1234), "the good message's counts are the frame's");
+        assert!(fresh.iter().all(|&f| f));
+        assert_eq!(d.newest_server_ns, Some(3_000_000_000));
     }
 }

@@ -26,7 +26,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
-use blindswitch_bus::services::AliveWatch;
+use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_drivers::{HandDriverConfig, PositionFilter, TactileDriver};
 use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};

@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_session, services as live, shutdown, wall_ns, Node};
+use blindswitch_bus::{open_session, presence, shutdown, wall_ns, Node};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{zenoh_encoding, AnyMessage};
 use zenoh::sample::SampleKind;
@@ -68,7 +68,7 @@ pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let names = live::alive(&session, &rig, QUERY_TIMEOUT).await?;
+    let names = presence::alive(&session, &rig, QUERY_TIMEOUT).await?;
     if !args.require.is_empty() {
         let missing: Vec<&str> = args
             .require
@@ -83,7 +83,7 @@ pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
     }
     let mut rows = Vec::new();
     for name in &names {
-        rows.push((name.clone(), live::stats(&session, &rig, name, QUERY_TIMEOUT).await?));
+        rows.push((name.clone(), presence::stats(&session, &rig, name, QUERY_TIMEOUT).await?));
     }
     if args.json {
         let list: Vec<_> = rows
