@@ -263,6 +263,52 @@ pub struct TrialRecord {
     pub deadline_misses: u32,
 }
 
+/// The filters of a results query (`supervisor/results`), all optional, all must match. On the
+/// bus they are the selector's parameters (`?model=variant-i;outcome=complete`), so a
+/// `zenoh get` from any language can ask; in Rust code they are this type, written and read
+/// only by [`ResultsFilter::to_parameters`] and [`ResultsFilter::from_parameters`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ResultsFilter {
+    /// Model name or id (`variant-i`, or `variant-i@3f00a84f1f9f`).
+    pub model: Option<String>,
+    /// Paper variant (`I` .. `IV`).
+    pub variant: Option<String>,
+    /// Object set (`trained`, `untrained`).
+    pub set: Option<String>,
+    /// Outcome.
+    pub outcome: Option<Outcome>,
+}
+
+impl ResultsFilter {
+    /// Only the trials of this model (name or id).
+    pub fn model(model: impl Into<String>) -> Self {
+        Self { model: Some(model.into()), ..Self::default() }
+    }
+
+    /// The selector parameters, `key=value` joined by `;`, of the filters that are set; empty
+    /// for none.
+    pub fn to_parameters(&self) -> String {
+        let outcome = self.outcome.map(|o| o.name().to_owned());
+        [("model", &self.model), ("variant", &self.variant), ("set", &self.set), ("outcome", &outcome)]
+            .iter()
+            .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
+            .collect::<Vec<_>>()
+            .join(";")
+    }
+
+    /// Reads the filters from parameters, `get` giving a parameter's value; an empty value
+    /// is no filter, and an outcome that is not one is refused with its name.
+    pub fn from_parameters(get: impl Fn(&str) -> Option<String>) -> Result<Self, UnknownOutcome> {
+        let get = |k: &str| get(k).filter(|v| !v.is_empty());
+        Ok(Self {
+            model: get("model"),
+            variant: get("variant"),
+            set: get("set"),
+            outcome: get("outcome").map(|o| o.parse()).transpose()?,
+        })
+    }
+}
+
 /// A control query together with its request and reply types: the one description the
 /// service that answers it and every caller share, so a body of the wrong shape does not
 /// compile. The bus serves and calls these (`blindswitch_bus::control`).
@@ -311,3 +357,48 @@ pub const POLICY_STOP: Endpoint<(), TrialAck> = Endpoint::new(Query::PolicyStop)
 pub const SUPERVISOR_JUDGE: Endpoint<JudgeRequest, JudgeReply> = Endpoint::new(Query::SupervisorJudge);
 /// `supervisor/run`: run a protocol's trials not yet stored.
 pub const SUPERVISOR_RUN: Endpoint<RunRequest, RunReply> = Endpoint::new(Query::SupervisorRun);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_results_filter_reads_back_from_its_parameters() {
+        let params = |f: &ResultsFilter| {
+            let text = f.to_parameters();
+            let pairs: Vec<(String, String)> = text
+                .split(';')
+                .filter(|p| !p.is_empty())
+                .map(|p| {
+                    let (k, v) = p.split_once('=').unwrap();
+                    (k.to_owned(), v.to_owned())
+                })
+                .collect();
+            (text, pairs)
+        };
+        let none = ResultsFilter::default();
+        assert_eq!(none.to_parameters(), "");
+        let all = ResultsFilter {
+            model: Some("variant-i@3f00a84f1f9f".into()),
+            variant: Some("I".into()),
+            set: Some("untrained".into()),
+            outcome: Some(Outcome::Partial),
+        };
+        for f in [none, all, ResultsFilter::model("variant-ii")] {
+            let (text, pairs) = params(&f);
+            let back = ResultsFilter::from_parameters(|k| {
+                pairs.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone())
+            });
+            assert_eq!(back.unwrap(), f, "{text}");
+        }
+        assert_eq!(
+            ResultsFilter::model("variant-i").to_parameters() + ";outcome=complete",
+            ResultsFilter { outcome: Some(Outcome::Complete), ..ResultsFilter::model("variant-i") }
+                .to_parameters()
+        );
+        let bad = ResultsFilter::from_parameters(|k| (k == "outcome").then(|| "won".to_owned()));
+        assert_eq!(bad.unwrap_err(), UnknownOutcome("won".into()));
+        let empty = ResultsFilter::from_parameters(|_| Some(String::new())).unwrap();
+        assert_eq!(empty, ResultsFilter::default(), "an empty value is no filter");
+    }
+}

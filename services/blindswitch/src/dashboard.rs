@@ -6,7 +6,6 @@
 //! publishes nothing on the bus and answers only GET.
 
 use std::collections::VecDeque;
-use std::fmt::Write as _;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -18,12 +17,12 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{open_observer_session, presence, shutdown};
-use blindswitch_schemas::control::TrialRecord;
+use blindswitch_schemas::control::{ResultsFilter, TrialRecord};
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::layout::{JOINTS, MODALITIES};
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{AnyMessage, TrialEventKind};
-use blindswitch_supervisor::store::{Filter, Store};
+use blindswitch_supervisor::store::Store;
 
 use crate::eval::query_results;
 use crate::skin_picture;
@@ -397,36 +396,26 @@ async fn api_live(Shared(state): Shared<Arc<State>>) -> Response {
     json(body)
 }
 
-/// The query string's filters (`model`, `variant`, `set`, `outcome`), empty ones dropped.
-fn filters(query: Option<&str>) -> Vec<(String, String)> {
-    form_urlencoded::parse(query.unwrap_or("").as_bytes())
-        .filter(|(k, v)| ["model", "variant", "set", "outcome"].contains(&k.as_ref()) && !v.is_empty())
+/// The query string's filters (`model`, `variant`, `set`, `outcome`, URL-decoded; empty ones
+/// and other keys are no filter); an outcome that is not one is refused.
+fn filters(query: Option<&str>) -> anyhow::Result<ResultsFilter> {
+    let pairs: Vec<(String, String)> = form_urlencoded::parse(query.unwrap_or("").as_bytes())
         .map(|(k, v)| (k.into_owned(), v.into_owned()))
-        .collect()
+        .collect();
+    ResultsFilter::from_parameters(|k| pairs.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone()))
+        .map_err(|e| anyhow::anyhow!("outcome: {e}"))
 }
 
-/// The stored trials matching `filters`, from the database file or the live supervisor.
-async fn trials(state: &State, filters: &[(String, String)]) -> anyhow::Result<Vec<TrialRecord>> {
+/// The stored trials matching `filter`, from the database file or the live supervisor.
+async fn trials(state: &State, filter: &ResultsFilter) -> anyhow::Result<Vec<TrialRecord>> {
     match &state.db {
-        Some(db) => {
-            let get = |k: &str| filters.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone());
-            let outcome =
-                get("outcome").map(|o| o.parse()).transpose().map_err(|e| anyhow::anyhow!("outcome: {e}"))?;
-            let filter = Filter { model: get("model"), variant: get("variant"), set: get("set"), outcome };
-            Ok(Store::open_existing(db)?.query(&filter)?)
-        }
-        None => {
-            let mut params = String::new();
-            for (k, v) in filters {
-                let _ = write!(params, "{}{k}={v}", if params.is_empty() { "" } else { ";" });
-            }
-            query_results(&state.session, &state.rig, &params).await
-        }
+        Some(db) => Ok(Store::open_existing(db)?.query(filter)?),
+        None => query_results(&state.session, &state.rig, filter).await,
     }
 }
 
 async fn api_table(Shared(state): Shared<Arc<State>>) -> Response {
-    let rows = match trials(&state, &[]).await {
+    let rows = match trials(&state, &ResultsFilter::default()).await {
         Ok(r) => r,
         Err(e) => return failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")),
     };
@@ -456,15 +445,20 @@ fn rows_len(table: &[blindswitch_supervisor::table::Row]) -> usize {
 }
 
 async fn api_trials(Shared(state): Shared<Arc<State>>, RawQuery(query): RawQuery) -> Response {
-    match trials(&state, &filters(query.as_deref())).await {
+    let filter = match filters(query.as_deref()) {
+        Ok(f) => f,
+        Err(e) => return failed(StatusCode::BAD_REQUEST, format!("{e:#}")),
+    };
+    match trials(&state, &filter).await {
         Ok(rows) => json(serde_json::to_string(&rows).unwrap_or_else(|_| "[]".into())),
         Err(e) => failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")),
     }
 }
 
 async fn find(state: &State, id: &str) -> Result<TrialRecord, Response> {
-    let rows =
-        trials(state, &[]).await.map_err(|e| failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")))?;
+    let rows = trials(state, &ResultsFilter::default())
+        .await
+        .map_err(|e| failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")))?;
     rows.into_iter()
         .find(|r| r.trial_id == id)
         .ok_or_else(|| failed(StatusCode::NOT_FOUND, format!("no stored trial {id:?}")))
@@ -631,18 +625,24 @@ mod tests {
 
     #[test]
     fn filters_keep_the_known_keys_decoded_and_drop_the_rest() {
-        let f = filters(Some("model=variant-i&set=&outcome=complete&x=1&variant=I%49"));
+        let f = filters(Some("model=variant-i&set=&outcome=complete&x=1&variant=I%49")).unwrap();
         assert_eq!(
             f,
-            [
-                ("model".into(), "variant-i".into()),
-                ("outcome".into(), "complete".into()),
-                ("variant".into(), "II".into())
-            ]
+            ResultsFilter {
+                model: Some("variant-i".into()),
+                variant: Some("II".into()),
+                set: None,
+                outcome: Some(blindswitch_schemas::control::Outcome::Complete),
+            }
         );
         assert_eq!(
-            filters(Some("model=a%2&set=%zz+b")),
-            [("model".into(), "a%2".into()), ("set".into(), "%zz b".into())]
+            filters(Some("model=a%2&set=%zz+b")).unwrap(),
+            ResultsFilter {
+                model: Some("a%2".into()),
+                set: Some("%zz b".into()),
+                ..ResultsFilter::default()
+            }
         );
+        assert!(filters(Some("outcome=won")).unwrap_err().to_string().contains("won"));
     }
 }

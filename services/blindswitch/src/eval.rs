@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, presence, shutdown, Hub};
-use blindswitch_schemas::control::{Outcome, RunRequest, TrialRecord, SUPERVISOR_RUN};
+use blindswitch_schemas::control::{Outcome, ResultsFilter, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
 use blindswitch_supervisor::table;
@@ -199,7 +199,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         }
     }
 
-    let rows = query_results(&session, &rig, "").await;
+    let rows = query_results(&session, &rig, &ResultsFilter::default()).await;
     let wall = started.elapsed().as_secs_f64();
     stop_children(rig_children).await;
     if let Some(hub) = hub {
@@ -232,7 +232,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let verified = match &args.verify_against {
         Some(other) => {
             let theirs = blindswitch_supervisor::store::Store::open_existing(other)?
-                .query(&blindswitch_supervisor::store::Filter::default())?;
+                .query(&ResultsFilter::default())?;
             let compared = compare_digests(&rows, &theirs, &protocol.name);
             println!("{}", compared.summary(other));
             compared.differ.is_empty()
@@ -422,7 +422,7 @@ async fn run_model(
                 // Events can be lost (this session's subscription across a hub restart):
                 // when none has come for a while, ask the store which trials are done.
                 if alive && last_event.elapsed() > EVENTS_QUIET {
-                    let model = format!("model={}", reply.model_id);
+                    let model = ResultsFilter::model(reply.model_id.as_str());
                     if let Ok(stored) = query_results(session, rig, &model).await {
                         for r in &stored {
                             if !left.remove(&r.trial_id) {
@@ -465,7 +465,7 @@ async fn run_model(
     pb.finish();
     // Every trial was announced; each must also be in the results (a full disk under the
     // database lets the supervisor judge a trial but not store it).
-    let stored: HashSet<String> = query_results(session, rig, &format!("model={}", reply.model_id))
+    let stored: HashSet<String> = query_results(session, rig, &ResultsFilter::model(reply.model_id.as_str()))
         .await?
         .into_iter()
         .map(|r| r.trial_id)
@@ -601,9 +601,10 @@ pub(crate) fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
 pub(crate) async fn query_results(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
-    parameters: &str,
+    filter: &ResultsFilter,
 ) -> anyhow::Result<Vec<TrialRecord>> {
     let key = rig.query_key(Query::SupervisorResults);
+    let parameters = filter.to_parameters();
     let selector = if parameters.is_empty() { key.clone() } else { format!("{key}?{parameters}") };
     let replies = session
         .get(selector.clone())
@@ -673,14 +674,14 @@ fn parse_variant(text: &str) -> Result<String, String> {
 }
 
 pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
-    let filter = blindswitch_supervisor::store::Filter {
+    let filter = ResultsFilter {
         model: args.model.clone(),
         variant: args.variant.clone(),
         set: args.set.clone(),
         outcome: args.outcome,
     };
     let db = args.db.as_ref();
-    let fetch = |filter: blindswitch_supervisor::store::Filter| async move {
+    let fetch = |filter: ResultsFilter| async move {
         match db {
             Some(db) => {
                 if !db.exists() {
@@ -693,23 +694,14 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
             None => {
                 let profile = bus.profile()?;
                 let session = blindswitch_bus::open_session(&profile, "results").await?;
-                let params: Vec<String> = [
-                    ("model", &filter.model),
-                    ("variant", &filter.variant),
-                    ("set", &filter.set),
-                    ("outcome", &filter.outcome.map(|o| o.name().to_owned())),
-                ]
-                .iter()
-                .filter_map(|(k, v)| v.as_ref().map(|v| format!("{k}={v}")))
-                .collect();
-                query_results(&session, &profile.rig, &params.join(";")).await
+                query_results(&session, &profile.rig, &filter).await
             }
         }
     };
     let rows = fetch(filter).await?;
     if let (true, Some(model)) = (rows.is_empty(), &args.model) {
         // A model that nothing is stored for is a typo more often than a question.
-        let all = fetch(blindswitch_supervisor::store::Filter::default()).await?;
+        let all = fetch(ResultsFilter::default()).await?;
         if !all.iter().any(|r| &r.model_name == model || &r.model_id == model) {
             let mut known: Vec<&str> = all.iter().map(|r| r.model_name.as_str()).collect();
             known.sort_unstable();

@@ -9,6 +9,7 @@ use std::time::Duration;
 use anyhow::Context;
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{open_observer_session, presence, shutdown};
+use blindswitch_schemas::control::ResultsFilter;
 use blindswitch_schemas::keys::RigId;
 
 use crate::eval::{latency_probes, query_results, Latency};
@@ -190,7 +191,7 @@ async fn scrape(state: &State) -> anyhow::Result<String> {
 
     // The supervisor's results, where there is one.
     if alive.iter().any(|s| s.as_str() == blindswitch_supervisor::SERVICE) {
-        if let Ok(rows) = query_results(&state.session, &state.rig, "").await {
+        if let Ok(rows) = query_results(&state.session, &state.rig, &ResultsFilter::default()).await {
             let mut counts: std::collections::BTreeMap<(String, &str), u64> = Default::default();
             for r in &rows {
                 *counts.entry((r.model_name.clone(), r.outcome.name())).or_default() += 1;

@@ -5,7 +5,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use blindswitch_supervisor::store::{Filter, Store};
+use blindswitch_schemas::control::ResultsFilter;
+use blindswitch_supervisor::store::Store;
 use blindswitch_supervisor::table;
 use plotters::prelude::*;
 
@@ -50,7 +51,7 @@ pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Resu
     let mut by_variant: Vec<(String, Vec<Point>)> = Vec::new();
     for l in levels {
         let rows = Store::open_existing(&l.db)
-            .and_then(|s| s.query(&Filter::default()))
+            .and_then(|s| s.query(&ResultsFilter::default()))
             .with_context(|| format!("level {}: cannot read {}", l.level, l.db.display()))?;
         let rows: Vec<_> = rows.into_iter().filter(|r| r.protocol == protocol).collect();
         anyhow::ensure!(

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use tokio_util::sync::CancellationToken;
 
-use crate::classify::Outcome;
-use crate::store::{Filter, Store};
+use crate::store::Store;
+use blindswitch_schemas::control::ResultsFilter;
 
 /// Answers `supervisor/results/**` from the database until `cancel`.
 pub(crate) async fn serve_results(
@@ -26,12 +26,8 @@ pub(crate) async fn serve_results(
             _ = cancel.cancelled() => break,
         };
         let p = query.parameters();
-        let get = |k: &str| p.get(k).filter(|v| !v.is_empty()).map(str::to_owned);
-        let reply = get("outcome")
-            .map(|o| o.parse::<Outcome>())
-            .transpose()
+        let reply = ResultsFilter::from_parameters(|k| p.get(k).map(str::to_owned))
             .map_err(|e| e.to_string())
-            .map(|outcome| Filter { model: get("model"), variant: get("variant"), set: get("set"), outcome })
             .and_then(|filter| store.query(&filter).map_err(|e| e.to_string()))
             .and_then(|rows| serde_json::to_vec(&rows).map_err(|e| e.to_string()));
         let result = match reply {

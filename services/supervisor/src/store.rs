@@ -2,21 +2,8 @@
 
 use std::path::Path;
 
-use blindswitch_schemas::control::{Outcome, TrialRecord};
+use blindswitch_schemas::control::{Outcome, ResultsFilter, TrialRecord};
 use rusqlite::{params, Connection, OptionalExtension};
-
-/// Filters of a results query (all optional, all must match).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Filter {
-    /// Model name or id.
-    pub model: Option<String>,
-    /// Paper variant.
-    pub variant: Option<String>,
-    /// Object set (`trained`, `untrained`).
-    pub set: Option<String>,
-    /// Outcome.
-    pub outcome: Option<Outcome>,
-}
 
 /// The store could not be used.
 #[derive(Debug, thiserror::Error)]
@@ -260,7 +247,7 @@ impl Store {
     }
 
     /// Stored trials matching the filter, oldest first.
-    pub fn query(&self, f: &Filter) -> Result<Vec<TrialRecord>, StoreError> {
+    pub fn query(&self, f: &ResultsFilter) -> Result<Vec<TrialRecord>, StoreError> {
         let conn = self.conn();
         let mut stmt = conn
             .prepare(&format!(

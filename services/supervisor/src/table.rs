@@ -477,7 +477,8 @@ pub fn render_outcome_map(records: &[TrialRecord]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::store::{Filter, Store};
+    use crate::store::Store;
+    use blindswitch_schemas::control::ResultsFilter;
 
     fn rec(id: &str, set: &str, object: &str, rep: u32, outcome: &str) -> TrialRecord {
         TrialRecord {
@@ -556,12 +557,12 @@ mod tests {
         .unwrap();
         drop(old);
         let store = Store::open(&path).unwrap();
-        let rows = store.query(&Filter::default()).unwrap();
+        let rows = store.query(&ResultsFilter::default()).unwrap();
         assert_eq!((rows.len(), rows[0].samples, rows[0].samples_lost), (1, 0, 0), "{rows:?}");
         let mut new = rec("new", "trained", "trained-b", 0, "failure");
         new.samples = 1800;
         store.insert("trained/trained-b/0", &new).unwrap();
-        assert_eq!(store.query(&Filter::default()).unwrap()[1].samples, 1800);
+        assert_eq!(store.query(&ResultsFilter::default()).unwrap()[1].samples, 1800);
     }
 
     #[test]
@@ -582,7 +583,7 @@ mod tests {
             .unwrap();
         store.insert("trained/trained-b/0", &done).unwrap();
         assert_eq!(
-            store.query(&Filter::default()).unwrap(),
+            store.query(&ResultsFilter::default()).unwrap(),
             std::slice::from_ref(&done),
             "a running trial is not a result"
         );
@@ -594,7 +595,7 @@ mod tests {
         let mut want = cut;
         want.finished_at = "2026-12-17T16:30:00Z".into();
         assert_eq!(recovered, [want.clone()]);
-        assert_eq!(store.query(&Filter::default()).unwrap(), [done, want]);
+        assert_eq!(store.query(&ResultsFilter::default()).unwrap(), [done, want]);
         assert!(
             !store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap(),
             "retried on resume"
@@ -613,7 +614,7 @@ mod tests {
         store.insert(slot, &rec("b", "trained", "trained-a", 0, "complete")).unwrap();
         let refused = store.insert(slot, &rec("b2", "trained", "trained-a", 0, "failure")).unwrap_err();
         assert!(refused.to_string().contains("UNIQUE constraint failed"), "{refused}");
-        assert_eq!(store.query(&Filter::default()).unwrap().len(), 3, "nothing half-written");
+        assert_eq!(store.query(&ResultsFilter::default()).unwrap().len(), 3, "nothing half-written");
     }
 
     #[test]
@@ -742,9 +743,10 @@ mod tests {
         }
         assert!(store.has_outcome("paper", "variant-i@abc", "trained/trained-a/0").unwrap());
         assert!(!store.has_outcome("paper", "variant-i@abc", "trained/trained-c/0").unwrap());
-        let all = store.query(&Filter::default()).unwrap();
+        let all = store.query(&ResultsFilter::default()).unwrap();
         assert_eq!(all, rows.to_vec(), "stored and read back field for field");
-        let only = store.query(&Filter { outcome: Some(Outcome::Complete), ..Default::default() }).unwrap();
+        let only =
+            store.query(&ResultsFilter { outcome: Some(Outcome::Complete), ..Default::default() }).unwrap();
         assert_eq!(only.len(), 2);
         let t = table(&all);
         assert_eq!(t.len(), 1);
