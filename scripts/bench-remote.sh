@@ -1,18 +1,22 @@
 #!/usr/bin/env bash
 # The policy on another host across a real network link. Two network namespaces joined by a
 # veth pair (198.18.0.1 rig, 198.18.0.2 policy host: the benchmarking range); the rig side
-# runs hub, world (wall-clock pace) and supervisor, the policy side runs encoder and policy as
-# clients of the rig's hub. The link's impairments: packet loss is the kernel's (iptables
+# runs hub, world (wall-clock pace) and supervisor, the policy side runs the policy as a
+# client of the rig's hub. The encoder runs beside the sensor, on the rig (placement `rig`,
+# the README's recipe: the 2.2 KB frames at 100 Hz stay on the rig, the 80-byte features
+# cross at 10 Hz), or on the policy host with the policy (placement `remote`, for comparison). The link's impairments: packet loss is the kernel's (iptables
 # statistic, on both ends: real drops, real TCP retransmissions); delay is added by
 # scripts/delay-relay.py on the rig end (DELAY_MS each way), because these machines' kernel
 # has no netem qdisc. Where netem exists, NETEM=1 uses `tc netem delay` instead of the relay. For each
 # setting a short protocol runs through `eval --external` from the rig side; the table gives
-# TactileFrame -> HandCommand latency (seen on the rig), ticks answered later than one tick,
-# and the outcomes. Then the link drops for 2 s in the middle of a trial: the hand must hold
+# TactileFrame -> HandCommand latency (seen on the rig) beside its physical bound (a tick's
+# frame must reach the policy and its command come back: two crossings, 2 x the one-way
+# delay), ticks answered later than one tick, and the outcomes. Then the link drops for 2 s in the middle of a trial: the hand must hold
 # and the trial end aborted with the reason.
 #
 #   sudo scripts/bench-remote.sh [BINARY]      (default target/release/blindswitch)
 #   SETTINGS="2:0 10:0 30:0 2:1 10:1 30:1"     delay ms : loss % per setting (one way, each end)
+#   PLACEMENTS="rig remote"                     where the encoder runs, each setting in each
 #
 # Needs root (ip netns, tc). Every namespace, link and process it makes, it removes.
 set -euo pipefail
@@ -21,6 +25,7 @@ bin="$(realpath "${1:-target/release/blindswitch}")"
 [ -x "$bin" ] || { echo "bench-remote: $bin is not built (cargo build --release -p blindswitch)" >&2; exit 1; }
 [ "$(id -u)" -eq 0 ] || { echo "bench-remote: needs root for ip netns and tc" >&2; exit 1; }
 settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
+placements="${PLACEMENTS:-rig remote}"
 rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
 work="$(mktemp -d)"
 hub=tcp/198.18.0.1:7447
@@ -79,12 +84,13 @@ P
 export BS_RIG="$work/rig.toml" BS_LOG=warn,zenoh=error
 
 start_rig() {
-  local i=$1
+  local i=$1 placement=$2 on_rig=(world supervisor) remote=(policy)
+  if [ "$placement" = rig ]; then on_rig+=(encoder); else remote+=(encoder); fi
   ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" hub > "$work/hub-$i.log" 2>&1 &
-  for s in world supervisor; do
+  for s in "${on_rig[@]}"; do
     ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
-  for s in encoder policy; do
+  for s in "${remote[@]}"; do
     ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$dial" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
   for s in world supervisor encoder policy; do
@@ -131,26 +137,28 @@ print(" ".join(sorted(r["outcome"] + (" (" + r["reason"] + ")" if r["outcome"] =
 }
 
 mkdir -p "$work/results"
-printf '%-9s %-6s %10s %10s %12s  %s\n' "delay_ms" "loss" "median_ms" "p99_ms" "late_ticks" "outcomes"
+printf '%-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "encoder" "delay_ms" "loss" "bound_ms" "median_ms" "p99_ms" "late_ticks" "outcomes"
 i=0
 for setting in $settings; do
-  i=$((i + 1))
   delay=${setting%%:*} loss=${setting##*:}
   netem "$delay" "$loss"
-  start_rig "$i"
-  out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
-  line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
-  median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
-  p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
-  late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
-  printf '%-9s %-6s %10s %10s %12s  %s\n' "$delay" "$loss%" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
-  stop_rig
+  for placement in $placements; do
+    i=$((i + 1))
+    start_rig "$i" "$placement"
+    out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
+    line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
+    median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+    p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+    late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
+    printf '%-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "$placement" "$delay" "$loss%" "$((2 * delay))" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
+    stop_rig
+  done
 done
 
 # The link drops for 2 s in the middle of a trial.
 i=$((i + 1))
 netem 2 0
-start_rig "$i"
+start_rig "$i" rig
 sed -e 's/^repetitions = 2/repetitions = 1/' "$work/protocol.toml" > "$work/drop.toml"
 ip netns exec "$rig" "$bin" eval --external --protocol "$work/drop.toml" > "$work/drop.out" 2>&1 &
 eval_pid=$!

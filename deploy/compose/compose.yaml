@@ -1,5 +1,8 @@
 # The simulated rig, one container per process: hub, world, recorder, encoder, policy and
 # supervisor, on the host network (Zenoh's hub at tcp/127.0.0.1:7447, as `blindswitch up`).
+# To host the policy on another machine, leave the `policy` service out here and run it there
+# (README, "A policy on another machine"); the encoder stays beside the world, so only the
+# features cross the link.
 #
 #   scripts/build-image.sh                      # the image, from the release binary
 #   podman-compose -f deploy/compose/compose.yaml up -d     (or: docker compose -f ... up -d)
