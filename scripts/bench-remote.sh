@@ -17,8 +17,11 @@
 #   sudo scripts/bench-remote.sh [BINARY]      (default target/release/blindswitch)
 #   SETTINGS="2:0 10:0 30:0 2:1 10:1 30:1"     delay ms : loss % per setting (one way, each end)
 #   PLACEMENTS="rig remote"                     where the encoder runs, each setting in each
+#   TRANSPORTS="tcp tls"                        the link: an open bus on TCP, or mutual TLS with
+#                                               the hub's access control (certificates made for the run)
 #
-# Needs root (ip netns, tc). Every namespace, link and process it makes, it removes.
+# Needs root (ip netns, tc). Every namespace, link and process it makes, it removes (KEEP=1
+# keeps its folder of logs, profiles and results).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin="$(realpath "${1:-target/release/blindswitch}")"
@@ -26,15 +29,20 @@ bin="$(realpath "${1:-target/release/blindswitch}")"
 [ "$(id -u)" -eq 0 ] || { echo "bench-remote: needs root for ip netns and tc" >&2; exit 1; }
 settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
 placements="${PLACEMENTS:-rig remote}"
+transports="${TRANSPORTS:-tcp tls}"
 rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
 work="$(mktemp -d)"
-hub=tcp/198.18.0.1:7447
 # The two namespaces are this script's own, linked to nothing else: the open bus the hub then
-# has on 198.18.0.1 is allowed explicitly (a hub beyond loopback otherwise needs TLS).
+# has on 198.18.0.1 for `tcp` is allowed explicitly (a hub beyond loopback otherwise needs TLS).
 export BS_INSECURE_OPEN_BUS=true
-# Where the policy host dials: the relay in front of the hub (or the hub itself with netem).
-dial=tcp/198.18.0.1:7448
-[ "${NETEM:-0}" = 1 ] && dial=$hub
+# The link of the runs that follow: the rig's profile, and where the policy host dials (the
+# relay in front of the hub on 7448, or the hub itself with netem).
+use_transport() {
+  local proto=$1
+  export BS_RIG="$work/rig-$proto.toml"
+  dial=$proto/198.18.0.1:7448
+  if [ "${NETEM:-0}" = 1 ]; then dial=$proto/198.18.0.1:7447; fi
+}
 
 cleanup() {
   for ns in "$rig" "$pol"; do
@@ -45,7 +53,7 @@ cleanup() {
     ip netns pids "$ns" 2>/dev/null | xargs -r kill -9 2>/dev/null || true
     ip netns del "$ns" 2>/dev/null || true
   done
-  rm -rf "$work"
+  if [ "${KEEP:-0}" = 1 ]; then echo "bench-remote: kept $work" >&2; else rm -rf "$work"; fi
 }
 trap cleanup EXIT
 
@@ -60,11 +68,18 @@ for ns in "$rig" "$pol"; do ip -n "$ns" link set lo up; done
 ip -n "$rig" link set "$vr" up
 ip -n "$pol" link set "$vp" up
 
-# The rig's profile: the sim rig in wall-clock pace, its hub on the link.
-sed -e "s#tcp/127.0.0.1:7447#$hub#g" -e 's/^pace = "lockstep"/pace = "wall"/' \
-    -e "s#\"models/#\"$PWD/models/#" -e "s#\"results/#\"$work/results/#" -e "s#\"recordings#\"$work/recordings#" \
-    deploy/rigs/sim.toml > "$work/rig.toml"
-grep -q 'pace = "wall"' "$work/rig.toml" || { echo "bench-remote: could not set the wall pace" >&2; exit 1; }
+# The rig's profile: the sim rig in wall-clock pace, its hub on the link, over TCP or TLS.
+for proto in tcp tls; do
+  sed -e "s#tcp/127.0.0.1:7447#$proto/198.18.0.1:7447#g" -e 's/^pace = "lockstep"/pace = "wall"/' \
+      -e "s#\"models/#\"$PWD/models/#" -e "s#\"results/#\"$work/results/#" -e "s#\"recordings#\"$work/recordings#" \
+      deploy/rigs/sim.toml > "$work/rig-$proto.toml"
+  grep -q 'pace = "wall"' "$work/rig-$proto.toml" || { echo "bench-remote: could not set the wall pace" >&2; exit 1; }
+done
+# On a secured bus every session is a client of the hub, which enforces the access table.
+sed -i -e '/^listen = \["tcp\/127.0.0.1:0"\]/d' -e 's/^mode = "peer"/mode = "client"/' "$work/rig-tls.toml"
+printf '\n[zenoh.tls]\ndir = "%s"\n' "$work/tls" >> "$work/rig-tls.toml"
+# One certificate per identity, the hub's naming the address the policy host dials.
+"$bin" --rig "$work/rig-tls.toml" certs init --dir "$work/tls" --hub-host 198.18.0.1 > /dev/null
 cat > "$work/protocol.toml" <<'P'
 name = "remote"
 seed = 3000
@@ -81,7 +96,7 @@ objects = ["trained-a"]
 positions_m = [0.0]
 repetitions = 2
 P
-export BS_RIG="$work/rig.toml" BS_LOG=warn,zenoh=error
+export BS_LOG=warn,zenoh=error
 
 start_rig() {
   local i=$1 placement=$2 on_rig=(world supervisor) remote=(policy)
@@ -137,26 +152,30 @@ print(" ".join(sorted(r["outcome"] + (" (" + r["reason"] + ")" if r["outcome"] =
 }
 
 mkdir -p "$work/results"
-printf '%-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "encoder" "delay_ms" "loss" "bound_ms" "median_ms" "p99_ms" "late_ticks" "outcomes"
+printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "link" "encoder" "delay_ms" "loss" "bound_ms" "median_ms" "p99_ms" "late_ticks" "outcomes"
 i=0
-for setting in $settings; do
-  delay=${setting%%:*} loss=${setting##*:}
-  netem "$delay" "$loss"
-  for placement in $placements; do
-    i=$((i + 1))
-    start_rig "$i" "$placement"
-    out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
-    line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
-    median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
-    p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
-    late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
-    printf '%-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "$placement" "$delay" "$loss%" "$((2 * delay))" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
-    stop_rig
+for transport in $transports; do
+  use_transport "$transport"
+  for setting in $settings; do
+    delay=${setting%%:*} loss=${setting##*:}
+    netem "$delay" "$loss"
+    for placement in $placements; do
+      i=$((i + 1))
+      start_rig "$i" "$placement"
+      out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
+      line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
+      median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+      p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
+      late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
+      printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "$transport" "$placement" "$delay" "$loss%" "$((2 * delay))" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
+      stop_rig
+    done
   done
 done
 
 # The link drops for 2 s in the middle of a trial.
 i=$((i + 1))
+use_transport tcp
 netem 2 0
 start_rig "$i" rig
 sed -e 's/^repetitions = 2/repetitions = 1/' "$work/protocol.toml" > "$work/drop.toml"

@@ -596,21 +596,34 @@ fn a_stalled_policy_in_wall_clock_pace_has_the_hand_held_still_and_its_trial_abo
     let events = rig.spawn(&["topic", "echo", "supervisor/events", "--count", "100"]);
     let mut eval = rig.spawn(&["eval", "--external", "--protocol", p.to_str().unwrap(), "--db", &db(&rig)]);
     events.line_where(30 * SECOND, |l| event_kind(l) == STARTED).expect("the first trial starts");
+    let commands = rig.spawn(&["topic", "echo", "hand/command", "--count", "100000"]);
     std::thread::sleep(Duration::from_millis(1500));
     let policy = services.procs.iter().find(|(n, _)| n == "policy").unwrap().1.child.id();
     signal(policy, "STOP");
     // The world goes on at real time without commands: the hand's watchdog holds it.
     let lines = rig.run(&["topic", "echo", "hand/state", "--count", "150"]);
-    let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED);
+    let aborted = events.line_where(30 * SECOND, |l| event_kind(l) == ABORTED).expect("the trial is aborted");
+    // Every command published before the stall has reached the echo by now (2 s on).
+    let before = commands.lines.try_iter().count();
     signal(policy, "CONT");
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_still(&states[50..], 2e-3, "while the policy was stalled");
-    let detail = abort_record(&aborted.expect("the trial is aborted"));
+    let detail = abort_record(&aborted);
     let reason = detail["reason"].as_str().unwrap();
     assert!(reason.starts_with("no command from the policy for 1.0 s"), "{reason}");
 
     // The policy answers again: the next trial runs with it.
+    let next = events.line_where(60 * SECOND, |l| event_kind(l) == STARTED).expect("the next trial starts");
     first_aborted_then_one_that_ran(&rig, &mut eval);
+    // Woken after its trial was aborted, the policy commands none of that trial's ticks it
+    // slept through: nobody owns that trial any more (until the next one starts, the hand
+    // driver holds).
+    let stamp =
+        |line: &str| serde_json::from_str::<serde_json::Value>(line).unwrap()["stamp_ns"].as_u64().unwrap();
+    let next_start = stamp(&next);
+    assert!(before > 0, "the policy commanded the trial before it stalled");
+    let late: Vec<u64> = commands.lines.try_iter().map(|l| stamp(&l)).filter(|s| *s < next_start).collect();
+    assert!(late.is_empty(), "commands for the aborted trial's ticks after the policy woke: {late:?}");
 }
 
 #[test]

@@ -26,6 +26,12 @@ pub struct ResetReply {
     /// Sim time at which the reset world starts, in nanoseconds: the stamp of its first state.
     /// Sim time never runs backwards across resets; trial time is `stamp_ns - start_ns`.
     pub start_ns: u64,
+    /// Whether the world waits for every tick's command (lockstep) rather than running at
+    /// real time: then no tick can pass its commander by, and a policy need not watch for
+    /// ticks it never saw (`TrialStart::command_gap_ns` is 0). False where a world does not
+    /// say.
+    #[serde(default)]
+    pub lockstep: bool,
 }
 
 /// Reply to `world/objects` ([`crate::keys::Query::WorldObjects`]): the bottles a reset may
@@ -69,6 +75,13 @@ pub struct TrialStart {
     pub start_ns: u64,
     /// The trial's id, for logs and outputs.
     pub trial_id: String,
+    /// The supervisor's command gap, in nanoseconds: it aborts a trial that got no command
+    /// for this long. A policy that answered no tick for as long, of the ticks' time or of its
+    /// own wall clock (its link dropped, its process stalled), gives the trial up rather than
+    /// command a hand whose trial is over with the ticks that come late or come again. 0 in
+    /// lockstep (the world waits for every command) and where a caller does not say: no limit.
+    #[serde(default)]
+    pub command_gap_ns: u64,
 }
 
 /// Reply to `encoder/start`, `policy/start` and `policy/stop`.

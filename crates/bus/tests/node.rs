@@ -265,7 +265,7 @@ async fn a_typed_endpoint_answers_refuses_a_malformed_body_by_field_and_keeps_se
             if call.body.object == "nope" {
                 call.fail(&"object \"nope\" is not in the catalog").await;
             } else {
-                let reply = ResetReply { request: call.body.clone(), start_ns: 700_000_000 };
+                let reply = ResetReply { request: call.body.clone(), start_ns: 700_000_000, lockstep: true };
                 call.reply(&reply).await;
             }
         }

@@ -302,7 +302,22 @@ impl Policy {
 #[derive(Debug, Clone, Copy)]
 enum Mode {
     Idle,
-    Running { start_ns: u64 },
+    /// A trial from `start_ns`, given up once its ticks stop reaching the policy for
+    /// `command_gap_ns` (0: never).
+    Running {
+        start_ns: u64,
+        command_gap_ns: u64,
+    },
+}
+
+/// Whether a tick `tick` that comes after `since` (the last tick answered, or the trial's
+/// start), `silent_ns` of wall time after the policy last answered one, means the trial is
+/// over: the policy commanded nothing for the supervisor's whole command gap, so the
+/// supervisor has aborted the trial (`TrialStart::command_gap_ns`). Of the ticks' time: the
+/// ticks between never came (a lossy link); of the wall clock: they come late, all at once
+/// (a link that came back and delivers what it held, a process that was stopped).
+fn trial_lost(since: u64, tick: u64, silent_ns: u64, command_gap_ns: u64) -> bool {
+    command_gap_ns > 0 && (tick.saturating_sub(since) >= command_gap_ns || silent_ns >= command_gap_ns)
 }
 
 /// The policy in the loop: the model, the trial it runs and the ticks waiting for their other
@@ -319,6 +334,9 @@ struct TickLoop {
     outputs: blindswitch_bus::Publisher<PolicyOutput>,
     /// Where each step's time goes (the stats query's `step_us`).
     counters: Arc<blindswitch_bus::Counters>,
+    /// When the policy last answered a tick of its trial, or the trial started: wall time on
+    /// purpose, since a link that held the ticks back shows only there.
+    answered_at: std::time::Instant,
 }
 
 impl TickLoop {
@@ -334,9 +352,10 @@ impl TickLoop {
 
     /// A new trial from `start_ns`. Its first tick's state may already be in (world publishes
     /// it with the reset, before the supervisor starts the policy): it is answered now.
-    fn start(&mut self, start_ns: u64) {
+    fn start(&mut self, start_ns: u64, command_gap_ns: u64) {
         self.policy.reset();
-        self.mode = Mode::Running { start_ns };
+        self.mode = Mode::Running { start_ns, command_gap_ns };
+        self.answered_at = blindswitch_bus::clock::wall_instant();
         self.pending.start(start_ns);
         self.answer();
     }
@@ -348,9 +367,26 @@ impl TickLoop {
 
     /// Steps and publishes the tick that is complete, if one is.
     fn answer(&mut self) {
-        let Mode::Running { start_ns } = self.mode else { return };
+        let Mode::Running { start_ns, command_gap_ns } = self.mode else { return };
         let warmup_end = start_ns + u64::from(self.warmup_ticks) * TICK_NS;
+        let since = self.pending.answered.unwrap_or(start_ns);
         let Some(ready) = self.pending.next(warmup_end) else { return };
+        let now = blindswitch_bus::clock::wall_instant();
+        let silent_ns = now.duration_since(self.answered_at).as_nanos() as u64;
+        if trial_lost(since, ready.hand.stamp_ns, silent_ns, command_gap_ns) {
+            // The link came back (or the process woke) after the supervisor gave the trial
+            // up: commanding its ticks now would move a hand nobody owns. Idle until the
+            // next `policy/start`; the hand driver holds meanwhile.
+            tracing::warn!(
+                last_tick_ns = since,
+                tick_ns = ready.hand.stamp_ns,
+                silent_s = silent_ns as f64 * 1e-9,
+                "the policy answered no tick for the supervisor's command gap: the trial is over, no more commands"
+            );
+            self.stop();
+            return;
+        }
+        self.answered_at = now;
         if ready.given_up > 0 {
             tracing::warn!(
                 given_up = ready.given_up,
@@ -430,6 +466,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         commands: node.publisher::<HandCommand>(Topic::HandCommand).await?,
         outputs: node.publisher::<PolicyOutput>(Topic::PolicyOutput).await?,
         counters: node.counters().clone(),
+        answered_at: blindswitch_bus::clock::wall_instant(),
     }));
     let on_state = ticks.clone();
     let _states =
@@ -455,7 +492,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                 let call = call?;
                 let req = &call.body;
                 tracing::info!(trial = %req.trial_id, start_ns = req.start_ns, "trial starts");
-                lock(&ticks).start(req.start_ns);
+                lock(&ticks).start(req.start_ns, req.command_gap_ns);
                 trial = Some(req.trial_id.clone());
                 call.reply(&ack).await;
             }
@@ -569,6 +606,36 @@ mod tests {
         let (h, _) = at(TICK_NS + 10_000_000);
         p.state(h);
         assert!(p.states.is_empty(), "a 100 Hz state between ticks is not kept");
+    }
+
+    #[test]
+    fn a_trial_whose_ticks_stopped_coming_for_the_command_gap_is_lost() {
+        let gap = 10 * TICK_NS;
+        let mut p = Pending::default();
+        p.start(0);
+        for tick in 0..10 {
+            let (h, f) = at(tick * TICK_NS);
+            p.state(h);
+            p.features(f);
+            let since = p.answered.unwrap_or(0);
+            let r = p.next(0).expect("each tick is complete");
+            assert!(!trial_lost(since, r.hand.stamp_ns, TICK_NS, gap), "tick {tick} follows the one before");
+        }
+        // The link drops after tick 9 (0.9 s); what comes next is tick 19, the supervisor's
+        // 1 s later: the supervisor has aborted the trial by then.
+        let since = p.answered.unwrap();
+        assert!(!trial_lost(since, 18 * TICK_NS, 9 * TICK_NS, gap), "0.9 s of silence is inside the gap");
+        assert!(trial_lost(since, 19 * TICK_NS, 10 * TICK_NS, gap), "1.0 s is the gap");
+        // The link held the ticks and delivers them now, in order: the next tick follows the
+        // last one answered, but it comes 2 s late.
+        assert!(trial_lost(since, 10 * TICK_NS, 20 * TICK_NS, gap), "ticks that come a gap late");
+        assert!(!trial_lost(since, 10 * TICK_NS, 9 * TICK_NS, gap));
+        assert!(
+            !trial_lost(since, 19 * TICK_NS, 20 * TICK_NS, 0),
+            "in lockstep a trial is never lost to a gap"
+        );
+        // A trial whose very first ticks never came is lost as well.
+        assert!(trial_lost(5 * TICK_NS, 15 * TICK_NS, 0, gap));
     }
 
     #[test]

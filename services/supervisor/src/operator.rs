@@ -68,7 +68,8 @@ impl Supervisor {
         let start_ns = (blindswitch_bus::wall_ns() / TICK_NS + 2) * TICK_NS;
         while self.hands.try_recv().is_some() {}
         while self.commands.try_recv().is_some() {}
-        self.start_learners(start_ns, id).await?;
+        // The real hand runs at real time: nothing waits for the policy.
+        self.start_learners(start_ns, id, false).await?;
         let mut commands = CommandWatch::new(start_ns, self.settings.command_gap_s);
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);

@@ -231,11 +231,22 @@ impl Supervisor {
 
     /// Starts the encoder (a new baseline) and the policy (a new recurrent state) at the
     /// trial's first stamp, and announces the start.
-    pub(crate) async fn start_learners(&self, start_ns: u64, id: &str) -> Result<(), (u64, Abort)> {
+    /// `lockstep`: the world waits for every command, so the policy need not watch for a gap
+    /// (`TrialStart::command_gap_ns`).
+    pub(crate) async fn start_learners(
+        &self,
+        start_ns: u64,
+        id: &str,
+        lockstep: bool,
+    ) -> Result<(), (u64, Abort)> {
         let fail = |what: &str, e: blindswitch_bus::BusError| {
             (start_ns, Abort(format!("{what} did not start the trial: {e}")))
         };
-        let start = TrialStart { start_ns, trial_id: id.to_owned() };
+        let start = TrialStart {
+            start_ns,
+            trial_id: id.to_owned(),
+            command_gap_ns: if lockstep { 0 } else { (self.settings.command_gap_s * 1e9) as u64 },
+        };
         self.ask(ENCODER_START, &start).await.map_err(|e| fail("the encoder", e))?;
         self.ask(POLICY_START, &start).await.map_err(|e| fail("the policy", e))?;
         let _ = self.event(start_ns, id, TrialEventKind::Started, TrialOutcome::None, String::new()).await;
@@ -500,7 +511,7 @@ impl Supervisor {
         while self.worlds.try_recv().is_some() {}
         while self.hands.try_recv().is_some() {}
         while self.commands.try_recv().is_some() {}
-        self.start_learners(start_ns, id).await?;
+        self.start_learners(start_ns, id, reset.lockstep).await?;
 
         let mut judge = Judge::new(protocol.limits.trial_s, protocol.classify);
         let mut commands = CommandWatch::new(start_ns, self.settings.command_gap_s);

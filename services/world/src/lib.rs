@@ -211,6 +211,8 @@ struct Sim {
     epoch_ns: u64,
     driver: HandDriverConfig,
     imperfections: Imperfections,
+    /// Whether this world waits for every tick's command (`ResetReply::lockstep`).
+    lockstep: bool,
 }
 
 impl Sim {
@@ -227,7 +229,18 @@ impl Sim {
         };
         let imperfections = settings.hand().imperfections().context("rig profile [world]")?;
         let rig = build_rig(&catalog, &request, driver, &imperfections).context("world")?;
-        Ok(Self { catalog, rig, tactile: TactileDriver::new(), request, epoch_ns: 0, driver, imperfections })
+        // Emulated devices run in wall time whatever the pace says (their drivers do not wait).
+        let lockstep = settings.pace == Pace::Lockstep && settings.devices != Devices::Emulated;
+        Ok(Self {
+            catalog,
+            rig,
+            tactile: TactileDriver::new(),
+            request,
+            epoch_ns: 0,
+            driver,
+            imperfections,
+            lockstep,
+        })
     }
 
     fn now_ns(&self) -> u64 {
@@ -245,7 +258,7 @@ impl Sim {
         }
         self.epoch_ns = start_ns;
         self.request = request.clone();
-        Ok(ResetReply { request, start_ns })
+        Ok(ResetReply { request, start_ns, lockstep: self.lockstep })
     }
 }
 
