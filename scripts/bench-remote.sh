@@ -158,9 +158,10 @@ for transport in $transports; do
   use_transport "$transport"
   for setting in $settings; do
     delay=${setting%%:*} loss=${setting##*:}
-    netem "$delay" "$loss"
     for placement in $placements; do
       i=$((i + 1))
+      # Each run's link anew: stop_rig ends every process of the namespaces, the relay's too.
+      netem "$delay" "$loss"
       start_rig "$i" "$placement"
       out="$(ip netns exec "$rig" "$bin" eval --external --protocol "$work/protocol.toml" 2>&1)" || { echo "$out" >&2; exit 1; }
       line="$(grep 'TactileFrame -> HandCommand latency' <<<"$out" || true)"
