@@ -20,7 +20,8 @@
 //! episode that someone drives, so from a reset on it waits at every tick, the first one
 //! included; before the first command or reset, or after several missed deadlines in a row,
 //! nobody is driving and it runs free.
-//! With `pace = "wall"` it runs at real time instead, as the real rig does.
+//! With `pace = "wall"` it runs at real time instead, as the real rig does, from each reset's
+//! first state on (the time a reset takes is not caught up afterwards).
 
 use std::time::Duration;
 
@@ -312,13 +313,18 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
     // So the state at the very start goes out before anything else.
     sim.rig.prime().map_err(|e| anyhow::anyhow!("{e}"))?;
     publish_frame(&mut sim, &out, &mut commanding).await?;
-    let wall_start = blindswitch_bus::clock::wall_instant();
-    let sim_start = sim.now_ns();
+    // Wall pace: sim time since `sim_start` follows wall time since `wall_start`.
+    let mut wall_start = blindswitch_bus::clock::wall_instant();
+    let mut sim_start = sim.now_ns();
     tracing::info!(object = %sim.request.object, pace = ?settings.pace, "world is running");
     'run: while !cancel.is_cancelled() {
         while let Ok((request, reply)) = resets.try_recv() {
             if apply_reset(&mut sim, request, reply, &mut report, &mut commanding, &out).await? {
                 (attached, misses_in_a_row) = (true, 0);
+                // Real time runs from the reset's first state: the wall time the reset took
+                // (building the next bottle) is not caught up in a burst of ticks that would
+                // run the trial's first second before its policy has been started.
+                (wall_start, sim_start) = (blindswitch_bus::clock::wall_instant(), sim.now_ns());
             }
         }
         let now = sim.now_ns();
