@@ -246,6 +246,27 @@ impl Driver {
         Ok(())
     }
 
+    /// The status from the age at `now` of the newest server message, `last`: STALE past
+    /// `stale_ms` (the frames keep coming, with the old counts, so the supervisor sees why),
+    /// OK once messages come again. True when the state changed.
+    fn age_status(&mut self, last: std::time::Instant, now: std::time::Instant) -> bool {
+        let state = if now.saturating_duration_since(last) > self.stale {
+            DeviceState::Stale
+        } else {
+            DeviceState::Ok
+        };
+        let changed = state != self.status.state;
+        if changed && state == DeviceState::Stale {
+            self.status.detail =
+                format!("no XELA message for {} ms: the skin's data are stale", self.stale.as_millis());
+            tracing::error!("{}", self.status.detail);
+        }
+        self.status.state = state;
+        self.status.readings = self.report.messages;
+        self.status.dropped = self.report.dropped;
+        changed
+    }
+
     async fn publish(
         &mut self,
         grid_ns: u64,
@@ -261,19 +282,10 @@ impl Driver {
         if let Some(server_ns) = self.newest_server_ns {
             self.latency.push(now.saturating_sub(server_ns) as f64 * 1e-6);
         }
-        let state = if last.elapsed() > self.stale { DeviceState::Stale } else { DeviceState::Ok };
-        let changed = state != self.status.state;
-        if changed && state == DeviceState::Stale {
-            self.status.detail =
-                format!("no XELA message for {} ms: the skin's data are stale", self.stale.as_millis());
-            tracing::error!("{}", self.status.detail);
-        }
-        self.status.state = state;
-        self.status.readings = self.report.messages;
-        self.status.dropped = self.report.dropped;
+        let changed = self.age_status(last, blindswitch_bus::clock::wall_instant());
         if changed || now >= self.next_status_ns {
             self.next_status_ns = now + 1_000_000_000;
-            if state == DeviceState::Ok {
+            if self.status.state == DeviceState::Ok {
                 let l = self.latency.spread();
                 self.status.detail = format!(
                     "{} messages, {} frames; server to bus median {:.2} ms, p99 {:.2} ms{}",
@@ -341,5 +353,26 @@ mod tests {
         assert!(raw.iter().all(|&c| c == 1234), "the good message's counts are the frame's");
         assert!(fresh.iter().all(|&f| f));
         assert_eq!(d.newest_server_ns, Some(3_000_000_000));
+    }
+
+    #[test]
+    fn a_server_that_goes_quiet_for_stale_ms_makes_the_skin_stale_until_it_speaks_again() {
+        let map = TaxelMap::embedded().unwrap();
+        let mut d = driver(map.clone());
+        d.status.state = DeviceState::Ok;
+        d.take(&encode(1, 1.0, &readings(&map, 900), Format::Hex));
+        let last = d.last_message.expect("a data message marks the server alive");
+        let ms = |n| last + Duration::from_millis(n);
+        assert!(!d.age_status(last, ms(499)), "younger than stale_ms (500): still OK");
+        assert_eq!(d.status.state, DeviceState::Ok);
+        assert!(d.age_status(last, ms(501)), "older: the state changes");
+        assert_eq!(d.status.state, DeviceState::Stale);
+        assert_eq!(d.status.detail, "no XELA message for 500 ms: the skin's data are stale");
+        assert_eq!(d.status.readings, 1);
+        assert!(!d.age_status(last, ms(5000)), "STALE is said once, not at every frame");
+        d.take(&encode(2, 6.0, &readings(&map, 901), Format::Hex));
+        let again = d.last_message.expect("alive again");
+        assert!(d.age_status(again, again), "a new message makes it OK again");
+        assert_eq!((d.status.state, d.status.readings), (DeviceState::Ok, 2));
     }
 }
