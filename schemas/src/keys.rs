@@ -193,6 +193,23 @@ pub enum Topic {
     BenchPong,
 }
 
+/// A topic in a settings file is its path (`tactile/raw`); one that names no topic is refused
+/// with the list of those that exist.
+impl serde::Serialize for Topic {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        serializer.serialize_str(&self.path())
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Topic {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        let path = String::deserialize(deserializer)?;
+        Topic::from_path(&path).ok_or_else(|| {
+            serde::de::Error::custom(format!("`{path}` is no topic; the topics are {}", Topic::paths()))
+        })
+    }
+}
+
 impl Topic {
     /// Every topic.
     pub const ALL: [Topic; 13] = [
@@ -265,6 +282,11 @@ impl Topic {
     pub fn from_path(path: &str) -> Option<Topic> {
         let path = path.trim_matches('/');
         Topic::ALL.into_iter().find(|t| t.path() == path)
+    }
+
+    /// Every topic's path, for an error that lists what a misspelt one could have been.
+    pub fn paths() -> String {
+        Topic::ALL.iter().map(|t| t.path()).collect::<Vec<_>>().join(", ")
     }
 
     /// Splits a full key `bs/<rig>/<service>/<topic>` into rig and topic.

@@ -80,6 +80,12 @@ impl BusArgs {
         Ok(profile)
     }
 
+    /// Adds a setting for the services started with these flags (written as a `--set`, so
+    /// child processes get it through `BS_SET`).
+    pub fn push_setting(&mut self, setting: &crate::Setting) {
+        self.sets.push(setting.to_assignment());
+    }
+
     /// The same settings as environment variables, for child processes.
     pub fn to_env(&self) -> Vec<(&'static str, String)> {
         let mut env = vec![("BS_RIG", self.rig.clone())];

@@ -19,6 +19,7 @@ pub mod hub;
 pub mod node;
 pub mod presence;
 pub mod profile;
+pub mod setting;
 pub mod shutdown;
 
 pub use clock::{wall_ns, Clock};
@@ -30,3 +31,4 @@ pub use node::{
     RawQueue, RawSample, RawWaker, Subscriber,
 };
 pub use profile::{BusOverrides, ClockMode, RigProfile, ZenohMode};
+pub use setting::Setting;

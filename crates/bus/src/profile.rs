@@ -344,14 +344,31 @@ impl RigProfile {
             .ok()
             .and_then(|mut t| t.remove("v"))
             .unwrap_or_else(|| toml::Value::String(value.to_owned()));
+        self.insert(section, key, parsed).ok_or_else(|| invalid("not a section"))
+    }
+
+    /// Overrides one service setting with a value Rust code built (a model file for the
+    /// services `eval` starts), as `--set` would.
+    pub fn set_value(&mut self, setting: &crate::setting::Setting) -> Result<(), ProfileError> {
+        self.insert(setting.section, setting.key, setting.value.clone()).ok_or_else(|| {
+            ProfileError::Invalid {
+                origin: "a setting".into(),
+                field: format!("{}.{}", setting.section, setting.key),
+                value: setting.value.to_string(),
+                reason: "not a section".into(),
+            }
+        })
+    }
+
+    /// None when `section` names a value, not a table.
+    fn insert(&mut self, section: &str, key: &str, value: toml::Value) -> Option<()> {
         let table = self
             .sections
             .entry(section.to_owned())
             .or_insert_with(|| toml::Value::Table(toml::Table::new()))
-            .as_table_mut()
-            .ok_or_else(|| invalid("not a section"))?;
-        table.insert(key.to_owned(), parsed);
-        Ok(())
+            .as_table_mut()?;
+        table.insert(key.to_owned(), value);
+        Some(())
     }
 
     /// The names of the profile's service sections (every table but `[zenoh]` and `[hub]`), so

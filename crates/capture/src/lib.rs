@@ -48,7 +48,7 @@ pub struct RecorderSettings {
     /// Samples buffered between Zenoh and the writer before new ones are dropped.
     pub queue: usize,
     /// Topics (paths such as `tactile/raw`) not to record.
-    pub exclude: Vec<String>,
+    pub exclude: Vec<Topic>,
     /// Start a new part once the file holds this many MiB (0: never split).
     pub split_mb: u64,
     /// Delete this run's oldest parts once they hold more than this many MiB together
@@ -93,11 +93,11 @@ pub struct RecorderReport {
 }
 
 /// The keys a recording subscribes to: the whole rig, or each topic not excluded.
-fn selectors(rig: &RigId, exclude: &[String]) -> Vec<String> {
+fn selectors(rig: &RigId, exclude: &[Topic]) -> Vec<String> {
     if exclude.is_empty() {
         return vec![rig.all()];
     }
-    Topic::ALL.iter().filter(|t| !exclude.iter().any(|e| *e == t.path())).map(|t| rig.topic_key(*t)).collect()
+    Topic::ALL.iter().filter(|t| !exclude.contains(t)).map(|t| rig.topic_key(*t)).collect()
 }
 
 /// How long a new subscription is given to reach the publishers ([`Capture::settle`]): without

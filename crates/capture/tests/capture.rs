@@ -60,7 +60,7 @@ fn contents(path: &std::path::Path) -> (Vec<u64>, usize) {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn each_file_holds_exactly_what_came_while_it_was_open_and_no_excluded_topic() {
-    let settings = RecorderSettings { exclude: vec!["tactile/raw".into()], ..Default::default() };
+    let settings = RecorderSettings { exclude: vec![Topic::TactileRaw], ..Default::default() };
     let rig = Rig::start("t-capture", &settings).await;
     let (node, capture, dir) = (&rig.node, &rig.capture, &rig.dir);
     capture.settle().await;

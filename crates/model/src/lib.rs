@@ -18,6 +18,18 @@ pub mod lstm;
 pub mod params;
 
 pub use ae::{AeArch, Autoencoder, OnlineEncoder};
+
+/// The shipped models of the four variants, in Table I's order, relative to the repository
+/// (or the image's working folder): what `eval` runs by default.
+pub const SHIPPED: [&str; 4] = [
+    VARIANT_I,
+    "models/variant-ii.safetensors",
+    "models/variant-iii.safetensors",
+    "models/variant-iv.safetensors",
+];
+
+/// The shipped model of variant I: the encoder's and the policy's default model.
+pub const VARIANT_I: &str = "models/variant-i.safetensors";
 pub use file::{AeFile, AeMeta, Model, ModelFileError, ModelMeta, TrainingRecord};
 pub use lstm::{AttnLstm, Batch, LossConfig, LossParts, LstmArch, Online, Workspace};
 pub use params::{Adam, Params};

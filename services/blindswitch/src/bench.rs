@@ -667,7 +667,7 @@ async fn hand_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<(
         zenoh_config: bus.zenoh_config.clone(),
         ..blindswitch_bus::BusOverrides::own_hub("bench-hand", &endpoint)
     })?;
-    profile.set(&format!("hand.bus=\"cannelloni:{at}\""))?;
+    profile.set_value(&blindswitch_hand::HandSettings::override_bus(&format!("cannelloni:{at}")))?;
     let hub = blindswitch_bus::Hub::start(&profile).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let node = Node::start(&profile, blindswitch_hand::SERVICE).await?;

@@ -13,7 +13,7 @@ use blindswitch_training::batch_gradient;
 /// both autoencoders' encoders) with the shipped model: median and p99 in microseconds, or
 /// None where the model file is not here.
 fn encoder_step(steps: usize) -> anyhow::Result<Option<(f64, f64)>> {
-    let path = std::path::Path::new("models/variant-i.safetensors");
+    let path = std::path::Path::new(blindswitch_model::VARIANT_I);
     if !path.exists() {
         return Ok(None);
     }
@@ -150,7 +150,9 @@ pub fn infer_bench(steps: usize, json: bool) -> anyhow::Result<()> {
             .map(|(n, i, med, p99)| serde_json::json!({"variant": n, "inputs": i, "median_us": med, "p99_us": p99}))
             .collect();
         if let Some((med, p99)) = encoder {
-            v.push(serde_json::json!({"encoder": "models/variant-i.safetensors", "median_us": med, "p99_us": p99}));
+            v.push(
+                serde_json::json!({"encoder": blindswitch_model::VARIANT_I, "median_us": med, "p99_us": p99}),
+            );
         }
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -163,7 +165,7 @@ pub fn infer_bench(steps: usize, json: bool) -> anyhow::Result<()> {
             Some((med, p99)) => println!(
                 "encoder  1104+186 {med:>7.2}  {p99:>6.2}   (one tactile frame through both encoders, shipped model)"
             ),
-            None => println!("encoder: models/variant-i.safetensors not here (run from the repository)"),
+            None => println!("encoder: {} not here (run from the repository)", blindswitch_model::VARIANT_I),
         }
     }
     Ok(())

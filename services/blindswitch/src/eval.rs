@@ -15,14 +15,6 @@ use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
 use blindswitch_supervisor::table;
 use tokio::process::Child;
 
-/// The shipped models, in Table I's order.
-pub const SHIPPED: [&str; 4] = [
-    "models/variant-i.safetensors",
-    "models/variant-ii.safetensors",
-    "models/variant-iii.safetensors",
-    "models/variant-iv.safetensors",
-];
-
 /// Evaluate model files in closed loop on a protocol and print Table I.
 ///
 /// Starts the hub, the rig's world and device drivers (as its profile lists them) and the
@@ -88,7 +80,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let started = blindswitch_bus::clock::wall_instant();
     let cpu_start = crate::host::CpuTimes::now();
     let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
-        SHIPPED.iter().map(PathBuf::from).collect()
+        blindswitch_model::SHIPPED.iter().map(PathBuf::from).collect()
     } else {
         args.models.clone()
     };
@@ -108,7 +100,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         return crate::lanes::eval_lanes(bus, args.lanes, &models, &args.protocol, &protocol, &args.db).await;
     }
     let mut bus = bus.clone();
-    bus.sets.push(format!("supervisor.db={:?}", args.db.display().to_string()));
+    bus.push_setting(&blindswitch_supervisor::SupervisorSettings::override_db(&args.db));
     let profile = bus.profile()?;
     crate::registry::check_settings(&profile)?;
     let cancel = shutdown::on_signals();
@@ -161,9 +153,8 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         let mut children = Vec::new();
         if let Some(model) = model {
             let mut b = bus.clone();
-            let path = format!("{:?}", model.display().to_string());
-            b.sets.push(format!("encoder.model={path}"));
-            b.sets.push(format!("policy.model={path}"));
+            b.push_setting(&blindswitch_encoder::EncoderSettings::override_model(model));
+            b.push_setting(&blindswitch_policy::PolicySettings::override_model(model));
             for name in [blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE] {
                 children.push((name.to_owned(), crate::up::spawn_service(&b, name)?));
             }

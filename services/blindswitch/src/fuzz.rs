@@ -312,7 +312,7 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
             .collect()
     };
     let recording = small_recording()?;
-    let model = small_model(&root.join("models/variant-i.safetensors"))?;
+    let model = small_model(&root.join(blindswitch_model::VARIANT_I))?;
     let (model_meta, model_tensors) = split_model(&model)?;
     // A recordings folder with a recording in it, and beside it a file a record might name
     // through `..` or a symbolic link.

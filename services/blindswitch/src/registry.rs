@@ -124,6 +124,42 @@ mod tests {
     }
 
     #[test]
+    fn every_setting_rust_code_overrides_reads_back_through_its_services_settings() {
+        use blindswitch_supervisor::SupervisorSettings;
+        let path = std::path::Path::new("/tmp/odd;name \"quoted\"\\x.sqlite");
+        let mut profile = RigProfile::load("sim").expect("the sim profile loads");
+        for setting in [
+            SupervisorSettings::override_db(path),
+            SupervisorSettings::override_recordings(&path.join("trials")),
+            SupervisorSettings::override_record(false),
+            blindswitch_encoder::EncoderSettings::override_model(path),
+            blindswitch_policy::PolicySettings::override_model(path),
+            blindswitch_hand::HandSettings::override_bus("cannelloni:127.0.0.1:20000"),
+        ] {
+            profile.set(&setting.to_assignment()).expect("the --set text it writes is read");
+        }
+        check_settings(&profile).expect("every key names a field");
+        let sup: SupervisorSettings = profile.section(blindswitch_supervisor::SERVICE).expect("reads");
+        assert_eq!((sup.db.as_path(), sup.recordings, sup.record), (path, path.join("trials"), false));
+        let enc: blindswitch_encoder::EncoderSettings =
+            profile.section(blindswitch_encoder::SERVICE).expect("reads");
+        let pol: blindswitch_policy::PolicySettings =
+            profile.section(blindswitch_policy::SERVICE).expect("reads");
+        assert_eq!((enc.model.as_path(), pol.model.as_path()), (path, path));
+        let hand: blindswitch_hand::HandSettings = profile.section(blindswitch_hand::SERVICE).expect("reads");
+        assert_eq!(hand.bus, "cannelloni:127.0.0.1:20000");
+    }
+
+    #[test]
+    fn a_misspelt_topic_left_out_of_recordings_is_refused_naming_the_topics_there_are() {
+        let mut profile = RigProfile::load("sim").expect("the sim profile loads");
+        profile.set("supervisor.record_exclude=[\"tactile/rwa\"]").expect("--set takes any value");
+        let e = format!("{:#}", check_settings(&profile).expect_err("no topic tactile/rwa"));
+        assert!(e.contains("[supervisor]: `tactile/rwa` is no topic; the topics are hand/state,"), "{e}");
+        assert!(e.contains("tactile/raw"), "{e}");
+    }
+
+    #[test]
     fn a_setting_no_service_has_is_refused_by_section_and_key() {
         let mut profile = RigProfile::load("sim").expect("the sim profile loads");
         profile.set("encoder.targets=\"force\"").expect("--set takes any key");

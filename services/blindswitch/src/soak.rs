@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
+use blindswitch_supervisor::SupervisorSettings;
 use plotters::prelude::*;
 
 /// A long closed-loop evaluation with the memory (RSS) and open file descriptors of every
@@ -30,7 +31,7 @@ pub struct SoakArgs {
     #[arg(long, default_value_t = 1000)]
     trials: usize,
     /// The policy model file.
-    #[arg(long, default_value = "models/variant-i.safetensors")]
+    #[arg(long, default_value = blindswitch_model::VARIANT_I)]
     model: PathBuf,
     /// Folder for the protocol, results database, recordings, samples and plot.
     #[arg(long, default_value = "soak")]
@@ -84,9 +85,9 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
     let planned = 8 * reps;
 
     let mut env_bus = bus.clone();
-    env_bus.sets.push(format!("supervisor.recordings={:?}", args.out.join("trials").display().to_string()));
+    env_bus.push_setting(&SupervisorSettings::override_recordings(&args.out.join("trials")));
     if args.no_record {
-        env_bus.sets.push("supervisor.record=false".into());
+        env_bus.push_setting(&SupervisorSettings::override_record(false));
     }
     let exe = std::env::current_exe().context("cannot find this program")?;
     let mut eval = tokio::process::Command::new(exe)

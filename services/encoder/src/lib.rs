@@ -14,7 +14,7 @@ use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
-use blindswitch_bus::{Counters, Node, RigProfile};
+use blindswitch_bus::{Counters, Node, RigProfile, Setting};
 use blindswitch_inputs::scale_tactile;
 use blindswitch_inputs::Baseline;
 use blindswitch_model::{Model, OnlineEncoder};
@@ -26,7 +26,7 @@ use serde::Deserialize;
 use tokio_util::sync::CancellationToken;
 
 /// The model a profile without a `[encoder]` section runs (shipped in the repository).
-pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
+pub const DEFAULT_MODEL: &str = blindswitch_model::VARIANT_I;
 
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
@@ -52,6 +52,13 @@ pub struct EncoderSettings {
 impl Default for EncoderSettings {
     fn default() -> Self {
         Self { model: PathBuf::from(DEFAULT_MODEL) }
+    }
+}
+
+impl EncoderSettings {
+    /// The setting `eval` gives the encoder it starts: the model under evaluation.
+    pub fn override_model(path: &Path) -> Setting {
+        Setting::path(SERVICE, "model", path)
     }
 }
 

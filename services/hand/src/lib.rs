@@ -26,7 +26,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::Context;
-use blindswitch_bus::{ClockMode, Node, RigProfile};
+use blindswitch_bus::{ClockMode, Node, RigProfile, Setting};
 use blindswitch_can::BusSpec;
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::FRAME_NS;
@@ -82,6 +82,13 @@ impl Default for HandSettings {
             position_timeout_ms: 50,
             position_filter: blindswitch_drivers::PositionFilter::None,
         }
+    }
+}
+
+impl HandSettings {
+    /// The setting `bench hand` gives the driver it starts: the emulated hand's CAN bus.
+    pub fn override_bus(spec: &str) -> Setting {
+        Setting::new(SERVICE, "bus", spec)
     }
 }
 

@@ -28,7 +28,7 @@ use std::sync::{Arc, Mutex};
 use anyhow::Context;
 use blindswitch_bus::control::Server;
 use blindswitch_bus::presence::AliveWatch;
-use blindswitch_bus::{Node, RigProfile};
+use blindswitch_bus::{Node, RigProfile, Setting};
 use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};
 use blindswitch_schemas::control::{TrialAck, POLICY_START, POLICY_STOP};
@@ -41,7 +41,7 @@ use serde::Deserialize;
 use tokio_util::sync::CancellationToken;
 
 /// The model a profile without a `[policy]` section runs (shipped in the repository).
-pub const DEFAULT_MODEL: &str = "models/variant-i.safetensors";
+pub const DEFAULT_MODEL: &str = blindswitch_model::VARIANT_I;
 
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::POLICY;
@@ -68,6 +68,11 @@ pub struct PolicySettings {
 }
 
 impl PolicySettings {
+    /// The setting `eval` gives the policy it starts: the model under evaluation.
+    pub fn override_model(path: &std::path::Path) -> Setting {
+        Setting::path(SERVICE, "model", path)
+    }
+
     /// The id results are stored and resumed under: the model file's id, with the settings
     /// that change what the policy does appended where they are not the defaults (e.g.
     /// `variant-i@a8e71c4f2215+targets=position`), so a run with other settings is neither

@@ -23,7 +23,7 @@ mod trial;
 use std::path::PathBuf;
 
 use blindswitch_bus::control::Server;
-use blindswitch_bus::{Node, RigProfile};
+use blindswitch_bus::{Node, RigProfile, Setting};
 use blindswitch_schemas::control::{RunReply, SUPERVISOR_JUDGE, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{services, Query, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TrialEvent, WorldState};
@@ -61,7 +61,7 @@ pub struct SupervisorSettings {
     pub record: bool,
     /// Topics left out of trial recordings (raw tactile frames are most of the bytes; the
     /// features the policy saw are kept).
-    pub record_exclude: Vec<String>,
+    pub record_exclude: Vec<Topic>,
     /// Wall time without any world state after which a trial is aborted, seconds.
     pub stall_s: f64,
     /// Trial time without a `HandCommand` after which a running trial is aborted, seconds, if
@@ -99,7 +99,7 @@ impl Default for SupervisorSettings {
             db: PathBuf::from("results/results.sqlite"),
             recordings: PathBuf::from("recordings/trials"),
             record: true,
-            record_exclude: vec!["tactile/raw".into()],
+            record_exclude: vec![Topic::TactileRaw],
             stall_s: 20.0,
             command_gap_s: 1.0,
             policy_wait_s: 120.0,
@@ -107,6 +107,23 @@ impl Default for SupervisorSettings {
             query_timeout_s: 10.0,
             judge: JudgeMode::World,
         }
+    }
+}
+
+impl SupervisorSettings {
+    /// The setting `eval` gives the supervisor it starts: where the results go.
+    pub fn override_db(path: &std::path::Path) -> Setting {
+        Setting::path(SERVICE, "db", path)
+    }
+
+    /// The setting `soak` gives: where the trials' recordings go.
+    pub fn override_recordings(path: &std::path::Path) -> Setting {
+        Setting::path(SERVICE, "recordings", path)
+    }
+
+    /// The setting `soak --no-record` gives: whether trials are recorded.
+    pub fn override_record(record: bool) -> Setting {
+        Setting::new(SERVICE, "record", record)
     }
 }
 
