@@ -27,6 +27,9 @@ cd "$(dirname "$0")/.."
 bin="$(realpath "${1:-target/release/blindswitch}")"
 [ -x "$bin" ] || { echo "bench-remote: $bin is not built (cargo build --release -p blindswitch)" >&2; exit 1; }
 [ "$(id -u)" -eq 0 ] || { echo "bench-remote: needs root for ip netns and tc" >&2; exit 1; }
+if [ "${NETEM:-0}" != 1 ] && ! command -v iptables >/dev/null; then
+  echo "bench-remote: needs iptables for the packet loss (Debian: apt-get install iptables)" >&2; exit 1
+fi
 settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
 placements="${PLACEMENTS:-rig remote}"
 transports="${TRANSPORTS:-tcp tls}"
