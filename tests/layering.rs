@@ -39,7 +39,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("blindswitch-bus", &["blindswitch-schemas"]),
     ("blindswitch-capture", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording"]),
     // Services: each knows the runtime and the pure crates of its job, never another service.
-    ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture"]),
+    ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture", "blindswitch-schemas"]),
     (
         "blindswitch-world",
         &[

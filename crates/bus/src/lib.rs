@@ -21,6 +21,7 @@ pub mod presence;
 pub mod profile;
 pub mod setting;
 pub mod shutdown;
+pub mod spec;
 
 pub use clock::{wall_ns, Clock};
 pub use counters::{CounterSnapshot, Counters, Samples, Spread};
@@ -32,3 +33,4 @@ pub use node::{
 };
 pub use profile::{BusOverrides, ClockMode, RigProfile, ZenohMode};
 pub use setting::Setting;
+pub use spec::ServiceSpec;

@@ -13,6 +13,7 @@ mod dataset;
 mod eval;
 mod foxglove;
 mod fuzz;
+mod graph;
 mod host;
 mod judge;
 mod lanes;
@@ -71,6 +72,7 @@ enum Command {
     #[command(alias = "router")]
     Hub(up::HubArgs),
     Services(bus_tools::ServicesArgs),
+    Graph(graph::GraphArgs),
     Metrics(metrics::MetricsArgs),
     Dashboard(dashboard::DashboardArgs),
     Foxglove(foxglove::FoxgloveArgs),
@@ -137,6 +139,7 @@ fn main() -> ExitCode {
             Command::Service(args) => up::service(&cli.bus, args).await,
             Command::Hub(args) => up::hub(&cli.bus, args).await,
             Command::Services(args) => bus_tools::services(&cli.bus, args).await,
+            Command::Graph(args) => graph::graph(args),
             Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
             Command::Dashboard(args) => dashboard::dashboard(&cli.bus, args).await,
             Command::Foxglove(args) => foxglove::foxglove(&cli.bus, args).await,

@@ -1,53 +1,55 @@
 //! The services this build can run, by name. Profiles list services by these names.
 
 use anyhow::{bail, Context};
-use blindswitch_bus::{Node, RigProfile};
+use blindswitch_bus::{Node, RigProfile, ServiceSpec};
 use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
-/// Every service this build knows, in the order `up` starts them.
-pub const KNOWN: &[&str] = &[
-    blindswitch_world::SERVICE,
-    blindswitch_hand::SERVICE,
-    blindswitch_tactile::SERVICE,
-    blindswitch_teacher::SERVICE,
-    blindswitch_recorder::SERVICE,
-    blindswitch_encoder::SERVICE,
-    blindswitch_policy::SERVICE,
-    blindswitch_supervisor::SERVICE,
+/// Every service this build knows, each as its crate declares it (`SPEC`), in the order `up`
+/// starts them. The names, the runtimes, `blindswitch graph` and `graph --check` come from
+/// here; `tests::the_access_table_grants_each_service_what_its_spec_declares` holds
+/// `blindswitch_bus::access` to the same.
+pub const SPECS: &[ServiceSpec] = &[
+    blindswitch_world::SPEC,
+    blindswitch_hand::SPEC,
+    blindswitch_tactile::SPEC,
+    blindswitch_teacher::SPEC,
+    blindswitch_recorder::SPEC,
+    blindswitch_encoder::SPEC,
+    blindswitch_policy::SPEC,
+    blindswitch_supervisor::SPEC,
 ];
 
+/// The spec of the service named `name`, if this build has one.
+pub fn spec(name: &str) -> Option<&'static ServiceSpec> {
+    SPECS.iter().find(|s| s.name == name)
+}
+
+/// The names of [`SPECS`], for errors that list them.
+fn known() -> String {
+    SPECS.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
+}
+
 /// The runtime of a process that runs only `service` (`blindswitch service`): each service
-/// crate says how many threads it wants (`WORKERS`) and at which priority (`PRIORITY`).
+/// says in its spec how many threads it wants and at which priority.
 /// Measured on 2 cores: world in lockstep with one worker about 1.1x faster than with two;
 /// the loop's latency lower with the supervisor's process nicer (ARCHITECTURE.md, Speed).
 pub fn service_runtime(service: &str) -> std::io::Result<tokio::runtime::Runtime> {
     use blindswitch_bus::cli::{Priority, Workers};
-    let (workers, priority) = match service {
-        blindswitch_world::SERVICE => (blindswitch_world::WORKERS, blindswitch_world::PRIORITY),
-        blindswitch_hand::SERVICE => (blindswitch_hand::WORKERS, blindswitch_hand::PRIORITY),
-        blindswitch_tactile::SERVICE => (blindswitch_tactile::WORKERS, blindswitch_tactile::PRIORITY),
-        blindswitch_teacher::SERVICE => (blindswitch_teacher::WORKERS, blindswitch_teacher::PRIORITY),
-        blindswitch_encoder::SERVICE => (blindswitch_encoder::WORKERS, blindswitch_encoder::PRIORITY),
-        blindswitch_policy::SERVICE => (blindswitch_policy::WORKERS, blindswitch_policy::PRIORITY),
-        blindswitch_supervisor::SERVICE => {
-            (blindswitch_supervisor::WORKERS, blindswitch_supervisor::PRIORITY)
-        }
-        blindswitch_recorder::SERVICE => (blindswitch_recorder::WORKERS, blindswitch_recorder::PRIORITY),
-        // An unknown name fails later with the list of known ones.
-        _ => (Workers::PerCore, Priority::Loop),
-    };
+    // An unknown name fails later with the list of known ones.
+    let (workers, priority) =
+        spec(service).map_or((Workers::PerCore, Priority::Loop), |s| (s.workers, s.priority));
     blindswitch_bus::cli::service_runtime(workers, priority)
 }
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
 pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
     for (i, name) in names.iter().enumerate() {
-        if !KNOWN.contains(&name.as_str()) {
+        if spec(name).is_none() {
             bail!(
                 "rig profile {}: services[{i}] = {name:?} is not a service of this build (known: {})",
                 profile.origin,
-                KNOWN.join(", ")
+                known()
             );
         }
     }
@@ -57,7 +59,7 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
-    let known: Vec<&str> = KNOWN.iter().copied().chain([crate::up::SECTION]).collect();
+    let known: Vec<&str> = SPECS.iter().map(|s| s.name).chain([crate::up::SECTION]).collect();
     if let Some(unknown) = profile.section_names().find(|s| !known.contains(s)) {
         return Err(blindswitch_bus::profile::ProfileError::Invalid {
             origin: profile.origin.clone(),
@@ -103,7 +105,7 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
             blindswitch_encoder::SERVICE => blindswitch_encoder::run(node, profile, cancel).await?,
             blindswitch_policy::SERVICE => blindswitch_policy::run(node, profile, cancel).await?,
             blindswitch_supervisor::SERVICE => blindswitch_supervisor::run(node, profile, cancel).await?,
-            other => bail!("{other} is not a service of this build (known: {})", KNOWN.join(", ")),
+            other => bail!("{other} is not a service of this build (known: {})", known()),
         }
         Ok(())
     }
@@ -114,6 +116,7 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+    use blindswitch_schemas::keys::Query;
 
     #[test]
     fn every_built_in_profile_has_settings_its_services_accept() {
@@ -148,6 +151,82 @@ mod tests {
         assert_eq!((enc.model.as_path(), pol.model.as_path()), (path, path));
         let hand: blindswitch_hand::HandSettings = profile.section(blindswitch_hand::SERVICE).expect("reads");
         assert_eq!(hand.bus, "cannelloni:127.0.0.1:20000");
+    }
+
+    #[test]
+    fn the_access_table_grants_each_service_what_its_spec_declares() {
+        for spec in SPECS {
+            let id = blindswitch_bus::access::IDENTITIES
+                .iter()
+                .find(|i| i.name == spec.name)
+                .unwrap_or_else(|| panic!("no identity for the service {}", spec.name));
+            let topics = |t: &[blindswitch_schemas::keys::Topic]| {
+                let mut paths: Vec<String> = t.iter().map(|t| t.path()).collect();
+                paths.sort();
+                paths
+            };
+            let queries = |q: &mut dyn Iterator<Item = &Query>| {
+                let mut paths: Vec<&str> = q.map(|q| q.path()).collect();
+                paths.sort_unstable();
+                paths
+            };
+            assert!(id.service, "{}", spec.name);
+            assert_eq!(topics(id.publishes), topics(spec.publishes), "{} publishes", spec.name);
+            assert_eq!(
+                queries(&mut id.serves.iter()),
+                queries(&mut spec.serves.iter()),
+                "{} serves",
+                spec.name
+            );
+            // `collect` drives the teacher with the supervisor's identity: it is the
+            // supervisor's side of a demonstration.
+            let collect: &[Query] = if spec.name == blindswitch_supervisor::SERVICE {
+                &[Query::TeacherArm, Query::TeacherStart]
+            } else {
+                &[]
+            };
+            assert_eq!(
+                queries(&mut id.asks.iter()),
+                queries(&mut spec.asks.iter().chain(spec.may_ask).chain(collect)),
+                "{} asks",
+                spec.name
+            );
+        }
+    }
+
+    #[test]
+    fn architecture_md_draws_the_graph_the_specs_make() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../ARCHITECTURE.md");
+        let text = std::fs::read_to_string(&path).expect("ARCHITECTURE.md reads");
+        let chart = blindswitch_bus::spec::mermaid(SPECS);
+        assert!(
+            text.contains(&format!("```mermaid\n{chart}```\n")),
+            "ARCHITECTURE.md's service graph is not `blindswitch graph`'s; put this there:\n{chart}"
+        );
+    }
+
+    #[test]
+    fn every_built_in_profile_with_evals_services_leaves_no_topic_or_query_unanswered() {
+        for name in ["sim", "sim-ideal", "sim-secure", "emulated", "real"] {
+            let profile = RigProfile::load(name).expect("a built-in profile loads");
+            let mut set: Vec<ServiceSpec> =
+                profile.services.iter().map(|n| *spec(n).expect("a known service")).collect();
+            for extra in ["encoder", "policy", "supervisor"] {
+                if !profile.services.iter().any(|s| s == extra) {
+                    set.push(*spec(extra).expect("known"));
+                }
+            }
+            let gaps = blindswitch_bus::spec::gaps(&set);
+            assert!(gaps.is_empty(), "profile {name}: {gaps:?}");
+        }
+        // Without the encoder, the policy has no features: the check says so.
+        let without: Vec<ServiceSpec> = SPECS.iter().filter(|s| s.name != "encoder").copied().collect();
+        let gaps = blindswitch_bus::spec::gaps(&without);
+        assert_eq!(
+            gaps.unpublished,
+            vec![(blindswitch_schemas::keys::Topic::TactileFeatures, vec!["policy"])]
+        );
+        assert_eq!(gaps.unserved, vec![(Query::EncoderStart, vec!["supervisor"])]);
     }
 
     #[test]

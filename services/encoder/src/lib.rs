@@ -19,7 +19,7 @@ use blindswitch_inputs::scale_tactile;
 use blindswitch_inputs::Baseline;
 use blindswitch_model::{Model, OnlineEncoder};
 use blindswitch_schemas::control::{TrialAck, ENCODER_START};
-use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::keys::{Query, Topic};
 use blindswitch_schemas::layout::thumb_values;
 use blindswitch_schemas::{TactileFeatures, TactileFrame};
 use serde::Deserialize;
@@ -37,6 +37,21 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 
 /// Its process's priority: on the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the tactile feature encoder",
+    publishes: &[Topic::TactileFeatures],
+    needs: &[Topic::TactileRaw],
+    takes: &[],
+    serves: &[Query::EncoderStart],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
 
 /// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).
 const RECENT_FRAMES: usize = 10;

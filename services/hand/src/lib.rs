@@ -47,6 +47,21 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 /// Its process's priority: on the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
 
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the Allegro Hand driver",
+    publishes: &[Topic::HandState, Topic::HandStatus],
+    needs: &[Topic::HandCommand],
+    takes: &[],
+    serves: &[],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
+
 /// The `[hand]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -33,7 +33,7 @@ use blindswitch_inputs::Modality;
 use blindswitch_model::{Model, Online};
 use blindswitch_schemas::control::{TrialAck, POLICY_START, POLICY_STOP};
 use blindswitch_schemas::keys::services::SUPERVISOR;
-use blindswitch_schemas::keys::{ServiceName, Topic};
+use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::{is_tick, TICK_NS};
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, PolicyOutput, TactileFeatures};
@@ -52,6 +52,21 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 
 /// Its process's priority: on the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the attention-LSTM policy: the one that commands the hand in a trial",
+    publishes: &[Topic::HandCommand, Topic::PolicyOutput],
+    needs: &[Topic::HandState, Topic::TactileFeatures],
+    takes: &[],
+    serves: &[Query::PolicyStart, Query::PolicyStop],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
 
 /// The `[policy]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]

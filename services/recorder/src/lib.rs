@@ -20,6 +20,21 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 /// Its process's priority: off the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Background;
 
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the recorder (reads everything)",
+    publishes: &[],
+    needs: &[],
+    takes: &blindswitch_schemas::keys::Topic::ALL,
+    serves: &[],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
+
 /// Where this run writes: `out` if given (refused later if it exists: a recording is never
 /// overwritten), else a new file in the profile's folder named for the rig and the second,
 /// with `-2`, `-3`, ... where that name is taken (a recorder restarted within the second).

@@ -49,6 +49,23 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 /// stores), so the loop services go first for a core.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Background;
 
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the supervisor: resets the world, starts and stops encoder and policy, stores trials",
+    publishes: &[Topic::TrialEvents],
+    needs: &[Topic::HandState, Topic::HandCommand],
+    // The lid's truth where a simulator judges; the drivers' status where there are drivers.
+    takes: &[Topic::WorldState, Topic::HandStatus, Topic::TactileStatus],
+    serves: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
+    asks: &[Query::EncoderStart, Query::PolicyStart, Query::PolicyStop],
+    // Only with `judge = "world"`: an operator places the real rig's bottle.
+    may_ask: &[Query::WorldReset, Query::WorldObjects],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
+
 /// The `[supervisor]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
 #[serde(default, deny_unknown_fields)]

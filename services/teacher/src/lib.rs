@@ -21,13 +21,28 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 /// Its process's priority: on the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
 
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the scripted teacher of the demonstrations (commands the hand when armed)",
+    publishes: &[Topic::HandCommand, Topic::TeacherState],
+    needs: &[Topic::HandState, Topic::WorldState],
+    takes: &[],
+    serves: &[Query::TeacherArm, Query::TeacherStart],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
+
 use std::collections::HashMap;
 
 use anyhow::Context;
 use blindswitch_bus::control::Server;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_schemas::control::{TeacherAck, TEACHER_ARM, TEACHER_START};
-use blindswitch_schemas::keys::Topic;
+use blindswitch_schemas::keys::{Query, Topic};
 use blindswitch_schemas::timing::is_tick;
 use blindswitch_schemas::{CommandMode, HandCommand, HandState, SubTask, TeacherState, WorldState};
 use blindswitch_sim::{Catalog, HandBuild, Imperfections, Placement, PositionFilter, Scene, SimError};

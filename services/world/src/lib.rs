@@ -31,7 +31,7 @@ use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
 use blindswitch_drivers::{HandDriverConfig, PositionFilter, TactileDriver};
 use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};
-use blindswitch_schemas::keys::{ServiceName, Topic};
+use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
 use blindswitch_sim::{Catalog, HandBuild, Imperfections, Rig, Scene, SimError, World, WorldConfig};
 use serde::Deserialize;
@@ -47,6 +47,21 @@ pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers
 
 /// Its process's priority: on the loop's path.
 pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
+
+/// What this service is on the bus: the graph `blindswitch graph` draws and the access
+/// table is checked against.
+pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
+    name: SERVICE,
+    role: "the simulated rig: hand state, skin frames, ground truth",
+    publishes: &[Topic::HandState, Topic::TactileRaw, Topic::WorldState, Topic::WorldHand],
+    needs: &[Topic::HandCommand],
+    takes: &[],
+    serves: &[Query::WorldReset, Query::WorldObjects],
+    asks: &[],
+    may_ask: &[],
+    workers: WORKERS,
+    priority: PRIORITY,
+};
 
 mod emulated;
 

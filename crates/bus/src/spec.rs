@@ -1,0 +1,182 @@
+//! The service graph as data. Each service crate declares one [`ServiceSpec`] (`SPEC`): the
+//! topics it publishes and needs, those it takes when they are there, the queries it serves
+//! and asks, and how its process runs. The `blindswitch` binary collects them
+//! (`registry::SPECS`) and derives from them the services it knows, their runtimes,
+//! `blindswitch graph` (the Mermaid chart ARCHITECTURE.md embeds) and `graph --check`;
+//! a test there holds [`crate::access`]'s rules to the same specs.
+
+use std::collections::BTreeMap;
+
+use blindswitch_schemas::keys::{Query, Topic};
+
+use crate::cli::{Priority, Workers};
+
+/// What one service is on the bus.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSpec {
+    /// Its name: the profile's `services` entry, its section, its liveliness token and its
+    /// certificate's identity.
+    pub name: &'static str,
+    /// What it does, in a few words.
+    pub role: &'static str,
+    /// Topics it publishes.
+    pub publishes: &'static [Topic],
+    /// Topics it cannot work without: a rig that has no publisher for one is incomplete.
+    pub needs: &'static [Topic],
+    /// Topics it takes when some service publishes them (the device drivers' status, which a
+    /// simulated rig has none of; everything, for the recorder).
+    pub takes: &'static [Topic],
+    /// Control queries it serves.
+    pub serves: &'static [Query],
+    /// Control queries it cannot work without an answer to.
+    pub asks: &'static [Query],
+    /// Control queries it asks only on some rigs (the supervisor resets a simulated world;
+    /// on the real rig an operator places the bottle).
+    pub may_ask: &'static [Query],
+    /// The threads of a process that runs it alone.
+    pub workers: Workers,
+    /// How that process is scheduled against the machine's others.
+    pub priority: Priority,
+}
+
+/// What a set of services would leave without a publisher or a server.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct Gaps {
+    /// Needed topics nobody of the set publishes, with who needs them.
+    pub unpublished: Vec<(Topic, Vec<&'static str>)>,
+    /// Asked queries nobody of the set serves, with who asks them.
+    pub unserved: Vec<(Query, Vec<&'static str>)>,
+}
+
+impl Gaps {
+    /// Whether every need and every question has an answer.
+    pub fn is_empty(&self) -> bool {
+        self.unpublished.is_empty() && self.unserved.is_empty()
+    }
+}
+
+/// The needed topics and asked queries of `set` that no member publishes or serves.
+pub fn gaps(set: &[ServiceSpec]) -> Gaps {
+    let mut unpublished: BTreeMap<String, (Topic, Vec<&'static str>)> = BTreeMap::new();
+    let mut unserved: BTreeMap<String, (Query, Vec<&'static str>)> = BTreeMap::new();
+    for s in set {
+        for t in s.needs.iter().filter(|t| !set.iter().any(|p| p.publishes.contains(t))) {
+            unpublished.entry(t.path()).or_insert((*t, Vec::new())).1.push(s.name);
+        }
+        for q in s.asks.iter().filter(|q| !set.iter().any(|p| p.serves.contains(q))) {
+            unserved.entry(q.path().to_owned()).or_insert((*q, Vec::new())).1.push(s.name);
+        }
+    }
+    Gaps { unpublished: unpublished.into_values().collect(), unserved: unserved.into_values().collect() }
+}
+
+/// The graph of `specs` as a Mermaid flowchart: a node per service; a solid edge from a
+/// publisher to each service that needs the topic, a dotted one to each that takes it when
+/// there (a service that takes every topic, the recorder, gets one edge from a node for the
+/// whole bus instead of thirteen); a thick edge labelled with the query from who asks (or
+/// may ask) to who serves. Edges between the same two services carry all their topics in one label.
+pub fn mermaid(specs: &[ServiceSpec]) -> String {
+    let mut out = String::from("flowchart LR\n");
+    for s in specs {
+        out.push_str(&format!("  {}[\"{}\"]\n", s.name, s.name));
+    }
+    let takes_all = |s: &ServiceSpec| Topic::ALL.iter().all(|t| s.takes.contains(t) || s.needs.contains(t));
+    // (from, to, solid) -> labels, in a stable order.
+    let mut edges: BTreeMap<(usize, usize, &str), Vec<String>> = BTreeMap::new();
+    for (ti, to) in specs.iter().enumerate() {
+        let all = takes_all(to);
+        for (topics, kind) in [(to.needs, "-->"), (to.takes, "-.->")] {
+            for t in topics.iter().filter(|_| !all || kind == "-->") {
+                for (fi, _) in
+                    specs.iter().enumerate().filter(|(_, p)| p.publishes.contains(t) && p.name != to.name)
+                {
+                    edges.entry((fi, ti, kind)).or_default().push(t.path());
+                }
+            }
+        }
+        if all {
+            out.push_str(&format!("  bus((\"every topic\")) -.-> {}\n", to.name));
+        }
+    }
+    for (ai, asker) in specs.iter().enumerate() {
+        for q in asker.asks.iter().chain(asker.may_ask) {
+            for (si, _) in specs.iter().enumerate().filter(|(_, s)| s.serves.contains(q)) {
+                edges.entry((ai, si, "==>")).or_default().push(q.path().to_owned());
+            }
+        }
+    }
+    for ((from, to, kind), labels) in edges {
+        out.push_str(&format!(
+            "  {} {kind}|\"{}\"| {}\n",
+            specs[from].name,
+            labels.join("<br>"),
+            specs[to].name
+        ));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const fn spec(
+        name: &'static str,
+        publishes: &'static [Topic],
+        needs: &'static [Topic],
+        serves: &'static [Query],
+        asks: &'static [Query],
+    ) -> ServiceSpec {
+        ServiceSpec {
+            name,
+            role: "",
+            publishes,
+            needs,
+            takes: &[],
+            serves,
+            asks,
+            may_ask: &[],
+            workers: Workers::One,
+            priority: Priority::Loop,
+        }
+    }
+
+    const WORLD: ServiceSpec = spec(
+        "world",
+        &[Topic::HandState, Topic::TactileRaw],
+        &[Topic::HandCommand],
+        &[Query::WorldReset],
+        &[],
+    );
+    const POLICY: ServiceSpec =
+        spec("policy", &[Topic::HandCommand], &[Topic::HandState, Topic::TactileFeatures], &[], &[]);
+    const SUPERVISOR: ServiceSpec =
+        spec("supervisor", &[], &[], &[], &[Query::WorldReset, Query::PolicyStart]);
+
+    #[test]
+    fn a_set_without_the_encoder_lacks_the_features_and_without_the_policy_its_start() {
+        let g = gaps(&[WORLD, POLICY, SUPERVISOR]);
+        assert_eq!(g.unpublished, vec![(Topic::TactileFeatures, vec!["policy"])]);
+        assert_eq!(g.unserved, vec![(Query::PolicyStart, vec!["supervisor"])]);
+        assert!(!g.is_empty());
+        assert!(gaps(&[WORLD])
+            .unpublished
+            .iter()
+            .any(|(t, who)| *t == Topic::HandCommand && who == &["world"]));
+    }
+
+    #[test]
+    fn the_chart_has_a_node_per_service_and_one_edge_per_pair_with_every_topic_on_it() {
+        let chart = mermaid(&[WORLD, POLICY, SUPERVISOR]);
+        assert!(chart.starts_with("flowchart LR\n"), "{chart}");
+        assert!(chart.contains("  world -->|\"hand/state\"| policy\n"), "{chart}");
+        assert!(chart.contains("  policy -->|\"hand/command\"| world\n"), "{chart}");
+        assert!(chart.contains("  supervisor ==>|\"world/reset\"| world\n"), "{chart}");
+        assert!(!chart.contains("policy/start"), "a query nobody serves draws no edge: {chart}");
+        let recorder =
+            ServiceSpec { name: "recorder", takes: &Topic::ALL, ..spec("recorder", &[], &[], &[], &[]) };
+        let chart = mermaid(&[WORLD, recorder]);
+        assert!(chart.contains("bus((\"every topic\")) -.-> recorder"), "{chart}");
+        assert!(!chart.contains("| recorder"), "no edge per topic to a service that takes them all: {chart}");
+    }
+}
