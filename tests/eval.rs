@@ -182,6 +182,14 @@ fn abort_record(line: &str) -> serde_json::Value {
     serde_json::from_str(event["detail"].as_str().unwrap()).unwrap()
 }
 
+/// How far a held joint's reading may stray: above the read noise alone, below any motion.
+/// The sim rig's readings carry 0.001 rad of noise a read, filtered as the reference driver
+/// does and quantized to CAN counts; on a hand nobody commands that alone moves a reading up
+/// to 0.0018-0.0023 rad from the first of 50 (measured 2026-12-24 over nine windows, so the
+/// 2e-3 this was failed now and then). A drift or a sag is ten times more (the 0.01 rad of
+/// backlash), a jump fifty.
+const STILL_RAD: f64 = 5e-3;
+
 /// Asserts that no joint of `states` (echoed `HandState`s) is further than `bound` rad from
 /// where it is in the first of them.
 fn assert_still(states: &[serde_json::Value], bound: f64, what: &str) {
@@ -213,7 +221,7 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
     let lines = rig.run(&["topic", "echo", "hand/state", "--count", "80"]);
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_still(&states, 0.1, "(a jump) while no policy ran");
-    assert_still(&states[30..], 2e-3, "while no policy ran");
+    assert_still(&states[30..], STILL_RAD, "while no policy ran");
     for s in &states[30..] {
         for j in 0..16 {
             assert!(s["velocity_rad_s"][j].as_f64().unwrap().abs() < 0.05);
@@ -607,7 +615,7 @@ fn a_stalled_policy_in_wall_clock_pace_has_the_hand_held_still_and_its_trial_abo
     let before = commands.lines.try_iter().count();
     signal(policy, "CONT");
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
-    assert_still(&states[50..], 2e-3, "while the policy was stalled");
+    assert_still(&states[50..], STILL_RAD, "while the policy was stalled");
     let detail = abort_record(&aborted);
     let reason = detail["reason"].as_str().unwrap();
     assert!(reason.starts_with("no command from the policy for 1.0 s"), "{reason}");
