@@ -113,8 +113,15 @@ fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
     let gaps: Vec<u64> =
         summary["tick_gaps"].as_array().unwrap().iter().map(|g| g.as_u64().unwrap()).collect();
     assert_eq!(gaps.len(), 5);
-    // Until world has taken the first command it runs free: the first gap can be longer.
-    assert!(gaps[1..].iter().all(|g| *g == 1), "a tick passed without its live commander: {gaps:?}");
+    // Until world has taken a command it runs free, so the gaps up to the first command it
+    // takes can be anything: a first command sent before the commander had a route is lost,
+    // and a command that arrives while world runs free attaches it at the next tick boundary,
+    // one or two ticks on (seen on CI: [671, 2, 1, 1, 1]). From the first tick it waited for
+    // on, every gap is one; a world that did not wait for its live commander would pass a
+    // tick at every 1 s deadline of the 1.5 s thought, a gap of two each time.
+    let waited_from = gaps.iter().position(|g| *g == 1).unwrap_or(gaps.len());
+    assert!(waited_from <= 2, "world never waited for its live commander: {gaps:?}");
+    assert!(gaps[waited_from..].iter().all(|g| *g == 1), "a tick passed without its live commander: {gaps:?}");
 
     // The commander has left: nobody is waited for, world runs free again.
     let stamp = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["stamp_ns"].as_u64().unwrap();
