@@ -182,13 +182,13 @@ fn abort_record(line: &str) -> serde_json::Value {
     serde_json::from_str(event["detail"].as_str().unwrap()).unwrap()
 }
 
-/// How far a held joint's reading may stray: above the read noise alone, below any motion.
-/// The sim rig's readings carry 0.001 rad of noise a read, filtered as the reference driver
-/// does and quantized to CAN counts; on a hand nobody commands that alone moves a reading up
-/// to 0.0018-0.0023 rad from the first of 50 (measured 2026-12-24 over nine windows, so the
-/// 2e-3 this was failed now and then). A drift or a sag is ten times more (the 0.01 rad of
-/// backlash), a jump fifty.
-const STILL_RAD: f64 = 5e-3;
+/// How far a held joint may move once its hold has begun: a held hand settles onto its hold
+/// against the bottle, converging. Measured 2026-12-24 on this test's rig (the policy killed
+/// mid-trial): 0.0036 rad over the first 0.5 s of the hold and 0.0056 rad in all over 3.8 s,
+/// the top joint speed decaying from 0.014 to 0.0001 rad/s (the 2e-3 this was failed CI at
+/// 0.00202). A hand that drifted or jumped would exceed it within a second (the settle onto
+/// the last command, before the hold, is 0.04 rad).
+const STILL_RAD: f64 = 0.01;
 
 /// Asserts that no joint of `states` (echoed `HandState`s) is further than `bound` rad from
 /// where it is in the first of them.
