@@ -214,17 +214,20 @@ fn a_killed_policy_aborts_the_trial_the_hand_holds_and_the_next_trial_runs_when_
     assert_eq!(detail["outcome"], "aborted");
     assert!(detail["reason"].as_str().unwrap().contains("policy died"), "{detail}");
 
-    // Nobody commands the hand now: it holds where it was, it does not jump or drift. The
-    // first 300 ms of sim time may still settle onto the last command (PD lag, a few
-    // hundredths of a radian); after that
-    // (the driver's watchdog) it must be still.
-    let lines = rig.run(&["topic", "echo", "hand/state", "--count", "80"]);
+    // Nobody commands the hand now: it holds where it was, it does not jump or drift. Until
+    // the driver's watchdog holds (300 ms of sim time after the last command) it may still
+    // settle onto that command (PD lag, a few hundredths of a radian), and the echo may begin
+    // before the last command was taken (how soon after the kill it subscribes is the
+    // machine's load: on a loaded machine the first 300 ms were still moving at over
+    // 0.05 rad/s). A second of sim time on, the hold has settled: still, and slow.
+    let lines = rig.run(&["topic", "echo", "hand/state", "--count", "150"]);
     let states: Vec<serde_json::Value> = lines.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_still(&states, 0.1, "(a jump) while no policy ran");
-    assert_still(&states[30..], STILL_RAD, "while no policy ran");
-    for s in &states[30..] {
+    assert_still(&states[100..], STILL_RAD, "while no policy ran");
+    for s in &states[100..] {
         for j in 0..16 {
-            assert!(s["velocity_rad_s"][j].as_f64().unwrap().abs() < 0.05);
+            let v = s["velocity_rad_s"][j].as_f64().unwrap().abs();
+            assert!(v < 0.05, "joint {j} at {v} rad/s a second into the hold");
         }
     }
 
