@@ -121,7 +121,10 @@ fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
     // tick at every 1 s deadline of the 1.5 s thought, a gap of two each time.
     let waited_from = gaps.iter().position(|g| *g == 1).unwrap_or(gaps.len());
     assert!(waited_from <= 2, "world never waited for its live commander: {gaps:?}");
-    assert!(gaps[waited_from..].iter().all(|g| *g == 1), "a tick passed without its live commander: {gaps:?}");
+    assert!(
+        gaps[waited_from..].iter().all(|g| *g == 1),
+        "a tick passed without its live commander: {gaps:?}"
+    );
 
     // The commander has left: nobody is waited for, world runs free again.
     let stamp = |l: &str| serde_json::from_str::<serde_json::Value>(l).unwrap()["stamp_ns"].as_u64().unwrap();

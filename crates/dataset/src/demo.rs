@@ -6,7 +6,7 @@ use blindswitch_inputs::{clip_tactile, Baseline};
 use blindswitch_schemas::layout::JOINTS;
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{decode, HandState, SubTask, TactileFrame, TeacherState};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 /// A demonstration could not be read. Names the file.
 #[derive(Debug, thiserror::Error)]
@@ -33,16 +33,64 @@ pub enum DemoError {
     },
 }
 
-#[derive(Debug, Deserialize)]
-struct Sidecar {
-    recording: String,
-    object: String,
-    trained: bool,
-    initial_offset_m: f64,
-    seed: u64,
-    start_ns: u64,
-    end_ns: u64,
-    kept: bool,
+/// The sidecar of one demonstration (`<name>.json`, next to `<name>.mcap`): what `collect`
+/// writes and `dataset build` reads, one type for both. Fields an older `collect` did not
+/// write read as their defaults.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sidecar {
+    /// The recording's file name (or, in `collect`'s summary, its path).
+    pub recording: String,
+    /// Bottle.
+    pub object: String,
+    /// Trained set or not.
+    pub trained: bool,
+    /// Start offset from the window centre, in metres.
+    pub initial_offset_m: f64,
+    /// The world's seed for the demonstration.
+    pub seed: u64,
+    /// Which run of this bottle and offset.
+    #[serde(default)]
+    pub repetition: u32,
+    /// Sim time of the first tick, in nanoseconds.
+    pub start_ns: u64,
+    /// Sim time of the last tick, in nanoseconds.
+    pub end_ns: u64,
+    /// Its length, in seconds.
+    #[serde(default)]
+    pub duration_s: f64,
+    /// Whether the cap opened.
+    #[serde(default)]
+    pub opened: bool,
+    /// Opening attempts (flicks).
+    #[serde(default)]
+    pub attempts: u32,
+    /// Slides of the bottle.
+    #[serde(default)]
+    pub slides: usize,
+    /// Whether `collect` kept it (a rejected one is under `rejected/`).
+    pub kept: bool,
+    /// Why it was not kept.
+    #[serde(default)]
+    pub reason: Option<String>,
+    /// The teacher's sub-tasks in order.
+    #[serde(default)]
+    pub timeline: Vec<TimelineSegment>,
+    /// The software that recorded it.
+    #[serde(default)]
+    pub software: String,
+}
+
+/// One sub-task of a demonstration's timeline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimelineSegment {
+    /// `grasp`, `open`, `retract`, `slide` or `done` ([`SubTask::name`]).
+    pub subtask: String,
+    /// Slide direction of a slide segment (-1, +1), else 0.
+    pub direction: i8,
+    /// Sim time of its first tick, in nanoseconds.
+    pub start_ns: u64,
+    /// Sim time of its last tick, in nanoseconds.
+    pub end_ns: u64,
 }
 
 /// A demonstration at 10 Hz, before scaling.
@@ -194,5 +242,38 @@ mod tests {
         for (k, v) in held.iter().enumerate() {
             assert_eq!(*v, ((k * 10) as f64 * 0.01).sin());
         }
+    }
+
+    #[test]
+    fn a_sidecar_reads_back_as_written_and_one_of_an_older_collect_takes_the_defaults() {
+        let side = Sidecar {
+            recording: "demo-003.mcap".into(),
+            object: "trained-b".into(),
+            trained: true,
+            initial_offset_m: -0.0075,
+            seed: 11,
+            repetition: 1,
+            start_ns: 1_000_000_000,
+            end_ns: 9_000_000_000,
+            duration_s: 8.0,
+            opened: true,
+            attempts: 2,
+            slides: 1,
+            kept: true,
+            reason: None,
+            timeline: vec![TimelineSegment {
+                subtask: SubTask::Slide.name().into(),
+                direction: -1,
+                start_ns: 2_000_000_000,
+                end_ns: 3_000_000_000,
+            }],
+            software: "blindswitch 0.1.0".into(),
+        };
+        let text = serde_json::to_string_pretty(&side).unwrap();
+        assert_eq!(serde_json::from_str::<Sidecar>(&text).unwrap(), side);
+        let old = r#"{"recording": "d.mcap", "object": "trained-a", "trained": true,
+            "initial_offset_m": 0.0, "seed": 3, "start_ns": 5, "end_ns": 9, "kept": false}"#;
+        let old: Sidecar = serde_json::from_str(old).unwrap();
+        assert_eq!((old.repetition, old.attempts, old.timeline.len(), old.kept), (0, 0, 0, false));
     }
 }

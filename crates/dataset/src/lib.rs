@@ -18,6 +18,6 @@ pub mod load;
 pub mod noise;
 
 pub use build::{build, BuildOptions, BuildReport, Manifest};
-pub use demo::{read_demo, Demo, DemoError};
+pub use demo::{read_demo, Demo, DemoError, Sidecar, TimelineSegment};
 pub use load::{Dataset, LoadError, SplitTensors};
 pub use noise::{noise_rng, NoiseConfig};

@@ -81,6 +81,7 @@ enum AnalyzeCommand {
     /// Example (each database from `eval --set world.imperfection_level=L --db ...`):
     ///   blindswitch analyze sensitivity --level 0=results/level0.sqlite \
     ///       --level 1=results/results.sqlite --level 2=results/level2.sqlite --png sensitivity.png
+    #[command(verbatim_doc_comment)]
     Sensitivity {
         /// LEVEL=PATH: the results database evaluated at that level (repeatable).
         #[arg(long = "level", required = true)]

@@ -8,11 +8,11 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, presence, Hub, Node, RigProfile};
+use blindswitch_dataset::{Sidecar, TimelineSegment};
 use blindswitch_schemas::control::{ResetRequest, TeacherStart, TEACHER_ARM, TEACHER_START, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{SubTask, TeacherState, WorldState};
 use blindswitch_sim::Catalog;
-use serde::Serialize;
 use tokio_util::sync::CancellationToken;
 
 /// Record demonstrations of the scripted teacher on the simulated rig.
@@ -51,38 +51,6 @@ pub struct CollectArgs {
     /// Join a hub that already runs instead of starting one.
     #[arg(long)]
     no_hub: bool,
-}
-
-/// One sub-task of a demonstration's timeline.
-#[derive(Debug, Clone, Serialize)]
-struct Segment {
-    #[serde(serialize_with = "subtask_name")]
-    subtask: SubTask,
-    /// Slide direction of a slide segment (-1, +1), else 0.
-    direction: i8,
-    start_ns: u64,
-    end_ns: u64,
-}
-
-/// The sidecar of one demonstration.
-#[derive(Debug, Clone, Serialize)]
-struct Demonstration {
-    recording: String,
-    object: String,
-    trained: bool,
-    initial_offset_m: f64,
-    seed: u64,
-    repetition: u32,
-    start_ns: u64,
-    end_ns: u64,
-    duration_s: f64,
-    opened: bool,
-    attempts: u32,
-    slides: usize,
-    kept: bool,
-    reason: Option<String>,
-    timeline: Vec<Segment>,
-    software: &'static str,
 }
 
 fn objects(spec: &str, catalog: &Catalog) -> anyhow::Result<Vec<(String, bool)>> {
@@ -178,7 +146,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     bar.finish_and_clear();
     let wall_s = wall.elapsed().as_secs_f64();
 
-    let kept: Vec<&Demonstration> = demos.iter().filter(|d| d.kept).collect();
+    let kept: Vec<&Sidecar> = demos.iter().filter(|d| d.kept).collect();
     let manifest = serde_json::json!({
         "demonstrations": demos,
         "kept": kept.len(),
@@ -267,7 +235,7 @@ async fn demonstrate(
     offset: f64,
     rep: u32,
     seed: u64,
-) -> anyhow::Result<Demonstration> {
+) -> anyhow::Result<Sidecar> {
     let timeout = Duration::from_secs(10);
     let session = node.session();
     let rig = &profile.rig;
@@ -294,7 +262,7 @@ async fn demonstrate(
         .await?;
 
     let limit_ns = start_ns + (args.limit_s * 1e9) as u64;
-    let mut timeline: Vec<Segment> = Vec::new();
+    let mut timeline: Vec<TimelineSegment> = Vec::new();
     let mut attempts = 0;
     let mut finished = false;
     let mut end_ns = start_ns;
@@ -309,9 +277,9 @@ async fn demonstrate(
                 end_ns = end_ns.max(label.stamp_ns);
                 attempts = label.attempt;
                 match timeline.last_mut() {
-                    Some(s) if s.subtask == label.subtask => s.end_ns = label.stamp_ns,
-                    _ => timeline.push(Segment {
-                        subtask: label.subtask,
+                    Some(s) if s.subtask == label.subtask.name() => s.end_ns = label.stamp_ns,
+                    _ => timeline.push(TimelineSegment {
+                        subtask: label.subtask.name().to_owned(),
                         direction: label.direction,
                         start_ns: label.stamp_ns,
                         end_ns: label.stamp_ns,
@@ -342,7 +310,7 @@ async fn demonstrate(
     if let Some(world) = worlds.try_recv() {
         opened = world.opened;
     }
-    let slides = timeline.iter().filter(|s| s.subtask == SubTask::Slide).count();
+    let slides = timeline.iter().filter(|s| s.subtask == SubTask::Slide.name()).count();
     let reason = if !finished {
         Some(format!("not finished within {} s of sim time", args.limit_s))
     } else if !opened {
@@ -353,7 +321,7 @@ async fn demonstrate(
         None
     };
     let kept = reason.is_none();
-    let mut demo = Demonstration {
+    let mut demo = Sidecar {
         recording: path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
         object: object.to_owned(),
         trained,
@@ -369,7 +337,7 @@ async fn demonstrate(
         kept,
         reason,
         timeline,
-        software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")),
+        software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned(),
     };
     let dir = if kept { args.out.clone() } else { args.out.join("rejected") };
     if !kept {
@@ -383,11 +351,7 @@ async fn demonstrate(
     Ok(demo)
 }
 
-fn subtask_name<S: serde::Serializer>(subtask: &SubTask, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(subtask.name())
-}
-
-fn write_sidecar(path: &Path, demo: &Demonstration) -> anyhow::Result<()> {
+fn write_sidecar(path: &Path, demo: &Sidecar) -> anyhow::Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(demo)?)
         .with_context(|| format!("cannot write {}", path.display()))
 }
