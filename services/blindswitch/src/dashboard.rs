@@ -24,7 +24,7 @@ use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{AnyMessage, TrialEventKind};
 use blindswitch_supervisor::store::Store;
 
-use crate::eval::query_results;
+use crate::results::query_results;
 use crate::skin_picture;
 
 /// Serve the rig and its results to a web browser (http://ADDRESS/).

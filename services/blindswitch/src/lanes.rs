@@ -97,7 +97,7 @@ pub async fn eval_lanes(
             if let Some(status) = child.try_wait()? {
                 break status;
             }
-            pb.set_position(crate::eval::stored_count(db, Some(&protocol.name)) as u64);
+            pb.set_position(crate::results::stored_count(db, Some(&protocol.name)) as u64);
             tokio::time::sleep(std::time::Duration::from_secs(1)).await;
         };
         if !status.success() {

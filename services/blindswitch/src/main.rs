@@ -21,6 +21,7 @@ mod metrics;
 mod plot;
 mod progress;
 mod registry;
+mod results;
 mod sensitivity;
 mod sim;
 mod skin_picture;
@@ -88,7 +89,7 @@ enum Command {
     Eval(eval::EvalArgs),
     Judge(judge::JudgeArgs),
     Analyze(analyze::AnalyzeArgs),
-    Results(eval::ResultsArgs),
+    Results(results::ResultsArgs),
     Bench(bench::BenchArgs),
     /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
     /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
@@ -155,7 +156,7 @@ fn main() -> ExitCode {
             Command::Eval(args) => eval::eval(&cli.bus, args).await,
             Command::Judge(args) => judge::judge(&cli.bus, args).await,
             Command::Analyze(args) => analyze::analyze(args),
-            Command::Results(args) => eval::results(&cli.bus, args).await,
+            Command::Results(args) => results::results(&cli.bus, args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
             Command::Fuzz(args) => fuzz::run(args),
             Command::Soak(args) => soak::soak(&cli.bus, args).await,

@@ -12,7 +12,8 @@ use blindswitch_bus::{open_observer_session, presence, shutdown};
 use blindswitch_schemas::control::ResultsFilter;
 use blindswitch_schemas::keys::RigId;
 
-use crate::eval::{latency_probes, query_results, Latency};
+use crate::eval::{latency_probes, Latency};
+use crate::results::query_results;
 
 /// Serve the rig's counters in the Prometheus text format (http://ADDRESS/metrics).
 ///

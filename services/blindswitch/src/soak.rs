@@ -122,7 +122,7 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
             break status;
         }
         let t_s = t0.elapsed().as_secs_f64();
-        let stored = crate::eval::stored_count(&db, None);
+        let stored = crate::results::stored_count(&db, None);
         progress.push((t_s, stored));
         pb.set_position(stored as u64);
         let mut tree = vec![(eval_pid, "eval".to_owned())];
