@@ -230,6 +230,27 @@ mod tests {
     }
 
     #[test]
+    fn the_compose_files_services_are_of_this_build_and_leave_nothing_unanswered() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/compose/compose.yaml");
+        let text = std::fs::read_to_string(&path).expect("compose.yaml reads");
+        // Each container runs `blindswitch service NAME`; the commented-out drivers of the real
+        // rig are not run.
+        let names: Vec<&str> = text
+            .lines()
+            .filter(|l| !l.trim_start().starts_with('#'))
+            .filter_map(|l| l.trim().strip_prefix("command: [\"service\", \""))
+            .filter_map(|rest| rest.strip_suffix("\"]"))
+            .collect();
+        assert!(names.len() >= 2, "{}: no `service` commands read in it: {names:?}", path.display());
+        let set: Vec<ServiceSpec> = names
+            .iter()
+            .map(|n| *spec(n).unwrap_or_else(|| panic!("compose runs {n}, no service of this build")))
+            .collect();
+        let gaps = blindswitch_bus::spec::gaps(&set);
+        assert!(gaps.is_empty(), "compose.yaml: {gaps:?}");
+    }
+
+    #[test]
     fn a_misspelt_topic_left_out_of_recordings_is_refused_naming_the_topics_there_are() {
         let mut profile = RigProfile::load("sim").expect("the sim profile loads");
         profile.set("supervisor.record_exclude=[\"tactile/rwa\"]").expect("--set takes any value");
