@@ -5,8 +5,9 @@ use blindswitch_bus::{Node, RigProfile, ServiceSpec};
 use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
-/// Every service this build knows, each as its crate declares it (`SPEC`), in the order `up`
-/// starts them. The names, the runtimes, `blindswitch graph` and `graph --check` come from
+/// Every service this build knows, each as its crate declares it (`SPEC`), in the order
+/// `blindswitch graph` draws them (`up` starts a profile's services in the profile's order). The
+/// names, the runtimes, `blindswitch graph` and `graph --check` come from
 /// here; `tests::the_access_table_grants_each_service_what_its_spec_declares` holds
 /// `blindswitch_bus::access` to the same.
 pub const SPECS: &[ServiceSpec] = &[
