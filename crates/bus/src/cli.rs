@@ -225,16 +225,12 @@ fn lower_priority(by: i32) -> std::io::Result<()> {
 pub struct ServiceBinary {
     /// The binary's name, e.g. `bs-policy`.
     pub bin: &'static str,
-    /// The service's name on the bus, e.g. `policy`.
-    pub service: &'static str,
+    /// The service it runs: its name on the bus, its threads and its priority.
+    pub spec: crate::ServiceSpec,
     /// One line on what it does.
     pub about: &'static str,
     /// An example command line.
     pub example: &'static str,
-    /// The threads its process runs its tasks on.
-    pub workers: Workers,
-    /// Its process's priority.
-    pub priority: Priority,
 }
 
 /// The whole `main` of a service binary that takes only the bus flags: parses them, logs to
@@ -258,9 +254,9 @@ where
         Err(e) => e.exit(),
     };
     init_logging();
-    let runtime = service_runtime(binary.workers, binary.priority)?;
+    let runtime = service_runtime(binary.spec.workers, binary.spec.priority)?;
     runtime.block_on(async {
-        let (profile, node, cancel) = start_service(&bus, binary.service).await?;
+        let (profile, node, cancel) = start_service(&bus, binary.spec.name).await?;
         run(node, profile, cancel).await
     })
 }

@@ -31,13 +31,6 @@ pub const DEFAULT_MODEL: &str = blindswitch_model::VARIANT_I;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::ENCODER;
 
-/// The threads a process running only this service uses: one, for the start query (frames are
-/// encoded on Zenoh's receive thread).
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
-
-/// Its process's priority: on the loop's path.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -49,8 +42,11 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::EncoderStart],
     asks: &[],
     may_ask: &[],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // The threads a process running only this service uses: one, for the start query (frames
+    // are encoded on Zenoh's receive thread).
+    workers: blindswitch_bus::cli::Workers::One,
+    // On the loop's path.
+    priority: blindswitch_bus::cli::Priority::Loop,
 };
 
 /// Frames kept for a trial start that comes after its first frames (one whole-skin cycle).

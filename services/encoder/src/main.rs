@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-encoder",
-    service: blindswitch_encoder::SERVICE,
     about: "Turns tactile frames into autoencoder features with a model file's encoders.",
     example: "bs-encoder --rig sim --set encoder.model=models/variant-i.safetensors",
-    workers: blindswitch_encoder::WORKERS,
-    priority: blindswitch_encoder::PRIORITY,
+    spec: blindswitch_encoder::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -40,13 +40,6 @@ pub use control::{LoopEvent, LoopStats};
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::HAND;
 
-/// The threads a process running only this service uses. One message loop: the hand's 333 Hz
-/// cycle and the tick's command.
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
-
-/// Its process's priority: on the loop's path.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -58,8 +51,10 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[],
     asks: &[],
     may_ask: &[],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // One message loop: the hand's 333 Hz cycle and the tick's command.
+    workers: blindswitch_bus::cli::Workers::One,
+    // On the loop's path.
+    priority: blindswitch_bus::cli::Priority::Loop,
 };
 
 /// The `[hand]` section of a rig profile.

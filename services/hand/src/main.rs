@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-hand",
-    service: blindswitch_hand::SERVICE,
     about: "Drives an Allegro Hand v4 on CAN: HandCommand in, HandState and hand/status out.",
     example: "bs-hand --rig real --set hand.bus=socketcan:can0",
-    workers: blindswitch_hand::WORKERS,
-    priority: blindswitch_hand::PRIORITY,
+    spec: blindswitch_hand::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

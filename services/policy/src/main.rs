@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-policy",
-    service: blindswitch_policy::SERVICE,
     about: "Runs a model file as the rig's policy, at 10 Hz on the bus.",
     example: "bs-policy --rig sim --set policy.model=models/variant-i.safetensors",
-    workers: blindswitch_policy::WORKERS,
-    priority: blindswitch_policy::PRIORITY,
+    spec: blindswitch_policy::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

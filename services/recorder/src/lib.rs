@@ -13,13 +13,6 @@ pub use blindswitch_capture::{Capture, RecorderReport, RecorderSettings, SECTION
 /// The service's name on the bus.
 pub const SERVICE: &str = SECTION;
 
-/// The threads a process running only this service uses: it writes and compresses MCAP chunks
-/// beside taking every message.
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::PerCore;
-
-/// Its process's priority: off the loop's path.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Background;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -31,8 +24,10 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[],
     asks: &[],
     may_ask: &[],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // It writes and compresses MCAP chunks beside taking every message.
+    workers: blindswitch_bus::cli::Workers::PerCore,
+    // Off the loop's path.
+    priority: blindswitch_bus::cli::Priority::Background,
 };
 
 /// Where this run writes: `out` if given (refused later if it exists: a recording is never

@@ -22,7 +22,7 @@ struct Args {
 fn main() -> anyhow::Result<()> {
     init_logging();
     let args = Args::parse();
-    let runtime = service_runtime(blindswitch_recorder::WORKERS, blindswitch_recorder::PRIORITY)?;
+    let runtime = service_runtime(blindswitch_recorder::SPEC.workers, blindswitch_recorder::SPEC.priority)?;
     runtime.block_on(async {
         let (profile, node, cancel) =
             start_service(&args.bus, blindswitch_recorder::SERVICE).await.context("cannot join the bus")?;

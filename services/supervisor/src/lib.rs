@@ -41,14 +41,6 @@ use crate::trial::{trial_id, Supervisor};
 /// The service's name on the bus.
 pub const SERVICE: &str = services::SUPERVISOR;
 
-/// The threads a process running only this service uses. It writes trials to SQLite and
-/// per-trial recordings beside its trial loop.
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::PerCore;
-
-/// Its process's priority: off the loop's path (it judges from stamped messages, records and
-/// stores), so the loop services go first for a core.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Background;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -62,8 +54,11 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     asks: &[Query::EncoderStart, Query::PolicyStart, Query::PolicyStop],
     // Only with `judge = "world"`: an operator places the real rig's bottle.
     may_ask: &[Query::WorldReset, Query::WorldObjects],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // It writes trials to SQLite and per-trial recordings beside its trial loop.
+    workers: blindswitch_bus::cli::Workers::PerCore,
+    // Off the loop's path (it judges from stamped messages, records and stores), so the loop
+    // services go first for a core.
+    priority: blindswitch_bus::cli::Priority::Background,
 };
 
 /// The `[supervisor]` section of a rig profile.

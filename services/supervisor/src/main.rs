@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-supervisor",
-    service: blindswitch_supervisor::SERVICE,
     about: "Runs evaluation protocols, decides and stores every trial's outcome, answers result queries.",
     example: "bs-supervisor --rig sim --set supervisor.db=results/results.sqlite",
-    workers: blindswitch_supervisor::WORKERS,
-    priority: blindswitch_supervisor::PRIORITY,
+    spec: blindswitch_supervisor::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-tactile",
-    service: blindswitch_tactile::SERVICE,
     about: "Reads uSkin from the XELA server: TactileFrame at 100 Hz and tactile/status out.",
     example: "bs-tactile --rig real --set tactile.url=ws://127.0.0.1:5000",
-    workers: blindswitch_tactile::WORKERS,
-    priority: blindswitch_tactile::PRIORITY,
+    spec: blindswitch_tactile::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

@@ -14,13 +14,6 @@ pub use plan::{Observation, Step, Teacher, TeacherConfig};
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::TEACHER;
 
-/// The threads a process running only this service uses. One message loop: a tick's
-/// `WorldState` in, its command out.
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
-
-/// Its process's priority: on the loop's path.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -32,8 +25,10 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::TeacherArm, Query::TeacherStart],
     asks: &[],
     may_ask: &[],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // One message loop: a tick's `WorldState` in, its command out.
+    workers: blindswitch_bus::cli::Workers::One,
+    // On the loop's path.
+    priority: blindswitch_bus::cli::Priority::Loop,
 };
 
 use std::collections::HashMap;

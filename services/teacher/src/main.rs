@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-teacher",
-    service: blindswitch_teacher::SERVICE,
     about: "Drives the simulated hand through the scripted motion flow, for demonstrations.",
     example: "bs-teacher --rig sim",
-    workers: blindswitch_teacher::WORKERS,
-    priority: blindswitch_teacher::PRIORITY,
+    spec: blindswitch_teacher::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {

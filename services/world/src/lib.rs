@@ -41,13 +41,6 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::WORLD;
 
-/// The threads a process running only this service uses. One message loop: a frame stepped and
-/// published, a tick's command taken.
-pub const WORKERS: blindswitch_bus::cli::Workers = blindswitch_bus::cli::Workers::One;
-
-/// Its process's priority: on the loop's path.
-pub const PRIORITY: blindswitch_bus::cli::Priority = blindswitch_bus::cli::Priority::Loop;
-
 /// What this service is on the bus: the graph `blindswitch graph` draws and the access
 /// table is checked against.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
@@ -59,8 +52,10 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::WorldReset, Query::WorldObjects],
     asks: &[],
     may_ask: &[],
-    workers: WORKERS,
-    priority: PRIORITY,
+    // One message loop: a frame stepped and published, a tick's command taken.
+    workers: blindswitch_bus::cli::Workers::One,
+    // On the loop's path.
+    priority: blindswitch_bus::cli::Priority::Loop,
 };
 
 mod emulated;

@@ -4,11 +4,9 @@ use blindswitch_bus::cli::{service_main, ServiceBinary};
 
 const BINARY: ServiceBinary = ServiceBinary {
     bin: "bs-world",
-    service: blindswitch_world::SERVICE,
     about: "Hosts the simulated hand, skin and bottle, and publishes their streams in sim time.",
     example: "bs-world --rig sim",
-    workers: blindswitch_world::WORKERS,
-    priority: blindswitch_world::PRIORITY,
+    spec: blindswitch_world::SPEC,
 };
 
 fn main() -> anyhow::Result<()> {
