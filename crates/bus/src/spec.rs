@@ -74,14 +74,15 @@ pub fn gaps(set: &[ServiceSpec]) -> Gaps {
 /// publisher to each service that needs the topic, a dotted one to each that takes it when
 /// there (a service that takes every topic, the recorder, gets one edge from a node for the
 /// whole bus instead of thirteen); a thick edge labelled with the query from who asks (or
-/// may ask) to who serves. Edges between the same two services carry all their topics in one label.
+/// may ask) to who serves. Edges between the same two services carry all their topics in one
+/// label.
 pub fn mermaid(specs: &[ServiceSpec]) -> String {
     let mut out = String::from("flowchart LR\n");
     for s in specs {
         out.push_str(&format!("  {}[\"{}\"]\n", s.name, s.name));
     }
     let takes_all = |s: &ServiceSpec| Topic::ALL.iter().all(|t| s.takes.contains(t) || s.needs.contains(t));
-    // (from, to, solid) -> labels, in a stable order.
+    // (from, to, arrow) -> labels, in a stable order.
     let mut edges: BTreeMap<(usize, usize, &str), Vec<String>> = BTreeMap::new();
     for (ti, to) in specs.iter().enumerate() {
         let all = takes_all(to);
