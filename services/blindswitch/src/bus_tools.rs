@@ -179,10 +179,7 @@ enum TopicCommand {
 }
 
 fn topic_by_path(path: &str) -> anyhow::Result<Topic> {
-    Topic::from_path(path).with_context(|| {
-        let known: Vec<_> = Topic::ALL.iter().map(|t| t.path()).collect();
-        format!("`{path}` is not a topic (known: {})", known.join(", "))
-    })
+    Topic::from_path(path).with_context(|| format!("`{path}` is not a topic (known: {})", Topic::paths()))
 }
 
 pub async fn topic(bus: &BusArgs, args: TopicArgs) -> anyhow::Result<()> {

@@ -5,7 +5,7 @@ use anyhow::bail;
 use blindswitch_bus::spec::{gaps, mermaid};
 use blindswitch_bus::RigProfile;
 
-use crate::registry::{spec, SPECS};
+use crate::registry::{profile_with, SPECS};
 
 /// Print the service graph (Mermaid: paste it into a Markdown file, GitHub and Foxglove's
 /// Markdown panel draw it), or check a rig profile's services against it.
@@ -37,19 +37,9 @@ pub fn graph(args: GraphArgs) -> anyhow::Result<()> {
         return Ok(());
     };
     let profile = RigProfile::load(&name)?;
-    let mut names: Vec<&str> = profile.services.iter().map(String::as_str).collect();
-    names.extend(args.with.iter().map(String::as_str).filter(|w| !profile.services.iter().any(|s| s == w)));
-    let mut set = Vec::new();
-    for n in &names {
-        match spec(n) {
-            Some(s) => set.push(*s),
-            None => bail!(
-                "rig profile {}: {n:?} is not a service of this build (known: {})",
-                profile.origin,
-                SPECS.iter().map(|s| s.name).collect::<Vec<_>>().join(", ")
-            ),
-        }
-    }
+    let with: Vec<&str> = args.with.iter().map(String::as_str).collect();
+    let set = profile_with(&profile, &with)?;
+    let names: Vec<&str> = set.iter().map(|s| s.name).collect();
     let found = gaps(&set);
     let listed = names.join(", ");
     if found.is_empty() {

@@ -57,6 +57,16 @@ pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
     check_settings(profile)
 }
 
+/// The specs of `profile`'s services and, where it does not list them, of `with` (what `eval`
+/// starts beside a profile: encoder, policy, supervisor), checked as [`check`] checks them:
+/// the set `graph --check` judges.
+pub fn profile_with(profile: &RigProfile, with: &[&str]) -> anyhow::Result<Vec<ServiceSpec>> {
+    let mut names = profile.services.clone();
+    names.extend(with.iter().filter(|w| !profile.services.iter().any(|s| s == *w)).map(|w| (*w).to_owned()));
+    check(profile, &names)?;
+    Ok(names.iter().filter_map(|n| spec(n)).copied().collect())
+}
+
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
@@ -210,13 +220,7 @@ mod tests {
     fn every_built_in_profile_with_evals_services_leaves_no_topic_or_query_unanswered() {
         for name in ["sim", "sim-ideal", "sim-secure", "emulated", "real"] {
             let profile = RigProfile::load(name).expect("a built-in profile loads");
-            let mut set: Vec<ServiceSpec> =
-                profile.services.iter().map(|n| *spec(n).expect("a known service")).collect();
-            for extra in ["encoder", "policy", "supervisor"] {
-                if !profile.services.iter().any(|s| s == extra) {
-                    set.push(*spec(extra).expect("known"));
-                }
-            }
+            let set = profile_with(&profile, &["encoder", "policy", "supervisor"]).expect("known services");
             let gaps = blindswitch_bus::spec::gaps(&set);
             assert!(gaps.is_empty(), "profile {name}: {gaps:?}");
         }
