@@ -12,6 +12,7 @@ demo: mujoco
 # `blindswitch` binary built first).
 test: mujoco
 	scripts/install-test-tools.sh
+	scripts/install-python.sh
 	$(CARGO) build --workspace --locked
 	$(CARGO) test --workspace --locked
 

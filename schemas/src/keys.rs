@@ -363,6 +363,20 @@ pub enum Query {
 }
 
 impl Query {
+    /// Every query.
+    pub const ALL: [Query; 10] = [
+        Query::WorldReset,
+        Query::WorldObjects,
+        Query::TeacherArm,
+        Query::TeacherStart,
+        Query::EncoderStart,
+        Query::PolicyStart,
+        Query::PolicyStop,
+        Query::SupervisorRun,
+        Query::SupervisorResults,
+        Query::SupervisorJudge,
+    ];
+
     /// `<service>/<name>`, e.g. `world/reset`.
     pub const fn path(self) -> &'static str {
         match self {

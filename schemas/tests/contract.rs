@@ -302,3 +302,28 @@ fn any_message_decodes_by_name_and_builds_from_json() {
     let err = AnyMessage::from_json("HandCommand", short).unwrap_err().to_string();
     assert!(err.contains("target_rad"), "{err}");
 }
+
+#[test]
+fn the_python_package_carries_the_msg_files_as_they_are() {
+    // python/blindswitch/msg/ is what `pip install ./python` ships: a copy, since a package
+    // cannot take files from outside its folder. Kept byte-identical here.
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let ours = root.join("msg");
+    let theirs = root.join("../python/blindswitch/msg");
+    let names = |dir: &std::path::Path| {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .filter_map(Result::ok)
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".msg"))
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&ours), names(&theirs), "cp schemas/msg/*.msg python/blindswitch/msg/");
+    for name in names(&ours) {
+        let a = std::fs::read(ours.join(&name)).unwrap();
+        let b = std::fs::read(theirs.join(&name)).unwrap();
+        assert!(a == b, "python/blindswitch/msg/{name} differs from schemas/msg/{name}: cp schemas/msg/*.msg python/blindswitch/msg/");
+    }
+}

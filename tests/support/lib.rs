@@ -263,6 +263,11 @@ pub struct Proc {
 }
 
 impl Proc {
+    /// A process started elsewhere (not a `blindswitch` command), its stdout read line by line.
+    pub fn from_child(child: Child, stdout: ChildStdout) -> Self {
+        Self { child, lines: lines_of(stdout) }
+    }
+
     /// The next stdout line that satisfies `pred`, within `timeout`.
     pub fn line_where(&self, timeout: Duration, pred: impl Fn(&str) -> bool) -> Option<String> {
         let deadline = Instant::now() + timeout;

@@ -196,6 +196,13 @@ pub fn hub_config(
     // protocol, not by certificate), so there the publishers' Block stands (docs/security.md).
     if tls.is_none() {
         insert(&mut config, "qos/network", &observers_cannot_stall())?;
+        // What it forwards to a client on the loop's path (a policy on another machine, the
+        // Python policy host as a client) must not be dropped for a burst: in lockstep the
+        // world sends a tick's ten frames at once, and with Zenoh's 2 batches per queue a
+        // client that was a moment late lost one state or features in a few hundred ticks
+        // (seen in debug builds: 3 to 5 deadline fallbacks a smoke run). 16 is Zenoh's
+        // largest queue; batches are allocated as they are needed.
+        insert(&mut config, "transport/link/tx/queue/size/data", &serde_json::json!(16))?;
     }
     if let Some(tls) = tls {
         let files = CertFiles::of(tls, access::HUB)?;
@@ -233,6 +240,8 @@ mod tests {
         .unwrap();
         let qos = config.get_json("qos/network").unwrap();
         assert!(qos.contains("\"drop\"") && qos.contains("egress") && qos.contains("bs/**"), "{qos}");
+        // ... but not for a burst of a lockstep tick's frames.
+        assert_eq!(config.get_json("transport/link/tx/queue/size/data").unwrap(), "16");
     }
 
     #[test]

@@ -144,7 +144,13 @@ pub struct TopicArgs {
 #[derive(Debug, clap::Subcommand)]
 enum TopicCommand {
     /// List every topic with its key and message type.
-    List,
+    List {
+        /// Print the rig's keys as one JSON object: every topic (path, key, type), every
+        /// control query (path, key) and each service's liveliness and stats keys, for tools
+        /// in other languages to check their key rules against (the Python package's test).
+        #[arg(long)]
+        json: bool,
+    },
     /// Print messages as JSON lines; malformed ones are reported on stderr and skipped.
     Echo {
         /// Topic path, e.g. hand/state.
@@ -178,6 +184,35 @@ enum TopicCommand {
     },
 }
 
+/// Every key of `rig` as JSON (`topic list --json`).
+fn keys_json(rig: &blindswitch_schemas::keys::RigId) -> anyhow::Result<String> {
+    use blindswitch_schemas::keys::{Query, ServiceName};
+    let topics: Vec<_> = Topic::ALL
+        .iter()
+        .map(|t| serde_json::json!({"path": t.path(), "key": rig.topic_key(*t), "type": t.message_type().name}))
+        .collect();
+    let queries: Vec<_> = Query::ALL
+        .iter()
+        .map(|q| serde_json::json!({"path": q.path(), "key": rig.query_key(*q), "tree": rig.query_tree(*q)}))
+        .collect();
+    let mut services = Vec::new();
+    for spec in crate::registry::SPECS {
+        let name = ServiceName::new(spec.name)?;
+        services.push(serde_json::json!({
+            "name": spec.name, "alive": rig.alive_key(&name), "stats": rig.stats_key(&name)
+        }));
+    }
+    let all = serde_json::json!({
+        "rig": rig.as_str(),
+        "all": rig.all(),
+        "alive_selector": rig.alive_selector(),
+        "topics": topics,
+        "queries": queries,
+        "services": services,
+    });
+    Ok(serde_json::to_string_pretty(&all)?)
+}
+
 fn topic_by_path(path: &str) -> anyhow::Result<Topic> {
     Topic::from_path(path).with_context(|| format!("`{path}` is not a topic (known: {})", Topic::paths()))
 }
@@ -185,10 +220,14 @@ fn topic_by_path(path: &str) -> anyhow::Result<Topic> {
 pub async fn topic(bus: &BusArgs, args: TopicArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     match args.command {
-        TopicCommand::List => {
+        TopicCommand::List { json: false } => {
             for topic in Topic::ALL {
                 println!("{:<40} {}", profile.rig.topic_key(topic), topic.message_type().name);
             }
+            Ok(())
+        }
+        TopicCommand::List { json: true } => {
+            println!("{}", keys_json(&profile.rig)?);
             Ok(())
         }
         TopicCommand::Echo { topic, count, header_only } => {
