@@ -156,12 +156,8 @@ fn the_python_policy_host_computes_the_rust_policy_s_outputs_and_runs_the_smoke_
     assert!(out.contains("Table I"), "{out}");
     let trials = rig.dir.path().join("trials");
     let recording = blindswitch_integration::only_recording(&trials);
-    let replay = python()
-        .args(["-m", "blindswitch.replay", "--model"])
-        .arg(&model)
-        .arg(&recording)
-        .output()
-        .unwrap();
+    let replay =
+        python().args(["-m", "blindswitch.replay", "--model"]).arg(&model).arg(&recording).output().unwrap();
     let text = String::from_utf8_lossy(&replay.stdout);
     assert!(replay.status.success(), "{text}{}", String::from_utf8_lossy(&replay.stderr));
     let ticks: u64 = text.split(": ").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap();

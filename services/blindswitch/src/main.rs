@@ -21,6 +21,7 @@ mod metrics;
 mod plot;
 mod progress;
 mod registry;
+mod reproduce;
 mod results;
 mod sensitivity;
 mod sim;
@@ -90,6 +91,7 @@ enum Command {
     Judge(judge::JudgeArgs),
     Analyze(analyze::AnalyzeArgs),
     Results(results::ResultsArgs),
+    Reproduce(reproduce::ReproduceArgs),
     Bench(bench::BenchArgs),
     /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
     /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
@@ -157,6 +159,7 @@ fn main() -> ExitCode {
             Command::Judge(args) => judge::judge(&cli.bus, args).await,
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => results::results(&cli.bus, args).await,
+            Command::Reproduce(args) => reproduce::reproduce(args).await,
             Command::Bench(args) => bench::bench(&cli.bus, args).await,
             Command::Fuzz(args) => fuzz::run(args),
             Command::Soak(args) => soak::soak(&cli.bus, args).await,
