@@ -1,5 +1,5 @@
 # The two commands of the README, and the heavier ones that do not belong in CI.
-.PHONY: demo test test-deploy bench fuzz lint fmt mujoco
+.PHONY: demo test test-deploy test-interop reproduce bench fuzz lint fmt mujoco
 
 CARGO ?= cargo
 
@@ -21,6 +21,19 @@ test: mujoco
 test-deploy: mujoco
 	$(CARGO) build --release --locked -p blindswitch
 	scripts/test-deploy.sh target/release/blindswitch
+
+# The paper from nothing (collect, dataset, cue probe, autoencoders, four variants, evaluation,
+# Table I, results document, figures) into reproduce/; run again, it resumes (about 25 minutes
+# on 2 cores). JOBS=2 trains two variants side by side.
+JOBS ?= 1
+reproduce: mujoco
+	$(CARGO) build --release -p blindswitch
+	target/release/blindswitch reproduce --jobs $(JOBS)
+
+# The LeRobot export read by LeRobot's own loader (it brings PyTorch: several GB, not in CI).
+test-interop: mujoco
+	$(CARGO) build -p blindswitch
+	scripts/test-interop.sh target/debug/blindswitch
 
 # Benchmarks with their reference figures (docs/reference.md). Release build.
 bench: mujoco

@@ -39,7 +39,7 @@ fn the_quick_chain_resumes_after_a_kill_and_then_has_nothing_left_to_do() {
 
     // Killed once the autoencoders are trained: the stages before are kept, the one running
     // is stopped cleanly.
-    let mut first = rig.command(&args).current_dir(repo()).stdout(Stdio::piped()).spawn().unwrap();
+    let first = rig.command(&args).current_dir(repo()).stdout(Stdio::piped()).spawn().unwrap();
     let stamp = out.join("stages/autoencoders.json");
     assert!(wait_for(Duration::from_secs(240), || stamp.exists().then_some(())).is_some(), "no autoencoders");
     std::thread::sleep(Duration::from_millis(300));

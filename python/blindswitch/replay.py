@@ -20,17 +20,15 @@ from pathlib import Path
 import numpy as np
 from mcap.reader import make_reader
 
+from blindswitch import keys, messages
 from blindswitch.cdr import DecodeError
-from blindswitch.messages import HandCommand, HandState, PolicyOutput, TactileFeatures
 from blindswitch.model import Model, Policy
 
-_TOPICS = {
-    "hand/state": HandState,
-    "tactile/features": TactileFeatures,
-    "policy/output": PolicyOutput,
-    "hand/command": HandCommand,
-}
+#: Time between policy ticks, nanoseconds.
+TICK_NS = 100_000_000
 
+#: The topics the policy reads and writes.
+POLICY_TOPICS = ["hand/state", "tactile/features", "policy/output", "hand/command"]
 
 @dataclass
 class Replay:
@@ -49,29 +47,31 @@ class Replay:
         return f"{self.recording}: {self.ticks} ticks (recorded by {', '.join(sorted(self.model_ids))}); max |diff|: {parts}"
 
 
-def read_ticks(path: str | Path) -> dict[str, dict[int, object]]:
-    """The recording's messages of the policy's topics at policy ticks, by topic and stamp."""
-    out: dict[str, dict[int, object]] = {t: {} for t in _TOPICS}
+def read_topics(path: str | Path, topics: list[str]) -> dict[str, dict[int, object]]:
+    """A recording's messages of ``topics`` at policy ticks (the first at each stamp), by
+    topic and stamp; a message that does not decode is reported and skipped."""
+    wanted = {t: getattr(messages, keys.TOPICS[t]) for t in topics}
+    out: dict[str, dict[int, object]] = {t: {} for t in topics}
     with open(path, "rb") as f:
         for _schema, channel, message in make_reader(f).iter_messages():
             parts = channel.topic.split("/")
             topic = "/".join(parts[2:4]) if len(parts) == 4 and parts[0] == "bs" else None
-            cls = _TOPICS.get(topic)
-            if cls is None:
+            cls = wanted.get(topic)
+            # Every message's first field is its stamp: a frame between ticks is not decoded.
+            if cls is None or len(message.data) < 12 or int.from_bytes(message.data[4:12], "little") % TICK_NS:
                 continue
             try:
                 m = cls.decode(message.data)
             except DecodeError as e:
                 print(f"{path}: skipped a malformed {topic} message: {e}", file=sys.stderr)
                 continue
-            if m.stamp_ns % 100_000_000 == 0:
-                out[topic].setdefault(m.stamp_ns, m)
+            out[topic].setdefault(m.stamp_ns, m)
     return out
 
 
 def replay(model: Model, path: str | Path, targets: str = "force") -> Replay:
     """Steps ``model`` through the ticks the recording's policy answered."""
-    ticks = read_ticks(path)
+    ticks = read_topics(path, POLICY_TOPICS)
     policy = Policy(model, targets)
     policy.reset()
     r = Replay(str(path))

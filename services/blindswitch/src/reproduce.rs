@@ -443,10 +443,8 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
                 }
             }
             let rig_busy = running.iter().any(|r| r.stage.rig);
-            if running.len() >= usize::from(args.jobs)
-                || (stage.rig && (rig_busy || !running.is_empty()))
-                || rig_busy
-            {
+            // A rig stage runs alone: its hub takes the rig's port.
+            if running.len() >= usize::from(args.jobs) || rig_busy || (stage.rig && !running.is_empty()) {
                 i += 1;
                 continue;
             }
@@ -474,7 +472,7 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
         }
         // Wait for the first running stage to end, or for a stop request.
         let ended = tokio::select! {
-            r = futures_first_exit(&mut running) => Some(r),
+            r = first_exit(&mut running) => Some(r),
             _ = cancel.cancelled() => None,
         };
         let Some((pos, status)) = ended else {
@@ -573,7 +571,7 @@ fn say(multi: &MultiProgress, line: String) {
 }
 
 /// Waits until one of the running stages exits: its position and exit status.
-async fn futures_first_exit(running: &mut [Running]) -> (usize, std::io::Result<std::process::ExitStatus>) {
+async fn first_exit(running: &mut [Running]) -> (usize, std::io::Result<std::process::ExitStatus>) {
     loop {
         for (i, r) in running.iter_mut().enumerate() {
             match r.child.try_wait() {

@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# The exported LeRobot dataset read by LeRobot itself (not in `make test`: LeRobot brings
+# PyTorch, several GB). Collects two demonstrations on the sim rig (a hub on 7447), exports
+# them with `python -m blindswitch.lerobot`, and loads them with LeRobot's loader.
+#   scripts/test-interop.sh [BLINDSWITCH_BINARY]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=${1:-target/debug/blindswitch}
+venv=target/lerobot
+start=$(date +%s)
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+fi
+"$venv/bin/python" -m pip install --quiet --disable-pip-version-check "lerobot==0.4.4" ./python
+echo "test-interop: LeRobot and the package installed in $(( $(date +%s) - start )) s"
+tmp=$(mktemp -d)
+trap 'rm -rf "$tmp"' EXIT
+"$bin" collect --out "$tmp/demos" --objects trained-a --positions 2 --reps 1
+"$venv/bin/python" -m blindswitch.lerobot --demos "$tmp/demos" --out "$tmp/lerobot"
+"$venv/bin/python" python/interop/check_lerobot.py "$tmp/demos" "$tmp/lerobot"
+echo "test-interop: passed in $(( $(date +%s) - start )) s"
