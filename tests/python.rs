@@ -185,14 +185,26 @@ fn the_python_policy_host_computes_the_rust_policy_s_outputs_and_runs_the_smoke_
     assert!(rows.iter().any(|r| r.contains("host=python")), "{out}");
     let results: Vec<serde_json::Value> =
         serde_json::from_str(rig.run(&["results", "--json"]).trim()).unwrap();
-    let python: Vec<_> =
+    let hosted: Vec<_> =
         results.iter().filter(|r| r["model_id"].as_str().unwrap().ends_with("+host=python")).collect();
-    assert_eq!(python.len(), 6, "{results:?}");
-    let completes = python.iter().filter(|r| r["outcome"] == "complete").count();
-    assert!(python.iter().all(|r| r["outcome"] != "aborted"), "{python:?}");
+    assert_eq!(hosted.len(), 6, "{results:?}");
+    let completes = hosted.iter().filter(|r| r["outcome"] == "complete").count();
+    assert!(hosted.iter().all(|r| r["outcome"] != "aborted"), "{hosted:?}");
     // The shipped variant I completes all six smoke trials with the Rust policy on this rig
     // (docs/emulated.md); the same function computed in NumPy must not do worse than 5.
-    assert!(completes >= 5, "{completes} of 6 complete with the Python policy: {python:?}");
+    assert!(completes >= 5, "{completes} of 6 complete with the Python policy: {hosted:?}");
+    // The results query from Python: the same trials.
+    let script = "import sys, json; from blindswitch import bus; s = bus.open_session(sys.argv[1]); \
+                  print(json.dumps(sorted((r['object'], r['position_m'], r['outcome']) for r in bus.results(s, sys.argv[2], variant='I') if r['model_id'].endswith('+host=python'))))";
+    let out = python().args(["-c", script, &rig.hub, &rig.id]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let from_python: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut from_rust: Vec<_> =
+        hosted.iter().map(|r| serde_json::json!([r["object"], r["position_m"], r["outcome"]])).collect();
+    from_rust.sort_by_key(|v| v.to_string());
+    let mut from_python: Vec<_> = from_python.as_array().unwrap().clone();
+    from_python.sort_by_key(|v| v.to_string());
+    assert_eq!(from_python, from_rust);
     let host_stats = stats(&rig, "policy");
     assert!(host_stats["steps"].as_u64().unwrap() > 300, "{host_stats}");
     drop(host);

@@ -277,6 +277,15 @@ def results(session: zenoh.Session, rig: str, timeout: float = 10.0, **filters: 
     return ask(session, key, timeout=timeout)
 
 
+def run_protocol(session: zenoh.Session, rig: str, protocol: str | os.PathLike, timeout: float = 30.0) -> dict:
+    """Asks the supervisor to run a protocol file with the policy on the bus, as ``blindswitch
+    eval --external`` does: the reply names the run and the trials it will run (those not
+    stored yet); their outcomes come as ``supervisor/events`` and then from :func:`results`."""
+    path = Path(protocol)
+    body = {"protocol_toml": path.read_text(encoding="utf-8"), "protocol_origin": str(path)}
+    return ask(session, keys.query_key(rig, "supervisor/run"), body, timeout=timeout)
+
+
 class Node:
     """A service on the bus: its liveliness token, and its counters under the stats query."""
 
