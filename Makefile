@@ -23,8 +23,8 @@ test-deploy: mujoco
 	scripts/test-deploy.sh target/release/blindswitch
 
 # The paper from nothing (collect, dataset, cue probe, autoencoders, four variants, evaluation,
-# Table I, results document, figures) into reproduce/; run again, it resumes (about 25 minutes
-# on 2 cores). JOBS=2 trains two variants side by side.
+# Table I, results document, figures) into reproduce/; run again, it resumes (about 12 minutes
+# on 2 cores after the release build). JOBS=2 trains two variants side by side.
 JOBS ?= 1
 reproduce: mujoco
 	$(CARGO) build --release -p blindswitch

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The exported LeRobot dataset read by LeRobot itself (not in `make test`: LeRobot brings
 # PyTorch, several GB). Collects two demonstrations on the sim rig (a hub on 7447), exports
-# them with `python -m blindswitch.lerobot`, and loads them with LeRobot's loader.
+# them with `blindswitch dataset export --format lerobot`, and loads them with LeRobot's loader.
 #   scripts/test-interop.sh [BLINDSWITCH_BINARY]
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,6 +16,6 @@ echo "test-interop: LeRobot and the package installed in $(( $(date +%s) - start
 tmp=$(mktemp -d)
 trap 'rm -rf "$tmp"' EXIT
 "$bin" collect --out "$tmp/demos" --objects trained-a --positions 2 --reps 1
-"$venv/bin/python" -m blindswitch.lerobot --demos "$tmp/demos" --out "$tmp/lerobot"
+"$bin" dataset export --format lerobot --demos "$tmp/demos" --out "$tmp/lerobot" --python "$venv/bin/python"
 "$venv/bin/python" python/interop/check_lerobot.py "$tmp/demos" "$tmp/lerobot"
 echo "test-interop: passed in $(( $(date +%s) - start )) s"

@@ -209,3 +209,22 @@ fn the_python_policy_host_computes_the_rust_policy_s_outputs_and_runs_the_smoke_
     assert!(host_stats["steps"].as_u64().unwrap() > 300, "{host_stats}");
     drop(host);
 }
+
+#[test]
+fn the_lerobot_export_without_lerobot_says_what_to_install_and_writes_nothing() {
+    // make test-interop runs the export with LeRobot; here, the package's own environment has
+    // none: the command names it, fails, and leaves no dataset behind.
+    let dir = tempfile::tempdir().unwrap();
+    let (demos, out) = (dir.path().join("demos"), dir.path().join("lerobot"));
+    std::fs::create_dir(&demos).unwrap();
+    let python = repo().join("target/python/bin/python");
+    let run = Command::new(blindswitch_bin())
+        .args(["dataset", "export", "--format", "lerobot", "--demos"])
+        .args([demos.as_os_str(), "--out".as_ref(), out.as_os_str(), "--python".as_ref(), python.as_os_str()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success());
+    assert!(stderr.contains("pip install lerobot") && stderr.contains("blindswitch.lerobot"), "{stderr}");
+    assert!(!out.exists());
+}

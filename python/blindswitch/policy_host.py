@@ -33,6 +33,7 @@ import time
 from collections import deque
 
 import numpy as np
+import zenoh
 
 from blindswitch import bus, keys
 from blindswitch.messages import HandCommand, PolicyOutput
@@ -174,7 +175,7 @@ class PolicyHost:
     def _on_owner(self, sample):
         # The supervisor's token went away: give it the grace to come back (a secured bus was
         # seen to drop a live token for a moment), then stop commanding.
-        if sample.kind == sample.kind.DELETE:
+        if sample.kind == zenoh.SampleKind.DELETE:
             timer = threading.Timer(OWNER_GRACE_S, self._owner_gone)
             timer.daemon = True
             self._owner_timer = timer

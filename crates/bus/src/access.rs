@@ -290,18 +290,7 @@ mod tests {
         for topic in Topic::ALL {
             assert!(IDENTITIES.iter().any(|i| i.publishes.contains(&topic)), "nobody publishes {topic:?}");
         }
-        for query in [
-            Query::WorldReset,
-            Query::WorldObjects,
-            Query::TeacherArm,
-            Query::TeacherStart,
-            Query::EncoderStart,
-            Query::PolicyStart,
-            Query::PolicyStop,
-            Query::SupervisorRun,
-            Query::SupervisorResults,
-            Query::SupervisorJudge,
-        ] {
+        for query in Query::ALL {
             let servers: Vec<_> = IDENTITIES.iter().filter(|i| i.serves.contains(&query)).collect();
             assert_eq!(servers.len(), 1, "{query:?} has {} servers", servers.len());
             assert!(IDENTITIES.iter().any(|i| i.asks.contains(&query)), "nobody may ask {query:?}");

@@ -8,11 +8,12 @@ use plotters::prelude::*;
 
 use crate::plot::{subtask_index, SHADES};
 
-/// Build and inspect datasets.
+/// Build, inspect and export datasets.
 ///
 /// Examples:
 ///   blindswitch dataset build --demos demos --out dataset
 ///   blindswitch dataset inspect --dataset dataset --demo 0 --png demo0.png
+///   blindswitch dataset export --format lerobot --demos demos --out lerobot/flip-cap
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct DatasetArgs {
@@ -38,6 +39,25 @@ enum DatasetCommand {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Write the demonstrations in another project's format. `lerobot`: a LeRobot v3.0
+    /// dataset, one episode per kept demonstration at 10 Hz (joints, torques, raw tactile
+    /// counts and the sub-task as `observation.*`, the commanded joints as `action`), written
+    /// by LeRobot's own writer through the project's Python package: the Python named by
+    /// --python needs `pip install lerobot ./python` (docs/python.md).
+    Export {
+        /// The format: `lerobot`.
+        #[arg(long, value_enum)]
+        format: ExportFormat,
+        /// The folder `blindswitch collect` wrote.
+        #[arg(long, default_value = "demos")]
+        demos: PathBuf,
+        /// The new dataset's folder (must not exist).
+        #[arg(long)]
+        out: PathBuf,
+        /// The Python that has LeRobot and the `blindswitch` package.
+        #[arg(long, default_value = "python3", env = "BS_PYTHON")]
+        python: PathBuf,
+    },
     /// Print a summary, and plot one training demonstration: joints (top), torques (middle)
     /// and tactile activity (bottom) over time, sub-tasks shaded (grasp grey, open blue,
     /// retract orange, slide green, done purple).
@@ -52,6 +72,44 @@ enum DatasetCommand {
         #[arg(long)]
         png: Option<PathBuf>,
     },
+}
+
+/// Formats `dataset export` writes.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+enum ExportFormat {
+    /// LeRobot's dataset format, v3.0.
+    Lerobot,
+}
+
+/// Runs the Python package's exporter, which writes through LeRobot's own writer (its format
+/// is defined by that code, in Python).
+fn export_lerobot(
+    demos: &std::path::Path,
+    out: &std::path::Path,
+    python: &std::path::Path,
+) -> anyhow::Result<()> {
+    if !demos.is_dir() {
+        return Err(crate::BadArgument(format!("--demos {}: no such folder", demos.display())).into());
+    }
+    let status = std::process::Command::new(python)
+        .args(["-m", "blindswitch.lerobot", "--demos"])
+        .arg(demos)
+        .arg("--out")
+        .arg(out)
+        .status()
+        .with_context(|| {
+            format!(
+                "run {} (the Python with LeRobot and `pip install ./python`; --python names another)",
+                python.display()
+            )
+        })?;
+    if !status.success() {
+        anyhow::bail!(
+            "the LeRobot export ({} -m blindswitch.lerobot) failed with {status}: its message is above",
+            python.display()
+        );
+    }
+    Ok(())
 }
 
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
@@ -77,6 +135,9 @@ pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
             Ok(())
         }
         DatasetCommand::Inspect { dataset, demo, png } => inspect(&dataset, demo, png),
+        DatasetCommand::Export { format: ExportFormat::Lerobot, demos, out, python } => {
+            export_lerobot(&demos, &out, &python)
+        }
     }
 }
 

@@ -28,9 +28,11 @@ use sha2::{Digest, Sha256};
 /// cleanly) and it goes on where it stopped. Logs are in <out>/logs/, the table in
 /// <out>/table.txt, the document in <out>/results.md, the figures in <out>/figures/.
 ///
-/// About 25 minutes on 2 cores (collect 1 min, four trainings 2-5 min each, the evaluation
-/// 5 min); --quick runs the same chain at small size (4 demonstrations, a few epochs, two
-/// short trials per variant) in about a minute, to check the pipeline rather than the paper.
+/// About 12 minutes on 2 cores with a release build (measured 2026-12-24 from a fresh clone:
+/// collect 50 s, the four trainings 74-148 s each, the evaluation 161 s), and it gives the
+/// shipped models' weights to the bit; --quick runs the same chain at small size (4
+/// demonstrations, a few epochs, two short trials per variant) in about a minute, to check
+/// the pipeline rather than the paper.
 ///
 /// Examples:
 ///   blindswitch reproduce                            # into reproduce/
