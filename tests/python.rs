@@ -228,3 +228,43 @@ fn the_lerobot_export_without_lerobot_says_what_to_install_and_writes_nothing() 
     assert!(stderr.contains("pip install lerobot") && stderr.contains("blindswitch.lerobot"), "{stderr}");
     assert!(!out.exists());
 }
+
+#[test]
+fn the_python_policy_stops_commanding_once_the_supervisor_of_its_trial_is_killed() {
+    // As security.rs checks it for the Rust policy: in wall time, so the trial still runs
+    // when its supervisor dies.
+    let rig = TestRig::new("it-py-orphan", 200);
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
+    let mut supervisor = rig.spawn(&["service", "supervisor"]);
+    let _encoder = rig.spawn(&["service", "encoder"]);
+    let model = shipped_model("variant-i");
+    let _host = spawn_python(&[
+        "-m",
+        "blindswitch.policy_host",
+        "--model",
+        model.to_str().unwrap(),
+        "--connect",
+        &rig.hub,
+        "--rig-id",
+        &rig.id,
+    ]);
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+    let protocol = rig.protocol("orphan", &[("trained-a", 0.0)], 90.0);
+    let _eval = rig.spawn(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
+    let published = |rig: &TestRig| stats(rig, "policy")["published"].as_u64().unwrap_or(0);
+    let running = wait_for(60 * SECOND, || (published(&rig) > 20).then_some(()));
+    assert!(running.is_some(), "the Python policy never commanded the trial");
+    blindswitch_integration::signal(supervisor.child.id(), "KILL");
+    let _ = supervisor.child.wait();
+    std::thread::sleep(3 * SECOND);
+    let after_kill = published(&rig);
+    std::thread::sleep(3 * SECOND);
+    assert_eq!(
+        published(&rig),
+        after_kill,
+        "the Python policy went on commanding a trial whose supervisor is dead"
+    );
+}
