@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from collections import deque
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -116,7 +117,8 @@ class PolicyHost:
     def __init__(self, session, rig: str, model: Model, targets: str = "force", warmup_ticks: int = 1, core=None):
         self.rig = rig
         self.policy = Policy(model, targets, core)
-        self.model_id = model.file_id + HOST_TAG
+        # Another network is another implementation: its results are stored apart too.
+        self.model_id = model.file_id + HOST_TAG + (f",core={type(core).__name__}" if core is not None else "")
         self.ack = {"model_id": self.model_id, "model_name": model.name, "variant": model.variant}
         self.warmup_ticks = warmup_ticks
         self.lock = threading.Lock()
@@ -229,6 +231,30 @@ class PolicyHost:
         self.node.close()
 
 
+def load_core(spec: str, model: Model):
+    """The core named by ``FILE.py:CLASS`` or ``MODULE:CLASS``, made for ``model``: anything
+    with ``reset()`` and ``step(x) -> (y, alpha, h)`` (python/examples/torch_core.py)."""
+    import importlib
+    import importlib.util
+
+    where, sep, name = spec.rpartition(":")
+    if not sep or not where or not name:
+        raise ValueError(f"--core `{spec}`: give FILE.py:CLASS or MODULE:CLASS")
+    if where.endswith(".py"):
+        loaded = importlib.util.spec_from_file_location(Path(where).stem, where)
+        if loaded is None or loaded.loader is None:
+            raise ValueError(f"--core `{spec}`: cannot load {where}")
+        module = importlib.util.module_from_spec(loaded)
+        loaded.loader.exec_module(module)
+    else:
+        module = importlib.import_module(where)
+    core = getattr(module, name)(model)
+    for method in ("reset", "step"):
+        if not callable(getattr(core, method, None)):
+            raise ValueError(f"--core `{spec}`: {name} has no {method}()")
+    return core
+
+
 def _level_of(bs_log: str) -> str:
     """The global level of a ``BS_LOG`` filter (``info,zenoh=error`` -> ``info``)."""
     levels = [d for d in bs_log.split(",") if d and "=" not in d]
@@ -264,6 +290,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--targets", choices=["force", "position"], default="force", help="predicted torque as effort, or joints only")
     parser.add_argument("--warmup-ticks", type=int, default=1, help="ticks that hold at a trial's start (default 1)")
     parser.add_argument("--float64", action="store_true", help="step the network in float64 instead of the file's float32")
+    parser.add_argument(
+        "--core",
+        help="another network: FILE.py:CLASS or MODULE:CLASS, made with the model (e.g. python/examples/torch_core.py:TorchCore)",
+    )
     parser.add_argument("--log-level", default=_level_of(os.environ.get("BS_LOG", "")), help="debug, info, warning (default: BS_LOG's level, else info)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
@@ -277,7 +307,12 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # zenoh's own errors: an endpoint it cannot reach, a bad certificate
         print(f"policy_host: cannot join the bus at {args.connect}: {e}", file=sys.stderr)
         return 2
-    host = PolicyHost(session, args.rig_id, model, args.targets, args.warmup_ticks)
+    try:
+        core = load_core(args.core, model) if args.core else None
+    except Exception as e:  # the user's own module: whatever it raised, said in one line
+        print(f"policy_host: {e}", file=sys.stderr)
+        return 2
+    host = PolicyHost(session, args.rig_id, model, args.targets, args.warmup_ticks, core)
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
