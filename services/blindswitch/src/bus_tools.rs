@@ -131,6 +131,7 @@ pub async fn services(bus: &BusArgs, args: ServicesArgs) -> anyhow::Result<()> {
 ///
 /// Examples:
 ///   blindswitch topic list
+///   blindswitch topic list --json                 # every key of the rig, for other languages
 ///   blindswitch topic echo hand/state --count 5
 ///   blindswitch topic pub hand/command --rate 10 --count 50 \
 ///     --json '{"stamp_ns":0,"seq":0,"source":"","mode":1,"target_rad":[0,0,0,0,0,0,0,0,0,0,0,0,0,0,0,0]}'
