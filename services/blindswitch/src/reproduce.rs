@@ -351,7 +351,7 @@ fn start(exe: &Path, out: &Path, stage: &Stage) -> anyhow::Result<tokio::process
         .stdin(std::process::Stdio::null())
         .stdout(stdout)
         .stderr(log)
-        // The children's own progress bars would fight ours for the terminal.
+        // The log is the stage's record: each command's own info lines, and zenoh's warnings.
         .env("BS_LOG", std::env::var("BS_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
         .kill_on_drop(true)
         .spawn()
@@ -404,7 +404,7 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
         keys.insert(s.name.clone(), k);
     }
     let multi = MultiProgress::new();
-    let style = ProgressStyle::with_template("{spinner} {prefix:<14} {msg} {elapsed}")
+    let style = ProgressStyle::with_template("{spinner} {prefix:<17} {msg} {elapsed}")
         .unwrap_or_else(|_| ProgressStyle::default_spinner());
     let mut outcomes: BTreeMap<usize, Outcome> = BTreeMap::new();
     let mut pending: Vec<usize> = (0..stages.len()).collect();
