@@ -268,3 +268,38 @@ fn the_python_policy_stops_commanding_once_the_supervisor_of_its_trial_is_killed
         "the Python policy went on commanding a trial whose supervisor is dead"
     );
 }
+
+#[test]
+fn the_python_policy_runs_a_trial_on_a_secured_bus_as_the_policy_identity() {
+    // The remote recipe of docs/python.md: every session a client of the hub over mutual
+    // TLS, the host presenting the policy's certificate, the hub's access control on.
+    let rig = TestRig::secure("it-py-tls");
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["service", "world"]);
+    let _supervisor = rig.spawn(&["service", "supervisor"]);
+    let _encoder = rig.spawn(&["service", "encoder"]);
+    let model = shipped_model("variant-i");
+    let tls = rig.tls_dir();
+    let _host = spawn_python(&[
+        "-m",
+        "blindswitch.policy_host",
+        "--model",
+        model.to_str().unwrap(),
+        "--connect",
+        &rig.hub,
+        "--rig-id",
+        &rig.id,
+        "--tls-dir",
+        tls.to_str().unwrap(),
+    ]);
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+    let protocol = rig.protocol("tls", &[("trained-a", 0.0)], 90.0);
+    let out = rig.run(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
+    assert!(out.contains("Table I"), "{out}");
+    let rows: Vec<serde_json::Value> = serde_json::from_str(rig.run(&["results", "--json"]).trim()).unwrap();
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert!(rows[0]["model_id"].as_str().unwrap().ends_with("+host=python"), "{rows:?}");
+    assert!(["complete", "partial"].contains(&rows[0]["outcome"].as_str().unwrap()), "{rows:?}");
+}
