@@ -39,6 +39,15 @@ fn spawn_python(args: &[&str]) -> Proc {
     Proc::from_child(child, stdout)
 }
 
+/// The Python policy host with the shipped variant I on `rig`, with `extra` arguments.
+fn spawn_host(rig: &TestRig, extra: &[&str]) -> Proc {
+    let model = shipped_model("variant-i");
+    let mut args = vec!["-m", "blindswitch.policy_host", "--model", model.to_str().unwrap()];
+    args.extend(["--connect", &rig.hub, "--rig-id", &rig.id]);
+    args.extend(extra);
+    spawn_python(&args)
+}
+
 fn stats(rig: &TestRig, service: &str) -> serde_json::Value {
     rig.live_services().into_iter().find(|(n, _)| n == service).map(|(_, s)| s).unwrap_or_default()
 }
@@ -168,16 +177,7 @@ fn the_python_policy_host_computes_the_rust_policy_s_outputs_and_runs_the_smoke_
     // The Rust policy leaves; the Python host takes its place, and the protocol runs with it.
     let mut rust_policy = services.pop().unwrap();
     assert!(rust_policy.terminate());
-    let host = spawn_python(&[
-        "-m",
-        "blindswitch.policy_host",
-        "--model",
-        model.to_str().unwrap(),
-        "--connect",
-        &rig.hub,
-        "--rig-id",
-        &rig.id,
-    ]);
+    let host = spawn_host(&rig, &[]);
     rig.wait_live("policy");
     let smoke = repo().join("deploy/protocols/smoke.toml");
     let out = rig.run(&["eval", "--external", "--protocol", smoke.to_str().unwrap()]);
@@ -231,42 +231,11 @@ fn the_lerobot_export_without_lerobot_says_what_to_install_and_writes_nothing() 
 
 #[test]
 fn the_python_policy_stops_commanding_once_the_supervisor_of_its_trial_is_killed() {
-    // As security.rs checks it for the Rust policy: in wall time, so the trial still runs
-    // when its supervisor dies.
+    // As security.rs checks it for the Rust policy.
     let rig = TestRig::new("it-py-orphan", 200);
-    let _hub = rig.spawn(&["hub"]);
-    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
-    let mut supervisor = rig.spawn(&["service", "supervisor"]);
-    let _encoder = rig.spawn(&["service", "encoder"]);
-    let model = shipped_model("variant-i");
-    let _host = spawn_python(&[
-        "-m",
-        "blindswitch.policy_host",
-        "--model",
-        model.to_str().unwrap(),
-        "--connect",
-        &rig.hub,
-        "--rig-id",
-        &rig.id,
-    ]);
-    for name in ["world", "supervisor", "encoder", "policy"] {
-        rig.wait_live(name);
-    }
-    let protocol = rig.protocol("orphan", &[("trained-a", 0.0)], 90.0);
-    let _eval = rig.spawn(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
-    let published = |rig: &TestRig| stats(rig, "policy")["published"].as_u64().unwrap_or(0);
-    let running = wait_for(60 * SECOND, || (published(&rig) > 20).then_some(()));
-    assert!(running.is_some(), "the Python policy never commanded the trial");
-    blindswitch_integration::signal(supervisor.child.id(), "KILL");
-    let _ = supervisor.child.wait();
-    std::thread::sleep(3 * SECOND);
-    let after_kill = published(&rig);
-    std::thread::sleep(3 * SECOND);
-    assert_eq!(
-        published(&rig),
-        after_kill,
-        "the Python policy went on commanding a trial whose supervisor is dead"
-    );
+    blindswitch_integration::assert_policy_stops_when_its_supervisor_is_killed(&rig, || {
+        spawn_host(&rig, &[])
+    });
 }
 
 #[test]
@@ -278,20 +247,8 @@ fn the_python_policy_runs_a_trial_on_a_secured_bus_as_the_policy_identity() {
     let _world = rig.spawn(&["service", "world"]);
     let _supervisor = rig.spawn(&["service", "supervisor"]);
     let _encoder = rig.spawn(&["service", "encoder"]);
-    let model = shipped_model("variant-i");
     let tls = rig.tls_dir();
-    let _host = spawn_python(&[
-        "-m",
-        "blindswitch.policy_host",
-        "--model",
-        model.to_str().unwrap(),
-        "--connect",
-        &rig.hub,
-        "--rig-id",
-        &rig.id,
-        "--tls-dir",
-        tls.to_str().unwrap(),
-    ]);
+    let _host = spawn_host(&rig, &["--tls-dir", tls.to_str().unwrap()]);
     for name in ["world", "supervisor", "encoder", "policy"] {
         rig.wait_live(name);
     }

@@ -298,29 +298,10 @@ fn a_tls_link_carries_a_flood_both_ways_at_once_without_losing_or_corrupting_a_s
 #[test]
 fn a_policy_stops_commanding_once_the_supervisor_of_its_trial_is_killed() {
     let rig = TestRig::new("it-sec-orphan", 200);
-    // In wall time, so that the trial is still running when its supervisor dies (in
-    // lockstep it could end, and the policy be stopped by its supervisor, before the kill).
-    let _hub = rig.spawn(&["hub"]);
-    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
-    let mut supervisor = rig.spawn(&["service", "supervisor"]);
-    let _encoder = rig.spawn(&["service", "encoder"]);
     let set = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
-    let _policy = rig.spawn(&["--set", &set, "service", "policy"]);
-    for name in ["world", "supervisor", "encoder", "policy"] {
-        rig.wait_live(name);
-    }
-    let protocol = rig.protocol("orphan", &[("trained-a", 0.0)], 90.0);
-    let _eval = rig.spawn(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
-    let published = |rig: &TestRig| stats(rig, "policy")["published"].as_u64().unwrap();
-    let running = wait_for(60 * SECOND, || (published(&rig) > 20).then_some(()));
-    assert!(running.is_some(), "the policy never commanded the trial");
-    blindswitch_integration::signal(supervisor.child.id(), "KILL");
-    let _ = supervisor.child.wait();
-    // The grace, the liveliness lease and a loaded machine: then nothing more.
-    std::thread::sleep(3 * SECOND);
-    let after_kill = published(&rig);
-    std::thread::sleep(3 * SECOND);
-    assert_eq!(published(&rig), after_kill, "the policy went on commanding a trial whose supervisor is dead");
+    blindswitch_integration::assert_policy_stops_when_its_supervisor_is_killed(&rig, || {
+        rig.spawn(&["--set", &set, "service", "policy"])
+    });
 }
 
 /// Finding: the real rig's bus was open (`tcp/0.0.0.0:7447`, no TLS: 20 of 20 `hand/command`

@@ -32,7 +32,7 @@ from typing import Any, Callable
 import zenoh
 
 from blindswitch import keys, messages
-from blindswitch.cdr import DecodeError
+from blindswitch.cdr import DecodeError, stamp_of
 
 log = logging.getLogger("blindswitch.bus")
 
@@ -208,7 +208,8 @@ def subscribe(
     def on_sample(sample: zenoh.Sample):
         declared = keys.declared_type(str(sample.encoding))
         payload = sample.payload.to_bytes()
-        if stamps is not None and len(payload) >= 12 and not stamps(int.from_bytes(payload[4:12], "little")):
+        stamp = stamp_of(payload)
+        if stamps is not None and stamp is not None and not stamps(stamp):
             if counters is not None:
                 counters.received += 1
             return

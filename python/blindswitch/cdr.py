@@ -162,6 +162,12 @@ class _Writer:
         self.out += struct.pack("<" + code * len(values), *values)
 
 
+def stamp_of(payload: bytes) -> int | None:
+    """The ``stamp_ns`` of a payload without decoding it (every message's first field is its
+    ``uint64`` stamp, right after the header), or None for one too short to hold it."""
+    return int.from_bytes(payload[4:12], "little") if len(payload) >= 12 else None
+
+
 def encode(message: Message) -> bytes:
     """``message`` as CDR with its encapsulation header."""
     w = _Writer()

@@ -30,12 +30,12 @@ from pathlib import Path
 import numpy as np
 
 from blindswitch.replay import read_topics
+from blindswitch.timing import TICK_NS
 
 #: The instruction of every episode.
 TASK = "Open the flip-top cap of the bottle by touch, sliding the bottle until it can be opened"
 #: The policy's rate, and the frames' (one per tick).
 FPS = 10
-TICK_NS = 100_000_000
 FINGERS = ("index", "middle", "ring", "thumb")
 JOINT_NAMES = [f"{finger}_{j}" for finger in FINGERS for j in range(4)]
 

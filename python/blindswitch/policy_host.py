@@ -39,21 +39,16 @@ import zenoh
 from blindswitch import bus, keys
 from blindswitch.messages import HandCommand, PolicyOutput
 from blindswitch.model import Model, ModelFileError, Policy
+from blindswitch.timing import TICK_NS, is_tick
 
 log = logging.getLogger("blindswitch.policy_host")
 
-#: Time between policy ticks, nanoseconds.
-TICK_NS = 100_000_000
 #: How long the trial's supervisor may be off the bus before the policy stops commanding.
 OWNER_GRACE_S = 0.3
 #: Tick states and features kept waiting for their other half.
 TICKS_KEPT = 16
 #: What this host appends to the model file's id: its results are not the Rust policy's.
 HOST_TAG = "+host=python"
-
-
-def is_tick(stamp_ns: int) -> bool:
-    return stamp_ns % TICK_NS == 0
 
 
 class Pending:

@@ -21,11 +21,9 @@ import numpy as np
 from mcap.reader import make_reader
 
 from blindswitch import keys, messages
-from blindswitch.cdr import DecodeError
+from blindswitch.cdr import DecodeError, stamp_of
 from blindswitch.model import Model, Policy
-
-#: Time between policy ticks, nanoseconds.
-TICK_NS = 100_000_000
+from blindswitch.timing import is_tick
 
 #: The topics the policy reads and writes.
 POLICY_TOPICS = ["hand/state", "tactile/features", "policy/output", "hand/command"]
@@ -57,8 +55,9 @@ def read_topics(path: str | Path, topics: list[str]) -> dict[str, dict[int, obje
             parts = channel.topic.split("/")
             topic = "/".join(parts[2:4]) if len(parts) == 4 and parts[0] == "bs" else None
             cls = wanted.get(topic)
-            # Every message's first field is its stamp: a frame between ticks is not decoded.
-            if cls is None or len(message.data) < 12 or int.from_bytes(message.data[4:12], "little") % TICK_NS:
+            # A frame between ticks is not decoded at all.
+            stamp = stamp_of(message.data)
+            if cls is None or stamp is None or not is_tick(stamp):
                 continue
             try:
                 m = cls.decode(message.data)

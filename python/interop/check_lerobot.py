@@ -12,6 +12,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from blindswitch.replay import read_topics
+from blindswitch.timing import TICK_NS
 
 demos, root = Path(sys.argv[1]), Path(sys.argv[2])
 ds = LeRobotDataset("blindswitch/flip-cap", root=root)
@@ -28,7 +29,7 @@ for e in meta["episodes"]:
     topics = read_topics(demos / e["recording"], ["hand/state", "tactile/raw", "hand/command", "teacher/state"])
     for k in (0, e["frames"] // 2, e["frames"] - 1):
         item = ds[index + k]
-        tick = side["start_ns"] + k * 100_000_000
+        tick = side["start_ns"] + k * TICK_NS
         assert int(item["episode_index"]) == e["episode_index"] and int(item["frame_index"]) == k
         np.testing.assert_array_equal(item["observation.state"].numpy(), topics["hand/state"][tick].position_rad.astype(np.float32))
         np.testing.assert_array_equal(item["observation.tactile"].numpy(), topics["tactile/raw"][tick].raw.astype(np.float32))

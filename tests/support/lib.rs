@@ -355,3 +355,38 @@ pub fn hand_state_json(position: f64) -> String {
     })
     .to_string()
 }
+
+/// The check that a policy stops commanding once the supervisor of its trial is killed, for
+/// any policy `start_policy` puts on `rig` (the Rust service, the Python host): hub, world in
+/// wall time (so the trial still runs when its supervisor dies; in lockstep it could end
+/// first), supervisor and encoder, a one-trial evaluation, the supervisor killed once the
+/// policy has commanded, and then no more commands.
+pub fn assert_policy_stops_when_its_supervisor_is_killed(rig: &TestRig, start_policy: impl FnOnce() -> Proc) {
+    let second = Duration::from_secs(1);
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["--set", "world.pace=wall", "service", "world"]);
+    let mut supervisor = rig.spawn(&["service", "supervisor"]);
+    let _encoder = rig.spawn(&["service", "encoder"]);
+    let _policy = start_policy();
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+    let protocol = rig.protocol("orphan", &[("trained-a", 0.0)], 90.0);
+    let _eval = rig.spawn(&["eval", "--external", "--protocol", protocol.to_str().expect("utf-8 path")]);
+    let published = || {
+        rig.live_services()
+            .into_iter()
+            .find(|(n, _)| n == "policy")
+            .and_then(|(_, s)| s["published"].as_u64())
+            .unwrap_or(0)
+    };
+    let running = wait_for(60 * second, || (published() > 20).then_some(()));
+    assert!(running.is_some(), "the policy never commanded the trial");
+    signal(supervisor.child.id(), "KILL");
+    let _ = supervisor.child.wait();
+    // The grace, the liveliness lease and a loaded machine: then nothing more.
+    std::thread::sleep(3 * second);
+    let after_kill = published();
+    std::thread::sleep(3 * second);
+    assert_eq!(published(), after_kill, "the policy went on commanding a trial whose supervisor is dead");
+}

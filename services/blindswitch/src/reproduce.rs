@@ -158,18 +158,22 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         rig: false,
     });
 
+    // `train CONFIG --dataset D [--autoencoders A] --out OUT [--epochs N]`.
+    let train = |config: &Path, autoencoders: Option<&Path>, out: &Path, quick_epochs: &str| {
+        let mut args = os(&["train"]);
+        args.extend([path_arg(config), "--dataset".into(), path_arg(&dataset)]);
+        if let Some(ae) = autoencoders {
+            args.extend(["--autoencoders".into(), path_arg(ae)]);
+        }
+        args.extend(["--out".into(), path_arg(out)]);
+        if quick {
+            args.extend(os(&["--epochs", quick_epochs]));
+        }
+        args
+    };
+
     let ae_config = PathBuf::from("deploy/train/autoencoders.toml");
-    let mut ae = os(&["train"]);
-    ae.extend([
-        path_arg(&ae_config),
-        "--dataset".into(),
-        path_arg(&dataset),
-        "--out".into(),
-        path_arg(&autoencoders),
-    ]);
-    if quick {
-        ae.extend(os(&["--epochs", "5"]));
-    }
+    let ae = train(&ae_config, None, &autoencoders, "5");
     stages.push(Stage {
         name: "autoencoders".into(),
         what: "the tactile autoencoders".into(),
@@ -185,23 +189,10 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
     for v in VARIANTS {
         let config = PathBuf::from(format!("deploy/train/variant-{v}.toml"));
         let model = models.join(format!("variant-{v}.safetensors"));
-        let mut train = os(&["train"]);
-        train.extend([
-            path_arg(&config),
-            "--dataset".into(),
-            path_arg(&dataset),
-            "--autoencoders".into(),
-            path_arg(&autoencoders),
-            "--out".into(),
-            path_arg(&model),
-        ]);
-        if quick {
-            train.extend(os(&["--epochs", "40"]));
-        }
         stages.push(Stage {
             name: format!("variant-{v}"),
             what: format!("policy variant {}", v.to_uppercase()),
-            args: train,
+            args: train(&config, Some(&autoencoders), &model, "40"),
             reads: vec![config],
             after: vec!["dataset".into(), "autoencoders".into()],
             outputs: vec![model.clone()],
@@ -321,6 +312,8 @@ enum Outcome {
 }
 
 struct Running {
+    /// Its place in the plan.
+    idx: usize,
     stage: Stage,
     key: String,
     child: tokio::process::Child,
@@ -461,6 +454,7 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
                 say(&multi, format!("  {:<17} started: {}", stage.name, stage.what));
             }
             running.push(Running {
+                idx,
                 stage: stage.clone(),
                 key,
                 child,
@@ -481,12 +475,12 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
             for mut r in running.drain(..) {
                 stop_child(&mut r.child).await;
                 r.bar.finish_with_message("stopped");
-                outcomes.insert(names.iter().position(|n| *n == r.stage.name).unwrap_or(0), Outcome::Stopped);
+                outcomes.insert(r.idx, Outcome::Stopped);
             }
             break;
         };
         let r = running.remove(pos);
-        let idx = names.iter().position(|n| *n == r.stage.name).unwrap_or(0);
+        let idx = r.idx;
         let wall = r.started.elapsed().as_secs_f64();
         match status {
             Ok(s) if s.success() => {
