@@ -488,7 +488,7 @@ fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_ha
     assert_eq!(response.headers()["sec-websocket-protocol"], "foxglove.sdk.v1");
     let deadline = Instant::now() + 10 * SECOND;
     let mut channels: Vec<serde_json::Value> = Vec::new();
-    while channels.len() < 16 && Instant::now() < deadline {
+    while channels.len() < 17 && Instant::now() < deadline {
         if let tungstenite::Message::Text(text) = ws.read().unwrap() {
             let m: serde_json::Value = serde_json::from_str(&text).unwrap();
             if m["op"] == "advertise" {
@@ -496,7 +496,7 @@ fn foxglove_serves_every_topic_live_with_its_ros2_schema_and_a_client_decodes_ha
             }
         }
     }
-    assert_eq!(channels.len(), 16, "every topic and the three views advertised: {channels:?}");
+    assert_eq!(channels.len(), 17, "every topic and the three views advertised: {channels:?}");
     let hand = channels.iter().find(|c| c["topic"] == "bs/it-foxglove/hand/state").expect("hand/state");
     assert_eq!(hand["encoding"], "cdr");
     assert_eq!(hand["schemaName"], HandState::TYPE_NAME);

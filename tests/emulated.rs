@@ -291,3 +291,142 @@ fn a_trial_waits_for_the_rigs_devices_and_is_aborted_naming_the_driver_whose_dev
         p.terminate();
     }
 }
+
+/// The real rig's whole pipeline, rehearsed on the emulated devices: `collect` with the
+/// operator's teacher over the real drivers and `scripted-operator` in its own process
+/// answering from the simulator (the teacher and collect read nothing of it), then
+/// `dataset build`, a short training, and `eval` of that model on the emulated rig.
+#[test]
+#[allow(clippy::disallowed_methods, reason = "the wall time of the rehearsal is what it reports")]
+fn the_real_rigs_pipeline_collects_trains_and_evaluates_on_the_emulated_devices() {
+    let _turn = ONE_RIG_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    use std::time::Duration;
+    let started = std::time::Instant::now();
+    let rig = TestRig::emulated("it-rehearsal");
+    let dir = rig.dir.path();
+    let d = |p: &str| dir.join(p).display().to_string();
+    let mut procs: Vec<Proc> = vec![rig.spawn(&["hub"]), rig.spawn(&["service", "world"])];
+    rig.wait_live("world");
+
+    // A zero file made for another hand: the hand driver refuses it in one line.
+    let text = std::fs::read_to_string(&rig.profile).unwrap();
+    let other_zero = dir.join("zero-other.yaml");
+    std::fs::write(&other_zero, "hand_info:\n  serial: 'SAH030C034R'\n  which_hand: 'Right'\n").unwrap();
+    let other = dir.join("other-hand.toml");
+    let shipped_zero = blindswitch_integration::repo_path("deploy/calibration/emu0/zero.yaml");
+    std::fs::write(
+        &other,
+        text.replace(
+            &format!("{:?}", shipped_zero.display().to_string()),
+            &format!("{:?}", other_zero.display().to_string()),
+        ),
+    )
+    .unwrap();
+    let refused = rig.command(&["service", "hand"]).env("BS_RIG", &other).output().unwrap();
+    assert!(!refused.status.success(), "a hand driver on another hand's zeros must not run");
+    let said = String::from_utf8_lossy(&refused.stderr);
+    let line = said.lines().find(|l| l.contains("zero-other.yaml")).unwrap_or_else(|| panic!("{said}"));
+    assert!(line.contains("SAH030C034R") && line.contains("SIM00000"), "{line}");
+    eprintln!("refused: {line}");
+
+    for name in ["hand", "tactile"] {
+        procs.push(rig.spawn(&["service", name]));
+    }
+    for name in ["hand", "tactile"] {
+        rig.wait_live(name);
+    }
+    let protocol = dir.join("demos.toml");
+    std::fs::write(
+        &protocol,
+        "name = \"rehearsal\"\nbottles = [\"trained-a\"]\nmarkers_mm = [38.0, 50.0, 62.0]\nwindow_mm = 50.0\n\
+         repetitions = 1\nlimit_s = 60.0\n",
+    )
+    .unwrap();
+    let p = protocol.to_str().unwrap();
+    let mut operator = rig.spawn(&["scripted-operator", "--protocol", p, "--demos", "3"]);
+    let collect = rig.command(&["collect", "--protocol", p, "--out", &d("demos")]).output().unwrap();
+    let transcript = String::from_utf8_lossy(&collect.stdout).into_owned();
+    assert!(collect.status.success(), "{transcript}\n{}", String::from_utf8_lossy(&collect.stderr));
+    eprintln!("collect:\n{transcript}");
+    assert!(
+        transcript.contains("teacher: place trained-a on marker M1 (+38.0 mm from the index finger)"),
+        "{transcript}"
+    );
+    assert!(transcript.contains("operator: placed: the demonstration starts"), "{transcript}");
+    assert!(transcript.contains("teacher: attempt 1: did the cap open?"), "{transcript}");
+    let done =
+        blindswitch_integration::wait_for(Duration::from_secs(10), || operator.child.try_wait().unwrap());
+    assert!(done.is_some_and(|s| s.success()), "the operator saw three demonstrations end");
+    let mut answers = Vec::new();
+    while let Ok(line) = operator.lines.try_recv() {
+        answers.push(line);
+    }
+    eprintln!("operator:\n{}", answers.join("\n"));
+    assert!(answers.iter().any(|l| l.contains("is on marker M3 (+12.0 mm from the window)")), "{answers:?}");
+
+    // Kept demonstrations name their rig and calibration; the recording holds every question
+    // and answer and the calibration files.
+    let sidecars: Vec<serde_json::Value> = std::fs::read_dir(dir.join("demos"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "json") && !p.ends_with("collection.json"))
+        .map(|p| serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap())
+        .collect();
+    assert!(sidecars.len() >= 2, "at least two of three demonstrations kept: {sidecars:?}");
+    for s in &sidecars {
+        assert_eq!((s["rig"].as_str(), s["opened"].as_bool()), (Some("emulated"), Some(true)), "{s}");
+        assert_eq!(s["calibration"].as_str().map(str::len), Some(12), "{s}");
+    }
+    let recording = dir.join("demos").join(sidecars[0]["recording"].as_str().unwrap());
+    let rec = blindswitch_recording::read(&recording).unwrap();
+    assert!(
+        rec.metadata.get("calibration.hand").is_some_and(|h| h.contains("SIM00000")),
+        "{:?}",
+        rec.metadata.keys()
+    );
+    let kinds: Vec<blindswitch_schemas::TrialEventKind> = rec
+        .messages
+        .iter()
+        .filter(|m| m.topic.ends_with("/teacher/events"))
+        .map(|m| decode::<blindswitch_schemas::TrialEvent>(&m.data).unwrap().kind)
+        .collect();
+    use blindswitch_schemas::TrialEventKind::{Answered, Asked, Finished, Started};
+    for kind in [Asked, Answered, Started, Finished] {
+        assert!(kinds.contains(&kind), "{kind:?} is in the recording: {kinds:?}");
+    }
+    // The same command again goes on where the collection stopped: here, nothing is left.
+    let again = rig.run(&["collect", "--protocol", p, "--out", &d("demos")]);
+    assert!(again.contains("3 demonstrations, 0 to go"), "{again}");
+    for mut p in procs {
+        p.terminate();
+    }
+
+    rig.run(&["dataset", "build", "--demos", &d("demos"), "--out", &d("dataset"), "--val-fraction", "0.34"]);
+    let repo = blindswitch_integration::repo_path("deploy/train");
+    let ae = repo.join("autoencoders.toml").display().to_string();
+    rig.run(&["train", &ae, "--dataset", &d("dataset"), "--epochs", "3", "--out", &d("ae.safetensors")]);
+    let policy = repo.join("variant-i.toml").display().to_string();
+    let model = d("variant-i.safetensors");
+    let args = ["train", &policy, "--dataset", &d("dataset"), "--autoencoders", &d("ae.safetensors")];
+    rig.run(&[&args[..], &["--epochs", "30", "--out", &model]].concat());
+    let meta = blindswitch_model::Model::load(Path::new(&model)).unwrap().meta.provenance;
+    assert_eq!((meta.rig.as_str(), meta.dataset.as_str()), ("emulated", d("dataset").as_str()));
+    assert_eq!(meta.calibrations.len(), 1);
+
+    let trial = rig.protocol("rehearsal-eval", &[("trained-a", 0.0)], 12.0);
+    let db = d("rehearsal.sqlite");
+    let eval = rig
+        .command(&["eval", "--models", &model, "--protocol", trial.to_str().unwrap(), "--db", &db])
+        .output()
+        .unwrap();
+    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    assert!(
+        !String::from_utf8_lossy(&eval.stderr).contains("warning: "),
+        "an emulated model on the emulated rig"
+    );
+    let rows: Vec<serde_json::Value> =
+        serde_json::from_str(rig.run(&["results", "--json", "--db", &db]).trim()).unwrap();
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert_ne!(rows[0]["outcome"], "aborted", "{}", rows[0]);
+    eprintln!("eval: {}; rehearsal {:.0} s wall", rows[0], started.elapsed().as_secs_f64());
+}

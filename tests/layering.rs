@@ -22,6 +22,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("blindswitch-recording", &["blindswitch-schemas"]),
     ("blindswitch-drivers", &["blindswitch-schemas", "blindswitch-allegro"]),
     ("blindswitch-can", &[]),
+    ("blindswitch-calibration", &["blindswitch-schemas", "blindswitch-allegro"]),
     ("blindswitch-allegro-can", &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-can"]),
     ("blindswitch-xela", &["blindswitch-schemas"]),
     ("blindswitch-dataset", &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-recording"]),
@@ -37,7 +38,10 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ),
     // The service runtime, and the recording lifecycle on it.
     ("blindswitch-bus", &["blindswitch-schemas"]),
-    ("blindswitch-capture", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording"]),
+    (
+        "blindswitch-capture",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording", "blindswitch-calibration"],
+    ),
     // Services: each knows the runtime and the pure crates of its job, never another service.
     ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture", "blindswitch-schemas"]),
     (
@@ -52,7 +56,10 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-xela",
         ],
     ),
-    ("blindswitch-tactile", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-xela"]),
+    (
+        "blindswitch-tactile",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-xela", "blindswitch-calibration"],
+    ),
     (
         "blindswitch-hand",
         &[
@@ -61,6 +68,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-drivers",
             "blindswitch-can",
             "blindswitch-allegro-can",
+            "blindswitch-calibration",
         ],
     ),
     (
@@ -91,6 +99,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
 const PURE: &[&str] = &[
     "blindswitch-schemas",
     "blindswitch-allegro",
+    "blindswitch-calibration",
     "blindswitch-inputs",
     "blindswitch-recording",
     "blindswitch-drivers",

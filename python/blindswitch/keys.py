@@ -27,6 +27,7 @@ TOPICS: dict[str, str] = {
     "world/state": "WorldState",
     "supervisor/events": "TrialEvent",
     "teacher/state": "TeacherState",
+    "teacher/events": "TrialEvent",
     "world/hand": "HandState",
     "hand/status": "DeviceStatus",
     "tactile/status": "DeviceStatus",
@@ -46,6 +47,7 @@ QUERIES: tuple[str, ...] = (
     "supervisor/run",
     "supervisor/results",
     "supervisor/judge",
+    "teacher/judge",
 )
 
 #: The services' names: the third chunk of their keys and of their liveliness token.

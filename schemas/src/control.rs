@@ -44,13 +44,39 @@ pub struct ObjectList {
 
 /// Body of a query on `bs/<rig>/teacher/start`: begin a demonstration whose first tick is
 /// `start_ns` (the `start_ns` of the world's reset reply).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TeacherStart {
     /// Stamp of the demonstration's first tick, in nanoseconds.
     pub start_ns: u64,
     /// Catalog name of the bottle in the hand (the teacher's postures depend on it).
     pub object: String,
+    /// On a rig where the teacher cannot see the world: the placement the operator is asked
+    /// for. The demonstration then starts when the operator confirms it (`teacher/judge`),
+    /// and `start_ns` is ignored.
+    #[serde(default)]
+    pub operator: Option<OperatorPlacement>,
+}
+
+/// Where the operator is asked to place the bottle for a demonstration (`TeacherStart`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OperatorPlacement {
+    /// The demonstration's id: the `trial_id` of its `teacher/events`.
+    pub demo: String,
+    /// The marker's name in the demonstration protocol.
+    pub marker: String,
+    /// The marker's distance from the index finger, in millimetres (what the operator reads).
+    pub marker_mm: f64,
+    /// The bottle's slide offset from the window centre at that marker, in metres: where the
+    /// teacher's motion flow starts from.
+    pub slide_offset_m: f64,
+    /// Its place in the collection, from 1 (0: not said).
+    #[serde(default)]
+    pub number: u32,
+    /// Demonstrations in the collection (0: not said).
+    #[serde(default)]
+    pub of: u32,
 }
 
 /// Reply to `teacher/arm` and `teacher/start`.
@@ -117,6 +143,18 @@ pub enum OperatorVerdict {
     NotOpened,
     /// Something went wrong on the rig: store the trial as aborted.
     Abort,
+}
+
+impl OperatorVerdict {
+    /// The word as `blindswitch judge` takes it: `placed`, `opened`, `not-opened`, `abort`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            OperatorVerdict::Placed => "placed",
+            OperatorVerdict::Opened => "opened",
+            OperatorVerdict::NotOpened => "not-opened",
+            OperatorVerdict::Abort => "abort",
+        }
+    }
 }
 
 /// Body of `supervisor/judge`.
@@ -368,6 +406,8 @@ pub const POLICY_START: Endpoint<TrialStart, TrialAck> = Endpoint::new(Query::Po
 pub const POLICY_STOP: Endpoint<(), TrialAck> = Endpoint::new(Query::PolicyStop);
 /// `supervisor/judge`: the operator's word on the trial now running.
 pub const SUPERVISOR_JUDGE: Endpoint<JudgeRequest, JudgeReply> = Endpoint::new(Query::SupervisorJudge);
+/// `teacher/judge`: the operator's word on the demonstration under way.
+pub const TEACHER_JUDGE: Endpoint<JudgeRequest, JudgeReply> = Endpoint::new(Query::TeacherJudge);
 /// `supervisor/run`: run a protocol's trials not yet stored.
 pub const SUPERVISOR_RUN: Endpoint<RunRequest, RunReply> = Endpoint::new(Query::SupervisorRun);
 

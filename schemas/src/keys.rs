@@ -180,6 +180,10 @@ pub enum Topic {
     TrialEvents,
     /// `teacher/state`: [`TeacherState`] from the scripted teacher, with each of its commands.
     TeacherState,
+    /// `teacher/events`: [`TrialEvent`]s of a demonstration on a rig the teacher cannot see:
+    /// each question put to the operator (`ASKED`) and each answer (`ANSWERED`), so they are
+    /// in the demonstration's recording.
+    TeacherEvents,
     /// `world/hand`: [`HandState`], the simulated hand's true joints and applied torques, from
     /// a world whose hand another service drives (the emulated rig), to check that driver.
     WorldHand,
@@ -212,7 +216,7 @@ impl<'de> serde::Deserialize<'de> for Topic {
 
 impl Topic {
     /// Every topic.
-    pub const ALL: [Topic; 13] = [
+    pub const ALL: [Topic; 14] = [
         Topic::HandState,
         Topic::HandCommand,
         Topic::TactileRaw,
@@ -221,6 +225,7 @@ impl Topic {
         Topic::WorldState,
         Topic::TrialEvents,
         Topic::TeacherState,
+        Topic::TeacherEvents,
         Topic::WorldHand,
         Topic::HandStatus,
         Topic::TactileStatus,
@@ -236,7 +241,7 @@ impl Topic {
             Topic::PolicyOutput => "policy",
             Topic::WorldState | Topic::WorldHand => "world",
             Topic::TrialEvents => "supervisor",
-            Topic::TeacherState => "teacher",
+            Topic::TeacherState | Topic::TeacherEvents => "teacher",
             Topic::BenchPing | Topic::BenchPong => "bench",
         }
     }
@@ -251,7 +256,7 @@ impl Topic {
             Topic::TactileRaw => "raw",
             Topic::TactileFeatures => "features",
             Topic::PolicyOutput => "output",
-            Topic::TrialEvents => "events",
+            Topic::TrialEvents | Topic::TeacherEvents => "events",
             Topic::BenchPing => "ping",
             Topic::BenchPong => "pong",
         }
@@ -271,7 +276,7 @@ impl Topic {
             Topic::TactileFeatures => MessageType::of::<TactileFeatures>(),
             Topic::PolicyOutput => MessageType::of::<PolicyOutput>(),
             Topic::WorldState => MessageType::of::<WorldState>(),
-            Topic::TrialEvents => MessageType::of::<TrialEvent>(),
+            Topic::TrialEvents | Topic::TeacherEvents => MessageType::of::<TrialEvent>(),
             Topic::TeacherState => MessageType::of::<TeacherState>(),
             Topic::HandStatus | Topic::TactileStatus => MessageType::of::<DeviceStatus>(),
             Topic::BenchPing | Topic::BenchPong => MessageType::of::<Ping>(),
@@ -360,11 +365,15 @@ pub enum Query {
     /// On a rig where the supervisor cannot see the lid (`judge = "operator"`), the operator
     /// confirms the bottle is placed and says whether the cap opened.
     SupervisorJudge,
+    /// `teacher/judge`: [`crate::control::JudgeRequest`] -> [`crate::control::JudgeReply`].
+    /// On a rig where the teacher cannot see the world (`[teacher] judge = "operator"`), the
+    /// operator confirms the bottle is placed and says after each flick whether the cap opened.
+    TeacherJudge,
 }
 
 impl Query {
     /// Every query.
-    pub const ALL: [Query; 10] = [
+    pub const ALL: [Query; 11] = [
         Query::WorldReset,
         Query::WorldObjects,
         Query::TeacherArm,
@@ -375,6 +384,7 @@ impl Query {
         Query::SupervisorRun,
         Query::SupervisorResults,
         Query::SupervisorJudge,
+        Query::TeacherJudge,
     ];
 
     /// `<service>/<name>`, e.g. `world/reset`.
@@ -390,6 +400,7 @@ impl Query {
             Query::SupervisorRun => "supervisor/run",
             Query::SupervisorResults => "supervisor/results",
             Query::SupervisorJudge => "supervisor/judge",
+            Query::TeacherJudge => "teacher/judge",
         }
     }
 }
@@ -432,6 +443,7 @@ mod tests {
             (Query::SupervisorRun, services::SUPERVISOR),
             (Query::SupervisorResults, services::SUPERVISOR),
             (Query::SupervisorJudge, services::SUPERVISOR),
+            (Query::TeacherJudge, services::TEACHER),
         ] {
             assert_eq!(q.path().split('/').next(), Some(service), "{q:?}");
             assert!(ServiceName::new(service).is_ok());

@@ -260,6 +260,26 @@ pub enum TrialEventKind {
     Finished = 4,
     /// The trial could not run; `detail` holds the reason.
     Aborted = 5,
+    /// A question put to the operator; `detail` holds it.
+    Asked = 6,
+    /// The operator's answer; `detail` holds it.
+    Answered = 7,
+}
+
+impl TrialEventKind {
+    /// Lowercase name, as in transcripts: `reset`, `started`, ..., `asked`, `answered`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            TrialEventKind::Reset => "reset",
+            TrialEventKind::Started => "started",
+            TrialEventKind::Opened => "opened",
+            TrialEventKind::AtRest => "at-rest",
+            TrialEventKind::Finished => "finished",
+            TrialEventKind::Aborted => "aborted",
+            TrialEventKind::Asked => "asked",
+            TrialEventKind::Answered => "answered",
+        }
+    }
 }
 
 /// Outcome of a trial, as the supervisor classifies it (docs/reference.md, the evaluation).

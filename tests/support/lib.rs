@@ -24,6 +24,11 @@ pub fn shipped_model(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("models").join(format!("{name}.safetensors"))
 }
 
+/// A file of the repository.
+pub fn repo_path(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
 /// A TCP port nobody listens on now (the OS picks it).
 pub fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").expect("a free port").local_addr().expect("addr").port()
@@ -53,7 +58,8 @@ impl TestRig {
 
     /// The emulated rig: the world's hand on cannelloni UDP and its skin as a XELA server
     /// (free ports; the server writes the oldest, hex format), read and driven by the driver
-    /// services, in wall time.
+    /// services, in wall time, with the shipped emulated calibration; its world's hand is the
+    /// perfect one, and so is the one the operator's teacher fits its postures on.
     pub fn emulated(name: &str) -> Self {
         let (can, xela) = (free_udp_port(), free_port());
         Self::with_profile(
@@ -66,7 +72,11 @@ impl TestRig {
                  xela_listen = \"127.0.0.1:{xela}\"\nxela_format = \"1.7.6\"\n"
             ),
             &format!(
-                "[hand]\nbus = \"cannelloni:127.0.0.1:{can}\"\n[tactile]\nurl = \"ws://127.0.0.1:{xela}\"\n"
+                "[hand]\nbus = \"cannelloni:127.0.0.1:{can}\"\n[tactile]\nurl = \"ws://127.0.0.1:{xela}\"\n\
+                 [calibration]\nhand = {:?}\nskin = {:?}\n\
+                 [teacher]\njudge = \"operator\"\nslide_until_aligned = true\n",
+                repo_path("deploy/calibration/emu0/zero.yaml").display().to_string(),
+                repo_path("deploy/calibration/emu0/skin.json").display().to_string(),
             ),
         )
     }

@@ -100,8 +100,8 @@ pub const IDENTITIES: &[Identity] = &[
         // started and stopped by the supervisor's side (`collect`) as the policy is.
         name: services::TEACHER,
         role: "the scripted teacher of the demonstrations (commands the hand when armed)",
-        publishes: &[Topic::HandCommand, Topic::TeacherState],
-        serves: &[Query::TeacherArm, Query::TeacherStart],
+        publishes: &[Topic::HandCommand, Topic::TeacherState, Topic::TeacherEvents],
+        serves: &[Query::TeacherArm, Query::TeacherStart, Query::TeacherJudge],
         asks: &[],
         service: true,
     },
@@ -134,7 +134,16 @@ pub const IDENTITIES: &[Identity] = &[
         role: "a person's tools: run protocols, judge trials, read results",
         publishes: &[],
         serves: &[],
-        asks: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
+        // `collect` on the real rig runs the demonstrations as the operator: it arms and starts
+        // the teacher, and the operator's word goes to it.
+        asks: &[
+            Query::SupervisorRun,
+            Query::SupervisorResults,
+            Query::SupervisorJudge,
+            Query::TeacherArm,
+            Query::TeacherStart,
+            Query::TeacherJudge,
+        ],
         service: false,
     },
     Identity {

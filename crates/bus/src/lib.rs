@@ -31,6 +31,6 @@ pub use node::{
     declared_type, decode_sample, open_observer_session, open_session, CallbackSubscriber, Node, Publisher,
     RawQueue, RawSample, RawWaker, Subscriber,
 };
-pub use profile::{BusOverrides, ClockMode, RigProfile, ZenohMode};
+pub use profile::{BusOverrides, ClockMode, RigKind, RigProfile, ZenohMode};
 pub use setting::Setting;
 pub use spec::ServiceSpec;

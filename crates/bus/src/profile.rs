@@ -191,7 +191,40 @@ pub enum ProfileError {
     },
 }
 
+/// What a rig is made of, as the provenance of its demonstrations and models says it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RigKind {
+    /// The simulated rig: the world's hand and skin, in sim time.
+    Sim,
+    /// The real drivers on the simulated world's emulated devices.
+    Emulated,
+    /// An Allegro Hand and a uSkin: no world.
+    Real,
+}
+
+impl RigKind {
+    /// `sim`, `emulated` or `real`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            RigKind::Sim => "sim",
+            RigKind::Emulated => "emulated",
+            RigKind::Real => "real",
+        }
+    }
+}
+
 impl RigProfile {
+    /// The kind of rig: emulated where the world exposes emulated devices
+    /// (`[world] devices = "emulated"`), sim where a world runs otherwise, real without one.
+    pub fn kind(&self) -> RigKind {
+        match self.sections.get("world") {
+            Some(w) if w.get("devices").and_then(|d| d.as_str()) == Some("emulated") => RigKind::Emulated,
+            Some(_) => RigKind::Sim,
+            None if self.services.iter().any(|s| s == "world") => RigKind::Sim,
+            None => RigKind::Real,
+        }
+    }
+
     /// Loads a profile by embedded name (`sim`, `real`) or by path.
     pub fn load(spec: &str) -> Result<Self, ProfileError> {
         if let Some((name, text)) = EMBEDDED.iter().find(|(name, _)| *name == spec) {
@@ -495,6 +528,14 @@ impl BusOverrides {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_shipped_profile_knows_its_kind_of_rig() {
+        let kind = |name: &str| RigProfile::load(name).unwrap().kind();
+        assert_eq!([kind("sim"), kind("sim-secure"), kind("sim-ideal")], [RigKind::Sim; 3]);
+        assert_eq!(kind("emulated"), RigKind::Emulated);
+        assert_eq!(kind("real"), RigKind::Real);
+    }
 
     #[test]
     fn embedded_profiles_load() {

@@ -24,6 +24,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::{declared_type, wall_ns, Node, RawQueue, RawSample, RawWaker, RigProfile};
+use blindswitch_calibration::{Calibration, CalibrationSettings};
 use blindswitch_recording::{Compression, RecordingWriter, WriterOptions};
 use blindswitch_schemas::keys::RigId;
 use blindswitch_schemas::keys::Topic;
@@ -138,16 +139,21 @@ impl Capture {
         let compression: Compression = settings.compression.parse().map_err(|e: String| {
             anyhow::anyhow!("rig profile {}: recorder.compression: {e}", profile.origin)
         })?;
-        let options = WriterOptions {
-            chunk_bytes: settings.chunk_bytes,
-            compression,
-            metadata: [
-                ("rig".to_owned(), profile.rig.to_string()),
-                ("profile".to_owned(), profile.origin.clone()),
-                ("software".to_owned(), concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned()),
-            ]
-            .into(),
-        };
+        let mut metadata: std::collections::BTreeMap<String, String> = [
+            ("rig".to_owned(), profile.rig.to_string()),
+            ("rig_kind".to_owned(), profile.kind().name().to_owned()),
+            ("profile".to_owned(), profile.origin.clone()),
+            ("software".to_owned(), concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned()),
+        ]
+        .into();
+        // A rig with devices records with their calibration, whole: a recording says what its
+        // joints and taxels were measured against.
+        let calibration: CalibrationSettings = profile.section(blindswitch_calibration::SECTION)?;
+        if calibration != CalibrationSettings::default() {
+            let c = Calibration::load(&calibration, &profile.origin)?;
+            metadata.extend(c.metadata());
+        }
+        let options = WriterOptions { chunk_bytes: settings.chunk_bytes, compression, metadata };
         let queue = node.subscribe_raw(&selectors(node.rig(), &settings.exclude), settings.queue).await?;
         let settled = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant()) + SETTLE;
         let waker = queue.waker();

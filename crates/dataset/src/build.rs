@@ -27,6 +27,9 @@ pub struct BuildOptions {
     pub val_fraction: f64,
     /// Picks which demonstrations are held out.
     pub seed: u64,
+    /// Build one dataset of demonstrations of different kinds of rig or calibrations (by
+    /// default refused: a model would learn two hands as one).
+    pub mix_rigs: bool,
 }
 
 /// A dataset could not be built.
@@ -44,6 +47,16 @@ pub enum BuildError {
     /// No demonstration could be read.
     #[error("{0}: no readable demonstrations")]
     Empty(PathBuf),
+    /// The demonstrations come from different rigs or calibrations.
+    #[error("{dir}: demonstrations of different {what}: {found}; build one dataset per rig, or pass --mix-rigs to mix them anyway")]
+    Mixed {
+        /// The demonstrations' folder.
+        dir: PathBuf,
+        /// `kinds of rig` or `calibrations`.
+        what: &'static str,
+        /// Each value with how many demonstrations have it and the first of them.
+        found: String,
+    },
 }
 
 /// A sub-task segment of a demonstration, in tick indices (end inclusive).
@@ -76,6 +89,12 @@ pub struct DemoEntry {
     pub length: usize,
     /// Sub-task segments.
     pub segments: Vec<Segment>,
+    /// The kind of rig it was recorded on (`sim`, `emulated`, `real`).
+    #[serde(default = "sim_kind")]
+    pub rig: String,
+    /// The rig's calibration id it was recorded with (empty on the sim rig).
+    #[serde(default)]
+    pub calibration: String,
     /// Ticks at which the sub-task switches (the first tick of each segment but the first).
     pub switches: Vec<usize>,
 }
@@ -114,6 +133,41 @@ pub struct Manifest {
     pub val: Split,
     /// SHA-256 of the tensor files (train, then val), hex.
     pub content_hash: String,
+    /// The kind of rig of its demonstrations: `sim`, `emulated`, `real`, or `mixed`.
+    #[serde(default = "sim_kind")]
+    pub rig: String,
+    /// The calibration ids of its demonstrations, each once (none on the sim rig).
+    #[serde(default)]
+    pub calibrations: Vec<String>,
+}
+
+fn sim_kind() -> String {
+    "sim".into()
+}
+
+/// Refuses demonstrations whose values of `key` differ (unless mixing is asked for).
+fn one_of<'a>(
+    dir: &Path,
+    what: &'static str,
+    demos: &'a [Demo],
+    key: impl Fn(&'a Demo) -> &'a str,
+) -> Result<Vec<String>, BuildError> {
+    let mut seen: Vec<(String, usize, &str)> = Vec::new();
+    for d in demos {
+        match seen.iter_mut().find(|(v, ..)| v == key(d)) {
+            Some(s) => s.1 += 1,
+            None => seen.push((key(d).to_owned(), 1, &d.name)),
+        }
+    }
+    if seen.len() > 1 {
+        let found = seen
+            .iter()
+            .map(|(v, n, first)| format!("{} ({n}, e.g. {first})", if v.is_empty() { "none" } else { v }))
+            .collect::<Vec<_>>()
+            .join(", ");
+        return Err(BuildError::Mixed { dir: dir.to_owned(), what, found });
+    }
+    Ok(seen.into_iter().map(|s| s.0).collect())
 }
 
 /// What a build did.
@@ -156,6 +210,23 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
     if demos.is_empty() {
         return Err(BuildError::Empty(options.demos_dir.clone()));
     }
+    let dir = &options.demos_dir;
+    let (rig, calibrations) = if options.mix_rigs {
+        let mut rigs: Vec<&str> = demos.iter().map(|d| d.rig.as_str()).collect();
+        rigs.dedup();
+        let mut calibrations: Vec<String> =
+            demos.iter().map(|d| d.calibration.clone()).filter(|c| !c.is_empty()).collect();
+        calibrations.sort();
+        calibrations.dedup();
+        (
+            if rigs.iter().all(|r| *r == rigs[0]) { rigs[0].to_owned() } else { "mixed".to_owned() },
+            calibrations,
+        )
+    } else {
+        let rig = one_of(dir, "kinds of rig", &demos, |d| d.rig.as_str())?.remove(0);
+        let calibrations = one_of(dir, "calibrations", &demos, |d| d.calibration.as_str())?;
+        (rig, calibrations.into_iter().filter(|c| !c.is_empty()).collect())
+    };
     // Every k-th demonstration (in name order, offset by the seed) is held out: the split
     // spreads over bottles and positions and is the same for the same seed.
     let k = (1.0 / options.val_fraction.clamp(0.01, 1.0)).round().max(1.0) as usize;
@@ -217,6 +288,8 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
                         length: d.ticks_ns.len(),
                         switches: segs.iter().skip(1).map(|s| s.start).collect(),
                         segments: segs,
+                        rig: d.rig.clone(),
+                        calibration: d.calibration.clone(),
                     }
                 })
                 .collect(),
@@ -243,6 +316,8 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
         train: train_split,
         val: val_split,
         content_hash: format!("{:x}", hasher.finalize()),
+        rig,
+        calibrations,
     };
     let path = options.out_dir.join("manifest.json");
     let text = serde_json::to_string_pretty(&manifest).map_err(|e| io(&path, &e))?;
@@ -296,4 +371,44 @@ fn tensors(
     ];
     let info: HashMap<String, String> = [("format".to_owned(), "blindswitch-dataset-1".to_owned())].into();
     safetensors::serialize(views, Some(info))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn demo(name: &str, rig: &str, calibration: &str) -> Demo {
+        Demo {
+            name: name.into(),
+            recording: PathBuf::from(format!("{name}.mcap")),
+            object: "trained-a".into(),
+            trained: true,
+            initial_offset_m: 0.0,
+            seed: 0,
+            ticks_ns: vec![],
+            joints: vec![],
+            torques: vec![],
+            tactile: vec![],
+            subtasks: vec![],
+            rig: rig.into(),
+            calibration: calibration.into(),
+        }
+    }
+
+    #[test]
+    fn demonstrations_of_two_rigs_or_two_calibrations_are_refused_naming_both() {
+        let dir = Path::new("demos");
+        let same = [demo("a", "emulated", "6fa1"), demo("b", "emulated", "6fa1")];
+        assert_eq!(one_of(dir, "calibrations", &same, |d| d.calibration.as_str()).unwrap(), ["6fa1"]);
+        let rigs = [demo("a", "sim", ""), demo("b", "sim", ""), demo("c", "real", "77aa")];
+        let e = one_of(dir, "kinds of rig", &rigs, |d| d.rig.as_str()).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "demos: demonstrations of different kinds of rig: sim (2, e.g. a), real (1, e.g. c); build one dataset per rig, or pass --mix-rigs to mix them anyway"
+        );
+        let recalibrated = [demo("a", "real", "77aa"), demo("b", "real", "0c1d")];
+        let e =
+            one_of(dir, "calibrations", &recalibrated, |d| d.calibration.as_str()).unwrap_err().to_string();
+        assert!(e.contains("different calibrations: 77aa (1, e.g. a), 0c1d (1, e.g. b)"), "{e}");
+    }
 }

@@ -78,6 +78,17 @@ pub struct Sidecar {
     /// The software that recorded it.
     #[serde(default)]
     pub software: String,
+    /// The kind of rig it was recorded on: `sim`, `emulated` or `real` (older sidecars: sim).
+    #[serde(default = "sim_kind")]
+    pub rig: String,
+    /// The rig's calibration it was recorded with: a digest of the hand's zero file and the
+    /// skin's baseline file (`calibration::Calibration::id`); empty on the sim rig.
+    #[serde(default)]
+    pub calibration: String,
+}
+
+fn sim_kind() -> String {
+    "sim".into()
 }
 
 /// One sub-task of a demonstration's timeline.
@@ -118,6 +129,10 @@ pub struct Demo {
     pub tactile: Vec<Vec<f32>>,
     /// The teacher's sub-task per tick.
     pub subtasks: Vec<SubTask>,
+    /// The kind of rig it was recorded on ([`Sidecar::rig`]).
+    pub rig: String,
+    /// The calibration it was recorded with ([`Sidecar::calibration`]).
+    pub calibration: String,
 }
 
 /// The newest sample at or before each tick (zero-order hold); before the first, the first.
@@ -223,6 +238,8 @@ pub fn read_demo(sidecar_path: &Path) -> Result<Demo, DemoError> {
             .collect(),
         subtasks: hold_at(&labels, &ticks),
         ticks_ns: ticks,
+        rig: side.rig,
+        calibration: side.calibration,
     })
 }
 
@@ -268,6 +285,8 @@ mod tests {
                 end_ns: 3_000_000_000,
             }],
             software: "blindswitch 0.1.0".into(),
+            rig: "emulated".into(),
+            calibration: "3f2a".into(),
         };
         let text = serde_json::to_string_pretty(&side).unwrap();
         assert_eq!(serde_json::from_str::<Sidecar>(&text).unwrap(), side);
@@ -275,5 +294,6 @@ mod tests {
             "initial_offset_m": 0.0, "seed": 3, "start_ns": 5, "end_ns": 9, "kept": false}"#;
         let old: Sidecar = serde_json::from_str(old).unwrap();
         assert_eq!((old.repetition, old.attempts, old.timeline.len(), old.kept), (0, 0, 0, false));
+        assert_eq!((old.rig.as_str(), old.calibration.as_str()), ("sim", ""));
     }
 }

@@ -144,6 +144,28 @@ pub struct ModelMeta {
     pub software: String,
     /// How it was trained.
     pub training: TrainingRecord,
+    /// Where its demonstrations came from (files older than this field: the sim rig).
+    #[serde(default)]
+    pub provenance: Provenance,
+}
+
+/// Where a model's demonstrations came from: `eval` warns when it runs on another kind of rig.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// The kind of rig the demonstrations were recorded on: `sim`, `emulated` or `real`
+    /// (`mixed` for a dataset built with `--mix-rigs`).
+    pub rig: String,
+    /// The dataset folder it was trained from, as given to training.
+    pub dataset: String,
+    /// The rig calibrations of its demonstrations (`Calibration::id`; none on the sim rig).
+    pub calibrations: Vec<String>,
+}
+
+impl Default for Provenance {
+    fn default() -> Self {
+        Self { rig: "sim".into(), dataset: String::new(), calibrations: Vec::new() }
+    }
 }
 
 impl ModelMeta {

@@ -41,6 +41,7 @@ fn model() -> Model {
             dataset_hash: "abc".into(),
             software: "test".into(),
             training: TrainingRecord::default(),
+            provenance: Default::default(),
         },
         whole: Autoencoder::init(whole, WHOLE, 1).encoder_only(WHOLE),
         thumb: Autoencoder::init(thumb, THUMB, 2).encoder_only(THUMB),

@@ -300,6 +300,11 @@ pub fn train_policy(
                 train_loss: state.best_train,
                 config: serde_json::to_value(cfg).unwrap_or_default(),
             },
+            provenance: blindswitch_model::file::Provenance {
+                rig: data.manifest.rig.clone(),
+                dataset: cfg.dataset.display().to_string(),
+                calibrations: data.manifest.calibrations.clone(),
+            },
         },
         whole: aes.whole.encoder_only(blindswitch_model::file::WHOLE),
         thumb: aes.thumb.encoder_only(blindswitch_model::file::THUMB),

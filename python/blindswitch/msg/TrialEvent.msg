@@ -1,4 +1,5 @@
-# A step in a trial's life, published by the supervisor.
+# A step in a trial's life, published by the supervisor (or in a demonstration's, by the
+# teacher).
 
 # The world was reset for the trial.
 uint8 KIND_RESET=0
@@ -12,6 +13,10 @@ uint8 KIND_AT_REST=3
 uint8 KIND_FINISHED=4
 # The trial could not run; detail holds the reason.
 uint8 KIND_ABORTED=5
+# A question put to the operator; detail holds it.
+uint8 KIND_ASKED=6
+# The operator's answer; detail holds it.
+uint8 KIND_ANSWERED=7
 
 # No outcome yet.
 uint8 OUTCOME_NONE=0

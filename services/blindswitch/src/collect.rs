@@ -1,13 +1,14 @@
 //! `collect`: demonstrations on the simulated rig. World-sim, the teacher and a recorder run in
 //! this process (each with its own bus session); every demonstration is reset, driven by the
-//! teacher in lockstep and recorded to its own MCAP file with a JSON sidecar.
+//! teacher in lockstep and recorded to its own MCAP file with a JSON sidecar. On a rig with
+//! devices the teacher learns the world from an operator instead (`collect_rig`).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{control, presence, Hub, Node, RigProfile};
+use blindswitch_bus::{control, presence, Hub, Node, RigKind, RigProfile};
 use blindswitch_dataset::{Sidecar, TimelineSegment};
 use blindswitch_schemas::control::{ResetRequest, TeacherStart, TEACHER_ARM, TEACHER_START, WORLD_RESET};
 use blindswitch_schemas::keys::{ServiceName, Topic};
@@ -21,15 +22,25 @@ use tokio_util::sync::CancellationToken;
 /// repetitions = 40 demonstrations, one MCAP file (+ JSON sidecar) each. A demonstration that
 /// does not end with the cap open and the hand at rest is reported and moved to `rejected/`.
 ///
+/// On the real and the emulated rig the operator places each bottle on the protocol's marker
+/// and says after each flick whether the cap opened (`blindswitch judge`, or one key here:
+/// p placed, o opened, n not opened, a abort); Ctrl-C stops, the same command goes on.
+///
 /// Examples:
 ///   blindswitch collect
 ///   blindswitch collect --out demos --objects trained-a,untrained-e --positions 3 --reps 1
+///   blindswitch --rig real collect --protocol deploy/protocols/demos-real.toml --out demos-real
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct CollectArgs {
     /// Folder for the demonstrations.
     #[arg(long, default_value = "demos")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
+    /// On the real and the emulated rig: the demonstration protocol the operator follows
+    /// (bottles, markers in millimetres from the index finger, runs of each), e.g.
+    /// deploy/protocols/demos-real.toml. The options above are for the sim rig.
+    #[arg(long)]
+    pub(crate) protocol: Option<PathBuf>,
     /// Bottles: `trained`, `untrained`, `all`, or comma-separated catalog names.
     #[arg(long, default_value = "trained")]
     objects: String,
@@ -82,6 +93,12 @@ fn positions(n: usize, range_m: f64) -> Vec<f64> {
 
 pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
+    if profile.kind() != RigKind::Sim {
+        return crate::collect_rig::collect(profile, args).await;
+    }
+    if let Some(p) = &args.protocol {
+        bail!("--protocol {}: a demonstration protocol is for a rig with an operator (--rig real or emulated); the sim rig's teacher sees the world", p.display());
+    }
     let catalog = Catalog::of_rig(profile.catalog.as_deref())?;
     let bottles = objects(&args.objects, &catalog)?;
     let starts = positions(args.positions, args.range_m);
@@ -210,7 +227,7 @@ async fn start_services(
     Ok(tasks)
 }
 
-async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Result<()> {
+pub(crate) async fn wait_alive(node: &Node, profile: &RigProfile, name: &str) -> anyhow::Result<()> {
     let service = ServiceName::new(name)?;
     let deadline = blindswitch_bus::clock::wall_instant() + Duration::from_secs(20);
     while blindswitch_bus::clock::wall_instant() < deadline {
@@ -239,14 +256,8 @@ async fn demonstrate(
     let timeout = Duration::from_secs(10);
     let session = node.session();
     let rig = &profile.rig;
-    // The recorder first, so that it hears the demonstration from its first frame.
     let path = args.out.join(format!("{name}.mcap"));
-    let rec_cancel = CancellationToken::new();
-    let recorder =
-        Node::start(profile, &format!("recorder-{}", name.split('-').next().unwrap_or("x"))).await?;
-    let (p, c, out) = (profile.clone(), rec_cancel.clone(), path.clone());
-    let rec_task = tokio::spawn(async move { blindswitch_recorder::run(recorder, &p, Some(out), c).await });
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let recording = Recording::start(profile, name, &path).await?;
 
     control::ask(session, rig, TEACHER_ARM, &(), timeout).await?;
     let reset = control::ask(
@@ -258,8 +269,14 @@ async fn demonstrate(
     )
     .await?;
     let start_ns = reset.start_ns;
-    control::ask(session, rig, TEACHER_START, &TeacherStart { start_ns, object: object.to_owned() }, timeout)
-        .await?;
+    control::ask(
+        session,
+        rig,
+        TEACHER_START,
+        &TeacherStart { start_ns, object: object.to_owned(), operator: None },
+        timeout,
+    )
+    .await?;
 
     let limit_ns = start_ns + (args.limit_s * 1e9) as u64;
     let mut timeline: Vec<TimelineSegment> = Vec::new();
@@ -276,15 +293,7 @@ async fn demonstrate(
                 }
                 end_ns = end_ns.max(label.stamp_ns);
                 attempts = label.attempt;
-                match timeline.last_mut() {
-                    Some(s) if s.subtask == label.subtask.name() => s.end_ns = label.stamp_ns,
-                    _ => timeline.push(TimelineSegment {
-                        subtask: label.subtask.name().to_owned(),
-                        direction: label.direction,
-                        start_ns: label.stamp_ns,
-                        end_ns: label.stamp_ns,
-                    }),
-                }
+                extend_timeline(&mut timeline, &label);
                 if label.finished {
                     finished = true;
                     break;
@@ -304,9 +313,7 @@ async fn demonstrate(
     // Arm the teacher for the next one: it stops answering, so world waits at the next
     // tick and the recording ends there, not after seconds of holding.
     control::ask(session, rig, TEACHER_ARM, &(), timeout).await?;
-    tokio::time::sleep(Duration::from_millis(100)).await;
-    rec_cancel.cancel();
-    let report = rec_task.await.context("recorder task")??;
+    let report = recording.finish().await?;
     if let Some(world) = worlds.try_recv() {
         opened = world.opened;
     }
@@ -338,6 +345,8 @@ async fn demonstrate(
         reason,
         timeline,
         software: concat!("blindswitch ", env!("CARGO_PKG_VERSION")).to_owned(),
+        rig: profile.kind().name().to_owned(),
+        calibration: String::new(),
     };
     let dir = if kept { args.out.clone() } else { args.out.join("rejected") };
     if !kept {
@@ -351,7 +360,57 @@ async fn demonstrate(
     Ok(demo)
 }
 
-fn write_sidecar(path: &Path, demo: &Sidecar) -> anyhow::Result<()> {
+/// A demonstration's recorder, in this process with its own bus session.
+pub(crate) struct Recording {
+    cancel: CancellationToken,
+    task: tokio::task::JoinHandle<anyhow::Result<blindswitch_recorder::RecorderReport>>,
+}
+
+impl Recording {
+    /// Starts recording to `path`, and returns once the recorder hears the bus: a
+    /// demonstration started after this is in the file from its first frame.
+    pub(crate) async fn start(profile: &RigProfile, name: &str, path: &Path) -> anyhow::Result<Self> {
+        let cancel = CancellationToken::new();
+        let recorder =
+            Node::start(profile, &format!("recorder-{}", name.split('-').next().unwrap_or("x"))).await?;
+        let (p, c, out) = (profile.clone(), cancel.clone(), path.to_owned());
+        let task = tokio::spawn(async move { blindswitch_recorder::run(recorder, &p, Some(out), c).await });
+        tokio::time::sleep(Duration::from_millis(300)).await;
+        // A recorder that could not open its file ends at once: no demonstration without it.
+        if task.is_finished() {
+            return match task.await.context("recorder task")? {
+                Err(e) => Err(e),
+                Ok(_) => Err(anyhow::anyhow!(
+                    "the recorder of {} stopped before the demonstration",
+                    path.display()
+                )),
+            };
+        }
+        Ok(Self { cancel, task })
+    }
+
+    /// Stops it after the last messages are in, and returns what it wrote.
+    pub(crate) async fn finish(self) -> anyhow::Result<blindswitch_recorder::RecorderReport> {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        self.cancel.cancel();
+        self.task.await.context("recorder task")?
+    }
+}
+
+/// Adds a tick's label to a demonstration's timeline of sub-tasks.
+pub(crate) fn extend_timeline(timeline: &mut Vec<TimelineSegment>, label: &TeacherState) {
+    match timeline.last_mut() {
+        Some(s) if s.subtask == label.subtask.name() => s.end_ns = label.stamp_ns,
+        _ => timeline.push(TimelineSegment {
+            subtask: label.subtask.name().to_owned(),
+            direction: label.direction,
+            start_ns: label.stamp_ns,
+            end_ns: label.stamp_ns,
+        }),
+    }
+}
+
+pub(crate) fn write_sidecar(path: &Path, demo: &Sidecar) -> anyhow::Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(demo)?)
         .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -1,9 +1,12 @@
 //! `dashboard`: the rig and its results in a web browser. The live trial (bottle, position,
 //! trial time against the limit, phase, joints, the skin, the policy's attention), Table I as
 //! trials finish, the trials with filters and a page each (plots from its recording, its
-//! outcome's reason, the MCAP file to download), and the services' health. One page of plain
-//! HTML, CSS and JavaScript embedded in the binary (`dashboard/`), no CDN; read-only: it
-//! publishes nothing on the bus and answers only GET.
+//! outcome's reason, the MCAP file to download), the services' health, and on a rig with an
+//! operator the teacher's or supervisor's question (the next placement with its marker drawn,
+//! the question after each flick, the collection's progress). One page of plain HTML, CSS and
+//! JavaScript embedded in the binary (`dashboard/`), no CDN; read-only (it publishes nothing on
+//! the bus and answers only GET) unless `--operator` adds the operator's buttons, which send
+//! the word `blindswitch judge` sends.
 
 use std::collections::VecDeque;
 use std::net::SocketAddr;
@@ -16,7 +19,7 @@ use axum::extract::{Path as UrlPath, RawQuery, State as Shared};
 use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{open_observer_session, presence, shutdown};
+use blindswitch_bus::{open_observer_session, open_session, presence, shutdown};
 use blindswitch_schemas::control::{ResultsFilter, TrialRecord};
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::layout::{JOINTS, MODALITIES};
@@ -33,9 +36,14 @@ use crate::skin_picture;
 /// phase, joint angles, the skin as a picture laid out on the hand, the policy's attention
 /// weights), Table I filling in as trials finish, every stored trial with filters and a page
 /// each (plots from its recording, the reason of its outcome, its MCAP file), and which
-/// services are alive with their counters. Results come from the running supervisor, or
-/// from a database file with --db. Read-only: it publishes nothing, and on a secured bus it
-/// presents the viewer's certificate unless --identity names another. It serves recordings
+/// services are alive with their counters, and the operator's view of a collection on the real
+/// or emulated rig (the bottle and marker to place, drawn; the question after each flick; the
+/// progress). Results come from the running supervisor, or from a database file with --db.
+/// Read-only: it publishes nothing, and on a secured bus it presents the viewer's certificate
+/// unless --identity names another. With --operator it shows the operator's buttons (placed,
+/// opened, not opened, abort), which send what `blindswitch judge` sends, presenting the
+/// operator's certificate; the buttons take only a JSON POST, which another site's page cannot
+/// send. It serves recordings
 /// only from under the rig's recordings folder, and answers only requests whose Host is an
 /// IP address, localhost, or a name given with --allow-host (a web page that rebinds its own
 /// name to this machine gets 421).
@@ -44,6 +52,7 @@ use crate::skin_picture;
 ///   blindswitch dashboard                               # http://127.0.0.1:8080
 ///   blindswitch dashboard --http 0.0.0.0:8080 --allow-host rig.lab.example   # for a browser on another machine
 ///   blindswitch dashboard --db results/results.sqlite   # browse stored results, no rig needed
+///   blindswitch --rig real dashboard --operator         # the operator's view and buttons
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct DashboardArgs {
@@ -62,6 +71,9 @@ pub struct DashboardArgs {
     /// (repeatable).
     #[arg(long = "allow-host", value_name = "NAME")]
     allow_hosts: Vec<String>,
+    /// Show the operator's buttons and take their answers (POST /api/judge).
+    #[arg(long)]
+    operator: bool,
 }
 
 /// The page and its script, embedded so the binary serves them anywhere.
@@ -93,6 +105,63 @@ struct Live {
     subtask: Option<String>,
     /// Messages that did not decode (dropped).
     malformed: u64,
+    /// What the operator is asked, from `teacher/events` and the supervisor's prompts.
+    operator: OperatorView,
+}
+
+/// The operator's side of the live view.
+#[derive(Debug, Default)]
+struct OperatorView {
+    /// The demonstration (or trial) the question is about.
+    subject: String,
+    /// The question waiting for an answer; empty once answered.
+    question: String,
+    /// The placement asked for, when the question is one.
+    placement: Option<blindswitch_teacher::prompt::Placement>,
+    /// The last answer, as the teacher took it.
+    answered: String,
+    /// Demonstrations that ended while the dashboard watched: finished, aborted.
+    finished: u32,
+    aborted: u32,
+}
+
+impl OperatorView {
+    fn take(&mut self, e: &blindswitch_schemas::TrialEvent) {
+        match e.kind {
+            TrialEventKind::Asked => {
+                self.subject = e.trial_id.clone();
+                self.question = e.detail.clone();
+                self.placement = blindswitch_teacher::prompt::Placement::parse(&e.detail);
+            }
+            TrialEventKind::Answered => {
+                self.question.clear();
+                self.answered = e.detail.clone();
+            }
+            TrialEventKind::Finished | TrialEventKind::Aborted => {
+                self.question.clear();
+                self.answered = e.detail.clone();
+                if e.kind == TrialEventKind::Finished {
+                    self.finished += 1;
+                } else {
+                    self.aborted += 1;
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "subject": self.subject,
+            "question": self.question,
+            "placement": self.placement.as_ref().map(|p| serde_json::json!({
+                "object": p.object, "marker": p.marker, "marker_mm": p.marker_mm, "number": p.number, "of": p.of,
+            })),
+            "answered": self.answered,
+            "finished": self.finished,
+            "aborted": self.aborted,
+        })
+    }
 }
 
 #[derive(Debug, Clone)]
@@ -113,6 +182,8 @@ struct State {
     recordings: PathBuf,
     live: Arc<Mutex<Live>>,
     limit_s: f64,
+    /// Whether the operator's buttons are served (`--operator`).
+    operator: bool,
 }
 
 pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()> {
@@ -129,7 +200,11 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
                 .recordings
         }
     };
-    let session = open_observer_session(&profile, "dashboard").await?;
+    // The operator's buttons ask the teacher and the supervisor: the operator's identity.
+    let session = match args.operator {
+        true => open_session(&profile, "dashboard").await?,
+        false => open_observer_session(&profile, "dashboard").await?,
+    };
     let live = Arc::new(Mutex::new(Live::default()));
     let _subscribers = subscribe(&session, &profile.rig, &live).await?;
     let hosts = Arc::new(AllowedHosts(args.allow_hosts.iter().map(|h| h.to_ascii_lowercase()).collect()));
@@ -140,6 +215,7 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
         recordings,
         live,
         limit_s: 90.0,
+        operator: args.operator,
     });
     let app = axum::Router::new()
         .route("/", axum::routing::get(|| async { page("text/html; charset=utf-8", INDEX_HTML) }))
@@ -151,6 +227,7 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
         .route("/api/trial/{id}", axum::routing::get(api_trial))
         .route("/api/trial/{id}/recording.mcap", axum::routing::get(api_recording))
         .route("/api/health", axum::routing::get(api_health))
+        .route("/api/judge", axum::routing::post(api_judge))
         .layer(axum::middleware::from_fn_with_state(hosts, check_host))
         .with_state(state);
     let listener = tokio::net::TcpListener::bind(args.http)
@@ -261,6 +338,7 @@ async fn subscribe(
 ) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
     let mut subs = Vec::new();
     for topic in [
+        Topic::TeacherEvents,
         Topic::TrialEvents,
         Topic::WorldState,
         Topic::HandState,
@@ -275,6 +353,8 @@ async fn subscribe(
                 let decoded = AnyMessage::decode(topic.message_type().name, &s.payload().to_bytes());
                 let mut l = live.lock().unwrap_or_else(|e| e.into_inner());
                 match decoded {
+                    // The teacher's questions are the operator's, not a trial's.
+                    Ok(AnyMessage::TrialEvent(e)) if topic == Topic::TeacherEvents => l.operator.take(&e),
                     Ok(m) => l.take(m),
                     Err(_) => l.malformed += 1,
                 }
@@ -315,6 +395,16 @@ impl Live {
                     TrialEventKind::AtRest => t.phase = "at rest",
                     TrialEventKind::Finished => t.phase = "finished",
                     TrialEventKind::Aborted => t.phase = "aborted",
+                    // The operator's questions and answers leave the phase as it is.
+                    TrialEventKind::Asked | TrialEventKind::Answered => {}
+                }
+                // The supervisor's prompt of an operator's trial, answered by its start.
+                if e.kind == TrialEventKind::Reset && e.detail.starts_with("place ") {
+                    self.operator.subject = e.trial_id.clone();
+                    self.operator.question = e.detail.clone();
+                    self.operator.placement = None;
+                } else if e.kind == TrialEventKind::Started && self.operator.subject == e.trial_id {
+                    self.operator.question.clear();
                 }
                 if !e.detail.is_empty() {
                     t.detail = e.detail.clone();
@@ -387,13 +477,45 @@ impl Live {
             "attention": self.attention,
             "model_id": self.model_id,
             "malformed": self.malformed,
+            "operator": self.operator.to_json(),
         })
     }
 }
 
 async fn api_live(Shared(state): Shared<Arc<State>>) -> Response {
-    let body = state.live.lock().unwrap_or_else(|e| e.into_inner()).to_json(state.limit_s).to_string();
-    json(body)
+    let mut body = state.live.lock().unwrap_or_else(|e| e.into_inner()).to_json(state.limit_s);
+    body["operator"]["buttons"] = state.operator.into();
+    json(body.to_string())
+}
+
+/// The operator's button: `{"verdict": "placed" | "opened" | "not-opened" | "abort"}`, sent
+/// as `blindswitch judge` sends it. Only JSON (a cross-site form cannot post it without the
+/// browser asking this server first, which it does not answer).
+async fn api_judge(
+    Shared(state): Shared<Arc<State>>,
+    headers: axum::http::HeaderMap,
+    body: axum::body::Bytes,
+) -> Response {
+    if !state.operator {
+        return failed(
+            StatusCode::FORBIDDEN,
+            "this dashboard is read-only: start it with --operator for the buttons",
+        );
+    }
+    let content_type = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).unwrap_or_default();
+    if !content_type.starts_with("application/json") {
+        return failed(StatusCode::UNSUPPORTED_MEDIA_TYPE, "the operator's word comes as application/json");
+    }
+    let request: blindswitch_schemas::control::JudgeRequest = match serde_json::from_slice(&body) {
+        Ok(r) => r,
+        Err(e) => return failed(StatusCode::BAD_REQUEST, format!("body: {e}")),
+    };
+    match crate::judge::send(&state.session, &state.rig, request.verdict).await {
+        Ok(reply) => {
+            json(serde_json::json!({ "subject": reply.trial_id, "message": reply.message }).to_string())
+        }
+        Err(e) => failed(StatusCode::CONFLICT, format!("{e:#}")),
+    }
 }
 
 /// The query string's filters (`model`, `variant`, `set`, `outcome`, URL-decoded; empty ones

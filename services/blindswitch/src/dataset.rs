@@ -38,6 +38,10 @@ enum DatasetCommand {
         /// Picks which demonstrations are held out.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Build one dataset of demonstrations from different kinds of rig (sim, emulated,
+        /// real) or different calibrations of a rig, which is refused otherwise.
+        #[arg(long)]
+        mix_rigs: bool,
     },
     /// Write the demonstrations in another project's format. `lerobot`: a LeRobot v3.0
     /// dataset, one episode per kept demonstration at 10 Hz (joints, torques, raw tactile
@@ -114,18 +118,25 @@ fn export_lerobot(
 
 pub fn dataset(args: DatasetArgs) -> anyhow::Result<()> {
     match args.command {
-        DatasetCommand::Build { demos, out, val_fraction, seed } => {
+        DatasetCommand::Build { demos, out, val_fraction, seed, mix_rigs } => {
             let started = blindswitch_bus::clock::wall_instant();
-            let report = build(&BuildOptions { demos_dir: demos, out_dir: out.clone(), val_fraction, seed })?;
+            let report = build(&BuildOptions {
+                demos_dir: demos,
+                out_dir: out.clone(),
+                val_fraction,
+                seed,
+                mix_rigs,
+            })?;
             for (path, why) in &report.skipped {
                 eprintln!("skipped {}: {why}", path.display());
             }
             let m = &report.manifest;
             println!(
-                "{}: {} train + {} val demonstrations ({} + {} max ticks), {} skipped, hash {} ({:.1} s)",
+                "{}: {} train + {} val demonstrations of the {} rig ({} + {} max ticks), {} skipped, hash {} ({:.1} s)",
                 out.display(),
                 m.train.demos.len(),
                 m.val.demos.len(),
+                m.rig,
                 m.train.max_len,
                 m.val.max_len,
                 report.skipped.len(),

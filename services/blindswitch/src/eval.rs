@@ -89,8 +89,12 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     if args.external && !models.is_empty() {
         bail!("--external evaluates the policy already on the bus: leave out --models");
     }
+    let kind = bus.profile()?.kind();
     for m in &models {
-        blindswitch_model::Model::load(m).with_context(|| format!("model {}", m.display()))?;
+        let model = blindswitch_model::Model::load(m).with_context(|| format!("model {}", m.display()))?;
+        if let Some(warning) = provenance_warning(&m.display().to_string(), &model.meta.provenance, kind) {
+            eprintln!("warning: {warning}");
+        }
     }
     let protocol_toml = std::fs::read_to_string(&args.protocol)
         .with_context(|| format!("cannot read the protocol {}", args.protocol.display()))?;
@@ -627,5 +631,59 @@ mod tests {
         );
         assert_eq!(c.unmatched, 0, "an aborted trial is not compared");
         assert_eq!(compare_digests(&ours, &[], "paper").unmatched, 3);
+    }
+}
+
+/// One line when a model meets a kind of rig its demonstrations were not recorded on: the
+/// real hand and skin against the simulated ones (the emulated rig's devices are simulated).
+fn provenance_warning(
+    model: &str,
+    provenance: &blindswitch_model::file::Provenance,
+    rig: blindswitch_bus::RigKind,
+) -> Option<String> {
+    let trained_real = provenance.rig == "real";
+    let on_real = rig == blindswitch_bus::RigKind::Real;
+    let from = match provenance.dataset.as_str() {
+        "" => String::new(),
+        d => format!(" (dataset {d})"),
+    };
+    match (provenance.rig.as_str(), trained_real, on_real) {
+        ("mixed", ..) => Some(format!("{model} was trained on demonstrations of several kinds of rig{from}; on the {} rig it meets one of them", rig.name())),
+        (_, false, true) => Some(format!(
+            "{model} was trained on demonstrations of the {} rig{from}: on the real hand it meets joints, skin and bottles it never saw (train on `collect --rig real` demonstrations, docs/real-rig.md)",
+            provenance.rig
+        )),
+        (_, true, false) => Some(format!(
+            "{model} was trained on the real rig's demonstrations{from}: on the {} rig its results say little about the real hand",
+            rig.name()
+        )),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod provenance_tests {
+    use super::*;
+    use blindswitch_bus::RigKind;
+    use blindswitch_model::file::Provenance;
+
+    #[test]
+    fn a_model_warns_only_on_the_other_side_of_the_real_rig() {
+        let sim = Provenance::default();
+        let real = Provenance {
+            rig: "real".into(),
+            dataset: "dataset-real".into(),
+            calibrations: vec!["ab".into()],
+        };
+        let line = provenance_warning("m.safetensors", &sim, RigKind::Real).unwrap();
+        assert!(
+            line.contains("trained on demonstrations of the sim rig") && line.contains("real hand"),
+            "{line}"
+        );
+        assert!(provenance_warning("m", &sim, RigKind::Sim).is_none());
+        assert!(provenance_warning("m", &sim, RigKind::Emulated).is_none());
+        assert!(provenance_warning("m", &real, RigKind::Real).is_none());
+        let line = provenance_warning("m", &real, RigKind::Sim).unwrap();
+        assert!(line.contains("real rig's demonstrations (dataset dataset-real)"), "{line}");
     }
 }

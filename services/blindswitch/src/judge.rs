@@ -1,17 +1,24 @@
 //! `judge`: the operator's word on the trial running on a rig where the supervisor cannot
-//! see the lid (`[supervisor] judge = "operator"`, the real rig).
+//! see the lid (`[supervisor] judge = "operator"`, the real rig), or on the demonstration the
+//! teacher records there (`collect`, `[teacher] judge = "operator"`): the word goes to the
+//! teacher while one is alive, to the supervisor otherwise.
 
 use std::time::Duration;
 
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{control, open_session};
-use blindswitch_schemas::control::{JudgeRequest, OperatorVerdict, SUPERVISOR_JUDGE};
+use blindswitch_bus::{control, open_session, presence};
+use blindswitch_schemas::control::{
+    JudgeReply, JudgeRequest, OperatorVerdict, SUPERVISOR_JUDGE, TEACHER_JUDGE,
+};
+use blindswitch_schemas::keys::{RigId, ServiceName};
 
-/// Tell the supervisor what happened on the rig: the bottle is placed, the cap opened, it did
-/// not open, or the trial must be aborted.
+/// Tell the supervisor (a trial of `eval`) or the teacher (a demonstration of `collect`) what
+/// happened on the rig: the bottle is placed, the cap opened, it did not open, or the trial
+/// must be aborted.
 ///
 /// `blindswitch eval` prints each trial's prompt ("place trained-a at +7.5 mm, then
-/// confirm ..."); answer it from another terminal.
+/// confirm ..."), `blindswitch collect` each demonstration's ("place trained-a on marker M2
+/// ..."); answer it from another terminal (or, in collect's terminal, with one key).
 ///
 /// Examples:
 ///   blindswitch judge placed        # the bottle is where the prompt said: start the trial
@@ -43,16 +50,22 @@ pub async fn judge(bus: &BusArgs, args: JudgeArgs) -> anyhow::Result<()> {
     };
     let profile = bus.profile()?;
     let session = open_session(&profile, "judge").await?;
-    let reply = control::ask(
-        &session,
-        &profile.rig,
-        SUPERVISOR_JUDGE,
-        &JudgeRequest { verdict },
-        Duration::from_secs(5),
-    )
-    .await;
+    let reply = send(&session, &profile.rig, verdict).await;
     let _ = session.close().await;
     let reply = reply?;
     println!("{}: {}", reply.trial_id, reply.message);
     Ok(())
+}
+
+/// Sends the operator's word to the teacher while one is alive (a demonstration), else to the
+/// supervisor (a trial); the dashboard's buttons send it here too.
+pub(crate) async fn send(
+    session: &zenoh::Session,
+    rig: &RigId,
+    verdict: OperatorVerdict,
+) -> anyhow::Result<JudgeReply> {
+    let teacher = ServiceName::new(blindswitch_teacher::SERVICE)?;
+    let collecting = presence::alive(session, rig, Duration::from_secs(1)).await?.contains(&teacher);
+    let endpoint = if collecting { TEACHER_JUDGE } else { SUPERVISOR_JUDGE };
+    Ok(control::ask(session, rig, endpoint, &JudgeRequest { verdict }, Duration::from_secs(5)).await?)
 }

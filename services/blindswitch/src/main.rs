@@ -4,12 +4,15 @@ mod analyze;
 mod bench;
 mod bench_model;
 mod bus_tools;
+mod calibrate;
 mod can;
 mod certs;
 mod collect;
+mod collect_rig;
 mod cues;
 mod dashboard;
 mod dataset;
+mod demos;
 mod eval;
 mod foxglove;
 mod fuzz;
@@ -18,6 +21,7 @@ mod host;
 mod judge;
 mod lanes;
 mod metrics;
+mod operator;
 mod plot;
 mod progress;
 mod registry;
@@ -89,6 +93,8 @@ enum Command {
     Train(train::TrainArgs),
     Eval(eval::EvalArgs),
     Judge(judge::JudgeArgs),
+    ScriptedOperator(operator::ScriptedOperatorArgs),
+    Tactile(calibrate::TactileArgs),
     Analyze(analyze::AnalyzeArgs),
     Results(results::ResultsArgs),
     Reproduce(reproduce::ReproduceArgs),
@@ -157,6 +163,8 @@ fn main() -> ExitCode {
             Command::Train(args) => train::train(args).await,
             Command::Eval(args) => eval::eval(&cli.bus, args).await,
             Command::Judge(args) => judge::judge(&cli.bus, args).await,
+            Command::ScriptedOperator(args) => operator::scripted(&cli.bus, args).await,
+            Command::Tactile(args) => calibrate::tactile(&cli.bus, args).await,
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => results::results(&cli.bus, args).await,
             Command::Reproduce(args) => reproduce::reproduce(args).await,

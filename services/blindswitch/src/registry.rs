@@ -70,7 +70,8 @@ pub fn profile_with(profile: &RigProfile, with: &[&str]) -> anyhow::Result<Vec<S
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
 pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
-    let known: Vec<&str> = SPECS.iter().map(|s| s.name).chain([crate::up::SECTION]).collect();
+    let known: Vec<&str> =
+        SPECS.iter().map(|s| s.name).chain([crate::up::SECTION, blindswitch_calibration::SECTION]).collect();
     if let Some(unknown) = profile.section_names().find(|s| !known.contains(s)) {
         return Err(blindswitch_bus::profile::ProfileError::Invalid {
             origin: profile.origin.clone(),
@@ -81,6 +82,7 @@ pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
         .into());
     }
     crate::up::settings(profile)?;
+    profile.section::<blindswitch_calibration::CalibrationSettings>(blindswitch_calibration::SECTION)?;
     profile.section::<blindswitch_world::WorldSettings>(blindswitch_world::SERVICE)?;
     profile.section::<blindswitch_hand::HandSettings>(blindswitch_hand::SERVICE)?;
     profile.section::<blindswitch_tactile::TactileSettings>(blindswitch_tactile::SERVICE)?;

@@ -276,6 +276,7 @@ mod tests {
                 dataset_hash: String::new(),
                 software: String::new(),
                 training: TrainingRecord::default(),
+                provenance: Default::default(),
             },
             whole: Autoencoder::init(whole, WHOLE, 1).encoder_only(WHOLE),
             thumb: Autoencoder::init(thumb, THUMB, 2).encoder_only(THUMB),

@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use blindswitch_allegro_can::{AllegroHand, HandError, StartConfig};
 use blindswitch_bus::{Samples, Spread};
+use blindswitch_calibration::JointZeros;
 use blindswitch_can::BusSpec;
 use blindswitch_drivers::{DeviceError, HandDevice, HandDriver, HandDriverConfig, HandOutput, JointReading};
 use blindswitch_schemas::layout::JOINTS;
@@ -87,6 +88,7 @@ impl std::fmt::Display for LoopStats {
 /// The hand as the driver law sees it for one cycle: the positions just read, torques to CAN.
 struct CanCycle<'a> {
     hand: &'a mut AllegroHand,
+    zeros: &'a JointZeros,
     reading: JointReading,
 }
 
@@ -96,8 +98,9 @@ impl HandDevice for CanCycle<'_> {
     }
 
     fn write_torques(&mut self, torque: &[f64; JOINTS]) -> Result<(), DeviceError> {
+        let torque: [f64; JOINTS] = std::array::from_fn(|j| self.zeros.motor_torque(j, torque[j]));
         self.hand
-            .send_torques(torque)
+            .send_torques(&torque)
             .map_err(|e| DeviceError::Io { device: "allegro".into(), reason: e.to_string() })
     }
 }
@@ -106,12 +109,13 @@ impl HandDevice for CanCycle<'_> {
 pub(crate) fn run(
     spec: &BusSpec,
     settings: &HandSettings,
+    zeros: &JointZeros,
     commands: &Receiver<HandCommand>,
     events: &Sender<LoopEvent>,
     stop: &AtomicBool,
 ) -> LoopStats {
     let mut stats = LoopStats::default();
-    let result = drive(spec, settings, commands, events, stop, &mut stats);
+    let result = drive(spec, settings, zeros, commands, events, stop, &mut stats);
     if let Err(e) = result {
         let _ = events.blocking_send(LoopEvent::Failed { detail: format!("hand driver stopped: {e:#}") });
     }
@@ -121,6 +125,7 @@ pub(crate) fn run(
 fn drive(
     spec: &BusSpec,
     settings: &HandSettings,
+    zeros: &JointZeros,
     commands: &Receiver<HandCommand>,
     events: &Sender<LoopEvent>,
     stop: &AtomicBool,
@@ -153,6 +158,11 @@ fn drive(
             Err(e) => return Err(e.into()),
         }
     };
+    // Zeros made for another hand would read every joint wrong: stop before the first torque.
+    if let Err(e) = zeros.check_serial(hand.serial().unwrap_or("?")) {
+        let _ = hand.stop();
+        return Err(e.into());
+    }
     let info = hand.info();
     let detail = format!(
         "Allegro v4 on {spec}: serial {}, {}",
@@ -212,10 +222,9 @@ fn drive(
             while let Ok(command) = commands.try_recv() {
                 driver.command(&command, now_ns);
             }
-            let mut cycle = CanCycle {
-                hand: &mut hand,
-                reading: JointReading { stamp_ns: now_ns, position_rad: positions },
-            };
+            let position_rad = std::array::from_fn(|j| zeros.angle_rad(j, positions[j]));
+            let mut cycle =
+                CanCycle { hand: &mut hand, zeros, reading: JointReading { stamp_ns: now_ns, position_rad } };
             let output = driver.tick(&mut cycle)?;
             let done = blindswitch_bus::clock::wall_instant();
             processing.push((done - arrived).as_secs_f64() * 1e6);
@@ -327,7 +336,13 @@ mod tests {
         let (event_tx, mut events) = tokio::sync::mpsc::channel(4096);
         let stop = Arc::new(AtomicBool::new(false));
         let stop2 = stop.clone();
-        let driver = std::thread::spawn(move || run(&spec, &settings, &command_rx, &event_tx, &stop2));
+        let zeros = blindswitch_calibration::JointZeros::parse(
+            "hand_info:\n serial: SIM00000\n",
+            std::path::Path::new("zero.yaml"),
+        )
+        .unwrap();
+        let driver =
+            std::thread::spawn(move || run(&spec, &settings, &zeros, &command_rx, &event_tx, &stop2));
         let max_torque =
             |t: &Arc<Mutex<[f64; JOINTS]>>| t.lock().unwrap().iter().fold(0.0f64, |m, v| m.max(v.abs()));
 

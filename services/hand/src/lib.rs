@@ -27,6 +27,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::{ClockMode, Node, RigProfile, Setting};
+use blindswitch_calibration::{Calibration, CalibrationSettings};
 use blindswitch_can::BusSpec;
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::FRAME_NS;
@@ -126,6 +127,9 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         );
     }
     let spec: BusSpec = settings.bus.parse().context("[hand] bus")?;
+    // A hand without its zeros reads every joint off by its offset: refuse before it moves.
+    let calibration: CalibrationSettings = profile.section(blindswitch_calibration::SECTION)?;
+    let zeros = Calibration::hand_of(&calibration, &profile.origin)?;
     let states = node.publisher::<HandState>(Topic::HandState).await?;
     let status_out = node.publisher::<DeviceStatus>(Topic::HandStatus).await?;
     let mut commands = node.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await?;
@@ -138,7 +142,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
         let settings = settings.clone();
         std::thread::Builder::new()
             .name("hand-control".into())
-            .spawn(move || control::run(&spec, &settings, &command_rx, &event_tx, &stop))
+            .spawn(move || control::run(&spec, &settings, &zeros, &command_rx, &event_tx, &stop))
             .context("cannot start the hand's control thread")?
     };
     tracing::info!(bus = %settings.bus, "hand driver starting");

@@ -15,6 +15,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use blindswitch_bus::{ClockMode, Node, RigProfile, Samples, Spread};
+use blindswitch_calibration::{Calibration, CalibrationSettings};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::FRAME_NS;
 use blindswitch_schemas::{DeviceState, DeviceStatus, TactileFrame};
@@ -90,6 +91,11 @@ pub async fn run(
             profile.origin
         );
     }
+    // The skin's no-contact baselines are part of the rig: refuse to run without them, or on
+    // ones read through another taxel map (every recording carries them).
+    let calibration: CalibrationSettings = profile.section(blindswitch_calibration::SECTION)?;
+    let (baseline, _, baseline_path) = Calibration::skin_of(&calibration, &profile.origin)?;
+    baseline.check_map(&baseline_path, &settings.map)?;
     let map = if settings.map.is_empty() {
         TaxelMap::embedded()?
     } else {
@@ -310,6 +316,79 @@ impl Driver {
         }
         Ok(())
     }
+}
+
+/// Reads the XELA server of a rig's `[tactile]` section for `seconds` through the rig's taxel
+/// map and returns each value's mean and spread: the skin's no-contact baselines (the hand
+/// open, nothing touching the skin). Refuses a server that never reported every patch.
+pub async fn record_baseline(
+    profile: &RigProfile,
+    seconds: f64,
+) -> anyhow::Result<blindswitch_calibration::SkinBaseline> {
+    use blindswitch_schemas::layout::TACTILE_VALUES;
+    let settings: TactileSettings = profile.section(SERVICE)?;
+    let map = if settings.map.is_empty() {
+        TaxelMap::embedded()?
+    } else {
+        TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?
+    };
+    let mut skin = Assembler::new(map);
+    let (mut socket, _) =
+        tokio::time::timeout(Duration::from_secs(5), tokio_tungstenite::connect_async(settings.url.as_str()))
+            .await
+            .with_context(|| format!("the XELA server at {} did not answer in 5 s", settings.url))?
+            .with_context(|| format!("cannot reach the XELA server at {}", settings.url))?;
+    let mut sum = vec![0.0f64; TACTILE_VALUES];
+    let mut sum_sq = vec![0.0f64; TACTILE_VALUES];
+    let mut frames = 0u32;
+    let end = tokio::time::Instant::from_std(blindswitch_bus::clock::wall_instant())
+        + Duration::from_secs_f64(seconds.max(0.1));
+    loop {
+        let message = tokio::select! {
+            m = socket.next() => m,
+            _ = tokio::time::sleep_until(end) => break,
+        };
+        let text = match message {
+            Some(Ok(WsMessage::Text(text))) => text,
+            Some(Ok(_)) => continue,
+            Some(Err(e)) => anyhow::bail!("the XELA server connection failed: {e}"),
+            None => anyhow::bail!("the XELA server at {} closed the connection", settings.url),
+        };
+        let Ok(ServerMessage::Data { sensors, .. }) = blindswitch_xela::parse(text.as_str()) else {
+            continue;
+        };
+        skin.take(&sensors);
+        if !skin.complete() {
+            continue;
+        }
+        let (raw, _) = skin.frame();
+        for (i, v) in raw.iter().enumerate() {
+            let v = f64::from(*v);
+            sum[i] += v;
+            sum_sq[i] += v * v;
+        }
+        frames += 1;
+    }
+    if frames == 0 {
+        anyhow::bail!(
+            "the XELA server at {} reported no complete skin in {seconds} s: is every sensor connected?",
+            settings.url
+        );
+    }
+    let n = f64::from(frames);
+    let mean_counts: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let std_counts =
+        sum_sq.iter().zip(&mean_counts).map(|(sq, m)| (sq / n - m * m).max(0.0).sqrt()).collect();
+    Ok(blindswitch_calibration::SkinBaseline {
+        format: blindswitch_calibration::SkinBaseline::FORMAT.into(),
+        rig: profile.rig.to_string(),
+        url: settings.url,
+        map: settings.map,
+        recorded_unix_s: blindswitch_bus::wall_ns() as f64 * 1e-9,
+        frames,
+        mean_counts,
+        std_counts,
+    })
 }
 
 #[cfg(test)]

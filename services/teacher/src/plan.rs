@@ -39,6 +39,9 @@ pub struct TeacherConfig {
 /// Most slides the teacher makes in a row with `slide_until_aligned`.
 pub const SLIDES_IN_A_ROW: u32 = 3;
 
+/// The smallest swing of the base joints in a slide, in radians (about 5 mm of travel).
+const MIN_SLIDE_RAD: f64 = 0.08;
+
 impl Default for TeacherConfig {
     fn default() -> Self {
         Self {
@@ -90,6 +93,12 @@ pub struct Teacher {
     finished: bool,
     /// Slides since the last flick.
     slides_in_row: u32,
+    /// Where the teacher reckons the bottle is, in metres from the window centre, on a rig
+    /// where it cannot see it: the marker the operator placed it on, moved by each slide's
+    /// swing. `None`: the offset comes with each [`Observation`].
+    reckoned_m: Option<f64>,
+    /// Direction of the last slide (-1, +1; 0 before the first).
+    last_slide: i8,
 }
 
 impl Teacher {
@@ -106,11 +115,50 @@ impl Teacher {
             last: start,
             finished: false,
             slides_in_row: 0,
+            reckoned_m: None,
+            last_slide: 0,
         };
         let grasp = teacher.placement.grasp_rad;
         let [ramp, settle] = GRASP_TICKS;
         teacher.plan(&[(grasp, ramp), (grasp, settle)]);
         teacher
+    }
+
+    /// A teacher that cannot see the bottle: it starts from the placement's `offset_m` (the
+    /// operator's marker) and moves its own estimate by each slide, ignoring the offset of
+    /// every [`Observation`], as the paper's programmed motion flow branches on the side of
+    /// the window the bottle was placed on. Whether the cap opened still comes with the
+    /// observation: the operator's word.
+    ///
+    /// Two branches differ from the seeing teacher's, because it cannot see what a flick does
+    /// to a far bottle (shoves it to the end of its slide, docs/imperfect.md): a bottle placed
+    /// off the window is slid toward it before the first flick, and a flick that fails where
+    /// the estimate says the bottle is centred is followed by the smallest slide onward in
+    /// the last slide's direction (its slides fell short), not by the same flick again.
+    pub fn reckoning_from(mut self, offset_m: f64) -> Self {
+        self.reckoned_m = Some(offset_m);
+        self
+    }
+
+    /// True when the opening attempt's motion is over and the next step depends on whether
+    /// the cap opened: a teacher that learns it from an operator waits here for the answer.
+    pub fn awaiting_verdict(&self) -> bool {
+        self.ticks.is_empty() && self.subtask == SubTask::Open
+    }
+
+    /// The targets of the last tick: where the hand holds while the teacher waits.
+    pub fn last_target(&self) -> [f64; JOINTS] {
+        self.last
+    }
+
+    /// Opening tries so far.
+    pub fn attempt(&self) -> u32 {
+        self.attempt
+    }
+
+    /// Where the teacher reckons the bottle is (see [`Teacher::reckoning_from`]).
+    pub fn reckoned_offset_m(&self) -> Option<f64> {
+        self.reckoned_m
     }
 
     /// Queues ramps from the last target through each key posture over its number of ticks.
@@ -143,6 +191,7 @@ impl Teacher {
     }
 
     fn decide(&mut self, seen: &Observation) {
+        let seen = &Observation { slide_offset_m: self.reckoned_m.unwrap_or(seen.slide_offset_m), ..*seen };
         let p = self.placement.clone();
         let flick = p.flick();
         match self.subtask {
@@ -178,7 +227,16 @@ impl Teacher {
             {
                 self.slide(seen)
             }
+            SubTask::Grasp if self.reckoned_m.is_some_and(|r| r.abs() > self.config.aligned_m) => {
+                self.slide(seen)
+            }
             SubTask::Grasp | SubTask::Slide => self.open(),
+            SubTask::Retract if self.reckoned_m.is_some_and(|r| r.abs() <= self.config.aligned_m) => {
+                let onward = if self.last_slide != 0 { self.last_slide } else { -1 };
+                let step = -f64::from(onward) * MIN_SLIDE_RAD * self.config.slide_m_per_rad;
+                self.reckoned_m = Some(step);
+                self.slide(&Observation { slide_offset_m: step, ..*seen })
+            }
             SubTask::Retract if seen.slide_offset_m.abs() <= self.config.aligned_m => self.open(),
             SubTask::Retract => self.slide(seen),
         }
@@ -191,10 +249,14 @@ impl Teacher {
         self.subtask = SubTask::Slide;
         // The bottle moves with the base joints: turn them against the offset while grasping,
         // lift the fingers, turn back, grasp again.
-        let swing =
-            (seen.slide_offset_m.abs() / self.config.slide_m_per_rad).clamp(0.08, self.config.max_slide_rad);
+        let swing = (seen.slide_offset_m.abs() / self.config.slide_m_per_rad)
+            .clamp(MIN_SLIDE_RAD, self.config.max_slide_rad);
         let sign = -seen.slide_offset_m.signum();
         self.direction = sign as i8;
+        self.last_slide = self.direction;
+        if let Some(r) = self.reckoned_m.as_mut() {
+            *r += sign * swing * self.config.slide_m_per_rad;
+        }
         let j0 = sign * swing;
         let mut lifted_out = pre_grasp(&p);
         let mut lifted_back = pre_grasp(&p);
@@ -225,5 +287,45 @@ impl Teacher {
     /// The sub-task under way.
     pub fn subtask(&self) -> SubTask {
         self.subtask
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use blindswitch_sim::{Catalog, Scene};
+
+    /// Runs the flow to its next decision (the tick its sub-task changes) with `seen`.
+    fn until_change(t: &mut Teacher, seen: &Observation) -> SubTask {
+        let from = t.subtask();
+        for _ in 0..400 {
+            let step = t.tick(seen);
+            if step.subtask != from {
+                return step.subtask;
+            }
+        }
+        panic!("no decision in 400 ticks");
+    }
+
+    #[test]
+    fn a_reckoning_teacher_slides_from_the_marker_before_flicking_and_steps_on_after_a_miss() {
+        let scene = Scene::new(Catalog::embedded().get("trained-a").unwrap()).unwrap();
+        let config = TeacherConfig { slide_until_aligned: true, ..TeacherConfig::default() };
+        let mut t = Teacher::new(scene.placement.clone(), config).reckoning_from(0.012);
+        // What the observation says of the offset is ignored: only the operator's marker counts.
+        let blind = Observation { slide_offset_m: -0.04, opened: false };
+        assert_eq!(until_change(&mut t, &blind), SubTask::Slide, "placed 12 mm off: slide first");
+        assert_eq!(t.tick(&blind).direction, -1, "toward the window, from the marker's side");
+        assert!(t.reckoned_offset_m().unwrap().abs() < 1e-9, "one slide reckoned to cover 12 mm");
+        assert_eq!(until_change(&mut t, &blind), SubTask::Open);
+        assert!(t.awaiting_verdict() || t.subtask() == SubTask::Open);
+        // The cap stays shut where the teacher reckons the bottle centred: the smallest slide on.
+        assert_eq!(until_change(&mut t, &blind), SubTask::Retract);
+        assert_eq!(until_change(&mut t, &blind), SubTask::Slide);
+        assert_eq!(t.tick(&blind).direction, -1, "onward, in the last slide's direction");
+        // The operator's `opened` ends it at the next decision.
+        assert_eq!(until_change(&mut t, &blind), SubTask::Open);
+        assert_eq!(until_change(&mut t, &Observation { opened: true, ..blind }), SubTask::Done);
+        assert_eq!(t.attempt(), 2);
     }
 }

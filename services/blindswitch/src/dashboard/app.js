@@ -117,8 +117,63 @@ function drawAttention(canvas, weights) {
   ctx.textAlign = "center"; ctx.fillText("attention weight (0 .. 1, the four sum to 1)", l + (W - l - 50) / 2, H - 10);
 }
 
+// Where the operator puts the bottle: the base seen from above, the index finger at 0 mm, the
+// ruler in millimetres, the asked marker and the bottle on it.
+function drawMarker(canvas, placement) {
+  const g = canvas.getContext("2d");
+  g.clearRect(0, 0, canvas.width, canvas.height);
+  if (!placement) return;
+  const span = Math.max(100, Math.ceil((placement.marker_mm + 20) / 10) * 10);
+  const x0 = 40, x1 = canvas.width - 20, y = 55;
+  const at = mm => x0 + (x1 - x0) * mm / span;
+  g.strokeStyle = "#1b1f24"; g.fillStyle = "#1b1f24"; g.font = "11px DejaVu Sans, sans-serif";
+  g.beginPath(); g.moveTo(x0, y); g.lineTo(x1, y); g.stroke();
+  for (let mm = 0; mm <= span; mm += 10) {
+    g.beginPath(); g.moveTo(at(mm), y); g.lineTo(at(mm), y + (mm % 50 ? 5 : 9)); g.stroke();
+    if (mm % 20 === 0) g.fillText(`${mm}`, at(mm) - 6, y + 22);
+  }
+  g.fillText("index finger", 2, y - 30);
+  g.fillRect(at(0) - 2, y - 26, 4, 26);
+  const x = at(placement.marker_mm);
+  g.fillStyle = "rgba(58, 123, 213, 0.35)";
+  g.beginPath(); g.arc(x, y - 16, 14, 0, 2 * Math.PI); g.fill();
+  g.fillStyle = "#b3261e";
+  g.beginPath(); g.moveTo(x, y); g.lineTo(x - 6, y - 10); g.lineTo(x + 6, y - 10); g.closePath(); g.fill();
+  g.fillText(`${placement.marker} ${placement.marker_mm.toFixed(1)} mm: ${placement.object}`, Math.min(x + 18, x1 - 170), y - 30);
+}
+
+function showOperator(op) {
+  const active = op.subject !== "" || op.finished + op.aborted > 0;
+  $("operator-card").hidden = !active;
+  if (!active) return;
+  const p = op.placement;
+  const progress = p && p.of ? `demonstration ${p.number} of ${p.of}` : op.subject;
+  $("operator-progress").textContent = `${progress}; ${op.finished} finished, ${op.aborted} aborted while watched`;
+  $("operator-question").textContent = op.question || "waiting for the next question";
+  $("operator-answered").textContent = op.answered ? `last: ${op.answered}` : "";
+  drawMarker($("operator-marker"), op.question ? p : null);
+  $("operator-buttons").hidden = !op.buttons;
+}
+
+async function judge(verdict) {
+  const r = await fetch("/api/judge", { method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify({ verdict }) });
+  const body = await r.json();
+  if (!r.ok) throw new Error(body.error);
+  $("operator-answered").textContent = `${body.subject}: ${body.message}`;
+}
+
+document.addEventListener("click", e => {
+  const v = e.target.dataset && e.target.dataset.verdict;
+  if (v) judge(v).catch(showError);
+});
+document.addEventListener("keydown", e => {
+  const keys = { p: "placed", o: "opened", n: "not-opened", a: "abort" };
+  if (!$("operator-buttons").hidden && keys[e.key] && !e.target.closest("input, select, textarea")) judge(keys[e.key]).catch(showError);
+});
+
 async function refreshLive() {
   const live = await get("/api/live");
+  showOperator(live.operator);
   const t = live.trial;
   $("trial-id").textContent = t ? t.id : "-";
   $("trial-object").textContent = live.object || "-";
