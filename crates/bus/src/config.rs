@@ -260,6 +260,10 @@ mod tests {
         let tls = TlsSettings { dir: "tls".into(), identity: None };
         assert_eq!(identity_for(&tls, Role::Tool, "results").unwrap(), "operator");
         assert!(identity_for(&tls, Role::Service, "collect").is_err());
+        // `collect` with an operator runs as the operator; its teacher and recorders as theirs.
+        assert_eq!(identity_for(&tls, Role::Service, "operator-collect").unwrap(), "operator");
+        assert_eq!(identity_for(&tls, Role::Service, "teacher").unwrap(), "teacher");
+        assert_eq!(identity_for(&tls, Role::Service, "recorder-000").unwrap(), "recorder");
         assert_eq!(identity_for(&tls, Role::Observer, "dashboard").unwrap(), "viewer");
         let tls = TlsSettings { dir: "tls".into(), identity: Some("operator".into()) };
         assert_eq!(identity_for(&tls, Role::Observer, "dashboard").unwrap(), "operator", "--identity wins");

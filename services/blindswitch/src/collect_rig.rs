@@ -79,7 +79,9 @@ pub async fn collect(profile: RigProfile, args: CollectArgs) -> anyhow::Result<(
     );
 
     let cancel = blindswitch_bus::shutdown::on_signals();
-    let node = Node::start(&profile, "collect").await?;
+    // The operator's node: on a secured bus it presents the operator's certificate, which may
+    // arm, start and answer the teacher (the teacher and the recorders present their own).
+    let node = Node::start(&profile, "operator-collect").await?;
     let mut events = node.subscribe_queue::<TrialEvent>(Topic::TeacherEvents, 1024).await?;
     let mut labels = node.subscribe_queue::<TeacherState>(Topic::TeacherState, 8192).await?;
     let teacher_name = ServiceName::new(blindswitch_teacher::SERVICE)?;

@@ -58,7 +58,7 @@ pub async fn scripted(bus: &BusArgs, args: ScriptedOperatorArgs) -> anyhow::Resu
         .map(|d| (d.name.clone(), d))
         .collect();
     let cancel = blindswitch_bus::shutdown::on_signals();
-    let node = Node::start(&profile, "operator").await?;
+    let node = Node::start(&profile, "operator-scripted").await?;
     let mut events = node.subscribe_queue::<TrialEvent>(Topic::TeacherEvents, 256).await?;
     let mut worlds = node.subscribe_latest::<WorldState>(Topic::WorldState).await?;
     let think = Duration::from_secs_f64(args.think_s.max(0.0));
