@@ -145,6 +145,19 @@ fn sim_kind() -> String {
     "sim".into()
 }
 
+/// Each distinct value of `key` among the demonstrations, with how many have it and the
+/// first of them, in the order met.
+fn distinct<'a>(demos: &'a [Demo], key: impl Fn(&'a Demo) -> &'a str) -> Vec<(&'a str, usize, &'a str)> {
+    let mut seen: Vec<(&str, usize, &str)> = Vec::new();
+    for d in demos {
+        match seen.iter_mut().find(|(v, ..)| *v == key(d)) {
+            Some(s) => s.1 += 1,
+            None => seen.push((key(d), 1, &d.name)),
+        }
+    }
+    seen
+}
+
 /// Refuses demonstrations whose values of `key` differ (unless mixing is asked for).
 fn one_of<'a>(
     dir: &Path,
@@ -152,13 +165,7 @@ fn one_of<'a>(
     demos: &'a [Demo],
     key: impl Fn(&'a Demo) -> &'a str,
 ) -> Result<Vec<String>, BuildError> {
-    let mut seen: Vec<(String, usize, &str)> = Vec::new();
-    for d in demos {
-        match seen.iter_mut().find(|(v, ..)| v == key(d)) {
-            Some(s) => s.1 += 1,
-            None => seen.push((key(d).to_owned(), 1, &d.name)),
-        }
-    }
+    let seen = distinct(demos, key);
     if seen.len() > 1 {
         let found = seen
             .iter()
@@ -167,7 +174,7 @@ fn one_of<'a>(
             .join(", ");
         return Err(BuildError::Mixed { dir: dir.to_owned(), what, found });
     }
-    Ok(seen.into_iter().map(|s| s.0).collect())
+    Ok(seen.into_iter().map(|s| s.0.to_owned()).collect())
 }
 
 /// What a build did.
@@ -211,22 +218,19 @@ pub fn build(options: &BuildOptions) -> Result<BuildReport, BuildError> {
         return Err(BuildError::Empty(options.demos_dir.clone()));
     }
     let dir = &options.demos_dir;
-    let (rig, calibrations) = if options.mix_rigs {
-        let mut rigs: Vec<&str> = demos.iter().map(|d| d.rig.as_str()).collect();
-        rigs.dedup();
-        let mut calibrations: Vec<String> =
-            demos.iter().map(|d| d.calibration.clone()).filter(|c| !c.is_empty()).collect();
-        calibrations.sort();
-        calibrations.dedup();
-        (
-            if rigs.iter().all(|r| *r == rigs[0]) { rigs[0].to_owned() } else { "mixed".to_owned() },
-            calibrations,
-        )
-    } else {
-        let rig = one_of(dir, "kinds of rig", &demos, |d| d.rig.as_str())?.remove(0);
-        let calibrations = one_of(dir, "calibrations", &demos, |d| d.calibration.as_str())?;
-        (rig, calibrations.into_iter().filter(|c| !c.is_empty()).collect())
+    if !options.mix_rigs {
+        one_of(dir, "kinds of rig", &demos, |d| d.rig.as_str())?;
+        one_of(dir, "calibrations", &demos, |d| d.calibration.as_str())?;
+    }
+    let rig = match distinct(&demos, |d| d.rig.as_str()).as_slice() {
+        [(only, ..)] => (*only).to_owned(),
+        _ => "mixed".to_owned(),
     };
+    let calibrations: Vec<String> = distinct(&demos, |d| d.calibration.as_str())
+        .into_iter()
+        .filter(|(c, ..)| !c.is_empty())
+        .map(|(c, ..)| c.to_owned())
+        .collect();
     // Every k-th demonstration (in name order, offset by the seed) is held out: the split
     // spreads over bottles and positions and is the same for the same seed.
     let k = (1.0 / options.val_fraction.clamp(0.01, 1.0)).round().max(1.0) as usize;

@@ -348,16 +348,23 @@ async fn demonstrate(
         rig: profile.kind().name().to_owned(),
         calibration: String::new(),
     };
-    let dir = if kept { args.out.clone() } else { args.out.join("rejected") };
-    if !kept {
-        std::fs::create_dir_all(&dir)?;
+    file_demo(&args.out, &path, name, &mut demo)?;
+    Ok(demo)
+}
+
+/// Writes a demonstration's sidecar next to its recording `path` in `out`, first moving both
+/// to `out/rejected/` when it was not kept; `demo.recording` becomes the recording's path.
+pub(crate) fn file_demo(out: &Path, path: &Path, name: &str, demo: &mut Sidecar) -> anyhow::Result<()> {
+    let dir = if demo.kept { out.to_owned() } else { out.join("rejected") };
+    if !demo.kept {
+        std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let moved = dir.join(&demo.recording);
-        std::fs::rename(&path, &moved)
+        std::fs::rename(path, &moved)
             .with_context(|| format!("cannot move {} to {}", path.display(), moved.display()))?;
     }
-    write_sidecar(&dir.join(format!("{name}.json")), &demo)?;
+    write_sidecar(&dir.join(format!("{name}.json")), demo)?;
     demo.recording = dir.join(&demo.recording).display().to_string();
-    Ok(demo)
+    Ok(())
 }
 
 /// A demonstration's recorder, in this process with its own bus session.
@@ -410,7 +417,7 @@ pub(crate) fn extend_timeline(timeline: &mut Vec<TimelineSegment>, label: &Teach
     }
 }
 
-pub(crate) fn write_sidecar(path: &Path, demo: &Sidecar) -> anyhow::Result<()> {
+fn write_sidecar(path: &Path, demo: &Sidecar) -> anyhow::Result<()> {
     std::fs::write(path, serde_json::to_string_pretty(demo)?)
         .with_context(|| format!("cannot write {}", path.display()))
 }

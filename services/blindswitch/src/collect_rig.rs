@@ -27,7 +27,7 @@ use blindswitch_teacher::{TeacherJudge, TeacherSettings};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use crate::collect::{extend_timeline, write_sidecar, CollectArgs, Recording};
+use crate::collect::{extend_timeline, file_demo, CollectArgs, Recording};
 use crate::demos::{DemoProtocol, PlannedDemo};
 
 /// How one demonstration ended.
@@ -318,15 +318,7 @@ async fn demonstrate(
         rig: rig.profile.kind().name().to_owned(),
         calibration: rig.calibration.id(),
     };
-    let dir = if kept { out.to_owned() } else { out.join("rejected") };
-    if !kept {
-        std::fs::create_dir_all(&dir)?;
-        let moved = dir.join(&demo.recording);
-        std::fs::rename(&path, &moved)
-            .with_context(|| format!("cannot move {} to {}", path.display(), moved.display()))?;
-    }
-    write_sidecar(&dir.join(format!("{}.json", planned.name)), &demo)?;
-    demo.recording = dir.join(&demo.recording).display().to_string();
+    file_demo(out, &path, &planned.name, &mut demo)?;
     Ok((ending, Some(demo)))
 }
 

@@ -96,11 +96,7 @@ pub async fn run(
     let calibration: CalibrationSettings = profile.section(blindswitch_calibration::SECTION)?;
     let (baseline, _, baseline_path) = Calibration::skin_of(&calibration, &profile.origin)?;
     baseline.check_map(&baseline_path, &settings.map)?;
-    let map = if settings.map.is_empty() {
-        TaxelMap::embedded()?
-    } else {
-        TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?
-    };
+    let map = taxel_map(&settings)?;
     let uncovered = map.uncovered_patches();
     if !uncovered.is_empty() {
         tracing::warn!(?uncovered, "the taxel map leaves patches without a sensor: they are never fresh");
@@ -318,6 +314,14 @@ impl Driver {
     }
 }
 
+/// The taxel map `[tactile] map` names, or the built-in one.
+fn taxel_map(settings: &TactileSettings) -> anyhow::Result<TaxelMap> {
+    Ok(match settings.map.is_empty() {
+        true => TaxelMap::embedded()?,
+        false => TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?,
+    })
+}
+
 /// Reads the XELA server of a rig's `[tactile]` section for `seconds` through the rig's taxel
 /// map and returns each value's mean and spread: the skin's no-contact baselines (the hand
 /// open, nothing touching the skin). Refuses a server that never reported every patch.
@@ -327,12 +331,7 @@ pub async fn record_baseline(
 ) -> anyhow::Result<blindswitch_calibration::SkinBaseline> {
     use blindswitch_schemas::layout::TACTILE_VALUES;
     let settings: TactileSettings = profile.section(SERVICE)?;
-    let map = if settings.map.is_empty() {
-        TaxelMap::embedded()?
-    } else {
-        TaxelMap::load(std::path::Path::new(&settings.map)).context("[tactile] map")?
-    };
-    let mut skin = Assembler::new(map);
+    let mut skin = Assembler::new(taxel_map(&settings)?);
     let (mut socket, _) =
         tokio::time::timeout(Duration::from_secs(5), tokio_tungstenite::connect_async(settings.url.as_str()))
             .await
