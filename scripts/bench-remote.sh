@@ -4,7 +4,10 @@
 # runs hub, world (wall-clock pace) and supervisor, the policy side runs the policy as a
 # client of the rig's hub. The encoder runs beside the sensor, on the rig (placement `rig`,
 # the README's recipe: the 2.2 KB frames at 100 Hz stay on the rig, the 80-byte features
-# cross at 10 Hz), or on the policy host with the policy (placement `remote`, for comparison). The link's impairments: packet loss is the kernel's (iptables
+# cross at 10 Hz), or on the policy host with the policy: both clients of the rig's hub
+# (placement `remote`, for comparison: the frame crosses out, its features back and out again),
+# or both clients of a hub of the policy host's own chained to the rig's (placement `chain`,
+# `blindswitch hub --chain`: their traffic stays on that host). The link's impairments: packet loss is the kernel's (iptables
 # statistic, on both ends: real drops, real TCP retransmissions); delay is added by
 # scripts/delay-relay.py on the rig end (DELAY_MS each way), because these machines' kernel
 # has no netem qdisc. Where netem exists, NETEM=1 uses `tc netem delay` instead of the relay. For each
@@ -16,9 +19,19 @@
 #
 #   sudo scripts/bench-remote.sh [BINARY]      (default target/release/blindswitch)
 #   SETTINGS="2:0 10:0 30:0 2:1 10:1 30:1"     delay ms : loss % per setting (one way, each end)
-#   PLACEMENTS="rig remote"                     where the encoder runs, each setting in each
+#   PLACEMENTS="rig remote chain"               where the encoder runs, each setting in each:
+#                                               rig (beside the skin), remote (with the policy,
+#                                               both clients of the rig's hub), chain (with the
+#                                               policy, both clients of a hub on the policy host
+#                                               chained to the rig's: `hub --chain`)
+#   DIRECT=1                                    no relay: the policy host dials the hub itself (delay 0
+#                                               only: the loop's floor without the delay relay)
+#   REPS=2                                      trials a setting and placement (the bottle at the centre)
 #   TRANSPORTS="tcp tls"                        the link: an open bus on TCP, or mutual TLS with
-#                                               the hub's access control (certificates made for the run)
+#                                               the hub's access control (certificates made for the run);
+#                                               `quic` adds the same certificates and control over QUIC
+#                                               (UDP; the rig's own services stay on TLS), with a binary
+#                                               built `--features quic`
 #
 # Needs root (ip netns, tc). Every namespace, link and process it makes, it removes (KEEP=1
 # keeps its folder of logs, profiles and results).
@@ -31,7 +44,7 @@ if [ "${NETEM:-0}" != 1 ] && ! command -v iptables >/dev/null; then
   echo "bench-remote: needs iptables for the packet loss (Debian: apt-get install iptables)" >&2; exit 1
 fi
 settings="${SETTINGS:-2:0 10:0 30:0 2:1 10:1 30:1}"
-placements="${PLACEMENTS:-rig remote}"
+placements="${PLACEMENTS:-rig remote chain}"
 transports="${TRANSPORTS:-tcp tls}"
 rig=bsrig$$ pol=bspol$$ vr=bsr$$ vp=bsp$$
 work="$(mktemp -d)"
@@ -42,9 +55,10 @@ export BS_INSECURE_OPEN_BUS=true
 # relay in front of the hub on 7448, or the hub itself with netem).
 use_transport() {
   local proto=$1
+  transport=$proto
   export BS_RIG="$work/rig-$proto.toml"
   dial=$proto/198.18.0.1:7448
-  if [ "${NETEM:-0}" = 1 ]; then dial=$proto/198.18.0.1:7447; fi
+  if [ "${NETEM:-0}" = 1 ] || [ "${DIRECT:-0}" = 1 ]; then dial=$proto/198.18.0.1:7447; fi
 }
 
 cleanup() {
@@ -81,6 +95,10 @@ done
 # On a secured bus every session is a client of the hub, which enforces the access table.
 sed -i -e '/^listen = \["tcp\/127.0.0.1:0"\]/d' -e 's/^mode = "peer"/mode = "client"/' "$work/rig-tls.toml"
 printf '\n[zenoh.tls]\ndir = "%s"\n' "$work/tls" >> "$work/rig-tls.toml"
+# QUIC: the same secured rig, its hub listening on QUIC too (its port number, over UDP).
+sed -e 's#^listen = \["tls/198.18.0.1:7447"\]#listen = ["tls/198.18.0.1:7447", "quic/198.18.0.1:7447"]#' \
+    "$work/rig-tls.toml" > "$work/rig-quic.toml"
+grep -q 'quic/198.18.0.1:7447' "$work/rig-quic.toml" || { echo "bench-remote: could not add the QUIC listener" >&2; exit 1; }
 # One certificate per identity, the hub's naming the address the policy host dials.
 "$bin" --rig "$work/rig-tls.toml" certs init --dir "$work/tls" --hub-host 198.18.0.1 > /dev/null
 cat > "$work/protocol.toml" <<'P'
@@ -99,17 +117,25 @@ objects = ["trained-a"]
 positions_m = [0.0]
 repetitions = 2
 P
+# More trials a setting (REPS, default 2) for a steadier count of late ticks on a lossy link.
+sed -i "s/^repetitions = 2/repetitions = ${REPS:-2}/" "$work/protocol.toml"
 export BS_LOG=warn,zenoh=error
 
 start_rig() {
-  local i=$1 placement=$2 on_rig=(world supervisor) remote=(policy)
+  local i=$1 placement=$2 on_rig=(world supervisor) remote=(policy) connect=$dial
   if [ "$placement" = rig ]; then on_rig+=(encoder); else remote+=(encoder); fi
   ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" hub > "$work/hub-$i.log" 2>&1 &
   for s in "${on_rig[@]}"; do
     ip netns exec "$rig" "$bin" --set "supervisor.db=\"$work/results/$i.sqlite\"" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
+  if [ "$placement" = chain ]; then
+    # A hub of the policy host's own, chained to the rig's (on TLS as the relay identity):
+    # encoder and policy talk through it, and only the frames and the commands cross.
+    connect=${dial%%/*}/127.0.0.1:7447
+    ip netns exec "$pol" "$bin" --hub-listen "$connect" hub --chain "$dial" > "$work/relay-hub-$i.log" 2>&1 &
+  fi
   for s in "${remote[@]}"; do
-    ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$dial" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
+    ip netns exec "$pol" env BS_ZENOH_MODE=client BS_ZENOH_CONNECT="$connect" "$bin" service "$s" > "$work/$s-$i.log" 2>&1 &
   done
   for s in world supervisor encoder policy; do
     local tries=0
@@ -142,7 +168,13 @@ netem() {
     fi
   done
   [ -n "$relay_pid" ] && kill "$relay_pid" 2>/dev/null && wait "$relay_pid" 2>/dev/null || true
-  ip netns exec "$rig" python3 scripts/delay-relay.py 198.18.0.1:7448 198.18.0.1:7447 "$delay" > "$work/relay.log" 2>&1 &
+  if [ "${DIRECT:-0}" = 1 ]; then
+    [ "$delay" = 0 ] || { echo "bench-remote: DIRECT=1 adds no delay (settings 0:LOSS only)" >&2; exit 1; }
+    return
+  fi
+  local udp=()
+  [ "$transport" = quic ] && udp=(--udp)
+  ip netns exec "$rig" python3 scripts/delay-relay.py "${udp[@]}" 198.18.0.1:7448 198.18.0.1:7447 "$delay" > "$work/relay.log" 2>&1 &
   relay_pid=$!
   sleep 0.5
 }
@@ -155,7 +187,7 @@ print(" ".join(sorted(r["outcome"] + (" (" + r["reason"] + ")" if r["outcome"] =
 }
 
 mkdir -p "$work/results"
-printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "link" "encoder" "delay_ms" "loss" "bound_ms" "median_ms" "p99_ms" "late_ticks" "outcomes"
+printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "link" "encoder" "delay_ms" "loss" "bound_ms" "median_ms" "p99_ms" "late/ticks" "outcomes"
 i=0
 for transport in $transports; do
   use_transport "$transport"
@@ -171,7 +203,8 @@ for transport in $transports; do
       median="$(sed -n 's/.*median \([0-9.]*\) ms.*/\1/p' <<<"$line")"
       p99="$(sed -n 's/.*p99 \([0-9.]*\) ms.*/\1/p' <<<"$line")"
       late="$(sed -n 's/.*later than one tick: \([0-9]*\).*/\1/p' <<<"$line")"
-      printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "$transport" "$placement" "$delay" "$loss%" "$((2 * delay))" "${median:--}" "${p99:--}" "${late:--}" "$(outcomes)"
+      ticks="$(sed -n 's/.*process, \([0-9]*\) ticks.*/\1/p' <<<"$line")"
+      printf '%-5s %-8s %-9s %-6s %9s %10s %10s %12s  %s\n' "$transport" "$placement" "$delay" "$loss%" "$((2 * delay))" "${median:--}" "${p99:--}" "${late:--}/${ticks:--}" "$(outcomes)"
       stop_rig
     done
   done
@@ -180,9 +213,9 @@ done
 # The link drops for 2 s in the middle of a trial.
 i=$((i + 1))
 use_transport tcp
-netem 2 0
+netem "$([ "${DIRECT:-0}" = 1 ] && echo 0 || echo 2)" 0
 start_rig "$i" rig
-sed -e 's/^repetitions = 2/repetitions = 1/' "$work/protocol.toml" > "$work/drop.toml"
+sed -e 's/^repetitions = .*/repetitions = 1/' "$work/protocol.toml" > "$work/drop.toml"
 ip netns exec "$rig" "$bin" eval --external --protocol "$work/drop.toml" > "$work/drop.out" 2>&1 &
 eval_pid=$!
 ip netns exec "$rig" "$bin" topic echo hand/state --header-only > /dev/null 2>&1 &

@@ -180,6 +180,73 @@ fn every_service_does_its_job_under_the_access_control() {
     assert!(stats(&rig, "encoder")["published"].as_u64().unwrap() > 10);
 }
 
+#[test]
+fn a_policy_behind_a_chained_hub_runs_trials_and_the_relay_carries_nothing_else() {
+    // The GPU host's layout (`blindswitch hub --chain`): encoder and policy are clients of a
+    // hub of their own, chained to the rig's; the rig's hub grants that hub (the `relay`
+    // certificate) what an encoder and a policy may do, and the relay admits no one else.
+    let rig = TestRig::secure("it-sec-chain");
+    let _hub = rig.spawn(&["hub"]);
+    let _world = rig.spawn(&["service", "world"]);
+    let _supervisor = rig.spawn(&["service", "supervisor"]);
+    let relay = format!("tls/127.0.0.1:{}", blindswitch_integration::free_port());
+    let relay_hub = rig.spawn(&["--hub-listen", &relay, "hub", "--chain", &rig.hub]);
+    assert!(
+        relay_hub.line_where(10 * SECOND, |l| l.contains("chained to")).is_some(),
+        "the relay hub did not start"
+    );
+    let model = format!("policy.model={:?}", shipped_model("variant-i").display().to_string());
+    let _encoder = rig.spawn(&["--connect", &relay, "service", "encoder"]);
+    let _policy = rig.spawn(&["--connect", &relay, "--set", &model, "service", "policy"]);
+    for name in ["world", "supervisor", "encoder", "policy"] {
+        rig.wait_live(name);
+    }
+
+    let protocol = rig.protocol("chained", &[("trained-a", 0.0)], 90.0);
+    let out = rig.run(&["eval", "--external", "--protocol", protocol.to_str().unwrap()]);
+    assert!(out.contains("Table I"), "{out}");
+    let rows: Vec<serde_json::Value> = serde_json::from_str(rig.run(&["results", "--json"]).trim()).unwrap();
+    assert_eq!(rows.len(), 1, "{rows:?}");
+    assert!(["complete", "partial"].contains(&rows[0]["outcome"].as_str().unwrap()), "{}", rows[0]);
+    assert!(stats(&rig, "policy")["published"].as_u64().unwrap() > 10, "the policy's commands crossed");
+
+    // The rig's hub lets the relay certificate ask nothing: not the results, let alone a run.
+    let asked = rig.command(&["--identity", "relay", "results", "--json"]).output().unwrap();
+    let refused = !asked.status.success() || String::from_utf8_lossy(&asked.stdout).trim() == "[]";
+    assert!(refused, "the relay's certificate read the results: {}", String::from_utf8_lossy(&asked.stdout));
+    // And the relay admits only what it carries: the teacher's certificate, which may command
+    // the hand at the rig's hub, commands nothing through the relay (whose own rights at the
+    // rig's hub would carry the command).
+    let received = stats(&rig, "world")["received"].as_u64().unwrap();
+    let command =
+        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
+            .to_string();
+    let _ = rig
+        .command(&[
+            "--connect",
+            &relay,
+            "--identity",
+            "teacher",
+            "topic",
+            "pub",
+            "hand/command",
+            "--json",
+            &command,
+            "--count",
+            "20",
+            "--rate",
+            "50",
+        ])
+        .output()
+        .unwrap();
+    std::thread::sleep(SECOND);
+    assert_eq!(
+        stats(&rig, "world")["received"].as_u64().unwrap(),
+        received,
+        "the teacher's certificate commanded the hand through the relay"
+    );
+}
+
 /// A zenoh session config over TLS with the rig's certificates: listening with the hub's, or
 /// connecting with the operator's.
 fn tls_session(tls: &Path, endpoint: &str, listen: bool) -> zenoh::Config {

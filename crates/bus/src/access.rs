@@ -44,6 +44,14 @@ pub const OPERATOR: &str = "operator";
 pub const VIEWER: &str = "viewer";
 /// The identity of `blindswitch bench bus` (its probes and echoes only).
 pub const BENCH: &str = "bench";
+/// The identity of a hub on another host chained to the rig's hub (`blindswitch hub --chain`):
+/// the services on that host are its clients and talk to each other through it, so only what
+/// crosses between the hosts crosses the link. It enforces this table on its own clients; the
+/// rig's hub grants it what the identities it carries may do, and nothing else.
+pub const RELAY: &str = "relay";
+/// The identities whose services a [`RELAY`] carries: the pair that runs on a GPU host. An
+/// operator's or a viewer's tool on that host dials the rig's hub itself.
+pub const RELAY_CARRIES: &[&str] = &[services::ENCODER, services::POLICY];
 
 /// Every identity of a secured rig. `blindswitch certs init` makes one certificate each.
 pub const IDENTITIES: &[Identity] = &[
@@ -155,6 +163,16 @@ pub const IDENTITIES: &[Identity] = &[
         service: false,
     },
     Identity {
+        // Its rights are the union of RELAY_CARRIES' (access_control), not listed here, so
+        // the table of who publishes what names each topic's real publisher.
+        name: RELAY,
+        role: "a hub on another host chained to this one: carries a remote encoder and policy",
+        publishes: &[],
+        serves: &[],
+        asks: &[],
+        service: false,
+    },
+    Identity {
         name: BENCH,
         role: "blindswitch bench bus",
         publishes: &[Topic::BenchPing, Topic::BenchPong],
@@ -207,6 +225,15 @@ fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> ser
 /// Zenoh's `access_control` section for the hub of `rig`: deny by default, the table above
 /// allowed to the certificates of this rig's identities, on this rig's keys.
 pub fn access_control(rig: &RigId) -> serde_json::Value {
+    access_control_of(rig, HUB)
+}
+
+/// The `access_control` section a hub presenting `hub` enforces: the rig's own hub
+/// ([`HUB`]) admits every identity; a [`RELAY`] admits only the identities it carries (and the
+/// rig's hub it is chained to), so a certificate the rig's hub would let do more than the
+/// relay may (the supervisor's, an operator's) gets nothing through it.
+pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
+    let admitted = |name: &str| hub != RELAY || name == HUB || RELAY_CARRIES.contains(&name);
     let any_rig = |path: &str| of_rig(rig, path);
     let query_keys = |query: Query| query_keys(rig, query);
     let everything = rig.all();
@@ -238,10 +265,34 @@ pub fn access_control(rig: &RigId) -> serde_json::Value {
             vec![rig.alive_selector()],
         ),
         rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
+        // The rig's hub, seen from a relay chained to it: the relay forwards what the rig's
+        // hub sends, which that hub has already checked against this table.
+        rule(
+            "upstream".into(),
+            &["ingress"],
+            &[
+                "put",
+                "delete",
+                "query",
+                "reply",
+                "declare_subscriber",
+                "declare_queryable",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            vec![rig.all()],
+        ),
     ];
     let mut policies = Vec::new();
     let mut subjects = Vec::new();
-    for id in IDENTITIES.iter().filter(|i| i.name != HUB) {
+    if hub == RELAY {
+        // Only at a relay: at the rig's own hub nobody presents the hub's certificate, and a
+        // stolen copy of it must get nothing there.
+        policies.push(serde_json::json!({ "rules": ["deliver", "upstream"], "subjects": [HUB] }));
+        subjects.push(serde_json::json!({ "id": HUB, "cert_common_names": [common_name(HUB, rig)] }));
+    }
+    for id in IDENTITIES.iter().filter(|i| i.name != HUB && i.name != RELAY) {
         let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
         let mut publishes: Vec<String> = id.publishes.iter().map(|t| rig.topic_key(*t)).collect();
         if id.name == BENCH {
@@ -281,6 +332,25 @@ pub fn access_control(rig: &RigId) -> serde_json::Value {
         subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [common_name(id.name, rig)] }));
         policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
     }
+    // A relay may do what its carried services may (their rules, by the ids made above).
+    let carried: Vec<&serde_json::Value> = policies
+        .iter()
+        .filter(|p| {
+            p["subjects"].as_array().is_some_and(|s| RELAY_CARRIES.iter().any(|c| s.contains(&(*c).into())))
+        })
+        .collect();
+    let mut relay: Vec<String> = Vec::new();
+    for rule in carried.iter().flat_map(|p| p["rules"].as_array().into_iter().flatten()) {
+        if let Some(rule) = rule.as_str() {
+            if !relay.iter().any(|r| r == rule) {
+                relay.push(rule.to_owned());
+            }
+        }
+    }
+    subjects.push(serde_json::json!({ "id": RELAY, "cert_common_names": [common_name(RELAY, rig)] }));
+    policies.push(serde_json::json!({ "rules": relay, "subjects": [RELAY] }));
+    subjects.retain(|s| s["id"].as_str().is_some_and(admitted));
+    policies.retain(|p| p["subjects"][0].as_str().is_some_and(admitted));
     serde_json::json!({
         "enabled": true,
         "default_permission": "deny",
@@ -334,6 +404,7 @@ mod tests {
         config.insert_json5("access_control", &access_control(&rig).to_string()).unwrap();
         let acl = access_control(&rig);
         assert_eq!(acl["default_permission"], "deny");
+        // Every identity but the hub's (a relay's too).
         assert_eq!(acl["subjects"].as_array().unwrap().len(), IDENTITIES.len() - 1);
         let policy = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == "policy").unwrap();
         assert_eq!(policy["cert_common_names"], serde_json::json!(["policy@sim0"]));
@@ -345,5 +416,46 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn a_relay_may_do_what_the_encoder_and_the_policy_may_and_no_more() {
+        let rig = RigId::new("sim0").unwrap();
+        let acl = access_control(&rig);
+        let rules = |subject: &str| rules_of(&acl, subject);
+        let mut relay = rules(RELAY);
+        relay.sort();
+        let mut carried: Vec<String> =
+            rules(services::ENCODER).into_iter().chain(rules(services::POLICY)).collect();
+        carried.sort();
+        carried.dedup();
+        assert_eq!(relay, carried);
+        assert!(relay.contains(&"policy-publish".to_owned()) && relay.contains(&"encoder-serve".to_owned()));
+        // It cannot reset the world, start a run or judge a trial: no identity's asks.
+        assert!(!relay.iter().any(|r| r.ends_with("-ask")), "{relay:?}");
+        let relay_cn = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == RELAY).unwrap();
+        assert_eq!(relay_cn["cert_common_names"], serde_json::json!(["relay@sim0"]));
+        // The relay itself admits only what it carries, and the rig's hub.
+        let at_relay = access_control_of(&rig, RELAY);
+        let mut admitted: Vec<&str> =
+            at_relay["subjects"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap()).collect();
+        admitted.sort_unstable();
+        assert_eq!(admitted, [services::ENCODER, HUB, services::POLICY]);
+        assert_eq!(at_relay["policies"].as_array().unwrap().len(), 3);
+        // The rig's hub, seen from a relay, passes on what it has checked; at the rig's own
+        // hub its certificate is nobody's.
+        assert_eq!(rules_of(&at_relay, HUB), ["deliver", "upstream"]);
+        assert!(!acl["subjects"].as_array().unwrap().iter().any(|s| s["id"] == HUB));
+    }
+
+    /// The rule ids of `subject`'s policy in an `access_control` section.
+    fn rules_of(acl: &serde_json::Value, subject: &str) -> Vec<String> {
+        let policy = acl["policies"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|p| p["subjects"] == serde_json::json!([subject]))
+            .unwrap_or_else(|| panic!("no policy for {subject}"));
+        policy["rules"].as_array().unwrap().iter().map(|r| r.as_str().unwrap().to_owned()).collect()
     }
 }

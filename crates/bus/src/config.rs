@@ -205,12 +205,28 @@ pub fn hub_config(
         insert(&mut config, "transport/link/tx/queue/size/data", &serde_json::json!(16))?;
     }
     if let Some(tls) = tls {
-        let files = CertFiles::of(tls, access::HUB)?;
+        let files = CertFiles::of(tls, hub_identity(settings))?;
         insert_tls(&mut config, &files, "listen")?;
         insert_tls(&mut config, &files, "connect")?;
-        insert(&mut config, "access_control", &access::access_control(rig))?;
+        if !settings.connect.is_empty() {
+            // The hub it chains to must be the rig's, named by its certificate.
+            insert(&mut config, "transport/link/tls/verify_name_on_connect", &true.into())?;
+        }
+        insert(&mut config, "access_control", &access::access_control_of(rig, hub_identity(settings)))?;
     }
     Ok(config)
+}
+
+/// The identity a hub presents on a secured bus: the rig's own hub is [`access::HUB`]; a hub
+/// that connects to another (`blindswitch hub --chain`, on the GPU host) is a
+/// [`access::RELAY`], which the rig's hub grants only what a remote encoder and policy may do.
+/// The hub's key stays on the rig: a relay's host holds the relay's.
+pub fn hub_identity(settings: &HubSettings) -> &'static str {
+    if settings.connect.is_empty() {
+        access::HUB
+    } else {
+        access::RELAY
+    }
 }
 
 /// The hub's QoS overwrite: every put it forwards under the rig's root is droppable on the

@@ -461,22 +461,29 @@ pub(crate) fn check_open(
 }
 
 /// Checks the shape `<proto>/<host>:<port>` of a Zenoh endpoint, and that a secured bus
-/// speaks only TLS (a plain TCP endpoint beside it would be a way round the access control).
+/// speaks only TLS or QUIC (whose handshake is TLS's, with the same certificates): a plain
+/// TCP endpoint beside them would be a way round the access control.
 fn check_endpoint(endpoint: &str, secured: bool) -> Result<(), String> {
     let Some((proto, address)) = endpoint.split_once('/') else {
         return Err("expected <protocol>/<host>:<port>, e.g. tcp/127.0.0.1:7447".into());
     };
     match (proto, secured) {
-        ("tls", true) | ("tcp", false) => {}
+        ("quic", _) if !cfg!(feature = "quic") => {
+            return Err("protocol `quic` is not built in: build with `--features quic` (this build speaks tcp and tls)".into())
+        }
+        ("tls" | "quic", true) | ("tcp", false) => {}
         ("tcp", true) => {
             return Err("the profile sets zenoh.tls: use tls/<host>:<port> (plain TCP would bypass the hub's access control)".into())
         }
-        ("tls", false) => {
-            return Err("a tls/ endpoint needs certificates: set zenoh.tls.dir (made by `blindswitch certs init`)".into())
+        ("tls" | "quic", false) => {
+            return Err(format!(
+                "a {proto}/ endpoint needs certificates: set zenoh.tls.dir (made by `blindswitch certs init`)"
+            ))
         }
         _ => return Err(format!("protocol `{proto}` is not built in (this build speaks tcp and tls)")),
     }
-    let address = address.split('#').next().unwrap_or(address);
+    // Zenoh's endpoint metadata (`?rel=0`) and config (`#...`) follow the address.
+    let address = address.split(['#', '?']).next().unwrap_or(address);
     let Some((host, port)) = address.rsplit_once(':') else {
         return Err("missing `:<port>`".into());
     };
@@ -625,6 +632,22 @@ mod tests {
         assert!(!listens_beyond_loopback("tcp/localhost:7447"));
         assert!(listens_beyond_loopback("tcp/0.0.0.0:7447"));
         assert!(listens_beyond_loopback("tcp/198.18.0.1:7447"));
+    }
+
+    #[test]
+    fn a_secured_bus_speaks_tls_or_quic_and_an_open_one_tcp() {
+        assert!(check_endpoint("tls/127.0.0.1:7447", true).is_ok());
+        assert!(check_endpoint("tcp/127.0.0.1:7447", false).is_ok());
+        assert!(check_endpoint("tcp/127.0.0.1:7447", true).unwrap_err().contains("bypass"));
+        assert!(check_endpoint("tls/127.0.0.1:7447", false).unwrap_err().contains("certificates"));
+        let quic = check_endpoint("quic/127.0.0.1:7447?rel=1", true);
+        if cfg!(feature = "quic") {
+            assert!(quic.is_ok(), "{quic:?}");
+            assert!(check_endpoint("quic/127.0.0.1:7447", false).unwrap_err().contains("certificates"));
+        } else {
+            assert!(quic.unwrap_err().contains("--features quic"));
+        }
+        assert!(check_endpoint("udp/127.0.0.1:7447", false).unwrap_err().contains("not built in"));
     }
 
     #[test]

@@ -103,6 +103,9 @@ pub fn certs(bus: &blindswitch_bus::cli::BusArgs, args: CertsArgs) -> anyhow::Re
                 let serves: Vec<&str> = id.serves.iter().map(|q| q.path()).collect();
                 let asks: Vec<&str> = id.asks.iter().map(|q| q.path()).collect();
                 println!("{:<11} {}", id.name, id.role);
+                if id.name == access::RELAY {
+                    println!("{:<11}   may do what these may: {}", "", access::RELAY_CARRIES.join(", "));
+                }
                 for (what, list) in [
                     ("publishes", topics.join(", ")),
                     ("serves", serves.join(", ")),
@@ -179,14 +182,17 @@ fn issue(
     create_private_dir(&bundles)?;
     let mut written = 0;
     for id in IDENTITIES {
-        // Only the hub is dialled, so only its certificate names hosts; the others are told
-        // apart by their common name, which the hub's access control reads.
-        let names: Vec<String> = if id.name == access::HUB {
-            let mut names = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
-            names.extend(hub_hosts.iter().cloned());
-            names
-        } else {
-            Vec::new()
+        // Only hubs are dialled, so only their certificates name hosts; the others are told
+        // apart by their common name, which the hub's access control reads. A relay (a hub
+        // chained to the rig's on a GPU host) is dialled by that host's own services.
+        let names: Vec<String> = match id.name {
+            access::HUB => {
+                let mut names = vec!["localhost".to_owned(), "127.0.0.1".to_owned()];
+                names.extend(hub_hosts.iter().cloned());
+                names
+            }
+            access::RELAY => vec!["localhost".to_owned(), "127.0.0.1".to_owned()],
+            _ => Vec::new(),
         };
         let mut params = CertificateParams::new(names.clone())
             .with_context(|| format!("hub host names {names:?}: not DNS names or IP addresses"))?;

@@ -346,6 +346,8 @@ pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
 ///   blindswitch hub --rig real                      # tls/0.0.0.0:7447, certificates in tls/
 ///   blindswitch hub --rig sim-secure --hub-listen tls/0.0.0.0:7447
 ///   blindswitch hub --rig real --print-config > hub.json5 && zenohd -c hub.json5
+///   # GPU host: a hub of its own chained to the rig's, its encoder and policy its clients
+///   blindswitch hub --rig sim-secure --tls-dir relay --hub-listen tls/127.0.0.1:7447 --chain tls/RIG_HOST:7447
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct HubArgs {
@@ -353,10 +355,17 @@ pub struct HubArgs {
     /// plain `zenohd -c`, and exit.
     #[arg(long)]
     print_config: bool,
+    /// Chain this hub to the rig's hub at ENDPOINT (on a GPU host: its encoder and policy
+    /// talk to each other through this hub, and only what the rig needs crosses the link).
+    /// On a secured bus it presents the `relay` certificate, to which the rig's hub grants
+    /// what an encoder and a policy may do.
+    #[arg(long, value_name = "ENDPOINT")]
+    chain: Vec<String>,
 }
 
 pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
-    let profile = bus.profile()?;
+    let mut profile = bus.profile()?;
+    profile.hub.connect.extend(args.chain);
     if args.print_config {
         profile.check_open_hub()?;
         let config =
@@ -367,6 +376,9 @@ pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
     let cancel = shutdown::on_signals();
     let hub = Hub::start(&profile).await?;
     println!("hub: listening on {}", profile.hub.listen.join(","));
+    if !profile.hub.connect.is_empty() {
+        println!("hub: chained to {}", profile.hub.connect.join(","));
+    }
     cancel.cancelled().await;
     hub.close().await;
     Ok(())
