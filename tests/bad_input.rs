@@ -87,7 +87,7 @@ fn a_model_that_no_trial_is_stored_for_is_refused_with_exit_2_naming_the_stored_
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("results.sqlite");
     // An empty results database, made the way the supervisor makes one.
-    drop(blindswitch_supervisor::store::Store::open(&db).unwrap());
+    drop(blindswitch_results::store::Store::open(&db).unwrap());
     let (code, stderr) = run(&["results", "--db", db.to_str().unwrap(), "--model", "nope"]);
     assert_eq!(code, Some(2), "exit {code:?}, said {stderr}");
     assert!(stderr.contains("--model nope") && stderr.contains("models with trials: none"), "{stderr}");

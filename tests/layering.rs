@@ -32,6 +32,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
         &["blindswitch-schemas", "blindswitch-inputs", "blindswitch-dataset", "blindswitch-model"],
     ),
     ("blindswitch-figures", &[]),
+    ("blindswitch-results", &["blindswitch-schemas"]),
     (
         "blindswitch-sim",
         &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-drivers", "blindswitch-figures"],
@@ -89,7 +90,10 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-model",
         ],
     ),
-    ("blindswitch-supervisor", &["blindswitch-schemas", "blindswitch-bus", "blindswitch-capture"]),
+    (
+        "blindswitch-supervisor",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-capture", "blindswitch-results"],
+    ),
     // The CLI runs every service in one process and holds the offline tools; the tests drive it.
     ("blindswitch", &["*"]),
     ("blindswitch-integration", &["*"]),
@@ -111,6 +115,7 @@ const PURE: &[&str] = &[
     "blindswitch-training",
     "blindswitch-sim",
     "blindswitch-figures",
+    "blindswitch-results",
 ];
 
 /// What a pure crate must not reach.

@@ -457,7 +457,7 @@ fn the_dashboard_serves_only_recordings_under_its_folder_and_only_to_its_own_hos
     std::fs::write(recordings.join("good.mcap"), b"an mcap file").unwrap();
     std::os::unix::fs::symlink("/etc/passwd", recordings.join("link.mcap")).unwrap();
     let db = rig.dir.path().join("crafted.sqlite");
-    let store = blindswitch_supervisor::store::Store::open(&db).unwrap();
+    let store = blindswitch_results::store::Store::open(&db).unwrap();
     let mut record: blindswitch_schemas::control::TrialRecord = serde_json::from_value(serde_json::json!({
         "trial_id": "good", "protocol": "p", "model_id": "m@1", "model_name": "m", "variant": "I",
         "object": "trained-a", "object_set": "trained", "position_m": 0.0, "repetition": 0, "seed": 0,

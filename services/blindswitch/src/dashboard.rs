@@ -20,12 +20,12 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{open_observer_session, open_session, presence, shutdown};
+use blindswitch_results::store::Store;
 use blindswitch_schemas::control::{ResultsFilter, TrialRecord};
 use blindswitch_schemas::keys::{RigId, Topic};
 use blindswitch_schemas::layout::{JOINTS, MODALITIES};
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{AnyMessage, TrialEventKind};
-use blindswitch_supervisor::store::Store;
 
 use crate::results::query_results;
 use crate::skin_picture;
@@ -541,7 +541,7 @@ async fn api_table(Shared(state): Shared<Arc<State>>) -> Response {
         Ok(r) => r,
         Err(e) => return failed(StatusCode::SERVICE_UNAVAILABLE, format!("{e:#}")),
     };
-    let table = blindswitch_supervisor::table::table(&rows);
+    let table = blindswitch_results::table::table(&rows);
     let rows: Vec<_> = table
         .iter()
         .map(|r| {
@@ -555,14 +555,14 @@ async fn api_table(Shared(state): Shared<Arc<State>>) -> Response {
                 "model_id": r.model_id,
                 "trained": cell("trained"),
                 "untrained": cell("untrained"),
-                "paper": blindswitch_supervisor::table::paper(&r.variant),
+                "paper": blindswitch_results::table::paper(&r.variant),
             })
         })
         .collect();
     json(serde_json::json!({ "rows": rows, "stored": rows_len(&table) }).to_string())
 }
 
-fn rows_len(table: &[blindswitch_supervisor::table::Row]) -> usize {
+fn rows_len(table: &[blindswitch_results::table::Row]) -> usize {
     table.iter().flat_map(|r| r.sets.values()).map(|c| c.trials + c.aborted).sum()
 }
 

@@ -9,10 +9,10 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, presence, shutdown, Hub};
+use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
-use blindswitch_supervisor::table;
 
 use crate::results::query_results;
 use tokio::process::Child;
@@ -228,8 +228,8 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     println!("deadline fallbacks in the stored trials of {}: {misses}", protocol.name);
     let verified = match &args.verify_against {
         Some(other) => {
-            let theirs = blindswitch_supervisor::store::Store::open_existing(other)?
-                .query(&ResultsFilter::default())?;
+            let theirs =
+                blindswitch_results::store::Store::open_existing(other)?.query(&ResultsFilter::default())?;
             let compared = compare_digests(&rows, &theirs, &protocol.name);
             println!("{}", compared.summary(other));
             compared.differ.is_empty()

@@ -112,10 +112,10 @@ pub async fn eval_lanes(
             failed.join(", ")
         );
     }
-    let store = blindswitch_supervisor::store::Store::open(db)?;
+    let store = blindswitch_results::store::Store::open(db)?;
     let rows = store.query(&Default::default())?;
     println!("\nTable I: {} ({} trials per model), simulation", protocol.name, protocol.plan().len());
-    print!("{}", blindswitch_supervisor::table::render(&blindswitch_supervisor::table::table(&rows)));
+    print!("{}", blindswitch_results::table::render(&blindswitch_results::table::table(&rows)));
     println!(
         "wall time {:.1} s on {lanes} rigs side by side; results in {}",
         started.elapsed().as_secs_f64(),

@@ -7,9 +7,9 @@ use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
+use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter, TrialRecord};
 use blindswitch_schemas::keys::Query;
-use blindswitch_supervisor::table;
 
 /// Trials stored so far in a results database (of `protocol`, if given), for progress bars
 /// that watch a database other processes write: 0 while it is not there yet or busy.
@@ -17,7 +17,7 @@ pub(crate) fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
     if !db.is_file() {
         return 0;
     }
-    blindswitch_supervisor::store::Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
+    blindswitch_results::store::Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
 }
 
 pub(crate) async fn query_results(
@@ -111,7 +111,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
                         crate::BadArgument(format!("{}: no such results database", db.display())).into()
                     );
                 }
-                Ok(blindswitch_supervisor::store::Store::open(db)?.query(&filter)?)
+                Ok(blindswitch_results::store::Store::open(db)?.query(&filter)?)
             }
             None => {
                 let profile = bus.profile()?;

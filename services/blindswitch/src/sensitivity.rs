@@ -5,9 +5,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use blindswitch_results::store::Store;
+use blindswitch_results::table;
 use blindswitch_schemas::control::ResultsFilter;
-use blindswitch_supervisor::store::Store;
-use blindswitch_supervisor::table;
 use plotters::prelude::*;
 
 /// One level's results: `LEVEL=PATH` on the command line.

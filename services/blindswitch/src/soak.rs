@@ -144,7 +144,7 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
     csv.flush()?;
     let wall_s = t0.elapsed().as_secs_f64();
 
-    let store = blindswitch_supervisor::store::Store::open(&db)?;
+    let store = blindswitch_results::store::Store::open(&db)?;
     let rows = store.query(&Default::default())?;
     let integrity = store.integrity_check()?;
     let mut outcomes: BTreeMap<&str, usize> = BTreeMap::new();

@@ -16,8 +16,6 @@ pub mod liveliness;
 mod operator;
 pub mod protocol;
 mod results;
-pub mod store;
-pub mod table;
 mod trial;
 
 use std::path::PathBuf;
@@ -35,8 +33,8 @@ use crate::classify::{Outcome, Verdict};
 use crate::devices::Devices;
 use crate::liveliness::Liveliness;
 use crate::protocol::Protocol;
-use crate::store::Store;
 use crate::trial::{trial_id, Supervisor};
+use blindswitch_results::store::Store;
 
 /// The service's name on the bus.
 pub const SERVICE: &str = services::SUPERVISOR;

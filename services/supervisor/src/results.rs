@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use tokio_util::sync::CancellationToken;
 
-use crate::store::Store;
+use blindswitch_results::store::Store;
 use blindswitch_schemas::control::ResultsFilter;
 
 /// Answers `supervisor/results/**` from the database until `cancel`.

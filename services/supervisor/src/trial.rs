@@ -19,8 +19,8 @@ use crate::classify::{Judge, Outcome, Verdict};
 use crate::devices::Devices;
 use crate::liveliness::Liveliness;
 use crate::protocol::{PlannedTrial, Protocol};
-use crate::store::Store;
 use crate::{software, JudgeMode, SupervisorSettings};
+use blindswitch_results::store::Store;
 
 pub(crate) fn trial_id(run_id: &str, t: &PlannedTrial) -> String {
     format!("{run_id}-{:03}", t.index)
