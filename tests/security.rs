@@ -60,6 +60,19 @@ fn connects(hub: &str, ca: &Path, identity: Option<(&Path, &Path)>) -> bool {
     })
 }
 
+/// 20 position commands (every target 0.2 rad) with the bus flags `flags` (another rig's
+/// certificates, another hub, another identity), whether or not they are let through; then
+/// a second for any that were to arrive.
+fn publish_commands_with(rig: &TestRig, flags: &[&str]) {
+    let command =
+        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
+            .to_string();
+    let mut args = flags.to_vec();
+    args.extend(["topic", "pub", "hand/command", "--json", &command, "--count", "20", "--rate", "50"]);
+    let _ = rig.command(&args).output().unwrap();
+    std::thread::sleep(SECOND);
+}
+
 #[test]
 fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
     let rig = TestRig::secure("it-sec-acl");
@@ -125,28 +138,7 @@ fn only_certified_sessions_join_and_a_viewer_cannot_move_the_hand() {
     assert!(out.status.success(), "certs rotate: {}", String::from_utf8_lossy(&out.stderr));
     assert!(connects(&rig.hub, &ca, Some((&other.join("policy.pem"), &other.join("policy.key")))), "same CA");
     let received = stats(&rig, "world")["received"].as_u64().unwrap();
-    let command =
-        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
-            .to_string();
-    let _ = rig
-        .command(&[
-            "--tls-dir",
-            other.to_str().unwrap(),
-            "--identity",
-            "policy",
-            "topic",
-            "pub",
-            "hand/command",
-            "--json",
-            &command,
-            "--count",
-            "20",
-            "--rate",
-            "50",
-        ])
-        .output()
-        .unwrap();
-    std::thread::sleep(SECOND);
+    publish_commands_with(&rig, &["--tls-dir", other.to_str().unwrap(), "--identity", "policy"]);
     assert_eq!(
         stats(&rig, "world")["received"].as_u64().unwrap(),
         received,
@@ -218,28 +210,7 @@ fn a_policy_behind_a_chained_hub_runs_trials_and_the_relay_carries_nothing_else(
     // the hand at the rig's hub, commands nothing through the relay (whose own rights at the
     // rig's hub would carry the command).
     let received = stats(&rig, "world")["received"].as_u64().unwrap();
-    let command =
-        serde_json::json!({"stamp_ns": 0, "seq": 0, "source": "", "mode": 0, "target_rad": vec![0.2; 16]})
-            .to_string();
-    let _ = rig
-        .command(&[
-            "--connect",
-            &relay,
-            "--identity",
-            "teacher",
-            "topic",
-            "pub",
-            "hand/command",
-            "--json",
-            &command,
-            "--count",
-            "20",
-            "--rate",
-            "50",
-        ])
-        .output()
-        .unwrap();
-    std::thread::sleep(SECOND);
+    publish_commands_with(&rig, &["--connect", &relay, "--identity", "teacher"]);
     assert_eq!(
         stats(&rig, "world")["received"].as_u64().unwrap(),
         received,

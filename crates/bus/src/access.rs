@@ -212,6 +212,19 @@ fn query_keys(rig: &RigId, query: Query) -> [String; 2] {
     [rig.query_key(query), rig.query_tree(query)]
 }
 
+/// Every kind of message Zenoh's access control tells apart.
+const EVERY_MESSAGE: &[&str] = &[
+    "put",
+    "delete",
+    "query",
+    "reply",
+    "declare_subscriber",
+    "declare_queryable",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+];
+
 fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> serde_json::Value {
     serde_json::json!({
         "id": id,
@@ -241,22 +254,7 @@ pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
         // What the hub forwards to a member: data it subscribed to, queries for queryables it
         // was allowed to declare, replies to its queries, others' declarations. The checks that
         // matter are on what a member sends (ingress).
-        rule(
-            "deliver".into(),
-            &["egress"],
-            &[
-                "put",
-                "delete",
-                "query",
-                "reply",
-                "declare_subscriber",
-                "declare_queryable",
-                "liveliness_token",
-                "declare_liveliness_subscriber",
-                "liveliness_query",
-            ],
-            vec![everything.clone()],
-        ),
+        rule("deliver".into(), &["egress"], EVERY_MESSAGE, vec![everything.clone()]),
         rule("read".into(), &["ingress"], &["declare_subscriber"], vec![everything]),
         rule(
             "watch".into(),
@@ -267,22 +265,7 @@ pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
         rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
         // The rig's hub, seen from a relay chained to it: the relay forwards what the rig's
         // hub sends, which that hub has already checked against this table.
-        rule(
-            "upstream".into(),
-            &["ingress"],
-            &[
-                "put",
-                "delete",
-                "query",
-                "reply",
-                "declare_subscriber",
-                "declare_queryable",
-                "liveliness_token",
-                "declare_liveliness_subscriber",
-                "liveliness_query",
-            ],
-            vec![rig.all()],
-        ),
+        rule("upstream".into(), &["ingress"], EVERY_MESSAGE, vec![rig.all()]),
     ];
     let mut policies = Vec::new();
     let mut subjects = Vec::new();
