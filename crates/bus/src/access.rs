@@ -275,7 +275,8 @@ pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
         policies.push(serde_json::json!({ "rules": ["deliver", "upstream"], "subjects": [HUB] }));
         subjects.push(serde_json::json!({ "id": HUB, "cert_common_names": [common_name(HUB, rig)] }));
     }
-    for id in IDENTITIES.iter().filter(|i| i.name != HUB && i.name != RELAY) {
+    let mut relay: Vec<String> = Vec::new();
+    for id in IDENTITIES.iter().filter(|i| i.name != HUB && i.name != RELAY && admitted(i.name)) {
         let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
         let mut publishes: Vec<String> = id.publishes.iter().map(|t| rig.topic_key(*t)).collect();
         if id.name == BENCH {
@@ -313,27 +314,20 @@ pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
             own.push(format!("{}-ask", id.name));
         }
         subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [common_name(id.name, rig)] }));
-        policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
-    }
-    // A relay may do what its carried services may (their rules, by the ids made above).
-    let carried: Vec<&serde_json::Value> = policies
-        .iter()
-        .filter(|p| {
-            p["subjects"].as_array().is_some_and(|s| RELAY_CARRIES.iter().any(|c| s.contains(&(*c).into())))
-        })
-        .collect();
-    let mut relay: Vec<String> = Vec::new();
-    for rule in carried.iter().flat_map(|p| p["rules"].as_array().into_iter().flatten()) {
-        if let Some(rule) = rule.as_str() {
-            if !relay.iter().any(|r| r == rule) {
-                relay.push(rule.to_owned());
+        if RELAY_CARRIES.contains(&id.name) {
+            // A relay may do what its carried services may: their rules, each once.
+            for r in &own {
+                if !relay.contains(r) {
+                    relay.push(r.clone());
+                }
             }
         }
+        policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
     }
-    subjects.push(serde_json::json!({ "id": RELAY, "cert_common_names": [common_name(RELAY, rig)] }));
-    policies.push(serde_json::json!({ "rules": relay, "subjects": [RELAY] }));
-    subjects.retain(|s| s["id"].as_str().is_some_and(admitted));
-    policies.retain(|p| p["subjects"][0].as_str().is_some_and(admitted));
+    if admitted(RELAY) {
+        subjects.push(serde_json::json!({ "id": RELAY, "cert_common_names": [common_name(RELAY, rig)] }));
+        policies.push(serde_json::json!({ "rules": relay, "subjects": [RELAY] }));
+    }
     serde_json::json!({
         "enabled": true,
         "default_permission": "deny",
