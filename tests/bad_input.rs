@@ -27,8 +27,11 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("results.sqlite");
     let db = db.to_str().unwrap();
+    let level = format!("1={db}");
     let model = shipped_model("variant-i");
     let model = model.to_str().unwrap();
+    let iv = shipped_model("variant-iv");
+    let iv = iv.to_str().unwrap();
     let profile = "deploy/rigs/sim.toml";
     let smoke = "deploy/protocols/smoke.toml";
     // (arguments, what the error line must contain)
@@ -67,6 +70,8 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
         ),
         (&["--rig", "missing-rig.toml", "services"], &["missing-rig.toml"]),
         (&["results", "--db", db], &[db, "no such results database"]),
+        (&["analyze", "sensitivity", "--level", &level], &["level 1", db, "no such database file"]),
+        (&["analyze", "attention", "--model", iv], &[iv, "variant IV has no attention"]),
         (&["--set", "recoder.dir=x", "up", "--for", "1s"], &["`[recoder]`", "not a section"]),
         (&["--set", "up.restart=sometimes", "up", "--for", "1s"], &["section [up]", "on-failure"]),
     ];

@@ -34,6 +34,19 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ("blindswitch-figures", &[]),
     ("blindswitch-results", &["blindswitch-schemas"]),
     (
+        "blindswitch-analysis",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-inputs",
+            "blindswitch-dataset",
+            "blindswitch-model",
+            "blindswitch-training",
+            "blindswitch-recording",
+            "blindswitch-results",
+            "blindswitch-figures",
+        ],
+    ),
+    (
         "blindswitch-sim",
         &["blindswitch-schemas", "blindswitch-allegro", "blindswitch-drivers", "blindswitch-figures"],
     ),
@@ -42,6 +55,11 @@ const ALLOWED: &[(&str, &[&str])] = &[
     (
         "blindswitch-capture",
         &["blindswitch-schemas", "blindswitch-bus", "blindswitch-recording", "blindswitch-calibration"],
+    ),
+    // The viewers: read-only bus clients that know the contract, not the services.
+    (
+        "blindswitch-observe",
+        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-results", "blindswitch-recording"],
     ),
     // Services: each knows the runtime and the pure crates of its job, never another service.
     ("blindswitch-recorder", &["blindswitch-bus", "blindswitch-capture", "blindswitch-schemas"]),
@@ -116,6 +134,7 @@ const PURE: &[&str] = &[
     "blindswitch-sim",
     "blindswitch-figures",
     "blindswitch-results",
+    "blindswitch-analysis",
 ];
 
 /// What a pure crate must not reach.

@@ -27,7 +27,7 @@ const WALL_CLOCK: &[&str] = &[
     "crates/bus/src/clock.rs",
     "crates/can/src/cannelloni.rs",
     "crates/allegro-can/src/hand.rs",
-    "services/blindswitch/src/foxglove.rs",
+    "crates/observe/src/foxglove.rs",
     "services/blindswitch/src/bench.rs",
     "services/blindswitch/src/bench_model.rs",
     "services/blindswitch/src/fuzz.rs",

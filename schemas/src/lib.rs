@@ -24,6 +24,7 @@ pub mod keys;
 pub mod layout;
 pub mod messages;
 pub mod msgdef;
+pub mod prompt;
 pub mod timing;
 
 pub use any::{AnyMessage, MessageType, ALL_TYPES};

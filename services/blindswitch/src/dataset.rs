@@ -6,7 +6,7 @@ use anyhow::Context;
 use blindswitch_dataset::{build, BuildOptions, Dataset, Manifest};
 use plotters::prelude::*;
 
-use crate::plot::{subtask_index, SHADES};
+use blindswitch_analysis::plot::{subtask_index, SHADES};
 
 /// Build, inspect and export datasets.
 ///
@@ -238,7 +238,7 @@ fn inspect(dir: &std::path::Path, index: usize, png: Option<PathBuf>) -> anyhow:
             if k == 0 && !std::mem::replace(&mut shown[c], true) {
                 let shade = SHADES[c];
                 drawn
-                    .label(crate::plot::SUBTASKS[c].name())
+                    .label(blindswitch_analysis::plot::SUBTASKS[c].name())
                     .legend(move |(x, y)| Rectangle::new([(x, y - 6), (x + 20, y + 6)], shade.filled()));
             }
         }

@@ -4,7 +4,7 @@
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
@@ -12,9 +12,10 @@ use blindswitch_bus::{control, presence, shutdown, Hub};
 use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{ServiceName, Topic};
-use blindswitch_schemas::{decode, AnyMessage, TrialEvent, TrialEventKind};
+use blindswitch_schemas::{decode, TrialEvent, TrialEventKind};
 
-use crate::results::query_results;
+use blindswitch_observe::client::query_results;
+use blindswitch_observe::latency::{latency_probes, Latency};
 use tokio::process::Child;
 
 /// Evaluate model files in closed loop on a protocol and print Table I.
@@ -56,26 +57,6 @@ pub struct EvalArgs {
     /// (protocol, model, bottle, offset, repetition) in this database; exit 1 if any differs.
     #[arg(long, value_name = "DB")]
     verify_against: Option<PathBuf>,
-}
-
-/// Wall arrival times, at an observer, of each tick's tactile frame, policy output and command.
-#[derive(Default)]
-pub(crate) struct Latency {
-    frames: HashMap<u64, Instant>,
-    /// Ticks whose output came before their command.
-    outputs: HashSet<u64>,
-    /// Ticks whose command came before their output, and when.
-    commands: HashMap<u64, Instant>,
-    /// Tactile frame to hand command, per tick, in microseconds (the taker drains it).
-    pub(crate) samples_us: Vec<f64>,
-}
-
-impl Latency {
-    fn sample(&mut self, stamp: u64, command: Instant) {
-        if let Some(frame) = self.frames.remove(&stamp) {
-            self.samples_us.push(command.duration_since(frame).as_secs_f64() * 1e6);
-        }
-    }
 }
 
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
@@ -529,61 +510,6 @@ async fn stop_children(children: Vec<(String, Child)>) {
             let _ = child.kill().await;
         }
     }
-}
-
-pub(crate) async fn latency_probes(
-    session: &zenoh::Session,
-    rig: &blindswitch_schemas::keys::RigId,
-    latency: Arc<Mutex<Latency>>,
-) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
-    let mut subs = Vec::new();
-    for topic in [Topic::TactileRaw, Topic::PolicyOutput, Topic::HandCommand] {
-        let l = latency.clone();
-        let sub = session
-            .declare_subscriber(rig.topic_key(topic))
-            .callback(move |s| {
-                let now = blindswitch_bus::clock::wall_instant();
-                let Ok(message) = AnyMessage::decode(topic.message_type().name, &s.payload().to_bytes())
-                else {
-                    return;
-                };
-                let stamp = message.stamp_ns();
-                if stamp % blindswitch_schemas::timing::TICK_NS != 0 {
-                    return;
-                }
-                let mut l = l.lock().unwrap_or_else(|e| e.into_inner());
-                match topic {
-                    Topic::TactileRaw => {
-                        l.frames.insert(stamp, now);
-                    }
-                    // A tick counts when the policy stepped on it (its output, which the
-                    // policy sends after the command, is there too; a hold has none).
-                    Topic::PolicyOutput => match l.commands.remove(&stamp) {
-                        Some(command) => l.sample(stamp, command),
-                        None => {
-                            l.outputs.insert(stamp);
-                        }
-                    },
-                    _ => {
-                        match l.outputs.remove(&stamp) {
-                            true => l.sample(stamp, now),
-                            false => {
-                                l.commands.insert(stamp, now);
-                            }
-                        }
-                        if l.frames.len() > 1000 || l.commands.len() > 1000 {
-                            let recent = |k: &u64| *k + 10_000_000_000 > stamp;
-                            l.frames.retain(|k, _| recent(k));
-                            l.commands.retain(|k, _| recent(k));
-                        }
-                    }
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("subscribe to {topic:?}: {e}"))?;
-        subs.push(sub);
-    }
-    Ok(subs)
 }
 
 #[cfg(test)]

@@ -382,9 +382,9 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
             ],
             decode: Box::new(|b| {
                 let t = text(b);
-                let hosts = crate::dashboard::AllowedHosts(vec!["rig.lab.example".into()]);
-                let origins = crate::foxglove::Origins(vec!["https://lab.example".into()]);
-                let origin = crate::foxglove::origin_of(&t);
+                let hosts = blindswitch_observe::dashboard::AllowedHosts(vec!["rig.lab.example".into()]);
+                let origins = blindswitch_observe::foxglove::Origins(vec!["https://lab.example".into()]);
+                let origin = blindswitch_observe::foxglove::origin_of(&t);
                 hosts.allows(Some(&t)) | origins.allows(origin) | origins.allows(Some(&t))
             }),
         },
@@ -403,7 +403,7 @@ fn targets(root: &Path) -> anyhow::Result<Vec<Target>> {
                 Box::new(move |b| {
                     // The folder lives as long as the target.
                     let _alive = &jail;
-                    match crate::dashboard::confined_recording(&root, &text(b)) {
+                    match blindswitch_observe::dashboard::confined_recording(&root, &text(b)) {
                         Ok(path) => {
                             assert!(
                                 path.starts_with(&canonical),

@@ -3,14 +3,9 @@
 //! teacher records there (`collect`, `[teacher] judge = "operator"`): the word goes to the
 //! teacher while one is alive, to the supervisor otherwise.
 
-use std::time::Duration;
-
 use blindswitch_bus::cli::BusArgs;
-use blindswitch_bus::{control, open_session, presence};
-use blindswitch_schemas::control::{
-    JudgeReply, JudgeRequest, OperatorVerdict, SUPERVISOR_JUDGE, TEACHER_JUDGE,
-};
-use blindswitch_schemas::keys::{RigId, ServiceName};
+use blindswitch_bus::open_session;
+use blindswitch_schemas::control::OperatorVerdict;
 
 /// Tell the supervisor (a trial of `eval`) or the teacher (a demonstration of `collect`) what
 /// happened on the rig: the bottle is placed, the cap opened, it did not open, or the trial
@@ -50,22 +45,9 @@ pub async fn judge(bus: &BusArgs, args: JudgeArgs) -> anyhow::Result<()> {
     };
     let profile = bus.profile()?;
     let session = open_session(&profile, "judge").await?;
-    let reply = send(&session, &profile.rig, verdict).await;
+    let reply = blindswitch_observe::client::send_verdict(&session, &profile.rig, verdict).await;
     let _ = session.close().await;
     let reply = reply?;
     println!("{}: {}", reply.trial_id, reply.message);
     Ok(())
-}
-
-/// Sends the operator's word to the teacher while one is alive (a demonstration), else to the
-/// supervisor (a trial); the dashboard's buttons send it here too.
-pub(crate) async fn send(
-    session: &zenoh::Session,
-    rig: &RigId,
-    verdict: OperatorVerdict,
-) -> anyhow::Result<JudgeReply> {
-    let teacher = ServiceName::new(blindswitch_teacher::SERVICE)?;
-    let collecting = presence::alive(session, rig, Duration::from_secs(1)).await?.contains(&teacher);
-    let endpoint = if collecting { TEACHER_JUDGE } else { SUPERVISOR_JUDGE };
-    Ok(control::ask(session, rig, endpoint, &JudgeRequest { verdict }, Duration::from_secs(5)).await?)
 }

@@ -9,27 +9,20 @@ mod can;
 mod certs;
 mod collect;
 mod collect_rig;
-mod cues;
-mod dashboard;
 mod dataset;
 mod demos;
 mod eval;
-mod foxglove;
 mod fuzz;
 mod graph;
 mod host;
 mod judge;
 mod lanes;
-mod metrics;
 mod operator;
-mod plot;
 mod progress;
 mod registry;
 mod reproduce;
 mod results;
-mod sensitivity;
 mod sim;
-mod skin_picture;
 mod soak;
 mod train;
 mod up;
@@ -37,6 +30,7 @@ mod up;
 use std::process::ExitCode;
 
 use blindswitch_bus::cli::{init_logging, BusArgs};
+use blindswitch_observe::{dashboard, foxglove, metrics};
 use clap::{Parser, Subcommand};
 
 /// Blind, touch-driven switching manipulation with an Allegro Hand: the blindswitch rig.
@@ -150,7 +144,13 @@ fn main() -> ExitCode {
             Command::Services(args) => bus_tools::services(&cli.bus, args).await,
             Command::Graph(args) => graph::graph(args),
             Command::Metrics(args) => metrics::metrics(&cli.bus, args).await,
-            Command::Dashboard(args) => dashboard::dashboard(&cli.bus, args).await,
+            Command::Dashboard(args) => {
+                let supervisor = cli
+                    .bus
+                    .profile()?
+                    .section::<blindswitch_supervisor::SupervisorSettings>(blindswitch_supervisor::SERVICE)?;
+                dashboard::dashboard(&cli.bus, args, supervisor.recordings).await
+            }
             Command::Foxglove(args) => foxglove::foxglove(&cli.bus, args).await,
             Command::Topic(args) => bus_tools::topic(&cli.bus, args).await,
             Command::Record(args) => bus_tools::record(&cli.bus, args).await,
@@ -217,6 +217,7 @@ fn exit_code(e: &anyhow::Error) -> ExitCode {
             || cause.is::<blindswitch_dataset::DemoError>()
             || cause.is::<blindswitch_xela::MapError>()
             || cause.is::<BadArgument>()
+            || cause.downcast_ref::<blindswitch_analysis::AnalysisError>().is_some_and(|e| e.is_bad_input())
             || matches!(
                 cause.downcast_ref::<BusError>(),
                 Some(BusError::Profile(_) | BusError::Refused { .. })

@@ -74,7 +74,7 @@ pub async fn scripted(bus: &BusArgs, args: ScriptedOperatorArgs) -> anyhow::Resu
             TrialEventKind::Asked => {
                 println!("teacher [{demo}]: {}", event.detail);
                 tokio::time::sleep(think).await;
-                let verdict = if blindswitch_teacher::prompt::Placement::parse(&event.detail).is_some() {
+                let verdict = if blindswitch_schemas::prompt::Placement::parse(&event.detail).is_some() {
                     let Some(planned) = plan.get(demo) else {
                         bail!(
                             "the teacher asks for demonstration {demo:?}, which {} does not plan",

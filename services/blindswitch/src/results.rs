@@ -1,15 +1,12 @@
 //! `results`: the paper's Table I (or the trials) from the stored trials, asked of the live
-//! supervisor or read from a results database; and the two ways other commands read them
-//! (`query_results` for the dashboard and metrics, `stored_count` for progress bars).
+//! supervisor (`blindswitch_observe::client::query_results`) or read from a results database;
+//! and `stored_count`, for progress bars.
 
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
-use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_results::table;
-use blindswitch_schemas::control::{Outcome, ResultsFilter, TrialRecord};
-use blindswitch_schemas::keys::Query;
+use blindswitch_schemas::control::{Outcome, ResultsFilter};
 
 /// Trials stored so far in a results database (of `protocol`, if given), for progress bars
 /// that watch a database other processes write: 0 while it is not there yet or busy.
@@ -18,30 +15,6 @@ pub(crate) fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
         return 0;
     }
     blindswitch_results::store::Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
-}
-
-pub(crate) async fn query_results(
-    session: &zenoh::Session,
-    rig: &blindswitch_schemas::keys::RigId,
-    filter: &ResultsFilter,
-) -> anyhow::Result<Vec<TrialRecord>> {
-    let key = rig.query_key(Query::SupervisorResults);
-    let parameters = filter.to_parameters();
-    let selector = if parameters.is_empty() { key.clone() } else { format!("{key}?{parameters}") };
-    let replies = session
-        .get(selector.clone())
-        .timeout(Duration::from_secs(10))
-        .await
-        .map_err(|e| anyhow::anyhow!("query {selector}: {e}"))?;
-    let reply = replies
-        .recv_async()
-        .await
-        .map_err(|_| anyhow::anyhow!("{selector}: no reply (is the supervisor running?)"))?;
-    match reply.result() {
-        Ok(sample) => Ok(serde_json::from_slice(&sample.payload().to_bytes())
-            .with_context(|| format!("{selector}: bad reply"))?),
-        Err(e) => bail!("{selector}: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
-    }
 }
 
 /// Print Table I (or the trials) from the live supervisor or a results database.
@@ -116,7 +89,7 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
             None => {
                 let profile = bus.profile()?;
                 let session = blindswitch_bus::open_session(&profile, "results").await?;
-                query_results(&session, &profile.rig, &filter).await
+                blindswitch_observe::client::query_results(&session, &profile.rig, &filter).await
             }
         }
     };

@@ -15,7 +15,6 @@
 //! hand driver's wall-clock ticks and holds where it is while it waits for an answer.
 
 pub mod plan;
-pub mod prompt;
 
 pub use plan::{Observation, Step, Teacher, TeacherConfig};
 
@@ -235,7 +234,7 @@ pub async fn run(node: Node, profile: &RigProfile, cancel: CancellationToken) ->
                         Some(asked) => {
                             let home = pre_grasp(&placement);
                             let approach = ramp(hand_now.unwrap_or(home), home, APPROACH_TICKS);
-                            let prompt = prompt::Placement {
+                            let prompt = blindswitch_schemas::prompt::Placement {
                                 object: req.object.clone(),
                                 marker: asked.marker.clone(),
                                 marker_mm: asked.marker_mm,

@@ -4,11 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use blindswitch_results::store::Store;
 use blindswitch_results::table;
 use blindswitch_schemas::control::ResultsFilter;
 use plotters::prelude::*;
+
+use crate::error::{AnalysisError, DrawError};
 
 /// One level's results: `LEVEL=PATH` on the command line.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,21 +46,36 @@ struct Point {
     models: usize,
 }
 
-/// Reads every level's database, prints the table and writes the plot.
-pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Result<()> {
-    anyhow::ensure!(!levels.is_empty(), "no --level LEVEL=PATH given");
+/// [`sensitivity`]'s table and plot.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sensitivity {
+    /// The table in Markdown: one row a variant and level, in brackets the 95% Wilson
+    /// interval.
+    pub markdown: String,
+    /// The plot.
+    pub png: PathBuf,
+}
+
+/// Reads every level's database (the trials of `protocol`), pools each variant's models and
+/// writes the plot: complete success (solid) and opening (dashed) against the level, per
+/// variant and object set.
+pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> Result<Sensitivity, AnalysisError> {
+    if levels.is_empty() {
+        return Err(AnalysisError::NoLevels);
+    }
     let mut by_variant: Vec<(String, Vec<Point>)> = Vec::new();
     for l in levels {
         let rows = Store::open_existing(&l.db)
             .and_then(|s| s.query(&ResultsFilter::default()))
-            .with_context(|| format!("level {}: cannot read {}", l.level, l.db.display()))?;
+            .map_err(|source| AnalysisError::Results { level: l.level, db: l.db.clone(), source })?;
         let rows: Vec<_> = rows.into_iter().filter(|r| r.protocol == protocol).collect();
-        anyhow::ensure!(
-            !rows.is_empty(),
-            "level {}: {} has no trials of protocol {protocol:?}",
-            l.level,
-            l.db.display()
-        );
+        if rows.is_empty() {
+            return Err(AnalysisError::NoTrials {
+                level: l.level,
+                db: l.db.clone(),
+                protocol: protocol.to_owned(),
+            });
+        }
         for p in table::pooled(&table::table(&rows)) {
             let [tc, to, uc, uo] = p.counts();
             let point =
@@ -73,10 +89,8 @@ pub fn sensitivity(levels: &[Level], protocol: &str, png: &Path) -> anyhow::Resu
     for (_, points) in &mut by_variant {
         points.sort_by(|a, b| a.level.total_cmp(&b.level));
     }
-    print!("{}", render(&by_variant));
-    plot(&by_variant, png)?;
-    println!("{}: complete success (solid) and opening (dashed) against imperfection level, per variant and object set", png.display());
-    Ok(())
+    plot(&by_variant, png).map_err(AnalysisError::plot(png))?;
+    Ok(Sensitivity { markdown: render(&by_variant), png: png.to_owned() })
 }
 
 /// `n` of `of` in percent (0 without trials).
@@ -119,7 +133,7 @@ fn render(by_variant: &[(String, Vec<Point>)]) -> String {
 const COLOURS: [RGBColor; 4] =
     [RGBColor(200, 30, 30), RGBColor(230, 140, 0), RGBColor(30, 90, 200), RGBColor(20, 150, 80)];
 
-fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> anyhow::Result<()> {
+fn plot(by_variant: &[(String, Vec<Point>)], png: &Path) -> Result<(), DrawError> {
     blindswitch_figures::init()?;
     let top = by_variant.iter().flat_map(|(_, p)| p.iter().map(|p| p.level)).fold(0.0, f64::max).max(1.0);
     let root = BitMapBackend::new(png, (1200, 520)).into_drawing_area();

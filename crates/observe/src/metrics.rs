@@ -12,8 +12,8 @@ use blindswitch_bus::{open_observer_session, presence, shutdown};
 use blindswitch_schemas::control::ResultsFilter;
 use blindswitch_schemas::keys::RigId;
 
-use crate::eval::{latency_probes, Latency};
-use crate::results::query_results;
+use crate::client::query_results;
+use crate::latency::{latency_probes, Latency};
 
 /// Serve the rig's counters in the Prometheus text format (http://ADDRESS/metrics).
 ///
@@ -65,6 +65,7 @@ struct State {
     histogram: Mutex<Histogram>,
 }
 
+/// Serves the metrics until Ctrl-C (or prints one scrape with `--once`).
 pub async fn metrics(bus: &BusArgs, args: MetricsArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let session = open_observer_session(&profile, "metrics").await?;
@@ -191,7 +192,7 @@ async fn scrape(state: &State) -> anyhow::Result<String> {
     }
 
     // The supervisor's results, where there is one.
-    if alive.iter().any(|s| s.as_str() == blindswitch_supervisor::SERVICE) {
+    if alive.iter().any(|s| s.as_str() == blindswitch_schemas::keys::services::SUPERVISOR) {
         if let Ok(rows) = query_results(&state.session, &state.rig, &ResultsFilter::default()).await {
             let mut counts: std::collections::BTreeMap<(String, &str), u64> = Default::default();
             for r in &rows {

@@ -9,14 +9,15 @@
 //! modality gets a leave-one-out kernel ridge classifier (features centred and scaled as the
 //! model's inputs are, a Gaussian kernel, closed-form LOO residuals, labels +-1).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
-use blindswitch_dataset::demo::{read_demo, Demo};
+use blindswitch_dataset::demo::{read_demo, Demo, DemoError};
 use blindswitch_schemas::layout::{AXES, SKIN};
 use blindswitch_schemas::SubTask;
 use nalgebra::{DMatrix, DVector};
 use plotters::prelude::*;
+
+use crate::error::{AnalysisError, DrawError};
 
 /// The input modalities the probe tries, in the model's naming.
 pub const MODALITIES: [&str; 4] = ["joints", "torques", "whole tactile", "thumb tactile"];
@@ -24,7 +25,7 @@ pub const MODALITIES: [&str; 4] = ["joints", "torques", "whole tactile", "thumb 
 /// Ticks after the switch that the "after" window averages (0.2 s at 10 Hz).
 pub const AFTER_TICKS: usize = 2;
 /// Ticks before the switch that the plot shows.
-const PLOT_BEFORE: usize = 20;
+pub const PLOT_BEFORE: usize = 20;
 /// Ridge strengths tried (the kernel's diagonal is 1).
 const RIDGE_GRID: [f64; 9] = [1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0, 10.0];
 
@@ -189,25 +190,31 @@ pub fn probe(demos: &[Demo]) -> CueReport {
     CueReport { attempts: rows.into_iter().map(|(_, a)| a).collect(), accuracy }
 }
 
-/// Reads every kept demonstration of a folder (sidecars `*.json`, not `collection.json`).
-pub fn read_demos(dir: &Path) -> anyhow::Result<Vec<Demo>> {
+/// The demonstrations of a folder that read, and those that did not with why.
+#[derive(Debug, Default)]
+pub struct Demos {
+    /// The demonstrations read.
+    pub demos: Vec<Demo>,
+    /// Each sidecar that did not read (an incomplete recording, a bad sidecar), skipped.
+    pub skipped: Vec<(PathBuf, DemoError)>,
+}
+
+/// Reads every kept demonstration of a folder (sidecars `*.json`, not `collection.json`); an
+/// error if none reads.
+pub fn read_demos(dir: &Path) -> Result<Demos, AnalysisError> {
     let paths = blindswitch_dataset::demo::sidecars(dir)
-        .with_context(|| format!("cannot read the demonstrations folder {}", dir.display()))?;
-    let mut demos = Vec::new();
-    for p in &paths {
-        match read_demo(p) {
-            Ok(d) => demos.push(d),
-            Err(e) => eprintln!("skipped {}: {e}", p.display()),
+        .map_err(|source| AnalysisError::DemosFolder { dir: dir.to_owned(), source })?;
+    let mut read = Demos::default();
+    for p in paths {
+        match read_demo(&p) {
+            Ok(d) => read.demos.push(d),
+            Err(e) => read.skipped.push((p, e)),
         }
     }
-    if demos.is_empty() {
-        bail!(
-            "{}: no readable demonstrations (run `blindswitch collect --out {}`)",
-            dir.display(),
-            dir.display()
-        );
+    if read.demos.is_empty() {
+        return Err(AnalysisError::NoDemos { dir: dir.to_owned() });
     }
-    Ok(demos)
+    Ok(read)
 }
 
 /// Total normal (z) counts over the thumb's taxels at tick `t`.
@@ -220,8 +227,17 @@ pub fn thumb_pressure(demo: &Demo, t: usize) -> f64 {
         .sum()
 }
 
+/// [`plot`]'s figure: how many attempts each curve averages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CuePlot {
+    /// Attempts that opened the cap.
+    pub opened: usize,
+    /// Attempts that did not.
+    pub not_opened: usize,
+}
+
 /// Plots the mean thumb pressure around the switching tick, opened vs not, with +-1 sd.
-pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()> {
+pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> Result<CuePlot, AnalysisError> {
     let span = PLOT_BEFORE + 1 + AFTER_TICKS;
     let mut curves: [(Vec<f64>, Vec<f64>, usize); 2] =
         [(vec![0.0; span], vec![0.0; span], 0), (vec![0.0; span], vec![0.0; span], 0)];
@@ -245,6 +261,13 @@ pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()
             (mean, sd)
         })
         .collect();
+    draw(&stats, [curves[0].2, curves[1].2], png).map_err(AnalysisError::plot(png))?;
+    Ok(CuePlot { opened: curves[1].2, not_opened: curves[0].2 })
+}
+
+/// Each curve's (mean, sd) per tick, not opened then opened, with its attempt count.
+fn draw(stats: &[(Vec<f64>, Vec<f64>)], counts: [usize; 2], png: &Path) -> Result<(), DrawError> {
+    let span = PLOT_BEFORE + 1 + AFTER_TICKS;
     let top = stats.iter().flat_map(|(m, s)| m.iter().zip(s).map(|(a, b)| a + b)).fold(1.0, f64::max) * 1.1;
     blindswitch_figures::init()?;
     let t = |k: usize| (k as f64 - PLOT_BEFORE as f64) * 0.1;
@@ -273,20 +296,11 @@ pub fn plot(demos: &[Demo], report: &CueReport, png: &Path) -> anyhow::Result<()
         let what = if i == 1 { "opened" } else { "not opened" };
         chart
             .draw_series(LineSeries::new((0..span).map(|k| (t(k), mean[k])), colour.stroke_width(2)))?
-            .label(format!("{what}: mean +- 1 sd of {} attempts", curves[i].2))
+            .label(format!("{what}: mean +- 1 sd of {} attempts", counts[i]))
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
     }
     blindswitch_figures::legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
     root.present()?;
-    println!(
-        "{}: the thumb's summed z counts from {:.1} s before to {:.1} s after the switching tick, \
-         {} opened and {} not opened attempts",
-        png.display(),
-        PLOT_BEFORE as f64 * 0.1,
-        AFTER_TICKS as f64 * 0.1,
-        curves[1].2,
-        curves[0].2
-    );
     Ok(())
 }
 

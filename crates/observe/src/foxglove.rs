@@ -43,6 +43,7 @@ pub struct FoxgloveArgs {
     allow_origins: Vec<String>,
 }
 
+/// Serves the rig to Foxglove until Ctrl-C.
 pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let session = open_observer_session(&profile, "foxglove").await?;
@@ -118,13 +119,13 @@ pub async fn foxglove(bus: &BusArgs, args: FoxgloveArgs) -> anyhow::Result<()> {
 /// The web origins whose pages may open the bridge beyond the built-in ones (lower case, no
 /// trailing slash).
 #[derive(Debug, Default)]
-pub(crate) struct Origins(pub(crate) Vec<String>);
+pub struct Origins(pub Vec<String>);
 
 impl Origins {
     /// Whether a request with this `Origin` header may connect: none (not a browser), the
     /// Foxglove web app, the desktop app (`file://`, or the `null` of a local page), a page
     /// served from this machine, or an allowed origin.
-    pub(crate) fn allows(&self, origin: Option<&str>) -> bool {
+    pub fn allows(&self, origin: Option<&str>) -> bool {
         let Some(origin) = origin.map(|o| o.trim().trim_end_matches('/').to_ascii_lowercase()) else {
             return true;
         };
@@ -143,7 +144,7 @@ impl Origins {
 }
 
 /// The `Origin` header of an HTTP request's head, if it has one.
-pub(crate) fn origin_of(head: &str) -> Option<&str> {
+pub fn origin_of(head: &str) -> Option<&str> {
     head.lines().skip(1).find_map(|line| {
         let (name, value) = line.split_once(':')?;
         name.trim().eq_ignore_ascii_case("origin").then_some(value.trim())

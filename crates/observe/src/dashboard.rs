@@ -27,7 +27,7 @@ use blindswitch_schemas::layout::{JOINTS, MODALITIES};
 use blindswitch_schemas::timing::TICK_NS;
 use blindswitch_schemas::{AnyMessage, TrialEventKind};
 
-use crate::results::query_results;
+use crate::client::query_results;
 use crate::skin_picture;
 
 /// Serve the rig and its results to a web browser (http://ADDRESS/).
@@ -117,7 +117,7 @@ struct OperatorView {
     /// The question waiting for an answer; empty once answered.
     question: String,
     /// The placement asked for, when the question is one.
-    placement: Option<blindswitch_teacher::prompt::Placement>,
+    placement: Option<blindswitch_schemas::prompt::Placement>,
     /// The last answer, as the teacher took it.
     answered: String,
     /// Demonstrations that ended while the dashboard watched: finished, aborted.
@@ -131,7 +131,7 @@ impl OperatorView {
             TrialEventKind::Asked => {
                 self.subject = e.trial_id.clone();
                 self.question = e.detail.clone();
-                self.placement = blindswitch_teacher::prompt::Placement::parse(&e.detail);
+                self.placement = blindswitch_schemas::prompt::Placement::parse(&e.detail);
             }
             TrialEventKind::Answered => {
                 self.question.clear();
@@ -186,20 +186,21 @@ struct State {
     operator: bool,
 }
 
-pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()> {
+/// Serves the dashboard until Ctrl-C. `supervisor_recordings` is the folder the rig's
+/// supervisor writes its recordings to (its `recordings` setting), served when `--recordings`
+/// does not name another: the caller reads it from the profile, so this crate needs no
+/// service's settings type.
+pub async fn dashboard(
+    bus: &BusArgs,
+    args: DashboardArgs,
+    supervisor_recordings: PathBuf,
+) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     if let Some(db) = &args.db {
         // At start, so a mistyped path is one error now rather than one per request.
         Store::open_existing(db).context("--db")?;
     }
-    let recordings = match &args.recordings {
-        Some(dir) => dir.clone(),
-        None => {
-            profile
-                .section::<blindswitch_supervisor::SupervisorSettings>(blindswitch_supervisor::SERVICE)?
-                .recordings
-        }
-    };
+    let recordings = args.recordings.clone().unwrap_or(supervisor_recordings);
     // The operator's buttons ask the teacher and the supervisor: the operator's identity.
     let session = match args.operator {
         true => open_session(&profile, "dashboard").await?,
@@ -241,13 +242,13 @@ pub async fn dashboard(bus: &BusArgs, args: DashboardArgs) -> anyhow::Result<()>
 
 /// The host names a request may name beyond IP addresses and localhost (lower case).
 #[derive(Debug)]
-pub(crate) struct AllowedHosts(pub(crate) Vec<String>);
+pub struct AllowedHosts(pub Vec<String>);
 
 impl AllowedHosts {
     /// Whether a `Host` header value names this server: an IP address (a browser sends the
     /// name it resolved, so a page that rebinds its own name to this machine sends that name,
     /// never an address), localhost, or an allowed name. A missing header is refused too.
-    pub(crate) fn allows(&self, host: Option<&str>) -> bool {
+    pub fn allows(&self, host: Option<&str>) -> bool {
         let Some(host) = host else { return false };
         let name = host_of(host).to_ascii_lowercase();
         name.parse::<std::net::IpAddr>().is_ok()
@@ -258,7 +259,7 @@ impl AllowedHosts {
 }
 
 /// The host of an HTTP authority (`host`, `host:port`, `[v6]:port`), without the port.
-pub(crate) fn host_of(authority: &str) -> &str {
+pub fn host_of(authority: &str) -> &str {
     match authority.strip_prefix('[') {
         Some(v6) => v6.split(']').next().unwrap_or_default(),
         None => authority.rsplit_once(':').map_or(authority, |(name, port)| {
@@ -302,7 +303,7 @@ fn recording_path(state: &State, record: &TrialRecord) -> Result<PathBuf, String
 
 /// `recording` as a canonical path, if it is an MCAP file under `root` (symbolic links
 /// resolved first, so a link out of the folder does not count as in it).
-pub(crate) fn confined_recording(root: &Path, recording: &str) -> Result<PathBuf, String> {
+pub fn confined_recording(root: &Path, recording: &str) -> Result<PathBuf, String> {
     // Resolved at each request: the folder may be made after the dashboard started.
     let root =
         std::fs::canonicalize(root).map_err(|e| format!("the recordings folder {}: {e}", root.display()))?;
@@ -510,7 +511,7 @@ async fn api_judge(
         Ok(r) => r,
         Err(e) => return failed(StatusCode::BAD_REQUEST, format!("body: {e}")),
     };
-    match crate::judge::send(&state.session, &state.rig, request.verdict).await {
+    match crate::client::send_verdict(&state.session, &state.rig, request.verdict).await {
         Ok(reply) => {
             json(serde_json::json!({ "subject": reply.trial_id, "message": reply.message }).to_string())
         }
