@@ -37,18 +37,18 @@ test-interop: mujoco
 
 # Benchmarks with their reference figures (docs/reference.md). Release build.
 bench: mujoco
-	$(CARGO) build --release -p blindswitch
-	target/release/blindswitch bench bus
-	target/release/blindswitch bench sim
-	target/release/blindswitch bench train
-	target/release/blindswitch bench infer
-	target/release/blindswitch bench hand
+	$(CARGO) build --release -p blindswitch -p blindswitch-dev-tools
+	target/release/blindswitch-dev bench bus
+	target/release/blindswitch-dev bench sim
+	target/release/blindswitch-dev bench train
+	target/release/blindswitch-dev bench infer
+	target/release/blindswitch-dev bench hand
 
 # Every decoder of outside input, 1,000,000 random and mutated inputs each (the test suite runs
 # 3,000). Inputs that panic a decoder are saved under fuzz-crashes/.
 fuzz: mujoco
-	$(CARGO) build --release -p blindswitch
-	target/release/blindswitch fuzz
+	$(CARGO) build --release -p blindswitch-dev-tools
+	target/release/blindswitch-dev fuzz
 
 lint: mujoco
 	$(CARGO) fmt --all -- --check

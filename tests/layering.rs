@@ -112,8 +112,28 @@ const ALLOWED: &[(&str, &[&str])] = &[
         "blindswitch-supervisor",
         &["blindswitch-schemas", "blindswitch-bus", "blindswitch-capture", "blindswitch-results"],
     ),
+    // The rig: the services of this build and what starts and stops them.
+    (
+        "blindswitch-rig",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-bus",
+            "blindswitch-calibration",
+            "blindswitch-capture",
+            "blindswitch-recorder",
+            "blindswitch-world",
+            "blindswitch-hand",
+            "blindswitch-tactile",
+            "blindswitch-teacher",
+            "blindswitch-encoder",
+            "blindswitch-policy",
+            "blindswitch-supervisor",
+        ],
+    ),
     // The CLI runs every service in one process and holds the offline tools; the tests drive it.
     ("blindswitch", &["*"]),
+    // The developer's tools: benchmarks, fuzzing, soak; like the CLI, they may use anything.
+    ("blindswitch-dev-tools", &["*"]),
     ("blindswitch-integration", &["*"]),
 ];
 
@@ -141,13 +161,15 @@ const PURE: &[&str] = &[
 const BUS_CRATES: &[&str] = &["zenoh", "tokio"];
 
 /// Packages that may reach MuJoCo: the simulator, the service that hosts it, the teacher (a
-/// sim-only service: its postures come from the sim's kinematics), the CLI (which runs every
-/// service in one process) and the tests. The policy and the encoder build without it.
+/// sim-only service: its postures come from the sim's kinematics), the rig (which runs every
+/// service in one process), the CLI and the tests. The policy and the encoder build without it.
 const MAY_LINK_MUJOCO: &[&str] = &[
     "blindswitch-sim",
     "blindswitch-world",
     "blindswitch-teacher",
+    "blindswitch-rig",
     "blindswitch",
+    "blindswitch-dev-tools",
     "blindswitch-integration",
 ];
 

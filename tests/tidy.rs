@@ -17,8 +17,7 @@ use std::path::{Path, PathBuf};
 
 /// The files with unsafe code, each with its `SAFETY` comment: the kernels' SIMD, and two
 /// calls into libc for which nix has no safe wrapper.
-const UNSAFE: &[&str] =
-    &["crates/model/src/kernels.rs", "crates/bus/src/cli.rs", "services/blindswitch/src/up.rs"];
+const UNSAFE: &[&str] = &["crates/model/src/kernels.rs", "crates/bus/src/cli.rs", "crates/rig/src/up.rs"];
 
 /// The files that read the wall clock themselves rather than through `bus::clock`: the pure
 /// device crates, which may not reach the bus, for their sockets' timeouts; the Foxglove
@@ -28,10 +27,10 @@ const WALL_CLOCK: &[&str] = &[
     "crates/can/src/cannelloni.rs",
     "crates/allegro-can/src/hand.rs",
     "crates/observe/src/foxglove.rs",
-    "services/blindswitch/src/bench.rs",
-    "services/blindswitch/src/bench_model.rs",
-    "services/blindswitch/src/fuzz.rs",
-    "services/blindswitch/src/soak.rs",
+    "services/dev-tools/src/bench.rs",
+    "services/dev-tools/src/bench_model.rs",
+    "services/dev-tools/src/fuzz.rs",
+    "services/dev-tools/src/soak.rs",
 ];
 
 /// Where keys are made.

@@ -82,7 +82,7 @@ fn in_lockstep_the_world_waits_for_every_tick_of_a_slow_command_source() {
     // A command source that takes 40 ms of wall time per tick: at 100 ms of sim time per
     // tick the world may run at most 2.5x real time, and must not skip a tick.
     let started = Instant::now();
-    let out = rig.run(&["bench", "sim-commander", "--ticks", "25", "--think-ms", "40"]);
+    let out = rig.run_dev(&["bench", "sim-commander", "--ticks", "25", "--think-ms", "40"]);
     let wall = started.elapsed();
     let summary: serde_json::Value =
         serde_json::from_str(out.lines().find(|l| l.starts_with('{')).unwrap()).unwrap();
@@ -107,7 +107,7 @@ fn a_commander_on_the_bus_is_waited_for_past_the_deadline() {
     // token (the bench's node) is waited for, so no tick passes without its command, however
     // slow the machine or the link. The deadline was the old rule and made trials depend on
     // the machine's load.
-    let out = rig.run(&["bench", "sim-commander", "--ticks", "6", "--think-ms", "1500"]);
+    let out = rig.run_dev(&["bench", "sim-commander", "--ticks", "6", "--think-ms", "1500"]);
     let summary: serde_json::Value =
         serde_json::from_str(out.lines().find(|l| l.starts_with('{')).unwrap()).unwrap();
     let gaps: Vec<u64> =
@@ -271,7 +271,7 @@ fn sim_snapshot_is_rendered_by_mujoco_offscreen_and_shows_the_lid_move() {
 fn bench_sim_times_every_run_of_both_modes_and_the_world_misses_no_tick() {
     let rig = TestRig::new("it-bench-sim", 200);
     // JSON on stdout alone: what the host took goes to stderr.
-    let out = rig.run(&["bench", "sim", "--runs", "3", "--seconds", "2", "--json"]);
+    let out = rig.run_dev(&["bench", "sim", "--runs", "3", "--seconds", "2", "--json"]);
     let report: serde_json::Value = serde_json::from_str(out.trim()).unwrap();
     assert_eq!(report["runs"], 3, "{report}");
     assert_eq!(

@@ -91,7 +91,7 @@ impl RigId {
     }
 
     /// Key of a topic's untyped twin, `bs/<rig>/<service>/<topic>/raw`: raw bytes that
-    /// `blindswitch bench bus` sends beside the typed messages to time Zenoh alone.
+    /// `blindswitch-dev bench bus` sends beside the typed messages to time Zenoh alone.
     pub fn untyped_key(&self, topic: Topic) -> String {
         format!("{}/raw", self.topic_key(topic))
     }
@@ -191,9 +191,9 @@ pub enum Topic {
     HandStatus,
     /// `tactile/status`: [`DeviceStatus`] of the tactile driver, on change and once a second.
     TactileStatus,
-    /// `bench/ping`: [`Ping`] probes of `blindswitch bench bus`.
+    /// `bench/ping`: [`Ping`] probes of `blindswitch-dev bench bus`.
     BenchPing,
-    /// `bench/pong`: [`Ping`] echoes of `blindswitch bench bus`.
+    /// `bench/pong`: [`Ping`] echoes of `blindswitch-dev bench bus`.
     BenchPong,
 }
 

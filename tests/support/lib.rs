@@ -12,9 +12,18 @@ use std::time::{Duration, Instant};
 
 /// The `blindswitch` binary of this build (tests live in target/<profile>/deps/).
 pub fn blindswitch_bin() -> PathBuf {
+    built_bin("blindswitch")
+}
+
+/// The `blindswitch-dev` binary (benchmarks, fuzzing, soak) of the same build.
+pub fn dev_bin() -> PathBuf {
+    built_bin("blindswitch-dev")
+}
+
+fn built_bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().expect("test binary path");
     let dir = exe.parent().and_then(Path::parent).expect("target dir");
-    let bin = dir.join("blindswitch");
+    let bin = dir.join(name);
     assert!(bin.exists(), "{} is missing: run `cargo build --workspace` before the tests", bin.display());
     bin
 }
@@ -159,7 +168,12 @@ impl TestRig {
 
     /// A `blindswitch` command on this rig.
     pub fn command(&self, args: &[&str]) -> Command {
-        let mut cmd = Command::new(blindswitch_bin());
+        self.command_of(&blindswitch_bin(), args)
+    }
+
+    /// A command of `program` (`blindswitch` or `blindswitch-dev`) on this rig.
+    fn command_of(&self, program: &Path, args: &[&str]) -> Command {
+        let mut cmd = Command::new(program);
         cmd.args(args)
             .env("BS_RIG", &self.profile)
             .env_remove("BS_RIG_ID")
@@ -187,8 +201,17 @@ impl TestRig {
 
     /// Runs a command to completion and returns its stdout; panics on failure.
     pub fn run(&self, args: &[&str]) -> String {
-        let out = self.command(args).stderr(Stdio::inherit()).output().expect("run blindswitch");
-        assert!(out.status.success(), "blindswitch {args:?} failed: {}", out.status);
+        Self::finish(self.command(args), "blindswitch", args)
+    }
+
+    /// [`TestRig::run`] for a `blindswitch-dev` command (a benchmark).
+    pub fn run_dev(&self, args: &[&str]) -> String {
+        Self::finish(self.command_of(&dev_bin(), args), "blindswitch-dev", args)
+    }
+
+    fn finish(mut command: Command, program: &str, args: &[&str]) -> String {
+        let out = command.stderr(Stdio::inherit()).output().unwrap_or_else(|e| panic!("run {program}: {e}"));
+        assert!(out.status.success(), "{program} {args:?} failed: {}", out.status);
         String::from_utf8(out.stdout).expect("utf-8 output")
     }
 

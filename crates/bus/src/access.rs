@@ -42,7 +42,7 @@ pub const HUB: &str = "hub";
 pub const OPERATOR: &str = "operator";
 /// A read-only identity: subscribes, watches and queries results, nothing else.
 pub const VIEWER: &str = "viewer";
-/// The identity of `blindswitch bench bus` (its probes and echoes only).
+/// The identity of `blindswitch-dev bench bus` (its probes and echoes only).
 pub const BENCH: &str = "bench";
 /// The identity of a hub on another host chained to the rig's hub (`blindswitch hub --chain`):
 /// the services on that host are its clients and talk to each other through it, so only what
@@ -174,7 +174,7 @@ pub const IDENTITIES: &[Identity] = &[
     },
     Identity {
         name: BENCH,
-        role: "blindswitch bench bus",
+        role: "blindswitch-dev bench bus",
         publishes: &[Topic::BenchPing, Topic::BenchPong],
         serves: &[],
         asks: &[],

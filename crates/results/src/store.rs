@@ -338,3 +338,13 @@ fn insert_into(conn: &Connection, trial_key: &str, r: &TrialRecord) -> rusqlite:
     )
     .map(|_| ())
 }
+
+/// Trials stored so far in the results database at `db` (of `protocol`, if given), for
+/// progress bars that watch a database other processes write: 0 while it is not there yet or
+/// busy.
+pub fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
+    if !db.is_file() {
+        return 0;
+    }
+    Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
+}

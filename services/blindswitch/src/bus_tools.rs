@@ -197,7 +197,7 @@ fn keys_json(rig: &blindswitch_schemas::keys::RigId) -> anyhow::Result<String> {
         .map(|q| serde_json::json!({"path": q.path(), "key": rig.query_key(*q), "tree": rig.query_tree(*q)}))
         .collect();
     let mut services = Vec::new();
-    for spec in crate::registry::SPECS {
+    for spec in blindswitch_rig::registry::SPECS {
         let name = ServiceName::new(spec.name)?;
         services.push(serde_json::json!({
             "name": spec.name, "alive": rig.alive_key(&name), "stats": rig.stats_key(&name)

@@ -129,7 +129,7 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
         wait_alive(&node, &profile, name).await?;
     }
 
-    let bar = crate::progress::bar(plan.len(), "collect");
+    let bar = blindswitch_rig::progress::bar(plan.len(), "collect");
     let wall = blindswitch_bus::clock::wall_instant();
     let mut demos = Vec::new();
     for (i, (object, trained, offset, rep)) in plan.iter().enumerate() {

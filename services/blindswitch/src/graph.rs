@@ -5,7 +5,7 @@ use anyhow::bail;
 use blindswitch_bus::spec::{gaps, mermaid};
 use blindswitch_bus::RigProfile;
 
-use crate::registry::{profile_with, SPECS};
+use blindswitch_rig::registry::{profile_with, SPECS};
 
 /// Print the service graph (Mermaid: paste it into a Markdown file, GitHub and Foxglove's
 /// Markdown panel draw it), or check a rig profile's services against it.

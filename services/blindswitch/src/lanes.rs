@@ -53,7 +53,7 @@ pub async fn eval_lanes(
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
-        crate::up::stop_with_parent(&mut command);
+        blindswitch_rig::up::stop_with_parent(&mut command);
         let mut child = command.spawn().with_context(|| format!("cannot start the eval of rig {lane}"))?;
         println!("rig {lane}: {}", group.join(", "));
         // What a lane says about its trials and errors comes through, named; its own table
@@ -90,14 +90,14 @@ pub async fn eval_lanes(
         children.push((lane, child));
     }
     let planned = protocol.plan().len() * models.len();
-    let pb = crate::progress::bar(planned, &format!("{lanes} rigs"));
+    let pb = blindswitch_rig::progress::bar(planned, &format!("{lanes} rigs"));
     let mut failed = Vec::new();
     for (lane, mut child) in children {
         let status = loop {
             if let Some(status) = child.try_wait()? {
                 break status;
             }
-            pb.set_position(crate::results::stored_count(db, Some(&protocol.name)) as u64);
+            pb.set_position(blindswitch_results::store::stored_count(db, Some(&protocol.name)) as u64);
             tokio::time::sleep(std::time::Duration::from_secs(1)).await;
         };
         if !status.success() {

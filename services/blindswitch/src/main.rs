@@ -1,36 +1,28 @@
-//! `blindswitch`: start a rig's services, inspect the bus, record, benchmark.
+//! `blindswitch`: start a rig's services, inspect the bus, record, evaluate, analyse.
 
 mod analyze;
-mod bench;
-mod bench_model;
 mod bus_tools;
 mod calibrate;
 mod can;
-mod certs;
 mod collect;
 mod collect_rig;
 mod dataset;
 mod demos;
 mod eval;
-mod fuzz;
 mod graph;
-mod host;
 mod judge;
 mod lanes;
 mod operator;
-mod progress;
-mod registry;
 mod reproduce;
 mod results;
 mod sim;
-mod soak;
 mod train;
-mod up;
 
 use std::process::ExitCode;
 
 use blindswitch_bus::cli::{init_logging, BusArgs};
 use blindswitch_observe::{dashboard, foxglove, metrics};
+use blindswitch_rig::{certs, registry, up};
 use clap::{Parser, Subcommand};
 
 /// Blind, touch-driven switching manipulation with an Allegro Hand: the blindswitch rig.
@@ -54,8 +46,9 @@ use clap::{Parser, Subcommand};
 ///   blindswitch eval                     # the shipped models in closed loop, Table I
 ///   blindswitch results                  # Table I from the stored trials
 ///   blindswitch analyze pca --model models/variant-i.safetensors --png pca.png
-///   blindswitch bench bus                # round-trip latency over the bus
 ///   blindswitch certs init --dir tls     # a CA and one certificate per identity (secured bus)
+///
+/// The benchmarks, the fuzzer and the soak test are the developer tools' (`blindswitch-dev`).
 #[derive(Debug, Parser)]
 #[command(name = "blindswitch", version, verbatim_doc_comment)]
 struct Cli {
@@ -92,12 +85,6 @@ enum Command {
     Analyze(analyze::AnalyzeArgs),
     Results(results::ResultsArgs),
     Reproduce(reproduce::ReproduceArgs),
-    Bench(bench::BenchArgs),
-    /// Every decoder of outside input (CDR, control JSON, protocol and profile TOML, model
-    /// files, MCAP, CAN frames, cannelloni, candump, XELA) fed random and mutated inputs.
-    Fuzz(fuzz::FuzzArgs),
-    /// A long evaluation (1000 trials) with every service's memory and open files sampled.
-    Soak(soak::SoakArgs),
 }
 
 /// `blindswitch results --list | head`: when the reader of stdout goes away, `println!`
@@ -168,9 +155,6 @@ fn main() -> ExitCode {
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => results::results(&cli.bus, args).await,
             Command::Reproduce(args) => reproduce::reproduce(args).await,
-            Command::Bench(args) => bench::bench(&cli.bus, args).await,
-            Command::Fuzz(args) => fuzz::run(args),
-            Command::Soak(args) => soak::soak(&cli.bus, args).await,
         }
     });
     // Zenoh's background tasks can outlive main; do not wait for them.

@@ -1,21 +1,11 @@
 //! `results`: the paper's Table I (or the trials) from the stored trials, asked of the live
-//! supervisor (`blindswitch_observe::client::query_results`) or read from a results database;
-//! and `stored_count`, for progress bars.
+//! supervisor (`blindswitch_observe::client::query_results`) or read from a results database.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter};
-
-/// Trials stored so far in a results database (of `protocol`, if given), for progress bars
-/// that watch a database other processes write: 0 while it is not there yet or busy.
-pub(crate) fn stored_count(db: &Path, protocol: Option<&str>) -> usize {
-    if !db.is_file() {
-        return 0;
-    }
-    blindswitch_results::store::Store::open(db).and_then(|s| s.count(protocol)).unwrap_or(0)
-}
 
 /// Print Table I (or the trials) from the live supervisor or a results database.
 ///

@@ -102,7 +102,7 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                 if let Some(s) = args.seed {
                     cfg.seed = s;
                 }
-                let pb = crate::progress::bar(cfg.epochs, "autoencoders");
+                let pb = blindswitch_rig::progress::bar(cfg.epochs, "autoencoders");
                 let file = train_autoencoders(cfg, |p| show(&pb, p))
                     .with_context(|| format!("training {}", path.display()))?;
                 pb.finish();
@@ -134,7 +134,7 @@ fn run(args: TrainArgs) -> anyhow::Result<()> {
                     cfg.autoencoders = a.clone();
                 }
                 seed_policy(cfg, args.seed);
-                let pb = crate::progress::bar(cfg.optim.epochs, &cfg.name);
+                let pb = blindswitch_rig::progress::bar(cfg.optim.epochs, &cfg.name);
                 let report = train_policy(cfg, args.fresh, |p| {
                     show(&pb, p);
                     if STOP.load(Ordering::Relaxed) {

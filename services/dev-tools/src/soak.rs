@@ -21,9 +21,9 @@ use plotters::prelude::*;
 /// cap opens at the first flick, about 7 s of sim time a trial).
 ///
 /// Examples:
-///   blindswitch soak                              # 1000 trials into soak/
-///   blindswitch soak --trials 80 --out /tmp/soak --no-record
-///   blindswitch soak --out soak --replot          # redraw soak/soak.png from its CSV
+///   blindswitch-dev soak                              # 1000 trials into soak/
+///   blindswitch-dev soak --trials 80 --out /tmp/soak --no-record
+///   blindswitch-dev soak --out soak --replot          # redraw soak/soak.png from its CSV
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct SoakArgs {
@@ -89,7 +89,12 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
     if args.no_record {
         env_bus.push_setting(&SupervisorSettings::override_record(false));
     }
-    let exe = std::env::current_exe().context("cannot find this program")?;
+    // The evaluation soaked is the user's own command, `blindswitch eval`, from the folder this
+    // program was built into.
+    let exe = std::env::current_exe().context("cannot find this program")?.with_file_name("blindswitch");
+    if !exe.is_file() {
+        bail!("{}: no blindswitch program beside this one (cargo build -p blindswitch)", exe.display());
+    }
     let mut eval = tokio::process::Command::new(exe)
         .arg("eval")
         .arg("--models")
@@ -114,7 +119,7 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
     let mut series: BTreeMap<String, Vec<Sample>> = BTreeMap::new();
     let mut pids: BTreeMap<String, Vec<u32>> = BTreeMap::new();
     let mut progress: Vec<(f64, usize)> = Vec::new();
-    let pb = crate::progress::bar(planned, "soak");
+    let pb = blindswitch_rig::progress::bar(planned, "soak");
     let t0 = Instant::now();
     let period = Duration::from_secs_f64(args.sample_s.max(0.1));
     let status = loop {
@@ -122,7 +127,7 @@ pub async fn soak(bus: &BusArgs, args: SoakArgs) -> anyhow::Result<()> {
             break status;
         }
         let t_s = t0.elapsed().as_secs_f64();
-        let stored = crate::results::stored_count(&db, None);
+        let stored = blindswitch_results::store::stored_count(&db, None);
         progress.push((t_s, stored));
         pb.set_position(stored as u64);
         let mut tree = vec![(eval_pid, "eval".to_owned())];

@@ -71,6 +71,7 @@ enum CertsCommand {
     List,
 }
 
+/// `blindswitch certs`: makes, rotates or checks the rig's certificates.
 pub fn certs(bus: &blindswitch_bus::cli::BusArgs, args: CertsArgs) -> anyhow::Result<()> {
     // Certificates name their rig: `policy@sim0` commands rig sim0 and no other.
     let rig = bus.profile()?.rig;

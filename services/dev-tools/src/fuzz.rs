@@ -27,8 +27,8 @@ use rand_chacha::ChaCha8Rng;
 /// Decoders of outside input, each fed random and mutated inputs.
 ///
 /// Examples:
-///   blindswitch fuzz                      # 1,000,000 inputs per target
-///   blindswitch fuzz --inputs 20000 --targets cdr,mcap
+///   blindswitch-dev fuzz                      # 1,000,000 inputs per target
+///   blindswitch-dev fuzz --inputs 20000 --targets cdr,mcap
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct FuzzArgs {
@@ -87,7 +87,8 @@ pub fn run(args: FuzzArgs) -> anyhow::Result<()> {
         .collect();
     let mut reports = Vec::new();
     for target in chosen {
-        let bar = crate::progress::bar(usize::try_from(args.inputs).unwrap_or(usize::MAX), target.name);
+        let bar =
+            blindswitch_rig::progress::bar(usize::try_from(args.inputs).unwrap_or(usize::MAX), target.name);
         let report = fuzz(target, args.inputs, args.seed, &args.crashes, |n| bar.set_position(n))?;
         bar.finish_and_clear();
         if !args.json {

@@ -1,4 +1,4 @@
-//! `up`, `service` and `hub`: running a rig's hub and services.
+//! `up`, `service` and `hub`: running a rig's hub and services, and keeping them up.
 
 use std::process::Stdio;
 use std::time::Duration;
@@ -143,6 +143,7 @@ pub struct UpArgs {
     run_for: Option<Duration>,
 }
 
+/// Starts the hub (unless `--no-hub`) and the profile's services, and runs until told to stop.
 pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let names = if args.only.is_empty() { profile.services.clone() } else { args.only.clone() };
@@ -208,7 +209,9 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub(crate) fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> {
+/// Starts service `name` in a process of its own: this program again, as `PROGRAM service NAME`,
+/// with the bus settings in its environment, stopped when this process dies.
+pub fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("cannot find this program to start services")?;
     let mut command = Command::new(exe);
     command.arg("service").arg(name).envs(bus.to_env()).stdin(Stdio::null()).kill_on_drop(true);
@@ -219,7 +222,7 @@ pub(crate) fn spawn_service(bus: &BusArgs, name: &str) -> anyhow::Result<Child> 
 /// The child gets SIGTERM when this process dies, however it dies: `kill_on_drop` covers a
 /// clean exit, not a SIGKILL, after which orphaned services would join the next rig on the
 /// same hub and answer its trials.
-pub(crate) fn stop_with_parent(command: &mut Command) {
+pub fn stop_with_parent(command: &mut Command) {
     #[allow(unsafe_code, reason = "pre_exec runs between fork and exec; prctl is async-signal-safe")]
     // SAFETY: the closure only calls prctl(PR_SET_PDEATHSIG), which allocates nothing and
     // touches no lock.
@@ -331,6 +334,7 @@ impl ServiceArgs {
     }
 }
 
+/// Runs one service in this process until told to stop (the child of [`spawn_service`]).
 pub async fn service(bus: &BusArgs, args: ServiceArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     registry::check(&profile, std::slice::from_ref(&args.name))?;
@@ -363,6 +367,7 @@ pub struct HubArgs {
     chain: Vec<String>,
 }
 
+/// Runs the rig's hub alone (or prints its config) until told to stop.
 pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
     let mut profile = bus.profile()?;
     profile.hub.connect.extend(args.chain);

@@ -19,12 +19,12 @@ const LOST_AFTER: Duration = Duration::from_secs(1);
 /// Benchmarks.
 ///
 /// Examples:
-///   blindswitch bench bus
-///   blindswitch bench bus --count 10000 --sizes 64,4500,65536 --json
-///   blindswitch bench sim
-///   blindswitch bench train              # s/epoch, batch 40 x 600 steps
-///   blindswitch bench infer              # us per online step
-///   blindswitch bench hand               # the hand driver's 333 Hz loop over cannelloni
+///   blindswitch-dev bench bus
+///   blindswitch-dev bench bus --count 10000 --sizes 64,4500,65536 --json
+///   blindswitch-dev bench sim
+///   blindswitch-dev bench train              # s/epoch, batch 40 x 600 steps
+///   blindswitch-dev bench infer              # us per online step
+///   blindswitch-dev bench hand               # the hand driver's 333 Hz loop over cannelloni
 #[derive(Debug, clap::Args)]
 #[command(verbatim_doc_comment)]
 pub struct BenchArgs {
@@ -136,10 +136,10 @@ pub async fn bench(bus: &BusArgs, args: BenchArgs) -> anyhow::Result<()> {
         | Benchmark::Hand { json, .. } => Some(*json),
         Benchmark::BusEcho | Benchmark::SimCommander { .. } => None,
     };
-    let start = crate::host::CpuTimes::now();
+    let start = blindswitch_rig::host::CpuTimes::now();
     let result = run(bus, args).await;
     if let (Ok(()), Some(json)) = (&result, timed) {
-        crate::host::report_since(start, json);
+        blindswitch_rig::host::report_since(start, json);
     }
     result
 }
@@ -251,7 +251,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow
     use blindswitch_schemas::timing::{FRAME_NS, TICK_NS};
     let sim_ns = (seconds * 1e9) as u64;
     let sim_ticks = sim_ns.div_ceil(TICK_NS).max(1);
-    let progress = crate::progress::bar(2 * runs as usize, "bench sim");
+    let progress = blindswitch_rig::progress::bar(2 * runs as usize, "bench sim");
     progress.set_message("world alone");
 
     // (a) The world alone: physics, the hand driver at 333 Hz, the skin at 100 Hz, scripted
@@ -292,7 +292,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow
     // On a runtime of its own, the one a world process runs on (`blindswitch service world`).
     let (done, world) = tokio::sync::oneshot::channel();
     std::thread::Builder::new().name("world".into()).spawn(move || {
-        let report = crate::registry::service_runtime(blindswitch_world::SERVICE)
+        let report = blindswitch_rig::registry::service_runtime(blindswitch_world::SERVICE)
             .context("cannot start the world's runtime")
             .and_then(|runtime| {
                 runtime.block_on(blindswitch_world::run(world_node, &world_profile, world_cancel))
@@ -507,7 +507,7 @@ async fn bus_bench(
         }
         BusTransport::Hub | BusTransport::Tls => {
             if transport == BusTransport::Tls {
-                crate::certs::init(certs.path(), &profile.rig, &[], false, 1)?;
+                blindswitch_rig::certs::init(certs.path(), &profile.rig, &[], false, 1)?;
                 profile.zenoh.tls =
                     Some(blindswitch_bus::profile::TlsSettings { dir: certs.path().into(), identity: None });
                 args.extend(["--tls-dir".into(), certs.path().display().to_string()]);
