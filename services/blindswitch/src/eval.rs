@@ -9,13 +9,12 @@ use std::time::Duration;
 use anyhow::{bail, Context};
 use blindswitch_bus::cli::BusArgs;
 use blindswitch_bus::{control, presence, shutdown, Hub};
+use blindswitch_observe::client::query_results;
+use blindswitch_observe::latency::{latency_probes, Latency};
 use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{decode, TrialEvent, TrialEventKind};
-
-use blindswitch_observe::client::query_results;
-use blindswitch_observe::latency::{latency_probes, Latency};
 use tokio::process::Child;
 
 /// Evaluate model files in closed loop on a protocol and print Table I.
