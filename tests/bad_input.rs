@@ -72,6 +72,7 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
         (&["results", "--db", db], &[db, "no such results database"]),
         (&["analyze", "sensitivity", "--level", &level], &["level 1", db, "no such database file"]),
         (&["analyze", "attention", "--model", iv], &[iv, "variant IV has no attention"]),
+        (&["bench", "bus", "--count", "10"], &["blindswitch-dev bench bus --count 10"]),
         (&["--set", "recoder.dir=x", "up", "--for", "1s"], &["`[recoder]`", "not a section"]),
         (&["--set", "up.restart=sometimes", "up", "--for", "1s"], &["section [up]", "on-failure"]),
     ];

@@ -85,6 +85,32 @@ enum Command {
     Analyze(analyze::AnalyzeArgs),
     Results(results::ResultsArgs),
     Reproduce(reproduce::ReproduceArgs),
+    // The developer's tools moved to `blindswitch-dev`; these say where, rather than clap's
+    // "unrecognized subcommand".
+    #[command(hide = true)]
+    Bench(Moved),
+    #[command(hide = true)]
+    Fuzz(Moved),
+    #[command(hide = true)]
+    Soak(Moved),
+}
+
+/// The arguments of a command that moved to `blindswitch-dev`, whatever they are.
+#[derive(Debug, clap::Args)]
+struct Moved {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+    rest: Vec<String>,
+}
+
+impl Moved {
+    fn refuse(self, command: &str) -> anyhow::Result<()> {
+        let rest = self.rest.iter().map(|a| format!(" {a}")).collect::<String>();
+        Err(BadArgument(format!(
+            "`blindswitch {command}` is a developer tool, now `blindswitch-dev {command}{rest}` \
+             (built beside this program: cargo build --release -p blindswitch-dev-tools)"
+        ))
+        .into())
+    }
 }
 
 /// `blindswitch results --list | head`: when the reader of stdout goes away, `println!`
@@ -155,6 +181,9 @@ fn main() -> ExitCode {
             Command::Analyze(args) => analyze::analyze(args),
             Command::Results(args) => results::results(&cli.bus, args).await,
             Command::Reproduce(args) => reproduce::reproduce(args).await,
+            Command::Bench(moved) => moved.refuse("bench"),
+            Command::Fuzz(moved) => moved.refuse("fuzz"),
+            Command::Soak(moved) => moved.refuse("soak"),
         }
     });
     // Zenoh's background tasks can outlive main; do not wait for them.
