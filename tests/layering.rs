@@ -112,7 +112,7 @@ const ALLOWED: &[(&str, &[&str])] = &[
         "blindswitch-supervisor",
         &["blindswitch-schemas", "blindswitch-bus", "blindswitch-capture", "blindswitch-results"],
     ),
-    // The rig: the services of this build and what starts and stops them.
+    // The rig: the services of this build, what starts and stops them, and eval on them.
     (
         "blindswitch-rig",
         &[
@@ -128,6 +128,9 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-encoder",
             "blindswitch-policy",
             "blindswitch-supervisor",
+            "blindswitch-observe",
+            "blindswitch-results",
+            "blindswitch-model",
         ],
     ),
     // The CLI runs every service in one process and holds the offline tools; the tests drive it.

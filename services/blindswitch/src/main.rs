@@ -8,10 +8,8 @@ mod collect;
 mod collect_rig;
 mod dataset;
 mod demos;
-mod eval;
 mod graph;
 mod judge;
-mod lanes;
 mod operator;
 mod reproduce;
 mod results;
@@ -22,7 +20,7 @@ use std::process::ExitCode;
 
 use blindswitch_bus::cli::{init_logging, BusArgs};
 use blindswitch_observe::{dashboard, foxglove, metrics};
-use blindswitch_rig::{certs, registry, up};
+use blindswitch_rig::{certs, eval, registry, up};
 use clap::{Parser, Subcommand};
 
 /// Blind, touch-driven switching manipulation with an Allegro Hand: the blindswitch rig.

@@ -1,5 +1,5 @@
 //! `eval`: closed-loop evaluation of model files on a protocol, and Table I of what it ran
-//! (`results.rs` reads the stored trials).
+//! (`blindswitch results` reads the stored trials).
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -58,9 +58,10 @@ pub struct EvalArgs {
     verify_against: Option<PathBuf>,
 }
 
+/// Runs `eval` (see [`EvalArgs`]) and prints Table I of what it ran.
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let started = blindswitch_bus::clock::wall_instant();
-    let cpu_start = blindswitch_rig::host::CpuTimes::now();
+    let cpu_start = crate::host::CpuTimes::now();
     let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
         blindswitch_model::SHIPPED.iter().map(PathBuf::from).collect()
     } else {
@@ -88,7 +89,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let mut bus = bus.clone();
     bus.push_setting(&blindswitch_supervisor::SupervisorSettings::override_db(&args.db));
     let profile = bus.profile()?;
-    blindswitch_rig::registry::check_settings(&profile)?;
+    crate::registry::check_settings(&profile)?;
     let cancel = shutdown::on_signals();
 
     let mut hub = None;
@@ -104,7 +105,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     if !args.external {
         hub = Some(Hub::start(&profile).await?);
         for name in &rig_services {
-            rig_children.push(((*name).to_owned(), blindswitch_rig::up::spawn_service(&bus, name)?));
+            rig_children.push(((*name).to_owned(), crate::up::spawn_service(&bus, name)?));
         }
     }
     let session = blindswitch_bus::open_session(&profile, "eval").await?;
@@ -142,7 +143,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             b.push_setting(&blindswitch_encoder::EncoderSettings::override_model(model));
             b.push_setting(&blindswitch_policy::PolicySettings::override_model(model));
             for name in [blindswitch_encoder::SERVICE, blindswitch_policy::SERVICE] {
-                children.push((name.to_owned(), blindswitch_rig::up::spawn_service(&b, name)?));
+                children.push((name.to_owned(), crate::up::spawn_service(&b, name)?));
             }
             wait_for(
                 &session,
@@ -200,7 +201,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         );
     }
     print_step_times(&steps);
-    if let Some(steal) = blindswitch_rig::host::Steal::since(cpu_start) {
+    if let Some(steal) = crate::host::Steal::since(cpu_start) {
         println!("{steal}");
     }
     let misses: u64 =
@@ -351,7 +352,7 @@ async fn run_model(
     )
     .await?;
     let name = reply.model_id.split('@').next().unwrap_or("model").to_owned();
-    let pb = blindswitch_rig::progress::bar(reply.to_run.len(), &name);
+    let pb = crate::progress::bar(reply.to_run.len(), &name);
     if reply.to_run.len() < reply.planned {
         let msg = format!(
             "{}: {} of {} trials already stored; running the rest",

@@ -13,7 +13,7 @@ use blindswitch_supervisor::protocol::Protocol;
 use tokio::io::{AsyncBufReadExt, BufReader};
 
 /// Runs `models` on `lanes` rigs at once and prints the table of the results database.
-pub async fn eval_lanes(
+pub(crate) async fn eval_lanes(
     bus: &BusArgs,
     lanes: usize,
     models: &[PathBuf],
@@ -53,7 +53,7 @@ pub async fn eval_lanes(
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .kill_on_drop(true);
-        blindswitch_rig::up::stop_with_parent(&mut command);
+        crate::up::stop_with_parent(&mut command);
         let mut child = command.spawn().with_context(|| format!("cannot start the eval of rig {lane}"))?;
         println!("rig {lane}: {}", group.join(", "));
         // What a lane says about its trials and errors comes through, named; its own table
@@ -90,7 +90,7 @@ pub async fn eval_lanes(
         children.push((lane, child));
     }
     let planned = protocol.plan().len() * models.len();
-    let pb = blindswitch_rig::progress::bar(planned, &format!("{lanes} rigs"));
+    let pb = crate::progress::bar(planned, &format!("{lanes} rigs"));
     let mut failed = Vec::new();
     for (lane, mut child) in children {
         let status = loop {
