@@ -15,6 +15,7 @@ use blindswitch_results::table;
 use blindswitch_schemas::control::{Outcome, ResultsFilter, RunRequest, TrialRecord, SUPERVISOR_RUN};
 use blindswitch_schemas::keys::{ServiceName, Topic};
 use blindswitch_schemas::{decode, TrialEvent, TrialEventKind};
+use blindswitch_supervisor::protocol::Protocol;
 use tokio::process::Child;
 
 /// Evaluate model files in closed loop on a protocol and print Table I.
@@ -60,8 +61,6 @@ pub struct EvalArgs {
 
 /// Runs `eval` (see [`EvalArgs`]) and prints Table I of what it ran.
 pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
-    let started = blindswitch_bus::clock::wall_instant();
-    let cpu_start = crate::host::CpuTimes::now();
     let models: Vec<PathBuf> = if args.models.is_empty() && !args.external {
         blindswitch_model::SHIPPED.iter().map(PathBuf::from).collect()
     } else {
@@ -79,15 +78,91 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     }
     let protocol_toml = std::fs::read_to_string(&args.protocol)
         .with_context(|| format!("cannot read the protocol {}", args.protocol.display()))?;
-    let protocol = blindswitch_supervisor::protocol::Protocol::parse(
-        &protocol_toml,
-        &args.protocol.display().to_string(),
-    )?;
-    if args.lanes > 1 && !args.external && models.len() > 1 {
-        return crate::lanes::eval_lanes(bus, args.lanes, &models, &args.protocol, &protocol, &args.db).await;
+    let protocol = Protocol::parse(&protocol_toml, &args.protocol.display().to_string())?;
+    let evaluation = Evaluation {
+        models,
+        protocol_toml,
+        protocol_path: args.protocol.clone(),
+        protocol,
+        db: args.db.clone(),
+        external: args.external,
+        verify_against: args.verify_against.clone(),
+    };
+    if args.lanes > 1 && !args.external && evaluation.models.len() > 1 {
+        return crate::lanes::eval_lanes(bus, args.lanes, &evaluation).await;
     }
+    run(bus, &evaluation, &Report::Terminal).await
+}
+
+/// What an evaluation runs, read and checked: the models, the protocol, where the trials go.
+#[derive(Debug, Clone)]
+pub(crate) struct Evaluation {
+    /// The model files, one pass each (none with `external`).
+    pub(crate) models: Vec<PathBuf>,
+    /// The protocol's text, as the supervisor is sent it.
+    pub(crate) protocol_toml: String,
+    /// Where it was read from.
+    pub(crate) protocol_path: PathBuf,
+    /// The protocol, parsed.
+    pub(crate) protocol: Protocol,
+    /// The results database.
+    pub(crate) db: PathBuf,
+    /// Evaluate the services already on the bus.
+    pub(crate) external: bool,
+    /// A database whose digests this run must repeat.
+    pub(crate) verify_against: Option<PathBuf>,
+}
+
+/// Where an evaluation's report goes: to the terminal (every line, the progress bars), or,
+/// for one lane of `--lanes`, the lines worth reading among several rigs, each named with its
+/// rig, and no bar of its own (the lanes have one for all).
+#[derive(Debug, Clone)]
+pub(crate) enum Report {
+    Terminal,
+    Lane(String),
+}
+
+impl Report {
+    /// The lines of a lane's evaluation that are printed: its trials' aborts, what was already
+    /// stored, its latency and step times, its wall time and warnings. Its own Table I (of the
+    /// database so far) is not: the table of all lanes follows at the end.
+    const LANE_KEEPS: [&'static str; 7] =
+        ["aborted:", "already stored", "latency", "step time inside", "; policy ", "wall time", "warning"];
+
+    fn line(&self, text: &str) {
+        match self {
+            Self::Terminal => println!("{text}"),
+            Self::Lane(lane) => {
+                for line in text.lines().filter(|l| Self::LANE_KEEPS.iter().any(|k| l.contains(k))) {
+                    println!("[{lane}] {line}");
+                }
+            }
+        }
+    }
+
+    fn warn(&self, text: &str) {
+        match self {
+            Self::Terminal => eprintln!("{text}"),
+            Self::Lane(lane) => eprintln!("[{lane}] {text}"),
+        }
+    }
+
+    fn bar(&self, len: usize, prefix: &str) -> indicatif::ProgressBar {
+        match self {
+            Self::Terminal => crate::progress::bar(len, prefix),
+            Self::Lane(_) => indicatif::ProgressBar::hidden(),
+        }
+    }
+}
+
+/// Runs `evaluation` on the rig of `bus`: its side of the rig, then per model its encoder and
+/// policy, and Table I of the database at the end.
+pub(crate) async fn run(bus: &BusArgs, evaluation: &Evaluation, report: &Report) -> anyhow::Result<()> {
+    let started = blindswitch_bus::clock::wall_instant();
+    let cpu_start = crate::host::CpuTimes::now();
+    let Evaluation { models, protocol, .. } = evaluation;
     let mut bus = bus.clone();
-    bus.push_setting(&blindswitch_supervisor::SupervisorSettings::override_db(&args.db));
+    bus.push_setting(&blindswitch_supervisor::SupervisorSettings::override_db(&evaluation.db));
     let profile = bus.profile()?;
     crate::registry::check_settings(&profile)?;
     let cancel = shutdown::on_signals();
@@ -102,7 +177,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
         .filter(|s| profile.services.iter().any(|p| p == s))
         .chain(std::iter::once(blindswitch_supervisor::SERVICE))
         .collect();
-    if !args.external {
+    if !evaluation.external {
         hub = Some(Hub::start(&profile).await?);
         for name in &rig_services {
             rig_children.push(((*name).to_owned(), crate::up::spawn_service(&bus, name)?));
@@ -132,7 +207,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     let mut steps = Vec::new();
     // With --external the policy on the bus is whatever it is: one pass.
     let passes: Vec<Option<&PathBuf>> =
-        if args.external { vec![None] } else { models.iter().map(Some).collect() };
+        if evaluation.external { vec![None] } else { models.iter().map(Some).collect() };
     for model in passes {
         if cancel.is_cancelled() {
             break;
@@ -154,8 +229,7 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
             .await?;
         }
         let mut exited = || first_exited(&mut [&mut rig_children, &mut children]);
-        let r =
-            run_model(&session, &rig, &protocol_toml, &args.protocol, &mut ev_rx, &cancel, &mut exited).await;
+        let r = run_model(&session, &rig, evaluation, &mut ev_rx, &cancel, &mut exited, report).await;
         if r.is_ok() {
             let label = model.map_or("the policy on the bus".to_owned(), |m| model_label(m));
             steps.push((label, step_times(&session, &rig).await));
@@ -185,45 +259,47 @@ pub async fn eval(bus: &BusArgs, args: EvalArgs) -> anyhow::Result<()> {
     }
     result?;
     let rows = rows?;
-    println!("\nTable I: {} ({} trials per model), simulation", protocol.name, protocol.plan().len());
-    print!("{}", table::render(&table::table(&rows)));
+    if let Report::Terminal = report {
+        println!("\nTable I: {} ({} trials per model), simulation", protocol.name, protocol.plan().len());
+        print!("{}", table::render(&table::table(&rows)));
+    }
     let mut l = std::mem::take(&mut latency.lock().unwrap_or_else(|e| e.into_inner()).samples_us);
     if !l.is_empty() {
         l.sort_by(f64::total_cmp);
         let p = |q: f64| l[((l.len() - 1) as f64 * q) as usize];
         // A command later than one tick acts on the hand after the next frame: a missed deadline.
         let late = l.iter().filter(|us| **us > blindswitch_schemas::timing::TICK_NS as f64 / 1e3).count();
-        println!(
+        report.line(&format!(
             "TactileFrame -> HandCommand latency (seen from another process, {} ticks): median {:.2} ms, p99 {:.2} ms, later than one tick: {late}",
             l.len(),
             p(0.5) / 1e3,
             p(0.99) / 1e3
-        );
+        ));
     }
-    print_step_times(&steps);
+    print_step_times(&steps, report);
     if let Some(steal) = crate::host::Steal::since(cpu_start) {
-        println!("{steal}");
+        report.line(&steal.to_string());
     }
     let misses: u64 =
         rows.iter().filter(|r| r.protocol == protocol.name).map(|r| u64::from(r.deadline_misses)).sum();
-    println!("deadline fallbacks in the stored trials of {}: {misses}", protocol.name);
-    let verified = match &args.verify_against {
+    report.line(&format!("deadline fallbacks in the stored trials of {}: {misses}", protocol.name));
+    let verified = match &evaluation.verify_against {
         Some(other) => {
             let theirs =
                 blindswitch_results::store::Store::open_existing(other)?.query(&ResultsFilter::default())?;
             let compared = compare_digests(&rows, &theirs, &protocol.name);
-            println!("{}", compared.summary(other));
+            report.line(&compared.summary(other));
             compared.differ.is_empty()
         }
         None => true,
     };
-    if args.external {
+    if evaluation.external {
         // The supervisor on the bus stored them where its own profile says.
-        println!(
+        report.line(&format!(
             "wall time {wall:.1} s; results stored by the supervisor on the bus (`blindswitch results`)"
-        );
+        ));
     } else {
-        println!("wall time {:.1} s; results in {}", wall, args.db.display());
+        report.line(&format!("wall time {:.1} s; results in {}", wall, evaluation.db.display()));
     }
     if !verified {
         bail!("the run did not repeat the one it was verified against: trials with other digests are listed above");
@@ -305,11 +381,11 @@ fn model_label(path: &Path) -> String {
     path.file_stem().map_or_else(|| path.display().to_string(), |s| s.to_string_lossy().into_owned())
 }
 
-fn print_step_times(steps: &[(String, [Option<blindswitch_bus::CounterSnapshot>; 2])]) {
+fn print_step_times(steps: &[(String, [Option<blindswitch_bus::CounterSnapshot>; 2])], report: &Report) {
     if steps.is_empty() {
         return;
     }
-    println!("step time inside the services (wall, median / p99):");
+    report.line("step time inside the services (wall, median / p99):");
     for (label, [encoder, policy]) in steps {
         let show = |s: &Option<blindswitch_bus::CounterSnapshot>, what: &str| match s {
             Some(s) if s.steps > 0 => {
@@ -318,7 +394,11 @@ fn print_step_times(steps: &[(String, [Option<blindswitch_bus::CounterSnapshot>;
             Some(_) => format!("no {what} timed"),
             None => "did not answer".to_owned(),
         };
-        println!("  {label:<14} encoder {}; policy {}", show(encoder, "frame"), show(policy, "tick"));
+        report.line(&format!(
+            "  {label:<14} encoder {}; policy {}",
+            show(encoder, "frame"),
+            show(policy, "tick")
+        ));
     }
 }
 
@@ -333,11 +413,11 @@ const EVENTS_QUIET: Duration = Duration::from_secs(10);
 async fn run_model(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
-    protocol_toml: &str,
-    protocol_path: &Path,
+    evaluation: &Evaluation,
     events: &mut tokio::sync::mpsc::Receiver<TrialEvent>,
     cancel: &tokio_util::sync::CancellationToken,
     exited: &mut dyn FnMut() -> Option<String>,
+    report: &Report,
 ) -> anyhow::Result<()> {
     while events.try_recv().is_ok() {}
     let reply = control::ask(
@@ -345,14 +425,14 @@ async fn run_model(
         rig,
         SUPERVISOR_RUN,
         &RunRequest {
-            protocol_toml: protocol_toml.to_owned(),
-            protocol_origin: protocol_path.display().to_string(),
+            protocol_toml: evaluation.protocol_toml.clone(),
+            protocol_origin: evaluation.protocol_path.display().to_string(),
         },
         Duration::from_secs(30),
     )
     .await?;
     let name = reply.model_id.split('@').next().unwrap_or("model").to_owned();
-    let pb = crate::progress::bar(reply.to_run.len(), &name);
+    let pb = report.bar(reply.to_run.len(), &name);
     if reply.to_run.len() < reply.planned {
         let msg = format!(
             "{}: {} of {} trials already stored; running the rest",
@@ -360,7 +440,7 @@ async fn run_model(
             reply.planned - reply.to_run.len(),
             reply.planned
         );
-        pb.suspend(|| println!("{msg}"));
+        pb.suspend(|| report.line(&msg));
     }
     let mut left: HashSet<String> = reply.to_run.iter().cloned().collect();
     let mut reasons: HashMap<String, String> = HashMap::new();
@@ -417,7 +497,7 @@ async fn run_model(
         last_event = blindswitch_bus::clock::wall_instant();
         // An operator-judged trial's reset is a prompt for the operator: show it.
         if e.kind == TrialEventKind::Reset && e.detail.starts_with("place ") {
-            pb.suspend(|| println!("{}: {}", e.trial_id, e.detail));
+            pb.suspend(|| report.line(&format!("{}: {}", e.trial_id, e.detail)));
         }
         if !matches!(e.kind, TrialEventKind::Finished | TrialEventKind::Aborted) || !left.remove(&e.trial_id)
         {
@@ -433,7 +513,7 @@ async fn run_model(
         let outcome = record.as_ref().map_or("?", |r| r.outcome.name()).to_owned();
         *counts.entry(outcome.clone()).or_default() += 1;
         if let Some(r) = record.as_ref().filter(|r| r.outcome == Outcome::Aborted) {
-            pb.suspend(|| println!("{}: aborted: {}", r.trial_id, r.reason));
+            pb.suspend(|| report.line(&format!("{}: aborted: {}", r.trial_id, r.reason)));
         }
         pb.inc(1);
         let mut c: Vec<_> = counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
@@ -458,10 +538,10 @@ async fn run_model(
         );
     }
     if let Some(first) = recording_failed.first() {
-        eprintln!(
+        report.warn(&format!(
             "warning: the recordings of {} trials failed (their outcomes stand); {first}",
             recording_failed.len()
-        );
+        ));
     }
     Ok(())
 }

@@ -8,9 +8,9 @@
 //! progress bar ([`progress`]) and what the host took while it ran ([`host`]).
 //!
 //! A process per service re-runs the program it is in as `PROGRAM service NAME`
-//! ([`up::spawn_service`]), and a lane of `eval --lanes` as `PROGRAM eval ...`: the binary
-//! that calls in here routes its `service` and `eval` commands to [`up::service`] and
-//! [`eval::eval`], as `blindswitch` does.
+//! ([`up::spawn_service`]): the binary that calls in here routes its `service` command to
+//! [`up::service`], as `blindswitch` does. `eval --lanes` runs its lanes in this process, each
+//! on a bus of its own.
 
 pub mod certs;
 pub mod eval;
