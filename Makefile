@@ -14,6 +14,8 @@ test: mujoco
 	scripts/install-test-tools.sh
 	scripts/install-python.sh
 	$(CARGO) build --workspace --locked
+	@# tests/layering.rs reads the metadata offline, and it names crates no build fetches (serde-reflection)
+	$(CARGO) metadata --locked --format-version 1 >/dev/null
 	$(CARGO) test --workspace --locked
 
 # The compose file for real (podman): image from the release binary, up, a smoke evaluation

@@ -133,6 +133,22 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-model",
         ],
     ),
+    // Collecting demonstrations: the sim rig's services in one process, or the operator's rig.
+    (
+        "blindswitch-collect",
+        &[
+            "blindswitch-schemas",
+            "blindswitch-bus",
+            "blindswitch-rig",
+            "blindswitch-calibration",
+            "blindswitch-dataset",
+            "blindswitch-sim",
+            "blindswitch-world",
+            "blindswitch-hand",
+            "blindswitch-teacher",
+            "blindswitch-recorder",
+        ],
+    ),
     // The CLI runs every service in one process and holds the offline tools; the tests drive it.
     ("blindswitch", &["*"]),
     // The developer's tools: benchmarks, fuzzing, soak; like the CLI, they may use anything.
@@ -165,12 +181,14 @@ const BUS_CRATES: &[&str] = &["zenoh", "tokio"];
 
 /// Packages that may reach MuJoCo: the simulator, the service that hosts it, the teacher (a
 /// sim-only service: its postures come from the sim's kinematics), the rig (which runs every
-/// service in one process), the CLI and the tests. The policy and the encoder build without it.
+/// service in one process), the collection (the sim's catalog and the in-process world), the
+/// CLI and the tests. The policy and the encoder build without it.
 const MAY_LINK_MUJOCO: &[&str] = &[
     "blindswitch-sim",
     "blindswitch-world",
     "blindswitch-teacher",
     "blindswitch-rig",
+    "blindswitch-collect",
     "blindswitch",
     "blindswitch-dev-tools",
     "blindswitch-integration",

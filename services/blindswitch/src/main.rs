@@ -4,13 +4,9 @@ mod analyze;
 mod bus_tools;
 mod calibrate;
 mod can;
-mod collect;
-mod collect_rig;
 mod dataset;
-mod demos;
 mod graph;
 mod judge;
-mod operator;
 mod reproduce;
 mod results;
 mod sim;
@@ -19,6 +15,7 @@ mod train;
 use std::process::ExitCode;
 
 use blindswitch_bus::cli::{init_logging, BusArgs};
+use blindswitch_collect::operator;
 use blindswitch_observe::{dashboard, foxglove, metrics};
 use blindswitch_rig::{certs, eval, registry, up};
 use clap::{Parser, Subcommand};
@@ -73,7 +70,7 @@ enum Command {
     Sim(sim::SimArgs),
     Can(can::CanArgs),
     Certs(certs::CertsArgs),
-    Collect(collect::CollectArgs),
+    Collect(blindswitch_collect::CollectArgs),
     Dataset(dataset::DatasetArgs),
     Train(train::TrainArgs),
     Eval(eval::EvalArgs),
@@ -169,7 +166,7 @@ fn main() -> ExitCode {
             Command::Sim(args) => sim::sim(&cli.bus, args).await,
             Command::Can(args) => can::can(args),
             Command::Certs(args) => certs::certs(&cli.bus, args),
-            Command::Collect(args) => collect::collect(&cli.bus, args).await,
+            Command::Collect(args) => blindswitch_collect::collect(&cli.bus, args).await,
             Command::Dataset(args) => dataset::dataset(args),
             Command::Train(args) => train::train(args).await,
             Command::Eval(args) => eval::eval(&cli.bus, args).await,

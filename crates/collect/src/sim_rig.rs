@@ -1,7 +1,7 @@
 //! `collect`: demonstrations on the simulated rig. World-sim, the teacher and a recorder run in
 //! this process (each with its own bus session); every demonstration is reset, driven by the
 //! teacher in lockstep and recorded to its own MCAP file with a JSON sidecar. On a rig with
-//! devices the teacher learns the world from an operator instead (`collect_rig`).
+//! devices the teacher learns the world from an operator instead (`device_rig`).
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -91,10 +91,12 @@ fn positions(n: usize, range_m: f64) -> Vec<f64> {
     }
 }
 
+/// Collects demonstrations on the profile's rig: here on the simulated rig, through
+/// [`device_rig`](crate::device_rig) on one with devices.
 pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     if profile.kind() != RigKind::Sim {
-        return crate::collect_rig::collect(profile, args).await;
+        return crate::device_rig::collect(profile, args).await;
     }
     if let Some(p) = &args.protocol {
         bail!("--protocol {}: a demonstration protocol is for a rig with an operator (--rig real or emulated); the sim rig's teacher sees the world", p.display());

@@ -42,6 +42,7 @@ pub struct ScriptedOperatorArgs {
     think_s: f64,
 }
 
+/// Answers the teacher's questions from the simulator until told to stop.
 pub async fn scripted(bus: &BusArgs, args: ScriptedOperatorArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     if profile.kind() != RigKind::Emulated {

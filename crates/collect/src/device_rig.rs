@@ -27,8 +27,8 @@ use blindswitch_teacher::{TeacherJudge, TeacherSettings};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 
-use crate::collect::{extend_timeline, file_demo, CollectArgs, Recording};
 use crate::demos::{DemoProtocol, PlannedDemo};
+use crate::sim_rig::{extend_timeline, file_demo, CollectArgs, Recording};
 
 /// How one demonstration ended.
 enum Ending {
@@ -42,6 +42,8 @@ enum Ending {
     Interrupted,
 }
 
+/// Collects the demonstration protocol's demonstrations on a rig with devices, asking the
+/// operator for each placement and each flick's outcome (resumable).
 pub async fn collect(profile: RigProfile, args: CollectArgs) -> anyhow::Result<()> {
     let kind = profile.kind();
     let Some(protocol_path) = args.protocol.as_deref() else {
@@ -102,7 +104,7 @@ pub async fn collect(profile: RigProfile, args: CollectArgs) -> anyhow::Result<(
         }
     };
     for name in [blindswitch_hand::SERVICE, blindswitch_teacher::SERVICE] {
-        crate::collect::wait_alive(&node, &profile, name).await.with_context(|| {
+        crate::sim_rig::wait_alive(&node, &profile, name).await.with_context(|| {
             format!("is the {} rig up (`blindswitch --rig {} up`)?", kind.name(), kind.name())
         })?;
     }
