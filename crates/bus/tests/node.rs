@@ -29,6 +29,18 @@ async fn until_received<T>(mut publish: impl AsyncFnMut(), mut poll: impl FnMut(
     panic!("nothing received in 2 s");
 }
 
+/// A publisher of raw bytes on `key`, sent as the typed ones are (express, blocking when
+/// congested), so that it keeps its place among them: a batched, droppable put could arrive
+/// after the typed messages that follow it, or not at all on a loaded machine.
+async fn raw_publisher(node: &Node, key: String) -> zenoh::pubsub::Publisher<'static> {
+    node.session()
+        .declare_publisher(key)
+        .express(true)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap()
+}
+
 #[tokio::test(flavor = "multi_thread")]
 async fn typed_messages_travel_with_their_header_and_values() {
     let port = free_port();
@@ -92,7 +104,7 @@ async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
     let b = Node::start(&p, "beta").await.unwrap();
     let key = p.rig.topic_key(Topic::HandState);
     let mut sub = b.subscribe_queue::<HandState>(Topic::HandState, 64).await.unwrap();
-    let raw = a.session().declare_publisher(key.clone()).await.unwrap();
+    let raw = raw_publisher(&a, key.clone()).await;
     let typed = a.publisher::<HandState>(Topic::HandState).await.unwrap();
     // Wait for discovery with good messages first.
     let mut good = HandState::default();
@@ -106,6 +118,8 @@ async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
     a.session()
         .put(key.clone(), command)
         .encoding(zenoh::bytes::Encoding::from(zenoh_encoding("blindswitch_msgs/msg/HandCommand")))
+        .express(true)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
         .await
         .unwrap(); // declared as another type
     let mut marker = HandState { position_rad: [0.5; 16], ..Default::default() };
@@ -143,7 +157,7 @@ async fn a_callback_subscriber_gets_every_good_message_in_order_and_can_publish_
     let mut replies = a.subscribe_queue::<HandCommand>(Topic::HandCommand, 256).await.unwrap();
     let states = a.publisher::<HandState>(Topic::HandState).await.unwrap();
     let key = p.rig.topic_key(Topic::HandState);
-    let raw = a.session().declare_publisher(key).await.unwrap();
+    let raw = raw_publisher(&a, key).await;
     let mut first = HandState::default();
     until_received(async || states.publish(1, &mut first).await.unwrap(), || replies.try_recv()).await;
     tokio::time::sleep(Duration::from_millis(100)).await;
