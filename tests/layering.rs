@@ -149,6 +149,8 @@ const ALLOWED: &[(&str, &[&str])] = &[
             "blindswitch-recorder",
         ],
     ),
+    // Stages keyed by their inputs, as child processes (what reproduce runs on).
+    ("blindswitch-stages", &["blindswitch-bus"]),
     // The CLI runs every service in one process and holds the offline tools; the tests drive it.
     ("blindswitch", &["*"]),
     // The developer's tools: benchmarks, fuzzing, soak; like the CLI, they may use anything.

@@ -1,24 +1,19 @@
-//! `blindswitch reproduce`: the paper from nothing, as stages whose outputs are keyed by their
-//! inputs.
+//! `blindswitch reproduce`: the paper from nothing, as the stages of `blindswitch-stages`, each
+//! one `blindswitch` command (its output in `<out>/logs/<stage>.log`, its stamp in
+//! `<out>/stages/<stage>.json`).
 //!
-//! Each stage is one `blindswitch` command run as a child process (its output in
-//! `<out>/logs/<stage>.log`). When it succeeds, `<out>/stages/<stage>.json` records the key
-//! of its inputs: the stage's command line, the bytes of the files it reads from the
-//! repository (configs, protocol) and the keys of the stages it reads the outputs of. A stage
-//! whose key is unchanged and whose outputs are all there is skipped, so a run that was
+//! A stage's key covers its command line, the bytes of the repository files it reads
+//! (configs, protocol) and the keys of the stages whose outputs it reads, so a run that was
 //! killed goes on at the stage it was in (a training there resumes from its checkpoint, an
 //! evaluation from its database), and a changed config reruns that stage and what follows.
 //! The key does not cover the software: after changing the code, `--force` the stages it
 //! touches (or `--fresh`).
 
-use std::collections::{BTreeMap, HashMap};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::time::Duration;
 
 use anyhow::{bail, Context};
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
-use sha2::{Digest, Sha256};
+use blindswitch_stages::{KeyBasis, Run, Stage};
 
 /// Reproduce the paper from nothing: demonstrations, dataset, cue probe, autoencoders, the
 /// four variants, the evaluation, Table I, the results document and the figures.
@@ -62,34 +57,6 @@ pub struct ReproduceArgs {
     fresh: bool,
 }
 
-/// One stage: a `blindswitch` command, what it reads and what it must leave.
-#[derive(Debug, Clone)]
-struct Stage {
-    name: String,
-    /// What it does, for the progress view.
-    what: String,
-    args: Vec<OsString>,
-    /// Files of the repository whose bytes are part of the key.
-    reads: Vec<PathBuf>,
-    /// Stages whose outputs it reads (their keys are part of its key).
-    after: Vec<String>,
-    /// What must exist for a stamp to count.
-    outputs: Vec<PathBuf>,
-    /// The command's stdout is this output (written whole once the command succeeded).
-    stdout_to: Option<PathBuf>,
-    /// It starts a rig (hub, world): no other such stage at the same time.
-    rig: bool,
-}
-
-/// What a stage's success leaves in `<out>/stages/`.
-#[derive(Debug, serde::Serialize, serde::Deserialize)]
-struct Stamp {
-    stage: String,
-    key: String,
-    wall_s: f64,
-    finished_at: String,
-}
-
 const VARIANTS: [&str; 4] = ["i", "ii", "iii", "iv"];
 
 fn os(args: &[&str]) -> Vec<OsString> {
@@ -125,7 +92,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         after: vec![],
         outputs: vec![demos.clone()],
         stdout_to: None,
-        rig: true,
+        alone: true,
     });
 
     let mut build = os(&["dataset", "build", "--demos"]);
@@ -142,7 +109,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         after: vec!["collect".into()],
         outputs: vec![dataset.join("manifest.json")],
         stdout_to: None,
-        rig: false,
+        alone: false,
     });
 
     let mut cues = os(&["analyze", "cues", "--demos"]);
@@ -155,7 +122,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         after: vec!["collect".into()],
         outputs: vec![figures.join("cues.png"), out.join("cues.txt")],
         stdout_to: Some(out.join("cues.txt")),
-        rig: false,
+        alone: false,
     });
 
     // `train CONFIG --dataset D [--autoencoders A] --out OUT [--epochs N]`.
@@ -182,7 +149,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         after: vec!["dataset".into()],
         outputs: vec![autoencoders.clone()],
         stdout_to: None,
-        rig: false,
+        alone: false,
     });
 
     let mut model_files = Vec::new();
@@ -197,7 +164,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
             after: vec!["dataset".into(), "autoencoders".into()],
             outputs: vec![model.clone()],
             stdout_to: None,
-            rig: false,
+            alone: false,
         });
         model_files.push(model);
     }
@@ -225,7 +192,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
         after: VARIANTS.iter().map(|v| format!("variant-{v}")).collect(),
         outputs: vec![db.clone()],
         stdout_to: None,
-        rig: true,
+        alone: true,
     });
 
     for (name, what, extra, file) in [
@@ -243,7 +210,7 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
             after: vec!["eval".into()],
             outputs: vec![out.join(file)],
             stdout_to: Some(out.join(file)),
-            rig: false,
+            alone: false,
         });
     }
 
@@ -260,111 +227,18 @@ fn plan(out: &Path, quick: bool) -> Vec<Stage> {
             after: vec!["dataset".into(), "variant-i".into()],
             outputs: vec![figures.join(png)],
             stdout_to: None,
-            rig: false,
+            alone: false,
         });
     }
     stages
 }
 
-/// The key of a stage's inputs, given the keys of the stages before it; its files are read
-/// relative to `root` (the working directory, where deploy/ is).
-fn key_of(stage: &Stage, keys: &HashMap<String, String>, quick: bool, root: &Path) -> anyhow::Result<String> {
-    let mut h = Sha256::new();
-    h.update(format!(
-        "blindswitch reproduce 1\0{}\0{}\0quick={quick}\0",
-        env!("CARGO_PKG_VERSION"),
-        stage.name
-    ));
-    for a in &stage.args {
-        h.update(a.as_encoded_bytes());
-        h.update([0]);
+/// What the keys cover besides the stages: this tool, its version, and the run's size.
+fn basis(quick: bool) -> KeyBasis {
+    KeyBasis {
+        tool: format!("blindswitch reproduce 1\0{}", env!("CARGO_PKG_VERSION")),
+        mode: format!("quick={quick}"),
     }
-    for file in &stage.reads {
-        let bytes = std::fs::read(root.join(file))
-            .with_context(|| format!("read {} (an input of stage {})", file.display(), stage.name))?;
-        h.update(file.as_os_str().as_encoded_bytes());
-        h.update(Sha256::digest(&bytes));
-    }
-    for dep in &stage.after {
-        let k = keys.get(dep).with_context(|| format!("stage {} comes before {dep}", stage.name))?;
-        h.update(k.as_bytes());
-    }
-    Ok(format!("{:x}", h.finalize()))
-}
-
-fn stamp_path(out: &Path, stage: &str) -> PathBuf {
-    out.join("stages").join(format!("{stage}.json"))
-}
-
-/// The stage's stamp, if it says the stage already ran on these inputs.
-fn done_before(out: &Path, stage: &Stage, key: &str) -> Option<Stamp> {
-    let text = std::fs::read_to_string(stamp_path(out, &stage.name)).ok()?;
-    let stamp: Stamp = serde_json::from_str(&text).ok()?;
-    (stamp.key == key && stage.outputs.iter().all(|p| p.exists())).then_some(stamp)
-}
-
-#[derive(Debug)]
-enum Outcome {
-    Skipped(Stamp),
-    Ran(f64),
-    Failed(String),
-    Stopped,
-}
-
-struct Running {
-    /// Its place in the plan.
-    idx: usize,
-    stage: Stage,
-    key: String,
-    child: tokio::process::Child,
-    started: std::time::Instant,
-    bar: ProgressBar,
-}
-
-/// Starts a stage's command, its stdout and stderr to its log (stdout to a part file when
-/// stdout is the stage's output).
-fn start(exe: &Path, out: &Path, stage: &Stage) -> anyhow::Result<tokio::process::Child> {
-    let logs = out.join("logs");
-    std::fs::create_dir_all(&logs).with_context(|| format!("create {}", logs.display()))?;
-    for o in &stage.outputs {
-        if let Some(parent) = o.parent() {
-            std::fs::create_dir_all(parent).with_context(|| format!("create {}", parent.display()))?;
-        }
-    }
-    let log_path = logs.join(format!("{}.log", stage.name));
-    let log = std::fs::File::create(&log_path).with_context(|| format!("create {}", log_path.display()))?;
-    let stdout = match &stage.stdout_to {
-        Some(file) => {
-            std::fs::File::create(part(file)).with_context(|| format!("create {}", part(file).display()))?
-        }
-        None => log.try_clone().with_context(|| format!("open {} twice", log_path.display()))?,
-    };
-    let child = tokio::process::Command::new(exe)
-        .args(&stage.args)
-        .stdin(std::process::Stdio::null())
-        .stdout(stdout)
-        .stderr(log)
-        // The log is the stage's record: each command's own info lines, and zenoh's warnings.
-        .env("BS_LOG", std::env::var("BS_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()))
-        .kill_on_drop(true)
-        .spawn()
-        .with_context(|| format!("start {} for stage {}", exe.display(), stage.name))?;
-    Ok(child)
-}
-
-fn part(file: &Path) -> PathBuf {
-    let mut p = file.as_os_str().to_owned();
-    p.push(".part");
-    PathBuf::from(p)
-}
-
-/// The last lines of a stage's log, for the error that names it.
-fn log_tail(out: &Path, stage: &str) -> String {
-    let path = out.join("logs").join(format!("{stage}.log"));
-    let text = std::fs::read_to_string(&path).unwrap_or_default();
-    let lines: Vec<&str> = text.lines().rev().take(3).collect();
-    let tail: Vec<&str> = lines.into_iter().rev().collect();
-    format!("{} (last lines of {}: {})", tail.last().copied().unwrap_or(""), path.display(), tail.join(" | "))
 }
 
 pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
@@ -385,163 +259,26 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
             .into());
         }
     }
-    let exe = std::env::current_exe().context("find the blindswitch binary")?;
-    std::fs::create_dir_all(args.out.join("stages"))
-        .with_context(|| format!("create {}", args.out.display()))?;
+    let run = Run {
+        exe: std::env::current_exe().context("find the blindswitch binary")?,
+        out: args.out.clone(),
+        root: PathBuf::from("."),
+        basis: basis(args.quick),
+        jobs: args.jobs,
+        force: args.force.clone(),
+        fresh: args.fresh,
+        // The log is the stage's record: each command's own info lines, and zenoh's warnings.
+        env: vec![("BS_LOG".into(), std::env::var_os("BS_LOG").unwrap_or_else(|| "info,zenoh=warn".into()))],
+    };
     let cancel = blindswitch_bus::shutdown::on_signals();
-    let started = blindswitch_bus::clock::wall_instant();
+    let summary = blindswitch_stages::run(&stages, &run, &cancel).await?;
 
-    let mut keys = HashMap::new();
-    for s in &stages {
-        let k = key_of(s, &keys, args.quick, Path::new("."))?;
-        keys.insert(s.name.clone(), k);
-    }
-    let multi = MultiProgress::new();
-    let style = ProgressStyle::with_template("{spinner} {prefix:<17} {msg} {elapsed}")
-        .unwrap_or_else(|_| ProgressStyle::default_spinner());
-    let mut outcomes: BTreeMap<usize, Outcome> = BTreeMap::new();
-    let mut pending: Vec<usize> = (0..stages.len()).collect();
-    let mut running: Vec<Running> = Vec::new();
-    let mut failed = false;
-    loop {
-        // Start what can start: its stages before are done, a slot is free, no rig is up.
-        let mut i = 0;
-        while i < pending.len() && !failed && !cancel.is_cancelled() {
-            let idx = pending[i];
-            let stage = &stages[idx];
-            let ready = stage.after.iter().all(|d| {
-                names
-                    .iter()
-                    .position(|n| *n == d.as_str())
-                    .and_then(|j| outcomes.get(&j))
-                    .is_some_and(|o| matches!(o, Outcome::Skipped(_) | Outcome::Ran(_)))
-            });
-            if !ready {
-                i += 1;
-                continue;
-            }
-            let key = keys[&stage.name].clone();
-            let forced = args.fresh || args.force.contains(&stage.name);
-            if !forced {
-                if let Some(stamp) = done_before(&args.out, stage, &key) {
-                    say(
-                        &multi,
-                        format!(
-                            "  {:<17} skipped: inputs unchanged since {} ({:.1} s then)",
-                            stage.name, stamp.finished_at, stamp.wall_s
-                        ),
-                    );
-                    outcomes.insert(idx, Outcome::Skipped(stamp));
-                    pending.remove(i);
-                    i = 0;
-                    continue;
-                }
-            }
-            let rig_busy = running.iter().any(|r| r.stage.rig);
-            // A rig stage runs alone: its hub takes the rig's port.
-            if running.len() >= usize::from(args.jobs) || rig_busy || (stage.rig && !running.is_empty()) {
-                i += 1;
-                continue;
-            }
-            let _ = std::fs::remove_file(stamp_path(&args.out, &stage.name));
-            let child = start(&exe, &args.out, stage)?;
-            let bar = multi.add(ProgressBar::new_spinner());
-            bar.set_style(style.clone());
-            bar.set_prefix(stage.name.clone());
-            bar.set_message(stage.what.clone());
-            bar.enable_steady_tick(Duration::from_millis(200));
-            if multi.is_hidden() {
-                say(&multi, format!("  {:<17} started: {}", stage.name, stage.what));
-            }
-            running.push(Running {
-                idx,
-                stage: stage.clone(),
-                key,
-                child,
-                started: blindswitch_bus::clock::wall_instant(),
-                bar,
-            });
-            pending.remove(i);
-        }
-        if running.is_empty() {
-            break;
-        }
-        // Wait for the first running stage to end, or for a stop request.
-        let ended = tokio::select! {
-            r = first_exit(&mut running) => Some(r),
-            _ = cancel.cancelled() => None,
-        };
-        let Some((pos, status)) = ended else {
-            for mut r in running.drain(..) {
-                stop_child(&mut r.child).await;
-                r.bar.finish_with_message("stopped");
-                outcomes.insert(r.idx, Outcome::Stopped);
-            }
-            break;
-        };
-        let r = running.remove(pos);
-        let idx = r.idx;
-        let wall = r.started.elapsed().as_secs_f64();
-        match status {
-            Ok(s) if s.success() => {
-                if let Some(file) = &r.stage.stdout_to {
-                    std::fs::rename(part(file), file).with_context(|| format!("write {}", file.display()))?;
-                }
-                let stamp = Stamp {
-                    stage: r.stage.name.clone(),
-                    key: r.key.clone(),
-                    wall_s: wall,
-                    finished_at: humantime::format_rfc3339_seconds(blindswitch_bus::clock::wall_time())
-                        .to_string(),
-                };
-                let path = stamp_path(&args.out, &r.stage.name);
-                std::fs::write(&path, serde_json::to_string_pretty(&stamp)?)
-                    .with_context(|| format!("write {}", path.display()))?;
-                r.bar.finish_with_message(format!("done in {wall:.1} s"));
-                if multi.is_hidden() {
-                    say(&multi, format!("  {:<17} done in {wall:.1} s", r.stage.name));
-                }
-                outcomes.insert(idx, Outcome::Ran(wall));
-            }
-            other => {
-                let why = match other {
-                    Ok(s) => format!("exited with {s}: {}", log_tail(&args.out, &r.stage.name)),
-                    Err(e) => format!("could not be waited for: {e}"),
-                };
-                r.bar.finish_with_message(format!("FAILED after {wall:.1} s"));
-                if multi.is_hidden() {
-                    say(&multi, format!("  {:<17} FAILED after {wall:.1} s", r.stage.name));
-                }
-                outcomes.insert(idx, Outcome::Failed(why));
-                failed = true;
-            }
-        }
-    }
-    multi.clear().ok();
-
-    let total = started.elapsed().as_secs_f64();
     println!("\nreproduce{}: {}", if args.quick { " --quick" } else { "" }, args.out.display());
-    println!("{:<17} {:<10} {:>9}", "stage", "", "wall s");
-    let mut ran = 0.0;
-    for (idx, s) in stages.iter().enumerate() {
-        let (what, wall) = match outcomes.get(&idx) {
-            Some(Outcome::Ran(w)) => {
-                ran += w;
-                ("ran", format!("{w:.1}"))
-            }
-            Some(Outcome::Skipped(st)) => ("skipped", format!("({:.1})", st.wall_s)),
-            Some(Outcome::Failed(_)) => ("FAILED", String::new()),
-            Some(Outcome::Stopped) => ("stopped", String::new()),
-            None => ("waiting", String::new()),
-        };
-        println!("{:<17} {:<10} {:>9}", s.name, what, wall);
+    print!("{}", summary.table());
+    if let Some((stage, why)) = summary.failure() {
+        bail!("stage {stage} {why}; fix it and run the same command again to go on");
     }
-    println!("wall time {total:.1} s (stages that ran: {ran:.1} s of work, --jobs {})", args.jobs);
-    if let Some((idx, Outcome::Failed(why))) = outcomes.iter().find(|(_, o)| matches!(o, Outcome::Failed(_)))
-    {
-        bail!("stage {} {why}; fix it and run the same command again to go on", stages[*idx].name);
-    }
-    if cancel.is_cancelled() || outcomes.len() < stages.len() {
+    if !summary.complete() {
         bail!("stopped before the end: run the same command again to go on where it stopped");
     }
     let table = args.out.join("table.txt");
@@ -557,42 +294,10 @@ pub async fn reproduce(args: ReproduceArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A line above the progress view, or on stdout where there is no view (not a terminal).
-fn say(multi: &MultiProgress, line: String) {
-    if multi.is_hidden() {
-        println!("{line}");
-    } else {
-        let _ = multi.println(line);
-    }
-}
-
-/// Waits until one of the running stages exits: its position and exit status.
-async fn first_exit(running: &mut [Running]) -> (usize, std::io::Result<std::process::ExitStatus>) {
-    loop {
-        for (i, r) in running.iter_mut().enumerate() {
-            match r.child.try_wait() {
-                Ok(Some(status)) => return (i, Ok(status)),
-                Ok(None) => {}
-                Err(e) => return (i, Err(e)),
-            }
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-}
-
-/// Asks a stage's process to stop (SIGTERM: a training stops at the end of its epoch and
-/// keeps its checkpoint, an evaluation stops its services), then kills it after 30 s.
-async fn stop_child(child: &mut tokio::process::Child) {
-    if let Some(pid) = child.id() {
-        let _ = std::process::Command::new("kill").arg("-TERM").arg(pid.to_string()).status();
-    }
-    if tokio::time::timeout(Duration::from_secs(30), child.wait()).await.is_err() {
-        let _ = child.kill().await;
-    }
-}
-
 #[cfg(test)]
 mod tests {
+    use std::collections::HashMap;
+
     use super::*;
 
     #[test]
@@ -607,11 +312,7 @@ mod tests {
             seen.push(s.name.clone());
         }
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-        let mut keys = HashMap::new();
-        for s in &stages {
-            let k = key_of(s, &keys, true, &root).unwrap();
-            keys.insert(s.name.clone(), k);
-        }
+        let keys = blindswitch_stages::keys(&stages, &basis(true), &root).unwrap();
         // Another dataset changes the key of every stage that reads it, directly or through
         // another stage, and of none other.
         let mut changed = HashMap::new();
@@ -619,7 +320,7 @@ mod tests {
             let k = if s.name == "dataset" {
                 "other".to_owned()
             } else {
-                key_of(s, &changed, true, &root).unwrap()
+                blindswitch_stages::key_of(s, &changed, &basis(true), &root).unwrap()
             };
             changed.insert(s.name.clone(), k);
         }
@@ -630,6 +331,9 @@ mod tests {
         }
         // Quick and full runs never share a stamp.
         let full = plan(out, false);
-        assert_ne!(key_of(&full[0], &HashMap::new(), false, &root).unwrap(), keys["collect"]);
+        assert_ne!(
+            blindswitch_stages::key_of(&full[0], &HashMap::new(), &basis(false), &root).unwrap(),
+            keys["collect"]
+        );
     }
 }
