@@ -1,18 +1,20 @@
-//! The simulated rig in one place: the world with the hand driver ticking on it every
-//! `steps_per_control` physics steps, as world hosts it. Tests and world drive the hand through here,
-//! with the same driver code the real hand uses.
+//! The simulated rig in one place: the world with its two drivers, the hand driver ticking on
+//! it every `steps_per_control` physics steps and the tactile driver reading its skin, as world
+//! hosts it. Tests and world drive the hand and read the skin through here, with the same
+//! driver code the real devices use (`HandDevice` and `TactileDevice` are the world's).
 
-use blindswitch_drivers::{HandDriver, HandDriverConfig, HandOutput};
+use blindswitch_drivers::{HandDriver, HandDriverConfig, HandOutput, TactileDriver};
 use blindswitch_schemas::layout::JOINTS;
-use blindswitch_schemas::{CommandMode, HandCommand};
+use blindswitch_schemas::{CommandMode, HandCommand, TactileFrame};
 
 use crate::world::{SimError, World, WorldConfig};
 
-/// The world and the hand driver, stepped together in sim time.
+/// The world and its drivers, stepped together in sim time.
 #[derive(Debug)]
 pub struct Rig {
     world: World,
     driver: HandDriver,
+    skin: TactileDriver,
     config: WorldConfig,
     steps: u64,
     last: Option<HandOutput>,
@@ -21,7 +23,14 @@ pub struct Rig {
 impl Rig {
     /// A rig on `world`.
     pub fn new(world: World, config: WorldConfig, driver: HandDriverConfig) -> Self {
-        Self { world, driver: HandDriver::new(driver), config, steps: 0, last: None }
+        Self {
+            world,
+            driver: HandDriver::new(driver),
+            skin: TactileDriver::new(),
+            config,
+            steps: 0,
+            last: None,
+        }
     }
 
     /// The world.
@@ -29,7 +38,7 @@ impl Rig {
         &self.world
     }
 
-    /// The world, to read the skin or reset it.
+    /// The world, to reset it or to drive its devices from outside (the emulated rig).
     pub fn world_mut(&mut self) -> &mut World {
         &mut self.world
     }
@@ -99,6 +108,11 @@ impl Rig {
             self.step()?;
         }
         Ok(())
+    }
+
+    /// The skin's frame now, through the tactile driver.
+    pub fn read_skin(&mut self) -> Result<TactileFrame, SimError> {
+        self.skin.read(&mut self.world).map_err(|e| SimError::Device(e.to_string()))
     }
 
     /// The driver's newest tick (positions, filtered velocities, torques), if it ticked yet.

@@ -2,7 +2,7 @@
 //! hand states and tactile frames, bit for bit, as world would publish them.
 #![allow(clippy::unwrap_used, clippy::expect_used, reason = "test helpers: a panic is the failure report")]
 
-use blindswitch_drivers::{HandDriverConfig, TactileDriver};
+use blindswitch_drivers::HandDriverConfig;
 use blindswitch_schemas::{HandState, TactileFrame};
 use blindswitch_sim::{Catalog, Rig, Scene, World, WorldConfig};
 
@@ -14,7 +14,6 @@ fn run(seed: u64) -> (Vec<HandState>, Vec<TactileFrame>) {
     let placement = scene.placement.clone();
     let world = World::with_scene(scene, 0.004, seed).unwrap();
     let mut rig = Rig::new(world, WorldConfig::default(), HandDriverConfig::default());
-    let mut tactile = TactileDriver::new();
     // Grasp, slide out and back, flick: contact everywhere the skin can feel it.
     let mut script = vec![placement.grasp_rad; 10];
     script.extend([placement.with_base(0.2); 10]);
@@ -29,7 +28,7 @@ fn run(seed: u64) -> (Vec<HandState>, Vec<TactileFrame>) {
         for _ in 0..10 {
             rig.advance(FRAME_NS).unwrap();
             states.push(rig.hand().unwrap().to_message());
-            frames.push(tactile.read(rig.world_mut()).unwrap());
+            frames.push(rig.read_skin().unwrap());
         }
         assert_eq!(rig.time_ns(), (tick as u64 + 1) * TICK_NS);
     }

@@ -95,7 +95,7 @@ pub(crate) async fn run(
             world.step();
         }
         publish_frame(&mut sim, &out, &mut unused).await?;
-        let skin = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let skin = sim.rig.read_skin()?;
         let sensor = SensorReading {
             id: "1".into(),
             model: ALLEGRO_MODEL.into(),

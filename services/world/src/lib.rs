@@ -29,7 +29,7 @@ use anyhow::Context;
 use blindswitch_bus::control::Server;
 use blindswitch_bus::presence::AliveWatch;
 use blindswitch_bus::{Node, RigProfile};
-use blindswitch_drivers::{HandDriverConfig, PositionFilter, TactileDriver};
+use blindswitch_drivers::{HandDriverConfig, PositionFilter};
 use blindswitch_schemas::control::{ObjectList, ResetReply, ResetRequest, WORLD_OBJECTS, WORLD_RESET};
 use blindswitch_schemas::keys::{Query, ServiceName, Topic};
 use blindswitch_schemas::{HandCommand, HandState, TactileFrame, WorldState};
@@ -216,7 +216,6 @@ pub enum ResetError {
 struct Sim {
     catalog: Catalog,
     rig: Rig,
-    tactile: TactileDriver,
     request: ResetRequest,
     /// Bus stamp of the world's sim time 0: sim time on the bus never runs backwards.
     epoch_ns: u64,
@@ -242,16 +241,7 @@ impl Sim {
         let rig = build_rig(&catalog, &request, driver, &imperfections).context("world")?;
         // Emulated devices run in wall time whatever the pace says (their drivers do not wait).
         let lockstep = settings.pace == Pace::Lockstep && settings.devices != Devices::Emulated;
-        Ok(Self {
-            catalog,
-            rig,
-            tactile: TactileDriver::new(),
-            request,
-            epoch_ns: 0,
-            driver,
-            imperfections,
-            lockstep,
-        })
+        Ok(Self { catalog, rig, request, epoch_ns: 0, driver, imperfections, lockstep })
     }
 
     fn now_ns(&self) -> u64 {
@@ -657,7 +647,7 @@ async fn publish_frame(sim: &mut Sim, out: &Outputs, episode: &mut Commanding) -
         publisher.publish(stamp, &mut state).await?;
     }
     if let Some(tactile) = &out.tactile {
-        let mut frame = sim.tactile.read(sim.rig.world_mut()).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut frame = sim.rig.read_skin()?;
         tactile.publish(stamp, &mut frame).await?;
     }
     if let Some(mut state) = world_state(sim, episode) {
