@@ -77,7 +77,13 @@ const ALLOWED: &[(&str, &[&str])] = &[
     ),
     (
         "blindswitch-tactile",
-        &["blindswitch-schemas", "blindswitch-bus", "blindswitch-xela", "blindswitch-calibration"],
+        &[
+            "blindswitch-schemas",
+            "blindswitch-bus",
+            "blindswitch-xela",
+            "blindswitch-calibration",
+            "blindswitch-drivers",
+        ],
     ),
     (
         "blindswitch-hand",

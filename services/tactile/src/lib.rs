@@ -16,6 +16,7 @@ use std::time::Duration;
 use anyhow::Context;
 use blindswitch_bus::{ClockMode, Node, RigProfile, Samples, Spread};
 use blindswitch_calibration::{Calibration, CalibrationSettings};
+use blindswitch_drivers::{DeviceError, RawTactile, TactileDevice, TactileDriver};
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::timing::FRAME_NS;
 use blindswitch_schemas::{DeviceState, DeviceStatus, TactileFrame};
@@ -104,7 +105,8 @@ pub async fn run(
     let frames_out = node.publisher::<TactileFrame>(Topic::TactileRaw).await?;
     let status_out = node.publisher::<DeviceStatus>(Topic::TactileStatus).await?;
     let mut driver = Driver {
-        skin: Assembler::new(map),
+        skin: XelaSkin { assembler: Assembler::new(map), grid_ns: 0 },
+        reader: TactileDriver::new(),
         status: DeviceStatus {
             state: DeviceState::Starting,
             detail: format!("connecting to {}", settings.url),
@@ -204,8 +206,27 @@ async fn wait(cancel: &CancellationToken, d: Duration) {
     }
 }
 
+/// The skin as the XELA server shows it, sampled on the frame grid: the same
+/// [`TactileDevice`] the simulated skin is, so the same [`TactileDriver`] makes the frames of
+/// both rigs.
+struct XelaSkin {
+    assembler: Assembler,
+    /// The grid stamp of the next frame.
+    grid_ns: u64,
+}
+
+impl TactileDevice for XelaSkin {
+    fn read_frame(&mut self) -> Result<RawTactile, DeviceError> {
+        // The newest counts of every sensor; a patch is fresh when they changed since the
+        // last frame. Never fails: a server gone quiet shows as STALE in the status.
+        let (raw, fresh) = self.assembler.frame();
+        Ok(RawTactile { stamp_ns: self.grid_ns, raw, fresh })
+    }
+}
+
 struct Driver {
-    skin: Assembler,
+    skin: XelaSkin,
+    reader: TactileDriver,
     status: DeviceStatus,
     report: TactileReport,
     latency: Samples,
@@ -228,7 +249,7 @@ impl Driver {
         match blindswitch_xela::parse(text) {
             Ok(ServerMessage::Welcome) => {}
             Ok(ServerMessage::Data { time_s, sensors, .. }) => {
-                let mapped = self.skin.take(&sensors);
+                let mapped = self.skin.assembler.take(&sensors);
                 if !mapped.is_clean() {
                     self.drop_one(format_args!(
                         "XELA message: sensors missing {:?}, unknown {:?}, of the wrong size or model {:?}",
@@ -286,8 +307,8 @@ impl Driver {
         status_out: &blindswitch_bus::Publisher<DeviceStatus>,
     ) -> anyhow::Result<()> {
         let Some(last) = self.last_message else { return Ok(()) };
-        let (raw, fresh) = self.skin.frame();
-        let mut frame = TactileFrame { raw, fresh, ..Default::default() };
+        self.skin.grid_ns = grid_ns;
+        let mut frame = self.reader.read(&mut self.skin)?;
         frames_out.publish(grid_ns, &mut frame).await?;
         self.report.frames += 1;
         let now = blindswitch_bus::wall_ns();
@@ -305,7 +326,7 @@ impl Driver {
                     self.report.frames,
                     l.median,
                     l.p99,
-                    if self.skin.complete() { "" } else { "; some patches not reported yet" }
+                    if self.skin.assembler.complete() { "" } else { "; some patches not reported yet" }
                 );
             }
             status_out.publish(now, &mut self.status).await?;
@@ -397,7 +418,8 @@ mod tests {
 
     fn driver(map: TaxelMap) -> Driver {
         Driver {
-            skin: Assembler::new(map),
+            skin: XelaSkin { assembler: Assembler::new(map), grid_ns: 0 },
+            reader: TactileDriver::new(),
             status: DeviceStatus::default(),
             report: TactileReport::default(),
             latency: Samples::default(),
@@ -437,7 +459,10 @@ mod tests {
         assert!(d.last_message.is_some(), "a message with a bad sensor still shows the server alive");
         d.take(&encode(3, 3.0, &good, Format::Hex));
         assert_eq!(d.report.dropped, 3);
-        let (raw, fresh) = d.skin.frame();
+        d.skin.grid_ns = 7_000_000_000;
+        let frame = d.reader.read(&mut d.skin).expect("the XELA skin always has a frame");
+        let (raw, fresh) = (frame.raw, frame.fresh);
+        assert_eq!((frame.stamp_ns, d.reader.frames()), (7_000_000_000, 1), "stamped on the grid");
         assert!(raw.iter().all(|&c| c == 1234), "the good message's counts are the frame's");
         assert!(fresh.iter().all(|&f| f));
         assert_eq!(d.newest_server_ns, Some(3_000_000_000));
