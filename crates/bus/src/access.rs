@@ -1,12 +1,16 @@
 //! Who may do what on a secured bus: the identities (one certificate each, its common name the
 //! identity's name) and the Zenoh access-control policy the hub enforces for them.
 //!
-//! The table is the one place that says which process may actuate the hand, reset the world
-//! or start a policy. Deny by default: an identity may publish only the topics it owns, serve
-//! only its own queries and ask only the queries listed for it. Every identity may subscribe to
-//! every topic of the rig (the recorder, the judge and a viewer need all of them; the bus
-//! carries no secrets, the harm is in what is written), watch liveliness and ask any service's
-//! counters. A client whose certificate names no identity of the table gets nothing.
+//! A service's rights are not written here: they are its [`ServiceSpec`] (what it publishes,
+//! serves and asks), so the graph `blindswitch graph` draws and the policy the hub enforces
+//! are one declaration ([`AccessTable::new`], given every service of the build). This module
+//! adds the identities that are no service (the hub, an operator's and a viewer's tools, a
+//! relay, the bench) and the rules. Deny by default: an identity may publish only the topics
+//! it owns, serve only its own queries and ask only the queries listed for it. Every identity
+//! may subscribe to every topic of the rig (the recorder, the judge and a viewer need all of
+//! them; the bus carries no secrets, the harm is in what is written), watch liveliness and ask
+//! any service's counters. A client whose certificate names no identity of the table gets
+//! nothing.
 //!
 //! The hub is the only enforcement point, so on a secured bus every session is a client of the
 //! hub ([`crate::config::session_config`]): a peer-to-peer link would bypass the policy.
@@ -15,10 +19,14 @@
 //! and every rule names the rig's own keys (`bs/sim0/...`), so one rig's policy certificate
 //! commands no other rig, even through a hub they share.
 
+use std::borrow::Cow;
+
 use blindswitch_schemas::keys::{services, Query, RigId, Topic, ROOT};
 
+use crate::spec::ServiceSpec;
+
 /// One identity of a secured rig and what it may do.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Identity {
     /// Its name: the common name of its certificate, and the file stem of `<name>.pem` /
     /// `<name>.key` in the TLS folder.
@@ -26,13 +34,45 @@ pub struct Identity {
     /// What it is, for `blindswitch certs init`'s listing.
     pub role: &'static str,
     /// Topics it may publish.
-    pub publishes: &'static [Topic],
+    pub publishes: Cow<'static, [Topic]>,
     /// Control queries it serves (declares the queryable, answers).
-    pub serves: &'static [Query],
+    pub serves: Cow<'static, [Query]>,
     /// Control queries it may ask.
-    pub asks: &'static [Query],
+    pub asks: Cow<'static, [Query]>,
     /// Whether it is a service (announces a liveliness token and serves its counters).
     pub service: bool,
+}
+
+impl Identity {
+    /// The identity of a service: what its spec says it publishes and serves, and every
+    /// query it asks, may ask, or lends its identity to a tool to ask.
+    pub fn of_service(spec: &ServiceSpec) -> Self {
+        let mut asks: Vec<Query> = Vec::new();
+        for q in spec.asks.iter().chain(spec.may_ask).chain(spec.tools_ask) {
+            if !asks.contains(q) {
+                asks.push(*q);
+            }
+        }
+        Self {
+            name: spec.name,
+            role: spec.role,
+            publishes: Cow::Borrowed(spec.publishes),
+            serves: Cow::Borrowed(spec.serves),
+            asks: Cow::Owned(asks),
+            service: true,
+        }
+    }
+
+    const fn fixed(name: &'static str, role: &'static str, asks: &'static [Query]) -> Self {
+        Self {
+            name,
+            role,
+            publishes: Cow::Borrowed(&[]),
+            serves: Cow::Borrowed(&[]),
+            asks: Cow::Borrowed(asks),
+            service: false,
+        }
+    }
 }
 
 /// The identity of the hub (a router: it enforces the policy and is not subject to it).
@@ -53,145 +93,103 @@ pub const RELAY: &str = "relay";
 /// operator's or a viewer's tool on that host dials the rig's hub itself.
 pub const RELAY_CARRIES: &[&str] = &[services::ENCODER, services::POLICY];
 
-/// Every identity of a secured rig. `blindswitch certs init` makes one certificate each.
-pub const IDENTITIES: &[Identity] = &[
-    Identity {
-        name: HUB,
-        role: "the hub (Zenoh router); enforces this table",
-        publishes: &[],
-        serves: &[],
-        asks: &[],
-        service: false,
-    },
-    Identity {
-        name: services::WORLD,
-        role: "the simulated rig: hand state, skin frames, ground truth",
-        publishes: &[Topic::HandState, Topic::TactileRaw, Topic::WorldState, Topic::WorldHand],
-        serves: &[Query::WorldReset, Query::WorldObjects],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::HAND,
-        role: "the Allegro Hand driver",
-        publishes: &[Topic::HandState, Topic::HandStatus],
-        serves: &[],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::TACTILE,
-        role: "the uSkin driver",
-        publishes: &[Topic::TactileRaw, Topic::TactileStatus],
-        serves: &[],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::ENCODER,
-        role: "the tactile feature encoder",
-        publishes: &[Topic::TactileFeatures],
-        serves: &[Query::EncoderStart],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::POLICY,
-        role: "the attention-LSTM policy: the one that commands the hand in a trial",
-        publishes: &[Topic::HandCommand, Topic::PolicyOutput],
-        serves: &[Query::PolicyStart, Query::PolicyStop],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        // The teacher commands the hand too: it is the scripted policy of the demonstrations,
-        // started and stopped by the supervisor's side (`collect`) as the policy is.
-        name: services::TEACHER,
-        role: "the scripted teacher of the demonstrations (commands the hand when armed)",
-        publishes: &[Topic::HandCommand, Topic::TeacherState, Topic::TeacherEvents],
-        serves: &[Query::TeacherArm, Query::TeacherStart, Query::TeacherJudge],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::RECORDER,
-        role: "the recorder (reads everything)",
-        publishes: &[],
-        serves: &[],
-        asks: &[],
-        service: true,
-    },
-    Identity {
-        name: services::SUPERVISOR,
-        role: "the supervisor: resets the world, starts and stops encoder and policy, stores trials",
-        publishes: &[Topic::TrialEvents],
-        serves: &[Query::SupervisorRun, Query::SupervisorResults, Query::SupervisorJudge],
-        asks: &[
-            Query::WorldReset,
-            Query::WorldObjects,
-            Query::EncoderStart,
-            Query::PolicyStart,
-            Query::PolicyStop,
-            Query::TeacherArm,
-            Query::TeacherStart,
-        ],
-        service: true,
-    },
-    Identity {
-        name: OPERATOR,
-        role: "a person's tools: run protocols, judge trials, read results",
-        publishes: &[],
-        serves: &[],
-        // `collect` on the real rig runs the demonstrations as the operator: it arms and starts
-        // the teacher, and the operator's word goes to it.
-        asks: &[
-            Query::SupervisorRun,
-            Query::SupervisorResults,
-            Query::SupervisorJudge,
-            Query::TeacherArm,
-            Query::TeacherStart,
-            Query::TeacherJudge,
-        ],
-        service: false,
-    },
-    Identity {
-        name: VIEWER,
-        role: "read-only: subscribe, watch, query results",
-        publishes: &[],
-        serves: &[],
-        asks: &[Query::SupervisorResults],
-        service: false,
-    },
-    Identity {
-        // Its rights are the union of RELAY_CARRIES' (access_control), not listed here, so
+/// The identities that are no service: the hub, the people's tools, the relay and the bench.
+/// A service's identity is not written here: it is its spec ([`AccessTable::new`]).
+fn tool_identities() -> [Identity; 5] {
+    [
+        Identity::fixed(
+            OPERATOR,
+            "a person's tools: run protocols, judge trials, read results",
+            &[
+                // `collect` on the real rig runs the demonstrations as the operator: it arms and
+                // starts the teacher, and the operator's word goes to it.
+                Query::SupervisorRun,
+                Query::SupervisorResults,
+                Query::SupervisorJudge,
+                Query::TeacherArm,
+                Query::TeacherStart,
+                Query::TeacherJudge,
+            ],
+        ),
+        Identity::fixed(VIEWER, "read-only: subscribe, watch, query results", &[Query::SupervisorResults]),
+        // Its rights are the union of RELAY_CARRIES' (`access_control`), not listed here, so
         // the table of who publishes what names each topic's real publisher.
-        name: RELAY,
-        role: "a hub on another host chained to this one: carries a remote encoder and policy",
-        publishes: &[],
-        serves: &[],
-        asks: &[],
-        service: false,
-    },
-    Identity {
-        name: BENCH,
-        role: "blindswitch-dev bench bus",
-        publishes: &[Topic::BenchPing, Topic::BenchPong],
-        serves: &[],
-        asks: &[],
-        service: true,
-    },
-];
-
-/// The identity of this name, if the table has one.
-pub fn identity(name: &str) -> Option<&'static Identity> {
-    IDENTITIES.iter().find(|i| i.name == name)
+        Identity::fixed(
+            RELAY,
+            "a hub on another host chained to this one: carries a remote encoder and policy",
+            &[],
+        ),
+        Identity {
+            publishes: Cow::Borrowed(&[Topic::BenchPing, Topic::BenchPong]),
+            service: true,
+            ..Identity::fixed(BENCH, "blindswitch-dev bench bus", &[])
+        },
+        Identity::fixed(HUB, "the hub (Zenoh router); enforces this table", &[]),
+    ]
 }
 
-/// The identity a bus node named `node` presents: the node's own name, or the part before its
-/// first `-` (`supervisor-recorder` is the supervisor's, `bench-echo` the bench's); `None`
-/// when neither is in the table (then the process must be told one).
-pub fn identity_of_node(node: &str) -> Option<&'static Identity> {
-    identity(node).or_else(|| node.split_once('-').and_then(|(head, _)| identity(head)))
+/// The names of every identity a secured rig of this build has, services first: what a
+/// certificate's common name may name. Services by `keys::services`, whose constants the
+/// specs' names are.
+pub const NAMES: &[&str] = &[
+    services::WORLD,
+    services::HAND,
+    services::TACTILE,
+    services::TEACHER,
+    services::RECORDER,
+    services::ENCODER,
+    services::POLICY,
+    services::SUPERVISOR,
+    OPERATOR,
+    VIEWER,
+    RELAY,
+    BENCH,
+    HUB,
+];
+
+/// Who may do what on a secured rig: the hub, one identity per service as its spec declares
+/// it, and the tools' identities. Deny by default; [`AccessTable::access_control`] is the
+/// Zenoh policy of it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AccessTable {
+    identities: Vec<Identity>,
+}
+
+impl AccessTable {
+    /// The table of a rig whose services are `services` (every service this build has:
+    /// `registry::SPECS`, so that each has its certificate): the hub first, then each
+    /// service's identity from its spec, then the tools'.
+    pub fn new(services: &[ServiceSpec]) -> Self {
+        let mut tools = tool_identities().into_iter();
+        let hub = tools.next_back();
+        let identities =
+            hub.into_iter().chain(services.iter().map(Identity::of_service)).chain(tools).collect();
+        Self { identities }
+    }
+
+    /// Every identity, in the order `certs` lists them.
+    pub fn identities(&self) -> &[Identity] {
+        &self.identities
+    }
+
+    /// The identity of this name, if the table has one.
+    pub fn identity(&self, name: &str) -> Option<&Identity> {
+        self.identities.iter().find(|i| i.name == name)
+    }
+
+    /// Zenoh's `access_control` section for the hub of `rig`: deny by default, the table
+    /// allowed to the certificates of this rig's identities, on this rig's keys.
+    pub fn access_control(&self, rig: &RigId) -> serde_json::Value {
+        self.access_control_of(rig, HUB)
+    }
+}
+
+/// The name of the identity a bus node named `node` presents: the node's own name, or the
+/// part before its first `-` (`supervisor-recorder` is the supervisor's, `bench-echo` the
+/// bench's); `None` when neither is an identity's name (then the process must be told one).
+pub fn identity_of_node(node: &str) -> Option<&'static str> {
+    let known = |name: &str| NAMES.iter().copied().find(|n| *n == name);
+    known(node).or_else(|| node.split_once('-').and_then(|(head, _)| known(head)))
 }
 
 /// The common name of `identity`'s certificate on `rig`: `policy@sim0`.
@@ -235,154 +233,195 @@ fn rule(id: String, flows: &[&str], messages: &[&str], keys: Vec<String>) -> ser
     })
 }
 
-/// Zenoh's `access_control` section for the hub of `rig`: deny by default, the table above
-/// allowed to the certificates of this rig's identities, on this rig's keys.
-pub fn access_control(rig: &RigId) -> serde_json::Value {
-    access_control_of(rig, HUB)
-}
-
-/// The `access_control` section a hub presenting `hub` enforces: the rig's own hub
-/// ([`HUB`]) admits every identity; a [`RELAY`] admits only the identities it carries (and the
-/// rig's hub it is chained to), so a certificate the rig's hub would let do more than the
-/// relay may (the supervisor's, an operator's) gets nothing through it.
-pub fn access_control_of(rig: &RigId, hub: &str) -> serde_json::Value {
-    let admitted = |name: &str| hub != RELAY || name == HUB || RELAY_CARRIES.contains(&name);
-    let any_rig = |path: &str| of_rig(rig, path);
-    let query_keys = |query: Query| query_keys(rig, query);
-    let everything = rig.all();
-    let mut rules = vec![
-        // What the hub forwards to a member: data it subscribed to, queries for queryables it
-        // was allowed to declare, replies to its queries, others' declarations. The checks that
-        // matter are on what a member sends (ingress).
-        rule("deliver".into(), &["egress"], EVERY_MESSAGE, vec![everything.clone()]),
-        rule("read".into(), &["ingress"], &["declare_subscriber"], vec![everything]),
-        rule(
-            "watch".into(),
-            &["ingress"],
-            &["declare_liveliness_subscriber", "liveliness_query"],
-            vec![rig.alive_selector()],
-        ),
-        rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
-        // The rig's hub, seen from a relay chained to it: the relay forwards what the rig's
-        // hub sends, which that hub has already checked against this table.
-        rule("upstream".into(), &["ingress"], EVERY_MESSAGE, vec![rig.all()]),
-    ];
-    let mut policies = Vec::new();
-    let mut subjects = Vec::new();
-    if hub == RELAY {
-        // Only at a relay: at the rig's own hub nobody presents the hub's certificate, and a
-        // stolen copy of it must get nothing there.
-        policies.push(serde_json::json!({ "rules": ["deliver", "upstream"], "subjects": [HUB] }));
-        subjects.push(serde_json::json!({ "id": HUB, "cert_common_names": [common_name(HUB, rig)] }));
-    }
-    let mut relay: Vec<String> = Vec::new();
-    for id in IDENTITIES.iter().filter(|i| i.name != HUB && i.name != RELAY && admitted(i.name)) {
-        let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
-        let mut publishes: Vec<String> = id.publishes.iter().map(|t| rig.topic_key(*t)).collect();
-        if id.name == BENCH {
-            // `bench bus` also sends raw bytes under its topics (`bench/ping/raw`).
-            publishes.push(any_rig("bench/**"));
-        }
-        if !publishes.is_empty() {
-            rules.push(rule(format!("{}-publish", id.name), &["ingress"], &["put"], publishes));
-            own.push(format!("{}-publish", id.name));
-        }
-        let mut serves: Vec<String> = id.serves.iter().flat_map(|q| query_keys(*q)).collect();
-        if id.service {
-            // `supervisor-recorder`, `recorder-demo`: the nodes a service opens beside its own.
-            serves.push(any_rig(&format!("{}$*/stats", id.name)));
-            rules.push(rule(
-                format!("{}-alive", id.name),
+impl AccessTable {
+    /// The `access_control` section a hub presenting `hub` enforces: the rig's own hub
+    /// ([`HUB`]) admits every identity; a [`RELAY`] admits only the identities it carries (and
+    /// the rig's hub it is chained to), so a certificate the rig's hub would let do more than
+    /// the relay may (the supervisor's, an operator's) gets nothing through it.
+    pub fn access_control_of(&self, rig: &RigId, hub: &str) -> serde_json::Value {
+        let admitted = |name: &str| hub != RELAY || name == HUB || RELAY_CARRIES.contains(&name);
+        let any_rig = |path: &str| of_rig(rig, path);
+        let query_keys = |query: Query| query_keys(rig, query);
+        let everything = rig.all();
+        let mut rules = vec![
+            // What the hub forwards to a member: data it subscribed to, queries for queryables it
+            // was allowed to declare, replies to its queries, others' declarations. The checks that
+            // matter are on what a member sends (ingress).
+            rule("deliver".into(), &["egress"], EVERY_MESSAGE, vec![everything.clone()]),
+            rule("read".into(), &["ingress"], &["declare_subscriber"], vec![everything]),
+            rule(
+                "watch".into(),
                 &["ingress"],
-                &["liveliness_token"],
-                vec![any_rig(&format!("{}$*/alive", id.name))],
-            ));
-            own.push(format!("{}-alive", id.name));
+                &["declare_liveliness_subscriber", "liveliness_query"],
+                vec![rig.alive_selector()],
+            ),
+            rule("counters".into(), &["ingress"], &["query"], vec![any_rig("*/stats")]),
+            // The rig's hub, seen from a relay chained to it: the relay forwards what the rig's
+            // hub sends, which that hub has already checked against this table.
+            rule("upstream".into(), &["ingress"], EVERY_MESSAGE, vec![rig.all()]),
+        ];
+        let mut policies = Vec::new();
+        let mut subjects = Vec::new();
+        if hub == RELAY {
+            // Only at a relay: at the rig's own hub nobody presents the hub's certificate, and a
+            // stolen copy of it must get nothing there.
+            policies.push(serde_json::json!({ "rules": ["deliver", "upstream"], "subjects": [HUB] }));
+            subjects.push(serde_json::json!({ "id": HUB, "cert_common_names": [common_name(HUB, rig)] }));
         }
-        if !serves.is_empty() {
-            rules.push(rule(
-                format!("{}-serve", id.name),
-                &["ingress"],
-                &["declare_queryable", "reply"],
-                serves,
-            ));
-            own.push(format!("{}-serve", id.name));
-        }
-        let asks: Vec<String> = id.asks.iter().flat_map(|q| query_keys(*q)).collect();
-        if !asks.is_empty() {
-            rules.push(rule(format!("{}-ask", id.name), &["ingress"], &["query"], asks));
-            own.push(format!("{}-ask", id.name));
-        }
-        subjects.push(serde_json::json!({ "id": id.name, "cert_common_names": [common_name(id.name, rig)] }));
-        if RELAY_CARRIES.contains(&id.name) {
-            // A relay may do what its carried services may: their rules, each once.
-            for r in &own {
-                if !relay.contains(r) {
-                    relay.push(r.clone());
+        let mut relay: Vec<String> = Vec::new();
+        for id in self.identities.iter().filter(|i| i.name != HUB && i.name != RELAY && admitted(i.name)) {
+            let mut own = vec!["deliver".to_owned(), "read".into(), "watch".into(), "counters".into()];
+            let mut publishes: Vec<String> = id.publishes.iter().map(|t| rig.topic_key(*t)).collect();
+            if id.name == BENCH {
+                // `bench bus` also sends raw bytes under its topics (`bench/ping/raw`).
+                publishes.push(any_rig("bench/**"));
+            }
+            if !publishes.is_empty() {
+                rules.push(rule(format!("{}-publish", id.name), &["ingress"], &["put"], publishes));
+                own.push(format!("{}-publish", id.name));
+            }
+            let mut serves: Vec<String> = id.serves.iter().flat_map(|q| query_keys(*q)).collect();
+            if id.service {
+                // `supervisor-recorder`, `recorder-demo`: the nodes a service opens beside its own.
+                serves.push(any_rig(&format!("{}$*/stats", id.name)));
+                rules.push(rule(
+                    format!("{}-alive", id.name),
+                    &["ingress"],
+                    &["liveliness_token"],
+                    vec![any_rig(&format!("{}$*/alive", id.name))],
+                ));
+                own.push(format!("{}-alive", id.name));
+            }
+            if !serves.is_empty() {
+                rules.push(rule(
+                    format!("{}-serve", id.name),
+                    &["ingress"],
+                    &["declare_queryable", "reply"],
+                    serves,
+                ));
+                own.push(format!("{}-serve", id.name));
+            }
+            let asks: Vec<String> = id.asks.iter().flat_map(|q| query_keys(*q)).collect();
+            if !asks.is_empty() {
+                rules.push(rule(format!("{}-ask", id.name), &["ingress"], &["query"], asks));
+                own.push(format!("{}-ask", id.name));
+            }
+            subjects
+                .push(serde_json::json!({ "id": id.name, "cert_common_names": [common_name(id.name, rig)] }));
+            if RELAY_CARRIES.contains(&id.name) {
+                // A relay may do what its carried services may: their rules, each once.
+                for r in &own {
+                    if !relay.contains(r) {
+                        relay.push(r.clone());
+                    }
                 }
             }
+            policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
         }
-        policies.push(serde_json::json!({ "rules": own, "subjects": [id.name] }));
+        if admitted(RELAY) {
+            subjects.push(serde_json::json!({ "id": RELAY, "cert_common_names": [common_name(RELAY, rig)] }));
+            policies.push(serde_json::json!({ "rules": relay, "subjects": [RELAY] }));
+        }
+        serde_json::json!({
+            "enabled": true,
+            "default_permission": "deny",
+            "rules": rules,
+            "subjects": subjects,
+            "policies": policies,
+        })
     }
-    if admitted(RELAY) {
-        subjects.push(serde_json::json!({ "id": RELAY, "cert_common_names": [common_name(RELAY, rig)] }));
-        policies.push(serde_json::json!({ "rules": relay, "subjects": [RELAY] }));
-    }
-    serde_json::json!({
-        "enabled": true,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cli::{Priority, Workers};
 
-    #[test]
-    fn every_topic_has_a_publisher_and_every_query_a_server_and_a_caller() {
-        for topic in Topic::ALL {
-            assert!(IDENTITIES.iter().any(|i| i.publishes.contains(&topic)), "nobody publishes {topic:?}");
-        }
-        for query in Query::ALL {
-            let servers: Vec<_> = IDENTITIES.iter().filter(|i| i.serves.contains(&query)).collect();
-            assert_eq!(servers.len(), 1, "{query:?} has {} servers", servers.len());
-            assert!(IDENTITIES.iter().any(|i| i.asks.contains(&query)), "nobody may ask {query:?}");
+    const fn spec(
+        name: &'static str,
+        publishes: &'static [Topic],
+        serves: &'static [Query],
+        asks: &'static [Query],
+    ) -> ServiceSpec {
+        ServiceSpec {
+            name,
+            role: "",
+            publishes,
+            needs: &[],
+            takes: &[],
+            serves,
+            asks,
+            may_ask: &[],
+            tools_ask: &[],
+            workers: Workers::One,
+            priority: Priority::Loop,
         }
     }
 
+    /// A rig of three services, declared as their specs would be.
+    fn table() -> AccessTable {
+        AccessTable::new(&[
+            spec(services::ENCODER, &[Topic::TactileFeatures], &[Query::EncoderStart], &[]),
+            spec(
+                services::POLICY,
+                &[Topic::HandCommand, Topic::PolicyOutput],
+                &[Query::PolicyStart, Query::PolicyStop],
+                &[],
+            ),
+            ServiceSpec {
+                may_ask: &[Query::WorldReset, Query::EncoderStart],
+                tools_ask: &[Query::TeacherArm],
+                ..spec(
+                    services::SUPERVISOR,
+                    &[Topic::TrialEvents],
+                    &[],
+                    &[Query::EncoderStart, Query::PolicyStart],
+                )
+            },
+        ])
+    }
+
     #[test]
-    fn only_the_policy_and_the_teacher_command_the_hand_and_only_the_supervisor_resets() {
-        let commanders: Vec<_> =
-            IDENTITIES.iter().filter(|i| i.publishes.contains(&Topic::HandCommand)).map(|i| i.name).collect();
-        assert_eq!(commanders, [services::POLICY, services::TEACHER]);
-        let resetters: Vec<_> =
-            IDENTITIES.iter().filter(|i| i.asks.contains(&Query::WorldReset)).map(|i| i.name).collect();
-        assert_eq!(resetters, [services::SUPERVISOR]);
-        let viewer = identity(VIEWER).unwrap();
-        assert!(viewer.publishes.is_empty() && viewer.serves.is_empty());
-        assert_eq!(viewer.asks, [Query::SupervisorResults]);
+    fn a_services_identity_is_its_spec_and_asks_what_it_and_its_tools_ask_once_each() {
+        let table = table();
+        let names: Vec<&str> = table.identities().iter().map(|i| i.name).collect();
+        assert_eq!(names, [HUB, "encoder", "policy", "supervisor", OPERATOR, VIEWER, RELAY, BENCH]);
+        let policy = table.identity(services::POLICY).unwrap();
+        assert_eq!(*policy.publishes, [Topic::HandCommand, Topic::PolicyOutput]);
+        assert_eq!(*policy.serves, [Query::PolicyStart, Query::PolicyStop]);
+        assert!(policy.asks.is_empty() && policy.service);
+        let supervisor = table.identity(services::SUPERVISOR).unwrap();
+        assert_eq!(
+            *supervisor.asks,
+            [Query::EncoderStart, Query::PolicyStart, Query::WorldReset, Query::TeacherArm]
+        );
+        let viewer = table.identity(VIEWER).unwrap();
+        assert!(viewer.publishes.is_empty() && viewer.serves.is_empty() && !viewer.service);
+        assert_eq!(*viewer.asks, [Query::SupervisorResults]);
+        // A service the table was not given has no identity: its certificate gets nothing.
+        assert!(table.identity(services::WORLD).is_none());
+        let acl = table.access_control(&RigId::new("sim0").unwrap());
+        assert!(!acl["subjects"].as_array().unwrap().iter().any(|s| s["id"] == services::WORLD));
     }
 
     #[test]
     fn nodes_present_their_service_identity() {
-        assert_eq!(identity_of_node("supervisor-recorder").map(|i| i.name), Some(services::SUPERVISOR));
-        assert_eq!(identity_of_node("bench-echo").map(|i| i.name), Some(BENCH));
-        assert_eq!(identity_of_node("policy").map(|i| i.name), Some(services::POLICY));
+        assert_eq!(identity_of_node("supervisor-recorder"), Some(services::SUPERVISOR));
+        assert_eq!(identity_of_node("bench-echo"), Some(BENCH));
+        assert_eq!(identity_of_node("policy"), Some(services::POLICY));
         assert!(identity_of_node("collect").is_none());
     }
 
     #[test]
     fn the_policy_is_a_zenoh_access_control_section_that_names_one_rig() {
         let rig = RigId::new("sim0").unwrap();
+        let table = table();
+        let acl = table.access_control(&rig);
         let mut config = zenoh::Config::default();
-        config.insert_json5("access_control", &access_control(&rig).to_string()).unwrap();
-        let acl = access_control(&rig);
+        config.insert_json5("access_control", &acl.to_string()).unwrap();
         assert_eq!(acl["default_permission"], "deny");
         // Every identity but the hub's (a relay's too).
-        assert_eq!(acl["subjects"].as_array().unwrap().len(), IDENTITIES.len() - 1);
+        assert_eq!(acl["subjects"].as_array().unwrap().len(), table.identities().len() - 1);
         let policy = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == "policy").unwrap();
         assert_eq!(policy["cert_common_names"], serde_json::json!(["policy@sim0"]));
         for rule in acl["rules"].as_array().unwrap() {
@@ -398,7 +437,8 @@ mod tests {
     #[test]
     fn a_relay_may_do_what_the_encoder_and_the_policy_may_and_no_more() {
         let rig = RigId::new("sim0").unwrap();
-        let acl = access_control(&rig);
+        let table = table();
+        let acl = table.access_control(&rig);
         let rules = |subject: &str| rules_of(&acl, subject);
         let mut relay = rules(RELAY);
         relay.sort();
@@ -413,7 +453,7 @@ mod tests {
         let relay_cn = acl["subjects"].as_array().unwrap().iter().find(|s| s["id"] == RELAY).unwrap();
         assert_eq!(relay_cn["cert_common_names"], serde_json::json!(["relay@sim0"]));
         // The relay itself admits only what it carries, and the rig's hub.
-        let at_relay = access_control_of(&rig, RELAY);
+        let at_relay = table.access_control_of(&rig, RELAY);
         let mut admitted: Vec<&str> =
             at_relay["subjects"].as_array().unwrap().iter().map(|s| s["id"].as_str().unwrap()).collect();
         admitted.sort_unstable();

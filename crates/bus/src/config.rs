@@ -83,7 +83,7 @@ impl CertFiles {
 pub fn identity_for(tls: &TlsSettings, role: Role, node: &str) -> Result<String, ProfileError> {
     if role == Role::Service {
         if let Some(identity) = access::identity_of_node(node) {
-            return Ok(identity.name.to_owned());
+            return Ok(identity.to_owned());
         }
     }
     match (&tls.identity, role) {
@@ -96,7 +96,7 @@ pub fn identity_for(tls: &TlsSettings, role: Role, node: &str) -> Result<String,
             value: node.to_owned(),
             reason: format!(
                 "node `{node}` is no identity of the access table ({}): pass --identity",
-                access::IDENTITIES.iter().map(|i| i.name).collect::<Vec<_>>().join(", ")
+                access::NAMES.join(", ")
             ),
         }),
     }
@@ -173,11 +173,13 @@ pub fn session_config(settings: &ZenohSettings, role: Role, node: &str) -> Resul
 }
 
 /// The Zenoh config of the hub of `rig` (a router); with `tls`, it presents the hub's
-/// certificate, requires one from every session and enforces [`access::access_control`].
+/// certificate, requires one from every session and enforces `access`
+/// ([`access::AccessTable::access_control_of`]).
 pub fn hub_config(
     settings: &HubSettings,
     tls: Option<&TlsSettings>,
     rig: &blindswitch_schemas::keys::RigId,
+    access: &access::AccessTable,
 ) -> Result<Config, BusError> {
     let mut config = Config::default();
     insert(&mut config, "mode", &"router".into())?;
@@ -212,7 +214,7 @@ pub fn hub_config(
             // The hub it chains to must be the rig's, named by its certificate.
             insert(&mut config, "transport/link/tls/verify_name_on_connect", &true.into())?;
         }
-        insert(&mut config, "access_control", &access::access_control_of(rig, hub_identity(settings)))?;
+        insert(&mut config, "access_control", &access.access_control_of(rig, hub_identity(settings)))?;
     }
     Ok(config)
 }
@@ -252,6 +254,7 @@ mod tests {
             &HubSettings { listen: vec!["tcp/127.0.0.1:0".into()], connect: vec![] },
             None,
             &blindswitch_schemas::keys::RigId::new("sim0").unwrap(),
+            &access::AccessTable::new(&[]),
         )
         .unwrap();
         let qos = config.get_json("qos/network").unwrap();

@@ -4,6 +4,7 @@
 
 use zenoh::Session;
 
+use crate::access::AccessTable;
 use crate::config::hub_config;
 use crate::error::BusError;
 use crate::profile::RigProfile;
@@ -20,13 +21,13 @@ impl std::fmt::Debug for Hub {
 }
 
 impl Hub {
-    /// Starts the profile's hub on its endpoints: mutual TLS and access control when the
-    /// profile sets `zenoh.tls`. Refuses to listen beyond loopback without TLS unless the
+    /// Starts the profile's hub on its endpoints: mutual TLS and `access`'s control when the
+    /// profile sets `zenoh.tls` (on an open bus the table is not read). Refuses to listen beyond loopback without TLS unless the
     /// profile was given `--insecure-open-bus` (then warns). Fails if an endpoint is taken
     /// (another hub already runs there: join it instead).
-    pub async fn start(profile: &RigProfile) -> Result<Hub, BusError> {
+    pub async fn start(profile: &RigProfile, access: &AccessTable) -> Result<Hub, BusError> {
         let settings = &profile.hub;
-        let config = hub_config(settings, profile.zenoh.tls.as_ref(), &profile.rig)?;
+        let config = hub_config(settings, profile.zenoh.tls.as_ref(), &profile.rig, access)?;
         if let Some(warning) = profile.check_open_hub()? {
             tracing::warn!("{warning}");
         }

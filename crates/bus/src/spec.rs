@@ -1,9 +1,10 @@
 //! The service graph as data. Each service crate declares one [`ServiceSpec`] (`SPEC`): the
 //! topics it publishes and needs, those it takes when they are there, the queries it serves
 //! and asks, and how its process runs. The `blindswitch` binary collects them
-//! (`registry::SPECS`) and derives from them the services it knows, their runtimes,
-//! `blindswitch graph` (the Mermaid chart ARCHITECTURE.md embeds) and `graph --check`;
-//! a test there holds [`crate::access`]'s rules to the same specs.
+//! (`registry::SPECS`) and derives from them the services it knows, their runtimes, `up`'s
+//! start order ([`start_order`]), `blindswitch graph` (the Mermaid chart ARCHITECTURE.md
+//! embeds), `graph --check`, and the access table of a secured bus
+//! ([`crate::access::AccessTable::new`]).
 
 use std::collections::BTreeMap;
 
@@ -33,6 +34,10 @@ pub struct ServiceSpec {
     /// Control queries it asks only on some rigs (the supervisor resets a simulated world;
     /// on the real rig an operator places the bottle).
     pub may_ask: &'static [Query],
+    /// Control queries a tool asks with this service's identity, as its side of the work
+    /// (`collect` arms and starts the teacher as the supervisor's side of a demonstration):
+    /// its certificate may ask them, and no graph draws them.
+    pub tools_ask: &'static [Query],
     /// The threads of a process that runs it alone.
     pub workers: Workers,
     /// How that process is scheduled against the machine's others.
@@ -68,6 +73,52 @@ pub fn gaps(set: &[ServiceSpec]) -> Gaps {
         }
     }
     Gaps { unpublished: unpublished.into_values().collect(), unserved: unserved.into_values().collect() }
+}
+
+/// `set` in the order a rig starts it: a service after every other of the set that publishes
+/// a topic it needs or serves a query it asks, so that it does not spend its first moments
+/// waiting. The members of a loop (the hand needs the commands of a policy that needs the
+/// hand's state) start one after the other in `set`'s own order, once what the loop needs from
+/// outside it is up; otherwise too `set`'s order decides between services that could go next.
+pub fn start_order(set: &[ServiceSpec]) -> Vec<ServiceSpec> {
+    let n = set.len();
+    // provides[p][s]: p publishes something s needs, or serves something s asks.
+    let mut reach: Vec<Vec<bool>> = (0..n)
+        .map(|p| {
+            (0..n)
+                .map(|s| {
+                    p != s
+                        && (set[s].needs.iter().any(|t| set[p].publishes.contains(t))
+                            || set[s].asks.iter().any(|q| set[p].serves.contains(q)))
+                })
+                .collect()
+        })
+        .collect();
+    let provides = reach.clone();
+    for k in 0..n {
+        for a in 0..n {
+            for b in 0..n {
+                reach[a][b] = reach[a][b] || (reach[a][k] && reach[k][b]);
+            }
+        }
+    }
+    let same_loop = |a: usize, b: usize| a == b || (reach[a][b] && reach[b][a]);
+    let mut started = vec![false; n];
+    let mut order = Vec::with_capacity(n);
+    while order.len() < n {
+        // The first service not started whose loop's providers from outside the loop all are.
+        let next = (0..n)
+            .filter(|&s| !started[s])
+            .find(|&s| {
+                (0..n)
+                    .filter(|&m| same_loop(m, s))
+                    .all(|m| (0..n).all(|p| !provides[p][m] || started[p] || same_loop(p, s)))
+            })
+            .unwrap_or_else(|| (0..n).find(|&s| !started[s]).unwrap_or(0));
+        started[next] = true;
+        order.push(set[next]);
+    }
+    order
 }
 
 /// The graph of `specs` as a Mermaid flowchart: a node per service; a solid edge from a
@@ -137,6 +188,7 @@ mod tests {
             serves,
             asks,
             may_ask: &[],
+            tools_ask: &[],
             workers: Workers::One,
             priority: Priority::Loop,
         }

@@ -45,7 +45,7 @@ async fn raw_publisher(node: &Node, key: String) -> zenoh::pubsub::Publisher<'st
 async fn typed_messages_travel_with_their_header_and_values() {
     let port = free_port();
     let p = profile("t-typed", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
@@ -70,7 +70,7 @@ async fn typed_messages_travel_with_their_header_and_values() {
 async fn a_command_with_a_nan_target_is_dropped_and_counted_as_malformed() {
     let port = free_port();
     let p = profile("t-nan", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let mut sub = b.subscribe_queue::<HandCommand>(Topic::HandCommand, 64).await.unwrap();
@@ -99,7 +99,7 @@ async fn a_command_with_a_nan_target_is_dropped_and_counted_as_malformed() {
 async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
     let port = free_port();
     let p = profile("t-bad", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let key = p.rig.topic_key(Topic::HandState);
@@ -138,7 +138,7 @@ async fn malformed_and_wrong_type_payloads_are_dropped_and_counted() {
 async fn a_callback_subscriber_gets_every_good_message_in_order_and_can_publish_from_the_callback() {
     let port = free_port();
     let p = profile("t-callback", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     // beta answers every HandState with a HandCommand stamped like it, from Zenoh's receive
@@ -192,7 +192,7 @@ async fn a_callback_subscriber_gets_every_good_message_in_order_and_can_publish_
 async fn a_latest_value_subscriber_skips_stale_messages() {
     let port = free_port();
     let p = profile("t-latest", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let b = Node::start(&p, "beta").await.unwrap();
     let publisher = a.publisher::<HandState>(Topic::HandState).await.unwrap();
@@ -215,7 +215,7 @@ async fn a_latest_value_subscriber_skips_stale_messages() {
 async fn a_publisher_of_the_wrong_type_for_a_topic_is_refused() {
     let port = free_port();
     let p = profile("t-type", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let err = a.publisher::<HandCommand>(Topic::HandState).await.err().unwrap();
     assert!(err.to_string().contains("hand/state carries blindswitch_msgs/msg/HandState"), "{err}");
@@ -227,7 +227,7 @@ async fn a_publisher_of_the_wrong_type_for_a_topic_is_refused() {
 async fn services_are_listed_while_alive_with_their_counters() {
     let port = free_port();
     let p = profile("t-alive", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let a = Node::start(&p, "alpha").await.unwrap();
     let tool = blindswitch_bus::open_session(&p, "test").await.unwrap();
     let mut names = vec![];
@@ -269,7 +269,7 @@ async fn a_typed_endpoint_answers_refuses_a_malformed_body_by_field_and_keeps_se
 
     let port = free_port();
     let p = profile("t-endpoint", port);
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let server_node = Node::start(&p, "world").await.unwrap();
     let client = Node::start(&p, "caller").await.unwrap();
     let server = Server::declare(&server_node, WORLD_RESET).await.unwrap();

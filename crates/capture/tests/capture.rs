@@ -25,7 +25,7 @@ struct Rig {
 impl Rig {
     async fn start(rig: &str, settings: &RecorderSettings) -> Rig {
         let p = profile(rig);
-        let hub = Hub::start(&p).await.unwrap();
+        let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
         let node = Node::start(&p, "capturer").await.unwrap();
         let capture = Capture::start(&node, &p, settings).await.unwrap();
         Rig { hub, node, capture, dir: tempfile::tempdir().unwrap() }

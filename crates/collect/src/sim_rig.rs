@@ -122,7 +122,11 @@ pub async fn collect(bus: &BusArgs, args: CollectArgs) -> anyhow::Result<()> {
     }
 
     let cancel = blindswitch_bus::shutdown::on_signals();
-    let hub = if args.no_hub { None } else { Some(Hub::start(&profile).await?) };
+    let hub = if args.no_hub {
+        None
+    } else {
+        Some(Hub::start(&profile, &blindswitch_rig::registry::access_table()).await?)
+    };
     let services = start_services(&profile, &cancel).await?;
     let node = Node::start(&profile, "collect").await?;
     let mut labels = node.subscribe_queue::<TeacherState>(Topic::TeacherState, 8192).await?;

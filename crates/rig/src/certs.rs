@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use blindswitch_bus::access::{self, IDENTITIES};
+use blindswitch_bus::access;
 use blindswitch_schemas::keys::RigId;
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
@@ -89,7 +89,7 @@ pub fn certs(bus: &blindswitch_bus::cli::BusArgs, args: CertsArgs) -> anyhow::Re
             let written = init(&dir, &rig, &hub_hosts, force, days)?;
             println!("certs: a CA and {} certificates of rig {rig} in {}", written - 1, dir.display());
             println!("  ca.pem (trust), ca.key (keep on the rig machine), <identity>.pem + .key:");
-            for id in IDENTITIES {
+            for id in crate::registry::access_table().identities() {
                 println!("  {:<11} {}", id.name, id.role);
             }
             println!(
@@ -99,7 +99,7 @@ pub fn certs(bus: &blindswitch_bus::cli::BusArgs, args: CertsArgs) -> anyhow::Re
             Ok(())
         }
         CertsCommand::List => {
-            for id in IDENTITIES {
+            for id in crate::registry::access_table().identities() {
                 let topics: Vec<String> = id.publishes.iter().map(|t| t.path()).collect();
                 let serves: Vec<&str> = id.serves.iter().map(|q| q.path()).collect();
                 let asks: Vec<&str> = id.asks.iter().map(|q| q.path()).collect();
@@ -182,7 +182,7 @@ fn issue(
     let bundles = dir.join("bundles");
     create_private_dir(&bundles)?;
     let mut written = 0;
-    for id in IDENTITIES {
+    for id in crate::registry::access_table().identities() {
         // Only hubs are dialled, so only their certificates name hosts; the others are told
         // apart by their common name, which the hub's access control reads. A relay (a hub
         // chained to the rig's on a GPU host) is dialled by that host's own services.
@@ -267,7 +267,7 @@ mod tests {
         let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
         assert_eq!(mode(&tls.join("ca.key")), 0o600);
         assert_eq!(mode(&tls), 0o700);
-        for id in IDENTITIES {
+        for id in crate::registry::access_table().identities() {
             assert_eq!(mode(&tls.join(format!("{}.key", id.name))), 0o600, "{}", id.name);
             let bundle = tls.join("bundles").join(id.name);
             let mut files: Vec<String> = std::fs::read_dir(&bundle)

@@ -178,7 +178,7 @@ pub(crate) async fn run(bus: &BusArgs, evaluation: &Evaluation, report: &Report)
         .chain(std::iter::once(blindswitch_supervisor::SERVICE))
         .collect();
     if !evaluation.external {
-        hub = Some(Hub::start(&profile).await?);
+        hub = Some(Hub::start(&profile, &crate::registry::access_table()).await?);
         for name in &rig_services {
             rig_children.push(((*name).to_owned(), crate::up::spawn_service(&bus, name)?));
         }

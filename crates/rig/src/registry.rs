@@ -6,10 +6,9 @@ use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
 
 /// Every service this build knows, each as its crate declares it (`SPEC`), in the order
-/// `blindswitch graph` draws them (`up` starts a profile's services in the profile's order). The
-/// names, the runtimes, `blindswitch graph` and `graph --check` come from
-/// here; `tests::the_access_table_grants_each_service_what_its_spec_declares` holds
-/// `blindswitch_bus::access` to the same.
+/// `blindswitch graph` draws them. The names, the runtimes, `up`'s start order
+/// ([`start_order`]), `blindswitch graph`, `graph --check` and the access table of a secured
+/// bus ([`access_table`]) come from here.
 pub const SPECS: &[ServiceSpec] = &[
     blindswitch_world::SPEC,
     blindswitch_hand::SPEC,
@@ -21,9 +20,30 @@ pub const SPECS: &[ServiceSpec] = &[
     blindswitch_supervisor::SPEC,
 ];
 
+/// Who may do what on a secured rig of this build: each service as its spec declares it, and
+/// the tools' identities (`blindswitch certs init` makes a certificate for each; a secured hub
+/// enforces it).
+pub fn access_table() -> blindswitch_bus::access::AccessTable {
+    blindswitch_bus::access::AccessTable::new(SPECS)
+}
+
 /// The spec of the service named `name`, if this build has one.
 pub fn spec(name: &str) -> Option<&'static ServiceSpec> {
     SPECS.iter().find(|s| s.name == name)
+}
+
+/// `names` (a profile's services) in the order `up` starts them: each after the services that
+/// publish what it needs and serve what it asks (`blindswitch_bus::spec::start_order`).
+pub fn start_order(names: &[String]) -> anyhow::Result<Vec<String>> {
+    let set = names
+        .iter()
+        .map(|n| {
+            spec(n)
+                .copied()
+                .with_context(|| format!("{n:?} is not a service of this build (known: {})", known()))
+        })
+        .collect::<anyhow::Result<Vec<ServiceSpec>>>()?;
+    Ok(blindswitch_bus::spec::start_order(&set).into_iter().map(|s| s.name.to_owned()).collect())
 }
 
 /// The names of [`SPECS`], for errors that list them.
@@ -167,44 +187,68 @@ mod tests {
     }
 
     #[test]
-    fn the_access_table_grants_each_service_what_its_spec_declares() {
+    fn the_access_table_has_every_service_as_its_spec_declares_and_one_publisher_or_server_each() {
+        use blindswitch_bus::access::{self, AccessTable};
+        use blindswitch_schemas::keys::{services, Topic};
+        let table = access_table();
+        let names: Vec<&str> = table.identities().iter().map(|i| i.name).collect();
+        let mut sorted = names.clone();
+        sorted.sort_unstable();
+        let mut known = access::NAMES.to_vec();
+        known.sort_unstable();
+        assert_eq!(sorted, known, "the names a node may present are the table's");
         for spec in SPECS {
-            let id = blindswitch_bus::access::IDENTITIES
-                .iter()
-                .find(|i| i.name == spec.name)
-                .unwrap_or_else(|| panic!("no identity for the service {}", spec.name));
-            let topics = |t: &[blindswitch_schemas::keys::Topic]| {
-                let mut paths: Vec<String> = t.iter().map(|t| t.path()).collect();
-                paths.sort();
-                paths
-            };
-            let queries = |q: &mut dyn Iterator<Item = &Query>| {
-                let mut paths: Vec<&str> = q.map(|q| q.path()).collect();
-                paths.sort_unstable();
-                paths
-            };
-            assert!(id.service, "{}", spec.name);
-            assert_eq!(topics(id.publishes), topics(spec.publishes), "{} publishes", spec.name);
-            assert_eq!(
-                queries(&mut id.serves.iter()),
-                queries(&mut spec.serves.iter()),
-                "{} serves",
-                spec.name
-            );
-            // `collect` drives the teacher with the supervisor's identity: it is the
-            // supervisor's side of a demonstration.
-            let collect: &[Query] = if spec.name == blindswitch_supervisor::SERVICE {
-                &[Query::TeacherArm, Query::TeacherStart]
-            } else {
-                &[]
-            };
-            assert_eq!(
-                queries(&mut id.asks.iter()),
-                queries(&mut spec.asks.iter().chain(spec.may_ask).chain(collect)),
-                "{} asks",
-                spec.name
-            );
+            let id = table.identity(spec.name).expect("every service has its identity");
+            assert_eq!(*id, blindswitch_bus::access::Identity::of_service(spec));
         }
+        let ids = table.identities();
+        for topic in Topic::ALL {
+            assert!(ids.iter().any(|i| i.publishes.contains(&topic)), "nobody may publish {topic:?}");
+        }
+        for query in Query::ALL {
+            let servers: Vec<_> = ids.iter().filter(|i| i.serves.contains(&query)).collect();
+            assert_eq!(servers.len(), 1, "{query:?} has {} servers", servers.len());
+            assert!(ids.iter().any(|i| i.asks.contains(&query)), "nobody may ask {query:?}");
+        }
+        // What the specs say decides who may move the hand or reset the world: a test of the
+        // specs, since the table is them.
+        let commanders: Vec<_> =
+            ids.iter().filter(|i| i.publishes.contains(&Topic::HandCommand)).map(|i| i.name).collect();
+        assert_eq!(commanders, [services::TEACHER, services::POLICY]);
+        let resetters: Vec<_> =
+            ids.iter().filter(|i| i.asks.contains(&Query::WorldReset)).map(|i| i.name).collect();
+        assert_eq!(resetters, [services::SUPERVISOR]);
+        // `collect` arms the teacher as the supervisor's side of a demonstration.
+        let supervisor = table.identity(services::SUPERVISOR).expect("the supervisor's identity");
+        assert!(
+            supervisor.asks.contains(&Query::TeacherArm) && supervisor.asks.contains(&Query::TeacherStart)
+        );
+        assert_eq!(table, AccessTable::new(SPECS));
+    }
+
+    #[test]
+    fn up_starts_what_a_service_needs_before_it_and_breaks_the_loop_in_the_profiles_order() {
+        let names = |v: &[&str]| v.iter().map(|s| (*s).to_owned()).collect::<Vec<String>>();
+        // The real rig: the skin and the recorder need nothing; the encoder needs the skin;
+        // the hand needs a policy that needs the hand (the loop): the hand goes first of it.
+        let real = ["hand", "tactile", "recorder", "encoder", "policy", "supervisor"];
+        assert_eq!(
+            start_order(&names(&real)).expect("known services"),
+            names(&["tactile", "recorder", "encoder", "hand", "policy", "supervisor"])
+        );
+        assert_eq!(
+            start_order(&names(&["world", "recorder"])).expect("known"),
+            names(&["world", "recorder"])
+        );
+        // On the sim rig the skin's frames, the encoder and the policy close a loop through
+        // the world; the supervisor, which only consumes, goes after it whatever the order.
+        let backwards = ["supervisor", "policy", "encoder", "recorder", "world"];
+        assert_eq!(
+            start_order(&names(&backwards)).expect("known"),
+            names(&["policy", "encoder", "recorder", "world", "supervisor"])
+        );
+        let e = start_order(&names(&["world", "wrold"])).expect_err("no service wrold");
+        assert!(format!("{e:#}").contains("wrold"), "{e:#}");
     }
 
     #[test]

@@ -148,12 +148,14 @@ pub async fn up(bus: &BusArgs, args: UpArgs) -> anyhow::Result<()> {
     let profile = bus.profile()?;
     let names = if args.only.is_empty() { profile.services.clone() } else { args.only.clone() };
     registry::check(&profile, &names)?;
+    // Each after what it needs, from the specs; the profile's order only within a loop.
+    let names = registry::start_order(&names)?;
     let restart = settings(&profile)?;
     let cancel = shutdown::on_signals();
     if let Some(limit) = args.run_for {
         shutdown::cancel_after(&cancel, limit);
     }
-    let hub = if args.no_hub { None } else { Some(Hub::start(&profile).await?) };
+    let hub = if args.no_hub { None } else { Some(Hub::start(&profile, &registry::access_table()).await?) };
     let hub_text = if args.no_hub { "joined".to_owned() } else { profile.hub.listen.join(",") };
 
     if args.process_per_service {
@@ -373,13 +375,17 @@ pub async fn hub(bus: &BusArgs, args: HubArgs) -> anyhow::Result<()> {
     profile.hub.connect.extend(args.chain);
     if args.print_config {
         profile.check_open_hub()?;
-        let config =
-            blindswitch_bus::config::hub_config(&profile.hub, profile.zenoh.tls.as_ref(), &profile.rig)?;
+        let config = blindswitch_bus::config::hub_config(
+            &profile.hub,
+            profile.zenoh.tls.as_ref(),
+            &profile.rig,
+            &registry::access_table(),
+        )?;
         println!("{config}");
         return Ok(());
     }
     let cancel = shutdown::on_signals();
-    let hub = Hub::start(&profile).await?;
+    let hub = Hub::start(&profile, &registry::access_table()).await?;
     println!("hub: listening on {}", profile.hub.listen.join(","));
     if !profile.hub.connect.is_empty() {
         println!("hub: chained to {}", profile.hub.connect.join(","));

@@ -322,11 +322,12 @@ pub async fn topic(bus: &BusArgs, args: TopicArgs) -> anyhow::Result<()> {
 /// On a secured bus, why the hub's access control drops what this tool publishes on `topic`
 /// (its identity does not own the topic); `None` where it is delivered.
 fn denied_publish(profile: &blindswitch_bus::RigProfile, topic: Topic) -> anyhow::Result<Option<String>> {
-    use blindswitch_bus::access;
     use blindswitch_bus::config::{identity_for, Role};
     let Some(tls) = &profile.zenoh.tls else { return Ok(None) };
     let name = identity_for(tls, Role::Tool, "topic pub")?;
-    let allowed = access::identity(&name).is_some_and(|i| i.publishes.contains(&topic));
+    let allowed = blindswitch_rig::registry::access_table()
+        .identity(&name)
+        .is_some_and(|i| i.publishes.contains(&topic));
     Ok((!allowed).then(|| {
         format!(
             "denied: identity `{name}` may not publish {} on this secured bus, so the hub dropped every message (`blindswitch certs list` says who may)",

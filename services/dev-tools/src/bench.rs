@@ -284,7 +284,7 @@ async fn sim_bench(bus: &BusArgs, seconds: f64, runs: u32, json: bool) -> anyhow
     let port = free_port()?;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     profile.apply(&blindswitch_bus::BusOverrides::own_hub("bench-sim", &endpoint))?;
-    let hub = blindswitch_bus::Hub::start(&profile).await?;
+    let hub = blindswitch_bus::Hub::start(&profile, &blindswitch_rig::registry::access_table()).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let world_node = Node::start(&profile, blindswitch_world::SERVICE).await?;
     let world_profile = profile.clone();
@@ -526,7 +526,7 @@ async fn bus_bench(
                 "--listen".into(),
                 format!("{proto}/127.0.0.1:0"),
             ]);
-            Some(blindswitch_bus::Hub::start(&profile).await?)
+            Some(blindswitch_bus::Hub::start(&profile, &blindswitch_rig::registry::access_table()).await?)
         }
     };
     let node = Node::start(&profile, "bench").await?;
@@ -668,7 +668,7 @@ async fn hand_bench(bus: &BusArgs, seconds: f64, json: bool) -> anyhow::Result<(
         ..blindswitch_bus::BusOverrides::own_hub("bench-hand", &endpoint)
     })?;
     profile.set_value(&blindswitch_hand::HandSettings::override_bus(&format!("cannelloni:{at}")))?;
-    let hub = blindswitch_bus::Hub::start(&profile).await?;
+    let hub = blindswitch_bus::Hub::start(&profile, &blindswitch_rig::registry::access_table()).await?;
     let cancel = tokio_util::sync::CancellationToken::new();
     let node = Node::start(&profile, blindswitch_hand::SERVICE).await?;
     let (p, c) = (profile.clone(), cancel.clone());

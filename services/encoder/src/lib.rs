@@ -42,6 +42,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::EncoderStart],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // The threads a process running only this service uses: one, for the start query (frames
     // are encoded on Zenoh's receive thread).
     workers: blindswitch_bus::cli::Workers::One,

@@ -52,6 +52,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // One message loop: the hand's 333 Hz cycle and the tick's command.
     workers: blindswitch_bus::cli::Workers::One,
     // On the loop's path.

@@ -57,6 +57,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::PolicyStart, Query::PolicyStop],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // The threads a process running only this service uses: one, for the start and stop
     // queries (the ticks are answered on Zenoh's receive thread).
     workers: blindswitch_bus::cli::Workers::One,

@@ -24,6 +24,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // It writes and compresses MCAP chunks beside taking every message.
     workers: blindswitch_bus::cli::Workers::PerCore,
     // Off the loop's path.

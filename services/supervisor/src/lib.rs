@@ -52,6 +52,8 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     asks: &[Query::EncoderStart, Query::PolicyStart, Query::PolicyStop],
     // Only with `judge = "world"`: an operator places the real rig's bottle.
     may_ask: &[Query::WorldReset, Query::WorldObjects],
+    // `collect` is the supervisor's side of a demonstration: it arms and starts the teacher.
+    tools_ask: &[Query::TeacherArm, Query::TeacherStart],
     // It writes trials to SQLite and per-trial recordings beside its trial loop.
     workers: blindswitch_bus::cli::Workers::PerCore,
     // Off the loop's path (it judges from stamped messages, records and stores), so the loop

@@ -28,7 +28,7 @@ async fn until(want: bool, watch: &Liveliness) -> bool {
 #[tokio::test(flavor = "multi_thread")]
 async fn the_watch_sees_a_policy_that_was_there_before_it_and_sees_it_go() {
     let p = profile("t-liveliness");
-    let hub = Hub::start(&p).await.unwrap();
+    let hub = Hub::start(&p, &blindswitch_bus::access::AccessTable::new(&[])).await.unwrap();
     let policy = Node::start(&p, services::POLICY).await.unwrap();
     let supervisor = Node::start(&p, services::SUPERVISOR).await.unwrap();
     let watch = Liveliness::watch(&supervisor, services::POLICY).await.unwrap();

@@ -40,6 +40,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // One message loop: a XELA frame in, a `TactileFrame` out.
     workers: blindswitch_bus::cli::Workers::One,
     // On the loop's path.

@@ -33,6 +33,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::TeacherArm, Query::TeacherStart, Query::TeacherJudge],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // One message loop: a tick's `WorldState` in, its command out.
     workers: blindswitch_bus::cli::Workers::One,
     // On the loop's path.

@@ -52,6 +52,7 @@ pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     serves: &[Query::WorldReset, Query::WorldObjects],
     asks: &[],
     may_ask: &[],
+    tools_ask: &[],
     // One message loop: a frame stepped and published, a tick's command taken.
     workers: blindswitch_bus::cli::Workers::One,
     // On the loop's path.
