@@ -280,25 +280,85 @@ mod tests {
         assert_eq!(gaps.unserved, vec![(Query::EncoderStart, vec!["supervisor"])]);
     }
 
+    /// A container of the compose file.
+    #[derive(Debug, Default)]
+    struct Container {
+        name: String,
+        /// The service it runs (`command: ["service", NAME]`); none for the hub.
+        service: Option<String>,
+        depends_on: Vec<String>,
+        /// The service its health check requires (`services --require NAME`).
+        health: Option<String>,
+    }
+
+    /// The containers of a compose file, read line by line as the file is written (one
+    /// container per two-space block under `services:`; the commented-out ones not run).
+    fn compose_containers(text: &str) -> Vec<Container> {
+        let mut containers = Vec::new();
+        let mut in_services = false;
+        for line in text.lines().filter(|l| !l.trim_start().starts_with('#') && !l.trim().is_empty()) {
+            if !line.starts_with(' ') {
+                in_services = line == "services:";
+                continue;
+            }
+            if !in_services {
+                continue;
+            }
+            if let Some(name) = line.strip_prefix("  ").and_then(|l| l.strip_suffix(':')) {
+                if !name.starts_with(' ') {
+                    containers.push(Container { name: name.to_owned(), ..Container::default() });
+                    continue;
+                }
+            }
+            let Some(last) = containers.last_mut() else { continue };
+            let l = line.trim();
+            if let Some(rest) =
+                l.strip_prefix("command: [\"service\", \"").and_then(|r| r.strip_suffix("\"]"))
+            {
+                last.service = Some(rest.to_owned());
+            } else if let Some(list) = l.strip_prefix("depends_on: [").and_then(|r| r.strip_suffix(']')) {
+                last.depends_on = list.split(',').map(|d| d.trim().to_owned()).collect();
+            } else if let Some((_, rest)) = l.split_once("\"--require\", \"") {
+                last.health = rest.split_once('"').map(|(name, _)| name.to_owned());
+            }
+        }
+        containers
+    }
+
     #[test]
-    fn the_compose_files_services_are_of_this_build_and_leave_nothing_unanswered() {
+    fn the_compose_file_runs_the_sim_rig_with_evals_services_each_after_what_it_needs() {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy/compose/compose.yaml");
         let text = std::fs::read_to_string(&path).expect("compose.yaml reads");
-        // Each container runs `blindswitch service NAME`; the commented-out drivers of the real
-        // rig are not run.
-        let names: Vec<&str> = text
-            .lines()
-            .filter(|l| !l.trim_start().starts_with('#'))
-            .filter_map(|l| l.trim().strip_prefix("command: [\"service\", \""))
-            .filter_map(|rest| rest.strip_suffix("\"]"))
-            .collect();
-        assert!(names.len() >= 2, "{}: no `service` commands read in it: {names:?}", path.display());
-        let set: Vec<ServiceSpec> = names
-            .iter()
-            .map(|n| *spec(n).unwrap_or_else(|| panic!("compose runs {n}, no service of this build")))
-            .collect();
+        let containers = compose_containers(&text);
+        let names: Vec<String> = containers.iter().filter_map(|c| c.service.clone()).collect();
+        assert!(names.len() >= 2, "{}: no `service` commands read in it: {containers:?}", path.display());
+        // The same services as the sim profile with what eval starts beside it.
+        let sim = RigProfile::load("sim").expect("the sim profile loads");
+        let want = profile_with(&sim, &["encoder", "policy", "supervisor"]).expect("known services");
+        let mut sorted = names.clone();
+        sorted.sort();
+        let mut want_names: Vec<String> = want.iter().map(|s| s.name.to_owned()).collect();
+        want_names.sort();
+        assert_eq!(sorted, want_names, "{}: the containers are not the sim rig's services", path.display());
+        let set: Vec<ServiceSpec> = names.iter().filter_map(|n| spec(n)).copied().collect();
         let gaps = blindswitch_bus::spec::gaps(&set);
         assert!(gaps.is_empty(), "compose.yaml: {gaps:?}");
+        // Each container after the hub and only after services `up` would start before it;
+        // its health check asks for its own service.
+        let order = start_order(&names).expect("known services");
+        let position = |n: &str| order.iter().position(|o| o == n);
+        for Container { name: container, service, depends_on: depends, health } in &containers {
+            let Some(service) = service else { continue };
+            assert_eq!(container, service, "the container is named for its service");
+            assert!(depends.iter().any(|d| d == "hub"), "{container} starts before the hub: {depends:?}");
+            for d in depends.iter().filter(|d| *d != "hub") {
+                assert!(
+                    position(d) < position(service),
+                    "{container} waits for {d}, which `up` starts after it ({order:?})"
+                );
+            }
+            assert_eq!(health.as_deref(), Some(service.as_str()), "{container}'s health check");
+        }
     }
 
     #[test]

@@ -39,8 +39,8 @@ use blindswitch_results::store::Store;
 /// The service's name on the bus.
 pub const SERVICE: &str = services::SUPERVISOR;
 
-/// What this service is on the bus: the graph `blindswitch graph` draws and the access
-/// table is checked against.
+/// What this service is on the bus: its part of the graph `blindswitch graph` draws, and
+/// what its certificate may do on a secured bus.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     name: SERVICE,
     role: "the supervisor: resets the world, starts and stops encoder and policy, stores trials",

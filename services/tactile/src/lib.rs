@@ -29,8 +29,8 @@ use tokio_util::sync::CancellationToken;
 /// The service's name on the bus.
 pub const SERVICE: &str = blindswitch_schemas::keys::services::TACTILE;
 
-/// What this service is on the bus: the graph `blindswitch graph` draws and the access
-/// table is checked against.
+/// What this service is on the bus: its part of the graph `blindswitch graph` draws, and
+/// what its certificate may do on a secured bus.
 pub const SPEC: blindswitch_bus::ServiceSpec = blindswitch_bus::ServiceSpec {
     name: SERVICE,
     role: "the uSkin driver",
