@@ -75,6 +75,15 @@ fn every_kind_of_bad_file_is_one_error_line_naming_it_exit_2_and_nothing_written
         (&["bench", "bus", "--count", "10"], &["blindswitch-dev bench bus --count 10"]),
         (&["--set", "recoder.dir=x", "up", "--for", "1s"], &["`[recoder]`", "not a section"]),
         (&["--set", "up.restart=sometimes", "up", "--for", "1s"], &["section [up]", "on-failure"]),
+        // A recording is never written over (the recorder's typed error, through the CLI).
+        (
+            &["--rig-id", "it-bad-record", "record", "--out", profile, "--for", "1s"],
+            &[profile, "exists already"],
+        ),
+        (
+            &["up", "--only", "wrold", "--for", "1s"],
+            &["services[0] = \"wrold\"", "not a service of this build"],
+        ),
     ];
     for (args, says) in cases {
         let (code, stderr) = run(args);

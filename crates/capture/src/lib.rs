@@ -22,10 +22,9 @@ use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
 
-use anyhow::Context;
-use blindswitch_bus::{declared_type, wall_ns, Node, RawQueue, RawSample, RawWaker, RigProfile};
-use blindswitch_calibration::{Calibration, CalibrationSettings};
-use blindswitch_recording::{Compression, RecordingWriter, WriterOptions};
+use blindswitch_bus::{declared_type, wall_ns, BusError, Node, RawQueue, RawSample, RawWaker, RigProfile};
+use blindswitch_calibration::{Calibration, CalibrationError, CalibrationSettings};
+use blindswitch_recording::{Compression, RecordingError, RecordingWriter, WriterOptions};
 use blindswitch_schemas::keys::RigId;
 use blindswitch_schemas::keys::Topic;
 use blindswitch_schemas::{AnyMessage, MessageType};
@@ -33,6 +32,54 @@ use serde::Deserialize;
 
 /// The rig-profile section the settings come from (the recorder service's).
 pub const SECTION: &str = blindswitch_schemas::keys::services::RECORDER;
+
+/// Why a capture could not start, or a recording could not be written. Names the profile
+/// field or the file.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum CaptureError {
+    /// The profile's recorder section or its calibration is wrong.
+    #[error(transparent)]
+    Profile(#[from] blindswitch_bus::profile::ProfileError),
+    /// The profile's `recorder.compression` names no compression.
+    #[error("rig profile {origin}: recorder.compression: {reason}")]
+    Compression {
+        /// The profile.
+        origin: String,
+        /// What is wrong with the value.
+        reason: String,
+    },
+    /// The rig's calibration, which a recording carries, could not be read.
+    #[error(transparent)]
+    Calibration(#[from] CalibrationError),
+    /// The subscription to the rig failed.
+    #[error(transparent)]
+    Bus(#[from] BusError),
+    /// The writer thread could not start.
+    #[error("cannot start the recording's writer thread: {0}")]
+    Thread(std::io::Error),
+    /// The writer thread is gone (it panicked), or is so far behind that its commands queue up.
+    #[error("the recording's writer thread is {0}")]
+    Writer(&'static str),
+    /// A close with no recording open.
+    #[error("no recording is open")]
+    NotOpen,
+    /// A file (a recording or its next part) could not be written; the recording takes
+    /// nothing more after it.
+    #[error(transparent)]
+    Recording(#[from] RecordingError),
+}
+
+impl CaptureError {
+    /// Whether the input is to blame (the profile, the calibration, a recording's path),
+    /// rather than the machine: the command line exits 2 for these, as for any bad input.
+    pub fn is_bad_input(&self) -> bool {
+        matches!(
+            self,
+            Self::Profile(_) | Self::Compression { .. } | Self::Calibration(_) | Self::Recording(_)
+        )
+    }
+}
 
 /// The `[recorder]` section of a rig profile.
 #[derive(Debug, Clone, Deserialize)]
@@ -125,7 +172,7 @@ struct Bounds {
 
 enum Command {
     Open(Box<OpenFile>),
-    Close(tokio::sync::oneshot::Sender<anyhow::Result<RecorderReport>>),
+    Close(tokio::sync::oneshot::Sender<Result<RecorderReport, CaptureError>>),
     Stop,
 }
 
@@ -135,10 +182,11 @@ impl Capture {
         node: &Node,
         profile: &RigProfile,
         settings: &RecorderSettings,
-    ) -> anyhow::Result<Capture> {
-        let compression: Compression = settings.compression.parse().map_err(|e: String| {
-            anyhow::anyhow!("rig profile {}: recorder.compression: {e}", profile.origin)
-        })?;
+    ) -> Result<Capture, CaptureError> {
+        let compression: Compression = settings
+            .compression
+            .parse()
+            .map_err(|reason: String| CaptureError::Compression { origin: profile.origin.clone(), reason })?;
         let mut metadata: std::collections::BTreeMap<String, String> = [
             ("rig".to_owned(), profile.rig.to_string()),
             ("rig_kind".to_owned(), profile.kind().name().to_owned()),
@@ -164,7 +212,7 @@ impl Capture {
         std::thread::Builder::new()
             .name("recorder-writer".into())
             .spawn(move || write_loop(&queue, &commands, flush_every, &counters))
-            .context("cannot start the writer thread")?;
+            .map_err(CaptureError::Thread)?;
         let bounds =
             Bounds { options, split_bytes: settings.split_mb << 20, keep_bytes: settings.keep_mb << 20 };
         Ok(Capture { control, waker, bounds, settled })
@@ -178,9 +226,8 @@ impl Capture {
 
     /// Starts writing into a new file at `path` (closing the one open, if any): every message
     /// that arrives from now on goes into it.
-    pub fn open(&self, path: &Path) -> anyhow::Result<()> {
-        let writer = RecordingWriter::create(path, &self.bounds.options)
-            .with_context(|| format!("cannot start the recording {}", path.display()))?;
+    pub fn open(&self, path: &Path) -> Result<(), CaptureError> {
+        let writer = RecordingWriter::create(path, &self.bounds.options)?;
         let file = OpenFile {
             report: RecorderReport {
                 path: path.to_owned(),
@@ -198,10 +245,10 @@ impl Capture {
 
     /// Closes the open file with everything that arrived before this call; its report, or why
     /// it failed (a full disk).
-    pub async fn close(&self) -> anyhow::Result<RecorderReport> {
+    pub async fn close(&self) -> Result<RecorderReport, CaptureError> {
         let (reply, report) = tokio::sync::oneshot::channel();
         self.send(Command::Close(reply))?;
-        let report = report.await.context("the recording's writer thread is gone")??;
+        let report = report.await.map_err(|_| CaptureError::Writer("gone"))??;
         tracing::info!(
             path = %report.path.display(),
             messages = report.written.values().sum::<u64>(),
@@ -211,12 +258,10 @@ impl Capture {
         Ok(report)
     }
 
-    fn send(&self, command: Command) -> anyhow::Result<()> {
+    fn send(&self, command: Command) -> Result<(), CaptureError> {
         self.control.try_send(command).map_err(|e| match e {
-            mpsc::TrySendError::Full(_) => {
-                anyhow::anyhow!("the recording's writer thread is behind on its commands")
-            }
-            mpsc::TrySendError::Disconnected(_) => anyhow::anyhow!("the recording's writer thread is gone"),
+            mpsc::TrySendError::Full(_) => CaptureError::Writer("behind on its commands"),
+            mpsc::TrySendError::Disconnected(_) => CaptureError::Writer("gone"),
         })?;
         // Queued behind the samples that came before: the writer acts on the command exactly
         // there. A full queue loses the wake; the writer then sees the command at its timeout.
@@ -238,7 +283,7 @@ struct OpenFile {
     bounds: Bounds,
     last_flush: std::time::Instant,
     /// The first write error: the file takes nothing more and its close reports it.
-    failed: Option<anyhow::Error>,
+    failed: Option<CaptureError>,
     /// The newest stamp written per key of a state topic.
     newest_state: HashMap<String, u64>,
 }
@@ -270,15 +315,13 @@ impl OpenFile {
         self.last_flush = blindswitch_bus::clock::wall_instant();
     }
 
-    fn flush_and_split(&mut self) -> anyhow::Result<()> {
+    fn flush_and_split(&mut self) -> Result<(), CaptureError> {
         self.writer.flush()?;
         let size = std::fs::metadata(self.writer.path()).map(|m| m.len()).unwrap_or(0);
         if self.bounds.split_bytes > 0 && size >= self.bounds.split_bytes {
             let next = part_path(&self.report.path, self.report.parts.len());
-            let full = std::mem::replace(
-                &mut self.writer,
-                RecordingWriter::create(&next, &self.bounds.options).context("cannot start the next part")?,
-            );
+            let full =
+                std::mem::replace(&mut self.writer, RecordingWriter::create(&next, &self.bounds.options)?);
             full.finish()?;
             tracing::info!(part = %next.display(), "recording split");
             self.report.parts.push(next);
@@ -287,7 +330,7 @@ impl OpenFile {
         Ok(())
     }
 
-    fn finish(self) -> anyhow::Result<RecorderReport> {
+    fn finish(self) -> Result<RecorderReport, CaptureError> {
         if let Some(e) = self.failed {
             return Err(e);
         }
@@ -334,9 +377,7 @@ fn write_loop(
                         }
                     }
                     Command::Close(reply) => {
-                        let report = file
-                            .take()
-                            .map_or_else(|| Err(anyhow::anyhow!("no recording is open")), OpenFile::finish);
+                        let report = file.take().map_or_else(|| Err(CaptureError::NotOpen), OpenFile::finish);
                         let _ = reply.send(report);
                     }
                     Command::Stop => {
@@ -387,7 +428,7 @@ fn record(
     newest_state: &mut HashMap<String, u64>,
     warned_keys: &mut HashSet<String>,
     counters: &blindswitch_bus::Counters,
-) -> anyhow::Result<()> {
+) -> Result<(), CaptureError> {
     let ty = match Topic::from_key(&sample.key) {
         Some((_, topic)) => Some(topic.message_type()),
         None => declared_type(&sample.encoding).and_then(MessageType::by_name),

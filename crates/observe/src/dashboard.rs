@@ -533,7 +533,7 @@ fn filters(query: Option<&str>) -> anyhow::Result<ResultsFilter> {
 async fn trials(state: &State, filter: &ResultsFilter) -> anyhow::Result<Vec<TrialRecord>> {
     match &state.db {
         Some(db) => Ok(Store::open_existing(db)?.query(filter)?),
-        None => query_results(&state.session, &state.rig, filter).await,
+        None => Ok(query_results(&state.session, &state.rig, filter).await?),
     }
 }
 

@@ -36,7 +36,7 @@ pub async fn latency_probes(
     session: &zenoh::Session,
     rig: &blindswitch_schemas::keys::RigId,
     latency: Arc<Mutex<Latency>>,
-) -> anyhow::Result<Vec<zenoh::pubsub::Subscriber<()>>> {
+) -> Result<Vec<zenoh::pubsub::Subscriber<()>>, blindswitch_bus::BusError> {
     let mut subs = Vec::new();
     for topic in [Topic::TactileRaw, Topic::PolicyOutput, Topic::HandCommand] {
         let l = latency.clone();
@@ -81,7 +81,10 @@ pub async fn latency_probes(
                 }
             })
             .await
-            .map_err(|e| anyhow::anyhow!("subscribe to {topic:?}: {e}"))?;
+            .map_err(|cause| blindswitch_bus::BusError::Zenoh {
+                what: format!("subscribe to {}", topic.path()),
+                cause,
+            })?;
         subs.push(sub);
     }
     Ok(subs)

@@ -1,6 +1,7 @@
 //! The services this build can run, by name. Profiles list services by these names.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
+use blindswitch_bus::profile::ProfileError;
 use blindswitch_bus::{Node, RigProfile, ServiceSpec};
 use tokio_util::sync::CancellationToken;
 use tracing::Instrument;
@@ -20,6 +21,39 @@ pub const SPECS: &[ServiceSpec] = &[
     blindswitch_supervisor::SPEC,
 ];
 
+/// Why a profile's services cannot run on this build. Names the profile, the entry and the
+/// services there are.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum RegistryError {
+    /// A profile lists a service this build does not have.
+    #[error(
+        "rig profile {origin}: services[{index}] = {name:?} is not a service of this build (known: {known})"
+    )]
+    NotInProfile {
+        /// The profile.
+        origin: String,
+        /// The entry of its `services`.
+        index: usize,
+        /// The name there.
+        name: String,
+        /// The services this build has.
+        known: String,
+    },
+    /// A service named on the command line (`up --only`, `service NAME`) this build does not
+    /// have.
+    #[error("{name:?} is not a service of this build (known: {known})")]
+    Unknown {
+        /// The name.
+        name: String,
+        /// The services this build has.
+        known: String,
+    },
+    /// A section of the profile is no section of this build, or its service refuses a setting.
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
+}
+
 /// Who may do what on a secured rig of this build: each service as its spec declares it, and
 /// the tools' identities (`blindswitch certs init` makes a certificate for each; a secured hub
 /// enforces it).
@@ -34,15 +68,11 @@ pub fn spec(name: &str) -> Option<&'static ServiceSpec> {
 
 /// `names` (a profile's services) in the order `up` starts them: each after the services that
 /// publish what it needs and serve what it asks (`blindswitch_bus::spec::start_order`).
-pub fn start_order(names: &[String]) -> anyhow::Result<Vec<String>> {
+pub fn start_order(names: &[String]) -> Result<Vec<String>, RegistryError> {
     let set = names
         .iter()
-        .map(|n| {
-            spec(n)
-                .copied()
-                .with_context(|| format!("{n:?} is not a service of this build (known: {})", known()))
-        })
-        .collect::<anyhow::Result<Vec<ServiceSpec>>>()?;
+        .map(|n| spec(n).copied().ok_or_else(|| RegistryError::Unknown { name: n.clone(), known: known() }))
+        .collect::<Result<Vec<ServiceSpec>, _>>()?;
     Ok(blindswitch_bus::spec::start_order(&set).into_iter().map(|s| s.name.to_owned()).collect())
 }
 
@@ -64,23 +94,24 @@ pub fn service_runtime(service: &str) -> std::io::Result<tokio::runtime::Runtime
 }
 
 /// Checks that every service a profile lists is known, naming the profile and entry if not.
-pub fn check(profile: &RigProfile, names: &[String]) -> anyhow::Result<()> {
-    for (i, name) in names.iter().enumerate() {
+pub fn check(profile: &RigProfile, names: &[String]) -> Result<(), RegistryError> {
+    for (index, name) in names.iter().enumerate() {
         if spec(name).is_none() {
-            bail!(
-                "rig profile {}: services[{i}] = {name:?} is not a service of this build (known: {})",
-                profile.origin,
-                known()
-            );
+            return Err(RegistryError::NotInProfile {
+                origin: profile.origin.clone(),
+                index,
+                name: name.clone(),
+                known: known(),
+            });
         }
     }
-    check_settings(profile)
+    Ok(check_settings(profile)?)
 }
 
 /// The specs of `profile`'s services and, where it does not list them, of `with` (what `eval`
 /// starts beside a profile: encoder, policy, supervisor), checked as [`check`] checks them:
 /// the set `graph --check` judges.
-pub fn profile_with(profile: &RigProfile, with: &[&str]) -> anyhow::Result<Vec<ServiceSpec>> {
+pub fn profile_with(profile: &RigProfile, with: &[&str]) -> Result<Vec<ServiceSpec>, RegistryError> {
     let mut names = profile.services.clone();
     names.extend(with.iter().filter(|w| !profile.services.iter().any(|s| s == *w)).map(|w| (*w).to_owned()));
     check(profile, &names)?;
@@ -89,17 +120,16 @@ pub fn profile_with(profile: &RigProfile, with: &[&str]) -> anyhow::Result<Vec<S
 
 /// Checks every service section of a profile against its service's settings, so a bad key or
 /// value is reported before anything starts (not by a child process seconds later).
-pub fn check_settings(profile: &RigProfile) -> anyhow::Result<()> {
+pub fn check_settings(profile: &RigProfile) -> Result<(), ProfileError> {
     let known: Vec<&str> =
         SPECS.iter().map(|s| s.name).chain([crate::up::SECTION, blindswitch_calibration::SECTION]).collect();
     if let Some(unknown) = profile.section_names().find(|s| !known.contains(s)) {
-        return Err(blindswitch_bus::profile::ProfileError::Invalid {
+        return Err(ProfileError::Invalid {
             origin: profile.origin.clone(),
             field: format!("[{unknown}]"),
             value: unknown.to_owned(),
             reason: format!("not a section of this build (known: zenoh, hub, {})", known.join(", ")),
-        }
-        .into());
+        });
     }
     crate::up::settings(profile)?;
     profile.section::<blindswitch_calibration::CalibrationSettings>(blindswitch_calibration::SECTION)?;
@@ -138,7 +168,7 @@ pub async fn run(name: &str, profile: &RigProfile, cancel: CancellationToken) ->
             blindswitch_encoder::SERVICE => blindswitch_encoder::run(node, profile, cancel).await?,
             blindswitch_policy::SERVICE => blindswitch_policy::run(node, profile, cancel).await?,
             blindswitch_supervisor::SERVICE => blindswitch_supervisor::run(node, profile, cancel).await?,
-            other => bail!("{other} is not a service of this build (known: {})", known()),
+            other => return Err(RegistryError::Unknown { name: other.to_owned(), known: known() }.into()),
         }
         Ok(())
     }

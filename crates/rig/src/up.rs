@@ -96,7 +96,9 @@ fn secs(s: f64) -> Duration {
 }
 
 /// Checks the `[up]` section: a bad key or value is refused before anything starts.
-pub fn settings(profile: &blindswitch_bus::RigProfile) -> anyhow::Result<UpSettings> {
+pub fn settings(
+    profile: &blindswitch_bus::RigProfile,
+) -> Result<UpSettings, blindswitch_bus::profile::ProfileError> {
     let settings: UpSettings = profile.section(SECTION)?;
     for (field, value) in [
         ("restart_backoff_s", settings.restart_backoff_s),
@@ -108,8 +110,7 @@ pub fn settings(profile: &blindswitch_bus::RigProfile) -> anyhow::Result<UpSetti
                 field: format!("up.{field}"),
                 value: value.to_string(),
                 reason: "a wait in seconds, 0 or more".into(),
-            }
-            .into());
+            });
         }
     }
     Ok(settings)

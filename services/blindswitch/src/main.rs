@@ -225,6 +225,8 @@ fn exit_code(e: &anyhow::Error) -> ExitCode {
             || cause.is::<blindswitch_dataset::DemoError>()
             || cause.is::<blindswitch_xela::MapError>()
             || cause.is::<BadArgument>()
+            || cause.is::<blindswitch_rig::registry::RegistryError>()
+            || cause.downcast_ref::<blindswitch_recorder::CaptureError>().is_some_and(|e| e.is_bad_input())
             || cause.downcast_ref::<blindswitch_analysis::AnalysisError>().is_some_and(|e| e.is_bad_input())
             || matches!(
                 cause.downcast_ref::<BusError>(),

@@ -70,16 +70,17 @@ pub async fn results(bus: &BusArgs, args: ResultsArgs) -> anyhow::Result<()> {
         match db {
             Some(db) => {
                 if !db.exists() {
-                    return Err(
-                        crate::BadArgument(format!("{}: no such results database", db.display())).into()
-                    );
+                    return Err(anyhow::Error::from(crate::BadArgument(format!(
+                        "{}: no such results database",
+                        db.display()
+                    ))));
                 }
                 Ok(blindswitch_results::store::Store::open(db)?.query(&filter)?)
             }
             None => {
                 let profile = bus.profile()?;
                 let session = blindswitch_bus::open_session(&profile, "results").await?;
-                blindswitch_observe::client::query_results(&session, &profile.rig, &filter).await
+                Ok(blindswitch_observe::client::query_results(&session, &profile.rig, &filter).await?)
             }
         }
     };

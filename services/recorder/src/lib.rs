@@ -8,7 +8,7 @@ use std::path::PathBuf;
 use blindswitch_bus::{Node, RigProfile};
 use tokio_util::sync::CancellationToken;
 
-pub use blindswitch_capture::{Capture, RecorderReport, RecorderSettings, SECTION};
+pub use blindswitch_capture::{Capture, CaptureError, RecorderReport, RecorderSettings, SECTION};
 
 /// The service's name on the bus.
 pub const SERVICE: &str = SECTION;
@@ -64,5 +64,5 @@ pub async fn run(
     let report = capture.close().await;
     drop(capture);
     node.close().await;
-    report
+    Ok(report?)
 }

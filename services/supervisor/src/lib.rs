@@ -155,7 +155,7 @@ async fn trial_capture(
     let mut recorder: blindswitch_capture::RecorderSettings =
         profile.section(blindswitch_capture::SECTION).unwrap_or_default();
     recorder.exclude = settings.record_exclude.clone();
-    blindswitch_capture::Capture::start(node, profile, &recorder).await
+    Ok(blindswitch_capture::Capture::start(node, profile, &recorder).await?)
 }
 
 /// Runs the supervisor until `cancel` fires.
