@@ -93,9 +93,10 @@ pub const RELAY: &str = "relay";
 /// operator's or a viewer's tool on that host dials the rig's hub itself.
 pub const RELAY_CARRIES: &[&str] = &[services::ENCODER, services::POLICY];
 
-/// The identities that are no service: the hub, the people's tools, the relay and the bench.
+/// The identities that are no service but the hub: the people's tools, the relay and the
+/// bench.
 /// A service's identity is not written here: it is its spec ([`AccessTable::new`]).
-fn tool_identities() -> [Identity; 5] {
+fn tool_identities() -> [Identity; 4] {
     [
         Identity::fixed(
             OPERATOR,
@@ -124,7 +125,6 @@ fn tool_identities() -> [Identity; 5] {
             service: true,
             ..Identity::fixed(BENCH, "blindswitch-dev bench bus", &[])
         },
-        Identity::fixed(HUB, "the hub (Zenoh router); enforces this table", &[]),
     ]
 }
 
@@ -160,10 +160,11 @@ impl AccessTable {
     /// `registry::SPECS`, so that each has its certificate): the hub first, then each
     /// service's identity from its spec, then the tools'.
     pub fn new(services: &[ServiceSpec]) -> Self {
-        let mut tools = tool_identities().into_iter();
-        let hub = tools.next_back();
-        let identities =
-            hub.into_iter().chain(services.iter().map(Identity::of_service)).chain(tools).collect();
+        let hub = Identity::fixed(HUB, "the hub (Zenoh router); enforces this table", &[]);
+        let identities = std::iter::once(hub)
+            .chain(services.iter().map(Identity::of_service))
+            .chain(tool_identities())
+            .collect();
         Self { identities }
     }
 
@@ -335,27 +336,15 @@ impl AccessTable {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::cli::{Priority, Workers};
 
+    /// A spec of a service that publishes, serves and asks these.
     const fn spec(
         name: &'static str,
         publishes: &'static [Topic],
         serves: &'static [Query],
         asks: &'static [Query],
     ) -> ServiceSpec {
-        ServiceSpec {
-            name,
-            role: "",
-            publishes,
-            needs: &[],
-            takes: &[],
-            serves,
-            asks,
-            may_ask: &[],
-            tools_ask: &[],
-            workers: Workers::One,
-            priority: Priority::Loop,
-        }
+        crate::spec::tests::spec(name, publishes, &[], serves, asks)
     }
 
     /// A rig of three services, declared as their specs would be.

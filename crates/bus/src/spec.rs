@@ -169,10 +169,12 @@ pub fn mermaid(specs: &[ServiceSpec]) -> String {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    const fn spec(
+    /// A spec of a one-thread loop service that takes nothing and may ask nothing: what the
+    /// graph's and the access table's tests build their rigs of.
+    pub(crate) const fn spec(
         name: &'static str,
         publishes: &'static [Topic],
         needs: &'static [Topic],
